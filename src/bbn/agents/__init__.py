@@ -1,0 +1,108 @@
+"""Agents, batched over runs, behind one protocol.
+
+Every agent is built as ``cls(config, n_runs, n_states, n_actions)`` and offers
+
+- ``act(s (R,), u (R, n_uniforms), t) -> a (R,)``: the action of each run; `u` are
+  uniform draws from the run's own stream, used for tie-breaking and exploration;
+- ``update(s, a, r, s_next, t)``: learn from one transition per run;
+- ``learned_model() -> (p_hat (R,S,A,S), r_hat (R,S,A))`` and ``changed_rows``;
+- ``internal_reward (R,)``: the last internal reward (when ``has_internal_reward``).
+
+A new agent is one module plus one line in `REGISTRY`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from .base import AgentConfig, CountModel, describe_config
+from .bbn import BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, INDICES, register_index
+from .planning import (
+    BEBAgent,
+    BEBConfig,
+    EpsilonGreedyAgent,
+    EpsilonGreedyConfig,
+    RMaxAgent,
+    RMaxConfig,
+    ZetaEBAgent,
+    ZetaEBConfig,
+    ZetaRMaxAgent,
+    ZetaRMaxConfig,
+)
+
+__all__ = [
+    "AgentSpec",
+    "REGISTRY",
+    "PAPER_AGENTS",
+    "ALL_AGENTS",
+    "register",
+    "make_config",
+    "make_agent",
+    "describe_config",
+    "register_index",
+    "INDICES",
+    "AgentConfig",
+    "CountModel",
+]
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """A registered agent: its config class and its implementation, with a one-line summary."""
+
+    config_cls: type[AgentConfig]
+    agent_cls: type
+    summary: str
+    defaults: tuple[tuple[str, Any], ...] = ()
+
+    def config(self, **overrides: Any) -> AgentConfig:
+        return self.config_cls(**{**dict(self.defaults), **overrides})
+
+
+REGISTRY: dict[str, AgentSpec] = {}
+
+
+def register(name: str, spec: AgentSpec) -> None:
+    """Add an agent under `name` (one line per agent)."""
+    REGISTRY[name] = spec
+
+
+register("bbn", AgentSpec(BBNConfig, BBNAgent, "Bellmanian Bandit Network, UCB of eq. 5"))
+register("bbn-ns", AgentSpec(BBNNSConfig, BBNNSAgent, "BBN for non-stationary worlds, eq. 6"))
+register("zeta-rmax", AgentSpec(ZetaRMaxConfig, ZetaRMaxAgent, "zeta-R-Max of Lopes et al. 2012, eq. 4"))
+register("zeta-eb", AgentSpec(ZetaEBConfig, ZetaEBAgent, "zeta-EB of Lopes et al. 2012"))
+register("epsilon-greedy", AgentSpec(EpsilonGreedyConfig, EpsilonGreedyAgent, "model-based epsilon-greedy"))
+register("rmax", AgentSpec(RMaxConfig, RMaxAgent, "R-Max, eq. 3 (Brafman & Tennenholtz 2002)"))
+register("beb", AgentSpec(BEBConfig, BEBAgent, "Bayesian exploration bonus (Kolter & Ng 2009)"))
+
+#: The four agents of the paper's figures.
+PAPER_AGENTS = ("bbn", "zeta-rmax", "zeta-eb", "epsilon-greedy")
+#: Everything the experiments run by default.
+ALL_AGENTS = ("bbn", "bbn-ns", "zeta-rmax", "zeta-eb", "epsilon-greedy", "rmax", "beb")
+
+
+def _spec(name: str) -> AgentSpec:
+    if name not in REGISTRY:
+        raise ValueError(f"`agent` must be one of {', '.join(REGISTRY)}; got {name!r}")
+    return REGISTRY[name]
+
+
+def make_config(name: str, **overrides: Any) -> AgentConfig:
+    """The config of agent `name` with `overrides` (unknown keys raise ValueError naming them)."""
+    spec = _spec(name)
+    known = {f.name for f in fields(spec.config_cls)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"`{name}.{unknown[0]}` is not a parameter of {name} (known: {', '.join(sorted(known))})")
+    try:
+        return spec.config(**overrides)
+    except ValueError as exc:
+        raise ValueError(f"agent {name}: {exc}") from None
+
+
+def make_agent(name: str, config: AgentConfig | None, n_runs: int, n_states: int, n_actions: int):
+    """Build agent `name` for `n_runs` runs (its default config when `config` is None)."""
+    spec = _spec(name)
+    cfg = spec.config() if config is None else config
+    return spec.agent_cls(cfg, n_runs, n_states, n_actions)

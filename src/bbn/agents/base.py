@@ -1,0 +1,108 @@
+"""What every agent shares: the batched count model and the agent protocol.
+
+Array layout (every agent, every array): a leading run axis ``R``, then states
+``S`` and actions ``A``; next-state axes last.  ``n_sas (R, S, A, S)``,
+``n_sa (R, S, A)``, ``p_hat (R, S, A, S)``, ``r_hat (R, S, A)``.  Per step the
+run loop passes ``s, a, r, s_next`` as ``(R,)`` arrays.
+
+Internally, rows are addressed by a flat pair index ``f = (run * S + s) * A + a``
+into ``(R*S*A, ...)`` views: one integer array instead of three fancy indices
+keeps the per-step cost low.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import numpy as np
+
+__all__ = ["AgentConfig", "CountModel", "describe_config"]
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Base of every agent config (frozen; defaults are the paper's values or documented choices)."""
+
+    def validate(self) -> None:  # overridden where a field has a range
+        """Raise ValueError naming the offending field."""
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+
+def _check_open_unit(name: str, value: float) -> None:
+    if not 0.0 < value < 1.0:
+        raise ValueError(f"`{name}` must be in (0, 1); got {value}")
+
+
+def _check_nonneg(name: str, value: float) -> None:
+    if not value >= 0.0:
+        raise ValueError(f"`{name}` must be >= 0; got {value}")
+
+
+def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"`{name}` must be one of {', '.join(choices)}; got {value!r}")
+
+
+def describe_config(cls: type[AgentConfig]) -> list[tuple[str, str, Any, str]]:
+    """(name, type, default, one-line meaning) of each field, read from the field docstrings
+    stored in ``cls.FIELD_DOCS``."""
+    docs = getattr(cls, "FIELD_DOCS", {})
+    return [(f.name, str(f.type), f.default, docs.get(f.name, "")) for f in fields(cls)]
+
+
+class CountModel:
+    """Batched empirical model of transitions and rewards (shared by all agents).
+
+    ``p_hat[r, s, a]`` is ``n(s,a,.)/n(s,a)`` once the pair was tried and the uniform
+    distribution over the S states before (the convention the L1 transition error
+    uses for unvisited pairs).  ``r_hat`` is the mean arrival reward (0 before).
+    """
+
+    #: Uniform draws the run loop supplies per run and step (tie-breaking).
+    n_uniforms: ClassVar[int | None] = None
+    #: Whether ``internal_reward`` means something for this agent.
+    has_internal_reward: ClassVar[bool] = False
+
+    def __init__(self, n_runs: int, n_states: int, n_actions: int) -> None:
+        R, S, A = n_runs, n_states, n_actions
+        self.n_runs, self.n_states, self.n_actions = R, S, A
+        self.n_sas = np.zeros((R, S, A, S))
+        self.n_sa = np.zeros((R, S, A))
+        self.sum_r = np.zeros((R, S, A))
+        self.p_hat = np.full((R, S, A, S), 1.0 / S)
+        self.r_hat = np.zeros((R, S, A))
+        self.internal_reward = np.zeros(R)
+        self._row0 = np.arange(R) * S  # flat (run, s) offset / S
+        self._runs = np.arange(R)
+        # flat views (no copies)
+        self._n_sas_f = self.n_sas.reshape(R * S * A, S)
+        self._n_sa_f = self.n_sa.reshape(-1)
+        self._sum_r_f = self.sum_r.reshape(-1)
+        self._p_hat_f = self.p_hat.reshape(R * S * A, S)
+        self._r_hat_f = self.r_hat.reshape(-1)
+        self.changed_rows = np.zeros(R, dtype=np.intp)
+
+    def pair_index(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Flat index ``(run * S + s) * A + a`` of each run's pair."""
+        return (self._row0 + s) * self.n_actions + a
+
+    def observe(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray) -> np.ndarray:
+        """Count one transition per run; returns the flat pair index ``f`` (R,)."""
+        f = self.pair_index(s, a)
+        self._n_sas_f[f, s_next] += 1.0  # one row per run: indices are distinct
+        n = self._n_sa_f[f] + 1.0
+        self._n_sa_f[f] = n
+        self._sum_r_f[f] += r
+        self._p_hat_f[f] = self._n_sas_f[f] / n[:, None]
+        self._r_hat_f[f] = self._sum_r_f[f] / n
+        self.changed_rows = f
+        return f
+
+    def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(p_hat (R,S,A,S), r_hat (R,S,A))``: the agent's learned model (views).
+
+        After `update`, only the rows ``changed_rows`` (flat pair indices) differ."""
+        return self.p_hat, self.r_hat

@@ -1,0 +1,239 @@
+"""Bellmanian Bandit Network (Bureau & Sebag 2014): eq. (5)-(7), batched over runs.
+
+One bandit per state; the arms are the actions.  For each pair the agent keeps the
+external reward (mean arrival reward), the internal reward (the change of the
+entropy of the learned next-state distribution, eq. 7) and a Bellman term:
+
+    Q_t(s,a) = cr_i(s,a) + cr_e(s,a) + gamma * sum_s' p(s,a,s') V_t(s'),
+    V_t(s')  = max_a' Q_{t-1}(s', a')
+
+and acts by the UCB rule of eq. (5).  `BBNNSAgent` adds the non-stationary
+quality and index of eq. (6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, ClassVar, Literal
+
+import numpy as np
+
+from ..equations import argmax_random, entropy_from_counts, ucb_index
+from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit
+
+__all__ = ["BBNConfig", "BBNNSConfig", "BBNAgent", "BBNNSAgent", "INDICES", "register_index"]
+
+#: Bandit indices by name: ``f(q (R,A), n_s (R,), n_sa (R,A), C) -> (R,A)``.
+#: A new index (e.g. KL-UCB) is one function plus one `register_index` line.
+INDICES: dict[str, Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]] = {"ucb": ucb_index}
+
+
+def register_index(name: str, fn: Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]) -> None:
+    """Make `fn` selectable as ``index=name`` in BBN configs."""
+    INDICES[name] = fn
+
+
+@dataclass(frozen=True)
+class BBNConfig(AgentConfig):
+    """Hyper-parameters of BBN (defaults: the paper's section 5)."""
+
+    gamma: float = 0.95
+    C: float = 5.0
+    backup: Literal["sync", "converge", "visited"] = "sync"
+    internal: Literal["mean", "sum"] = "mean"
+    q_untried: float = 0.0
+    index: str = "ucb"
+    converge_tol: float = 1e-6
+
+    FIELD_DOCS: ClassVar[dict[str, str]] = {
+        "gamma": "discount of the Bellman term (paper: 0.95)",
+        "C": "UCB exploration weight of eq. 5 (paper: 5.0)",
+        "backup": "Bellman backup per step: 'sync' (one sweep over all pairs, V_t = max Q_{t-1} as written), "
+        "'converge' (sweep to converge_tol), 'visited' (only the visited pair)",
+        "internal": "cr_i: 'mean' of the internal rewards of the pair (default) or their 'sum'",
+        "q_untried": "Q of a pair never tried (its UCB index is +inf; this value enters V = max Q)",
+        "index": "bandit index: 'ucb' (eq. 5) or a registered one (e.g. 'kl-ucb')",
+        "converge_tol": "sup-norm tolerance of backup='converge'",
+    }
+
+    def validate(self) -> None:
+        _check_open_unit("gamma", self.gamma)
+        _check_nonneg("C", self.C)
+        _check_choice("backup", self.backup, ("sync", "converge", "visited"))
+        _check_choice("internal", self.internal, ("mean", "sum"))
+        _check_choice("index", self.index, tuple(INDICES))
+        if not self.converge_tol > 0:
+            raise ValueError(f"`converge_tol` must be > 0; got {self.converge_tol}")
+
+
+@dataclass(frozen=True)
+class BBNNSConfig(BBNConfig):
+    """BBN for non-stationary worlds, eq. (6) (paper: delta = 0.98)."""
+
+    delta: float = 0.98
+    reading: Literal["as-written", "recursive", "discounted-ucb"] = "as-written"
+
+    FIELD_DOCS: ClassVar[dict[str, str]] = {
+        **BBNConfig.FIELD_DOCS,
+        "delta": "discount per step since the pair's last visit, eq. 6 (paper: 0.98)",
+        "reading": "eq. 6 reading: 'as-written' (r_i + r_e of the last visit + delta^dt * Q of eq. 5 at that "
+        "visit; counts n * delta^dt), 'recursive' (Q_{t-dt} is Q_ns itself: no Bellman term), "
+        "'discounted-ucb' (Garivier & Moulines: discounted means and model plus the Bellman term)",
+    }
+
+    def validate(self) -> None:
+        super().validate()
+        _check_open_unit("delta", self.delta)
+        _check_choice("reading", self.reading, ("as-written", "recursive", "discounted-ucb"))
+
+
+class BBNAgent(CountModel):
+    """Batched BBN (eq. 5, 7).  See the module docstring."""
+
+    has_internal_reward: ClassVar[bool] = True
+
+    def __init__(self, config: BBNConfig, n_runs: int, n_states: int, n_actions: int) -> None:
+        super().__init__(n_runs, n_states, n_actions)
+        self.config = config
+        R, S, A = n_runs, n_states, n_actions
+        self.entropy = np.zeros((R, S, A))  # Entropy_t(s, a) of eq. 7
+        self.sum_ri = np.zeros((R, S, A))  # sum of internal rewards (telescopes to the entropy)
+        self.base = np.full((R, S, A), float(config.q_untried))  # cr_i + cr_e (q_untried if untried)
+        self.tried = np.zeros((R, S, A))  # 1.0 once tried: masks the Bellman term
+        self.Q = np.full((R, S, A), float(config.q_untried))
+        self._index = INDICES[config.index]
+        self._entropy_f = self.entropy.reshape(-1)
+        self._sum_ri_f = self.sum_ri.reshape(-1)
+        self._base_f = self.base.reshape(-1)
+        self._tried_f = self.tried.reshape(-1)
+
+    # -- act: eq. 5 ---------------------------------------------------------------------------
+    def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
+        i = self._runs
+        n_sa = self.n_sa[i, s]
+        index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self.config.C)  # eq. 5
+        return argmax_random(index, u)
+
+    # -- update: eq. 7 and the Bellman term ---------------------------------------------------
+    def _internal_reward(self, f: np.ndarray) -> np.ndarray:
+        h_new = entropy_from_counts(self._n_sas_f[f])  # eq. 7, Entropy_t(s, a)
+        r_i = h_new - self._entropy_f[f]  # r^(i) = Entropy_t - Entropy_{t-1}
+        self._entropy_f[f] = h_new
+        return r_i
+
+    def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
+        f = self.observe(s, a, r, s_next)
+        r_i = self._internal_reward(f)
+        self.internal_reward = r_i
+        self._sum_ri_f[f] += r_i
+        cr_i = self._sum_ri_f[f] / self._n_sa_f[f] if self.config.internal == "mean" else self._sum_ri_f[f]
+        self._base_f[f] = cr_i + self._r_hat_f[f]  # cr_i + cr_e
+        self._tried_f[f] = 1.0
+        self._backup(f, self.p_hat)
+
+    def _backup(self, f: np.ndarray, model: np.ndarray) -> None:
+        """Q = base + gamma * sum_s' p V, with V = max_a' Q (of the previous step)."""
+        R, S, A = self.n_runs, self.n_states, self.n_actions
+        g = self.config.gamma
+        if self.config.backup == "visited":
+            V = self.Q.max(axis=2)  # V_t(s') = max_a' Q_{t-1}(s', a')
+            pv = np.einsum("rs,rs->r", model.reshape(R * S * A, S)[f], V)
+            self.Q.reshape(-1)[f] = self._base_f[f] + g * pv
+            return
+        model_f = model.reshape(R, S * A, S)
+        active = np.ones(R, dtype=bool)
+        for _ in range(1 if self.config.backup == "sync" else 100_000):
+            V = self.Q.max(axis=2)  # V_t(s') = max_a' Q_{t-1}(s', a')
+            pv = (model_f @ V[:, :, None]).reshape(R, S, A)
+            Q_new = self.base + g * pv * self.tried
+            if self.config.backup == "sync":
+                self.Q = Q_new
+                return
+            # each run stops on its own residual, so a run never depends on its batch
+            residual = np.abs(Q_new - self.Q).reshape(R, -1).max(axis=1)
+            self.Q = np.where(active[:, None, None], Q_new, self.Q)
+            active &= residual >= self.config.converge_tol
+            if not active.any():
+                return
+
+
+class BBNNSAgent(BBNAgent):
+    """BBN with the non-stationary quality and index of eq. (6).
+
+    Readings (``config.reading``):
+
+    - ``as-written``: at the pair's visit at time t0 store ``r_last = r_i + r_e`` and the
+      snapshot ``Q_{t0}(s,a)`` of eq. 5's Q; at time t use
+      ``Q_ns = r_last + delta^(t-t0) Q_{t0}`` and ``n_ns = n(s,a) delta^(t-t0)``.
+    - ``recursive``: as above but ``Q_{t0}`` is ``Q_ns`` itself just before the visit
+      (a discounted sum of past rewards; no Bellman term).
+    - ``discounted-ucb``: Garivier & Moulines' discounted UCB lifted to the network:
+      discounted counts, discounted mean rewards and a discounted next-state model, Q of
+      eq. 5 built from them, index ``Q + C sqrt(log n_d(s) / n_d(s,a))``.
+    """
+
+    def __init__(self, config: BBNNSConfig, n_runs: int, n_states: int, n_actions: int) -> None:
+        super().__init__(config, n_runs, n_states, n_actions)
+        R, S, A = n_runs, n_states, n_actions
+        self.t_last = np.zeros((R, S, A))  # time of the last visit
+        self.r_last = np.zeros((R, S, A))  # r_i + r_e at the last visit
+        self.q_snap = np.zeros((R, S, A))  # Q_{t - dt}
+        self.n_disc = np.zeros((R, S, A))  # discounted count as of the last visit (discounted-ucb)
+        self.p_disc = np.full((R, S, A, S), 1.0 / S)  # discounted next-state model (discounted-ucb)
+        self.mean_disc = np.zeros((R, S, A))  # discounted mean of r_i + r_e (discounted-ucb)
+
+    def _dt(self, i: np.ndarray, s: np.ndarray, t: int) -> np.ndarray:
+        return t - self.t_last[i, s]
+
+    def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
+        i, cfg = self._runs, self.config
+        w = np.power(cfg.delta, self._dt(i, s, t))  # delta^dt, eq. 6
+        if cfg.reading == "discounted-ucb":
+            n_d = self.n_disc[i, s] * w
+            index = self._index(self.Q[i, s], n_d.sum(axis=1), n_d, cfg.C)
+        else:
+            q_ns = self.r_last[i, s] + self.q_snap[i, s] * w  # Q_{t,ns} of eq. 6
+            n_ns = self.n_sa[i, s] * w  # n_{t,ns}(s,a) = n_t(s,a) delta^dt
+            index = self._index(q_ns, self.n_sa[i, s].sum(axis=1), n_ns, cfg.C)  # eq. 6
+        return argmax_random(index, u)
+
+    def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.config.reading == "discounted-ucb":
+            return self.p_disc, self.r_hat
+        return self.p_hat, self.r_hat
+
+    def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
+        cfg = self.config
+        if cfg.reading != "discounted-ucb":
+            f = self.pair_index(s, a)
+            if cfg.reading == "recursive":  # Q_ns just before this visit becomes Q_{t - dt}
+                w = np.power(cfg.delta, t - self.t_last.reshape(-1)[f])
+                self.q_snap.reshape(-1)[f] = self.r_last.reshape(-1)[f] + self.q_snap.reshape(-1)[f] * w
+            super().update(s, a, r, s_next, t)
+            self.r_last.reshape(-1)[f] = self.internal_reward + r
+            if cfg.reading == "as-written":
+                self.q_snap.reshape(-1)[f] = self.Q.reshape(-1)[f]  # Q_{t0}(s,a) of eq. 5
+            self.t_last.reshape(-1)[f] = t
+            return
+        # discounted-ucb: every statistic of the pair decays by delta^dt before the new sample
+        f = self.observe(s, a, r, s_next)
+        R, S, A = self.n_runs, self.n_states, self.n_actions
+        w = np.power(cfg.delta, t - self.t_last.reshape(-1)[f])
+        n_old = self.n_disc.reshape(-1)[f] * w
+        n_new = n_old + 1.0
+        p_f = self.p_disc.reshape(R * S * A, S)
+        p_old = p_f[f]
+        p_new = p_old * (n_old / n_new)[:, None]
+        p_new[self._runs, s_next] += 1.0 / n_new
+        h_old = np.where(n_old > 0, entropy_from_counts(p_old), 0.0)
+        r_i = entropy_from_counts(p_new) - h_old  # eq. 7 on the discounted model
+        p_f[f] = p_new
+        m_f = self.mean_disc.reshape(-1)
+        m_f[f] = (m_f[f] * n_old + r_i + r) / n_new
+        self.n_disc.reshape(-1)[f] = n_new
+        self.t_last.reshape(-1)[f] = t
+        self.internal_reward = r_i
+        self._base_f[f] = m_f[f]
+        self._tried_f[f] = 1.0
+        self.changed_rows = f
+        self._backup(f, self.p_disc)

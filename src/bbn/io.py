@@ -1,0 +1,123 @@
+"""Files: atomic writes, data files with JSON sidecars, project paths, hashes.
+
+Every path the package writes by default is resolved from the repository root
+(`ROOT`), never from the working directory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "ROOT",
+    "DATA_DIR",
+    "FIGURES_DIR",
+    "atomic_write_npz",
+    "atomic_write_text",
+    "source_hash",
+    "git_commit",
+    "package_versions",
+    "check_writable",
+    "canonical_json",
+]
+
+#: The repository root (the folder holding ``src/``).
+ROOT = Path(__file__).resolve().parents[2]
+DATA_DIR = ROOT / "data"
+FIGURES_DIR = ROOT / "figures"
+
+#: Modules whose code decides the numbers in data files (a change invalidates the cache).
+ENGINE_MODULES = ("mdp.py", "gridworld.py", "schedules.py", "equations.py", "runner.py", "klucb.py", "agents")
+
+
+def _atomic(path: Path, write) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would surprise other readers
+        os.replace(tmp, path)  # atomic on POSIX: readers see the old file or the new one
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_npz(path: Path, **arrays: np.ndarray) -> None:
+    """``np.savez_compressed`` to a temporary file, then rename: never a partial file."""
+    _atomic(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write `text` (UTF-8) atomically."""
+    _atomic(Path(path), lambda fh: fh.write(text.encode()))
+
+
+def canonical_json(obj: Any) -> str:
+    """Sorted, compact JSON (the input of config hashes)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def source_hash() -> str:
+    """SHA-256 of the engine's source files (`ENGINE_MODULES`), in path order."""
+    pkg = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    files: list[Path] = []
+    for name in ENGINE_MODULES:
+        p = pkg / name
+        files.extend(sorted(p.rglob("*.py")) if p.is_dir() else [p])
+    for p in files:
+        if p.exists():
+            h.update(p.relative_to(pkg).as_posix().encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def git_commit() -> str:
+    """The repository's HEAD commit (with ``-dirty`` when the tree has changes), or ``unknown``."""
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True, text=True, timeout=10,
+        ).stdout.strip()
+        return head + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of Python and the numerical packages the results depend on."""
+    import scipy
+
+    from . import __version__
+
+    return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__, "bbn": __version__}
+
+
+def check_writable(directory: Path, option: str = "--out") -> Path:
+    """Create `directory` if needed and check a file can be written there (ValueError naming `option`)."""
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=directory, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"`{option}` directory {directory} cannot be written ({exc.strerror or exc})") from None
+    return directory

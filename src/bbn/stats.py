@@ -1,0 +1,417 @@
+"""Per-run summary metrics and two-sample comparisons for RL experiments.
+
+Raw per-step data are arrays shaped ``(n_runs, n_steps)`` (one row per
+independent run).  Summary metrics reduce them to ``(n_runs,)``; comparison
+functions take two such independent samples ``a`` and ``b``.
+
+Examples
+--------
+>>> import numpy as np
+>>> reward = np.array([[1.0, 2.0, 3.0], [0.0, 1.0, 1.0]])
+>>> cumulative_at(reward, 2)
+array([3., 1.])
+>>> a12([1, 2], [1, 3])
+0.375
+>>> holm([0.01, 0.04, 0.03])
+array([0.03, 0.06, 0.06])
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import optimize, stats
+
+__all__ = [
+    "RecoveryResult", "a12", "area_under_curve", "bootstrap_ci_mean_diff",
+    "brown_forsythe", "compare", "compare_family", "cumulative_at", "final_value",
+    "holm", "min_detectable_effect", "permutation_test_mean_diff",
+    "time_to_recover", "welch_t", "window_sum",
+]
+
+
+def _runs_steps(x: np.ndarray, name: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim != 2 or arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise ValueError(f"`{name}` must be a non-empty 2-D array (runs, steps)")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"`{name}` must contain only finite values")
+    return arr
+
+
+def _sample(x: np.ndarray, name: str, min_size: int = 2) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim != 1:
+        raise ValueError(f"`{name}` must be a 1-D array (runs,)")
+    if arr.size < min_size:
+        raise ValueError(f"`{name}` must contain at least {min_size} values")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"`{name}` must contain only finite values")
+    return arr
+
+
+def _int_in(value: int, name: str, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"`{name}` must be an integer")
+    if not low <= value <= high:
+        raise ValueError(f"`{name}` must be in [{low}, {high}], got {value}")
+    return int(value)
+
+
+def _mean_diff(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(x, axis=axis) - np.mean(y, axis=axis)
+
+
+def cumulative_at(reward: np.ndarray, t: int) -> np.ndarray:
+    """Cumulative reward of each run over the first ``t`` steps.
+
+    Parameters
+    ----------
+    reward : array_like, shape (runs, steps)
+        Reward per step.
+    t : int
+        Number of steps to sum (steps ``0 .. t-1``), ``1 <= t <= steps``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (runs,)
+    """
+    r = _runs_steps(reward, "reward")
+    t = _int_in(t, "t", 1, r.shape[1])
+    return r[:, :t].sum(axis=1)
+
+
+def window_sum(reward: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """Sum of ``reward[:, start:stop]`` per run (``0 <= start < stop <= steps``)."""
+    r = _runs_steps(reward, "reward")
+    start = _int_in(start, "start", 0, r.shape[1] - 1)
+    stop = _int_in(stop, "stop", start + 1, r.shape[1])
+    return r[:, start:stop].sum(axis=1)
+
+
+def area_under_curve(
+    values: np.ndarray, start: int = 0, stop: int | None = None
+) -> np.ndarray:
+    """Normalised area under each run's curve over ``[start, stop)``.
+
+    The area is the *mean* of ``values[:, start:stop]`` over steps, i.e. the
+    rectangle-rule area divided by the window length.  Normalising makes the
+    metric comparable across windows of different length and keeps it in the
+    units of ``values``; multiply by ``stop - start`` for the raw area.
+
+    Parameters
+    ----------
+    values : array_like, shape (runs, steps)
+    start : int, default 0
+    stop : int or None, default None (= steps)
+
+    Returns
+    -------
+    numpy.ndarray, shape (runs,)
+    """
+    v = _runs_steps(values, "values")
+    n = v.shape[1]
+    stop = n if stop is None else stop
+    start = _int_in(start, "start", 0, n - 1)
+    stop = _int_in(stop, "stop", start + 1, n)
+    return v[:, start:stop].mean(axis=1)
+
+
+def final_value(values: np.ndarray, last: int = 1) -> np.ndarray:
+    """Mean of the last ``last`` steps of each run (``1 <= last <= steps``)."""
+    v = _runs_steps(values, "values")
+    last = _int_in(last, "last", 1, v.shape[1])
+    return v[:, -last:].mean(axis=1)
+
+
+@dataclass(frozen=True)
+class RecoveryResult:
+    """Result of :func:`time_to_recover` (arrays of shape ``(runs,)``).
+
+    ``steps`` (int): steps after the change until recovery, censored at
+    ``n_steps - change_step``; ``recovered`` (bool): whether the run
+    recovered; ``threshold`` (float): ``(1 + margin) * pre-change level``.
+    """
+
+    steps: np.ndarray
+    recovered: np.ndarray
+    threshold: np.ndarray
+
+
+def time_to_recover(
+    error: np.ndarray,
+    change_step: int,
+    margin: float = 0.05,
+    baseline_window: int = 50,
+) -> RecoveryResult:
+    """Steps needed for the error to return to its pre-change level.
+
+    The pre-change level of a run is the mean of
+    ``error[:, change_step - baseline_window:change_step]`` and the threshold
+    is ``(1 + margin) * level``.  Recovery happens at the first step
+    ``k >= change_step`` such that ``error[:, j] <= threshold`` for *every*
+    ``j >= k`` (the error stays within the band until the end); the recovery
+    time is ``k - change_step`` (0 if the error never leaves the band).  Runs
+    whose last step is still above the threshold are censored with
+    ``n_steps - change_step`` and ``recovered=False``.
+
+    Parameters
+    ----------
+    error : array_like, shape (runs, steps)
+        Non-negative error per step (e.g. L1 transition-model error).
+    change_step : int
+        Index of the first step after the environment change,
+        ``baseline_window <= change_step < steps``.
+    margin : float, default 0.05
+        Relative tolerance, ``margin >= 0``.
+    baseline_window : int, default 50
+        Number of pre-change steps defining the pre-change level (>= 1).
+
+    Returns
+    -------
+    RecoveryResult
+
+    Examples
+    --------
+    >>> err = np.array([[1.0, 1.0, 5.0, 2.0, 1.0, 1.0]])
+    >>> res = time_to_recover(err, change_step=2, baseline_window=2)
+    >>> res.steps, res.recovered
+    (array([2]), array([ True]))
+    """
+    e = _runs_steps(error, "error")
+    n = e.shape[1]
+    baseline_window = _int_in(baseline_window, "baseline_window", 1, n - 1)
+    change_step = _int_in(change_step, "change_step", baseline_window, n - 1)
+    if not np.isfinite(margin) or margin < 0:
+        raise ValueError("`margin` must be a finite number >= 0")
+    level = e[:, change_step - baseline_window : change_step].mean(axis=1)
+    threshold = (1.0 + margin) * level
+    bad = e[:, change_step:] > threshold[:, None]
+    # index (relative to change_step) of the last violation, -1 if none
+    last_bad = bad.shape[1] - 1 - np.argmax(bad[:, ::-1], axis=1)
+    last_bad = np.where(bad.any(axis=1), last_bad, -1)
+    steps = (last_bad + 1).astype(int)
+    recovered = steps < n - change_step
+    return RecoveryResult(steps=steps, recovered=recovered, threshold=threshold)
+
+
+def welch_t(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Welch's unequal-variance t-test; returns ``(t, two-sided p)``.
+
+    If both samples are constant, the limit is returned without calling scipy
+    (which warns about precision loss): ``(nan, nan)`` when they are equal,
+    otherwise ``(+-inf, 0.0)``.
+    """
+    a, b = _sample(a, "a"), _sample(b, "b")
+    if np.ptp(a) == 0 and np.ptp(b) == 0:
+        d = a[0] - b[0]
+        return (np.nan, np.nan) if d == 0 else (float(np.copysign(np.inf, d)), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        res = stats.ttest_ind(a, b, equal_var=False)
+    return float(res.statistic), float(res.pvalue)
+
+
+def permutation_test_mean_diff(
+    a: np.ndarray,
+    b: np.ndarray,
+    n_resamples: int = 10_000,
+    seed: int | np.random.Generator = 0,
+) -> tuple[float, float]:
+    """Two-sided permutation test of ``mean(a) - mean(b)``.
+
+    Uses :func:`scipy.stats.permutation_test` with independent samples (the
+    test is exact when the number of distinct splits is ``<= n_resamples``).
+
+    Returns
+    -------
+    (diff, p) : tuple of float
+    """
+    a, b = _sample(a, "a", 1), _sample(b, "b", 1)
+    n_resamples = _int_in(n_resamples, "n_resamples", 1, 10**9)
+    res = stats.permutation_test(
+        (a, b), _mean_diff, permutation_type="independent", vectorized=True,
+        n_resamples=n_resamples, alternative="two-sided",
+        rng=np.random.default_rng(seed),
+    )
+    return float(res.statistic), float(min(res.pvalue, 1.0))
+
+
+def bootstrap_ci_mean_diff(
+    a: np.ndarray,
+    b: np.ndarray,
+    confidence: float = 0.95,
+    n_resamples: int = 10_000,
+    seed: int | np.random.Generator = 0,
+    method: str = "BCa",
+) -> tuple[float, float]:
+    """Bootstrap confidence interval of ``mean(a) - mean(b)``.
+
+    The two samples are resampled independently
+    (:func:`scipy.stats.bootstrap`, ``paired=False``).  When *both* samples
+    are constant the bootstrap distribution is degenerate (BCa is undefined);
+    the exact difference ``d`` is then returned as ``(d, d)``.
+
+    Returns
+    -------
+    (low, high) : tuple of float
+    """
+    a, b = _sample(a, "a"), _sample(b, "b")
+    if not 0 < confidence < 1:
+        raise ValueError("`confidence` must be in (0, 1)")
+    n_resamples = _int_in(n_resamples, "n_resamples", 1, 10**9)
+    if method not in ("BCa", "percentile", "basic"):
+        raise ValueError("`method` must be 'BCa', 'percentile' or 'basic'")
+    if np.ptp(a) == 0 and np.ptp(b) == 0:
+        d = float(a[0] - b[0])
+        return d, d
+    with np.errstate(divide="ignore", invalid="ignore"):
+        res = stats.bootstrap(
+            (a, b), _mean_diff, n_resamples=n_resamples, vectorized=True,
+            paired=False, confidence_level=confidence, method=method,
+            rng=np.random.default_rng(seed),
+        )
+    ci = res.confidence_interval
+    return float(ci.low), float(ci.high)
+
+
+def a12(a: np.ndarray, b: np.ndarray) -> float:
+    """Vargha-Delaney A12: ``P(A > B) + 0.5 * P(A = B)`` over all pairs."""
+    a, b = _sample(a, "a", 1), _sample(b, "b", 1)
+    gt = (a[:, None] > b[None, :]).mean()
+    eq = (a[:, None] == b[None, :]).mean()
+    return float(gt + 0.5 * eq)
+
+
+def holm(pvalues: np.ndarray) -> np.ndarray:
+    """Holm-Bonferroni step-down adjusted p-values, in the input order.
+
+    ``p_(i) * (m - i)`` for the ascending sorted p-values (0-based ``i``),
+    made monotone by a running maximum and capped at 1.  NaN entries (tests
+    that were undefined, e.g. Welch on two identical constant samples) stay
+    NaN and are not counted in the family size ``m``.
+    """
+    p = np.asarray(pvalues, dtype=float)
+    if p.ndim != 1:
+        raise ValueError("`pvalues` must be a 1-D array")
+    ok = ~np.isnan(p)
+    if np.any((p[ok] < 0) | (p[ok] > 1)):
+        raise ValueError("`pvalues` must contain values in [0, 1] (or NaN)")
+    idx = np.flatnonzero(ok)
+    m = idx.size
+    order = idx[np.argsort(p[idx], kind="stable")]
+    out = np.full(p.size, np.nan)
+    out[order] = np.minimum(np.maximum.accumulate((m - np.arange(m)) * p[order]), 1.0)
+    return out
+
+
+def brown_forsythe(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Brown-Forsythe test of equal variances (Levene, median-centred)."""
+    a, b = _sample(a, "a"), _sample(b, "b")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        res = stats.levene(a, b, center="median")
+    return float(res.statistic), float(res.pvalue)
+
+
+def min_detectable_effect(
+    n_a: int, n_b: int, alpha: float = 0.05, power: float = 0.8
+) -> float:
+    """Smallest Cohen's d detectable by a two-sided two-sample t-test.
+
+    Solves ``power(d) = power`` with the noncentral t distribution
+    (``df = n_a + n_b - 2``, noncentrality ``d * sqrt(n_a n_b / (n_a + n_b))``)
+    by :func:`scipy.optimize.brentq`.
+
+    Examples
+    --------
+    >>> round(min_detectable_effect(20, 20), 2)
+    0.91
+    """
+    n_a = _int_in(n_a, "n_a", 2, 10**9)
+    n_b = _int_in(n_b, "n_b", 2, 10**9)
+    if not 0 < alpha < 1:
+        raise ValueError("`alpha` must be in (0, 1)")
+    if not alpha < power < 1:
+        raise ValueError("`power` must be in (alpha, 1)")
+    df = n_a + n_b - 2
+    scale = np.sqrt(n_a * n_b / (n_a + n_b))
+    tcrit = stats.t.ppf(1 - alpha / 2, df)
+
+    def gap(d: float) -> float:
+        nc = d * scale
+        return stats.nct.sf(tcrit, df, nc) + stats.nct.cdf(-tcrit, df, nc) - power
+
+    hi = 1.0
+    while gap(hi) < 0:
+        hi *= 2
+    return float(optimize.brentq(gap, 0.0, hi, xtol=1e-10))
+
+
+def compare(
+    a: np.ndarray,
+    b: np.ndarray,
+    *,
+    n_resamples: int = 10_000,
+    seed: int | np.random.Generator = 0,
+    alpha: float = 0.05,
+) -> dict[str, float]:
+    """Bundle of statistics comparing independent samples ``a`` and ``b``.
+
+    Keys: ``mean_a, mean_b, diff, welch_t, welch_p, perm_p, ci_low, ci_high,
+    a12, bf_stat, bf_p, sd_a, sd_b``.  ``diff = mean_a - mean_b``; the
+    bootstrap CI has confidence ``1 - alpha``; ``sd`` uses ``ddof=1``.  The
+    permutation test and the bootstrap draw, in that order, from one
+    generator built from ``seed``.
+    """
+    a, b = _sample(a, "a"), _sample(b, "b")
+    if not 0 < alpha < 1:
+        raise ValueError("`alpha` must be in (0, 1)")
+    rng = np.random.default_rng(seed)
+    t, p = welch_t(a, b)
+    diff, perm_p = permutation_test_mean_diff(a, b, n_resamples, rng)
+    lo, hi = bootstrap_ci_mean_diff(a, b, 1 - alpha, n_resamples, rng)
+    bf_stat, bf_p = brown_forsythe(a, b)
+    return {
+        "mean_a": float(a.mean()), "mean_b": float(b.mean()), "diff": diff,
+        "welch_t": t, "welch_p": p, "perm_p": perm_p, "ci_low": lo, "ci_high": hi,
+        "a12": a12(a, b), "bf_stat": bf_stat, "bf_p": bf_p,
+        "sd_a": float(a.std(ddof=1)), "sd_b": float(b.std(ddof=1)),
+    }
+
+
+def compare_family(
+    samples: dict[str, np.ndarray],
+    reference: str,
+    *,
+    n_resamples: int = 10_000,
+    seed: int | np.random.Generator = 0,
+) -> pd.DataFrame:
+    """Compare ``samples[reference]`` (as ``a``) with every other sample.
+
+    One row per baseline (in dict order) with a ``baseline`` column, the
+    :func:`compare` columns and ``welch_p_holm``, ``perm_p_holm`` (Holm
+    adjustment within this family).  Each comparison uses the seed
+    ``SeedSequence([seed, crc32(baseline)])`` so a row does not depend on
+    the other keys or their order.  A Generator ``seed`` is reduced to one
+    integer drawn from it.
+    """
+    if not isinstance(samples, dict) or reference not in samples:
+        raise ValueError("`reference` must be a key of `samples`")
+    baselines = [k for k in samples if k != reference]
+    if not baselines:
+        raise ValueError("`samples` must contain at least one key besides `reference`")
+    if isinstance(seed, np.random.Generator):
+        seed = int(seed.integers(2**63))
+    seed = _int_in(seed, "seed", 0, 2**128)
+    rows = []
+    for name in baselines:
+        ss = np.random.SeedSequence([seed, zlib.crc32(str(name).encode())])
+        res = compare(samples[reference], samples[name], n_resamples=n_resamples,
+                      seed=np.random.default_rng(ss))
+        rows.append({"baseline": name, **res})
+    df = pd.DataFrame(rows)
+    df["welch_p_holm"] = holm(df["welch_p"].to_numpy())
+    df["perm_p_holm"] = holm(df["perm_p"].to_numpy())
+    return df

@@ -1,0 +1,19 @@
+"""Shared fixtures: small worlds and the quick settings every smoke test uses."""
+
+import numpy as np
+import pytest
+
+from bbn.gridworld import make_gridworld
+
+
+@pytest.fixture(scope="session")
+def grid_world():
+    mdp, _ = make_gridworld(0)
+    return mdp
+
+
+def random_mdp(rng: np.random.Generator, S: int = 6, A: int = 3):
+    """A dense random MDP (P, r_sa) for planner tests."""
+    P = rng.dirichlet(np.ones(S), size=(S, A))
+    r = rng.normal(size=(S, A))
+    return P, r

@@ -1,0 +1,138 @@
+"""The command line: happy paths and every bad input of the issue (one line, exit 2, no file)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bbn.cli import main
+
+
+def run_main(capsys, *argv):
+    rc = main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_run_writes_npz_and_sidecar_then_reuses_the_cache(tmp_path, capsys):
+    args = ("run", "single-change", "--quick", "--agents", "bbn", "zeta-eb", "--out", str(tmp_path), "--quiet")
+    assert main(list(args)) == 0
+    with np.load(tmp_path / "single-change.npz") as f:
+        assert list(f["agents"]) == ["bbn", "zeta-eb"]
+        assert f["reward_ext"].shape == (2, 3, 300)
+        assert list(f["change_steps"]) == [150]
+    meta = json.loads((tmp_path / "single-change.json").read_text())
+    for key in ("config", "config_hash", "root_seed", "versions", "git_commit", "wall_time_s", "world"):
+        assert key in meta
+    assert meta["config"]["agent_configs"]["bbn"]["C"] == 5.0
+    mtime = (tmp_path / "single-change.npz").stat().st_mtime_ns
+    rc, out, _ = run_main(capsys, *args[:-1])
+    assert rc == 0 and "up to date" in out
+    assert (tmp_path / "single-change.npz").stat().st_mtime_ns == mtime
+    rc, out, _ = run_main(capsys, *args[:-1], "--force")
+    assert "wrote" in out
+
+
+def test_set_overrides_change_the_config_hash(tmp_path, capsys):
+    base = ("run", "stationary", "--quick", "--agents", "zeta-rmax", "--out", str(tmp_path))
+    main([*base, "--quiet"])
+    h1 = json.loads((tmp_path / "stationary.json").read_text())["config_hash"]
+    rc, out, _ = run_main(capsys, *base, "--set", "zeta-rmax.m=2")
+    meta = json.loads((tmp_path / "stationary.json").read_text())
+    assert rc == 0 and "wrote" in out and meta["config_hash"] != h1
+    assert meta["config"]["agent_configs"]["zeta-rmax"]["m"] == 2.0
+
+
+def test_world_command_and_running_on_a_world_file(tmp_path, capsys):
+    world = tmp_path / "w.npz"
+    rc, out, _ = run_main(capsys, "world", "--seed", "4", "--out", str(world))
+    assert rc == 0 and "V*(start)" in out
+    with np.load(world) as f:
+        assert {"P", "R", "start", "horizon", "V_star"} <= set(f.files)
+    rc, _, err = run_main(capsys, "run", "periodic-change", "--quick", "--agents", "bbn",
+                          "--world", str(world), "--out", str(tmp_path / "d"), "--quiet")
+    assert rc == 0, err
+
+
+def test_agents_lists_parameters(capsys):
+    rc, out, _ = run_main(capsys, "agents")
+    assert rc == 0
+    for name in ("bbn", "bbn-ns", "zeta-rmax", "zeta-eb", "epsilon-greedy", "rmax", "beb"):
+        assert f"{name}:" in out
+    assert "C = 5.0" in out and "delta = 0.98" in out and "m = 0.9" in out
+
+
+def _bad_worlds(tmp_path):
+    P = np.full((3, 2, 3), 1 / 3)
+    (tmp_path / "text.npz").write_text("not a zip")
+    np.savez(tmp_path / "noP.npz", R=np.zeros(3))
+    np.savez(tmp_path / "shape.npz", P=np.ones((3, 3)))
+    np.savez(tmp_path / "neg.npz", P=-P)
+    nan = P.copy()
+    nan[0, 0, 0] = np.nan
+    np.savez(tmp_path / "nan.npz", P=nan)
+    np.savez(tmp_path / "rows.npz", P=P * 1.1)
+    return {
+        "missing.npz": "not found",
+        "text.npz": "not a readable .npz",
+        "noP.npz": "lacks the array `P`",
+        "shape.npz": "shape (S, A, S)",
+        "neg.npz": "non-negative",
+        "nan.npz": "finite",
+        "rows.npz": "sum to 1",
+    }
+
+
+BAD = [
+    (("run", "nonsense"), "`experiment`"),
+    (("run", "stationary", "--agents", "bbn", "nope"), "`--agents`"),
+    (("run", "stationary", "--runs", "0"), "`--runs`"),
+    (("run", "stationary", "--runs", "2.5"), "`--runs`"),
+    (("run", "stationary", "--steps", "-5"), "`--steps`"),
+    (("run", "stationary", "--steps", "abc"), "`--steps`"),
+    (("run", "stationary", "--set", "bbn.C=-1"), "`C`"),
+    (("run", "stationary", "--set", "bbn.gamma=1"), "`gamma`"),
+    (("run", "stationary", "--set", "bbn-ns.delta=0"), "`delta`"),
+    (("run", "stationary", "--set", "bbn-ns.delta=1.5"), "`delta`"),
+    (("run", "stationary", "--set", "bbn.nope=1"), "`--set bbn.nope`"),
+    (("run", "stationary", "--set", "bbn.C=high"), "`--set bbn.C`"),
+    (("run", "stationary", "--set", "bbnC=1"), "`--set`"),
+    (("run", "stationary", "--set", "ghost.C=1"), "`--set ghost.C`"),
+    (("run", "stationary", "--set", "bbn.backup=sideways"), "`backup`"),
+    (("run", "stationary", "--agents", "bbn", "--set", "rmax.m=3"), "`--set rmax.m`"),
+]
+
+
+@pytest.mark.parametrize("argv, needle", BAD, ids=[" ".join(a) for a, _ in BAD])
+def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, argv, needle):
+    out_dir = tmp_path / "out"
+    rc, _, err = run_main(capsys, *argv, "--quick", "--out", str(out_dir))
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1 and needle in err, err
+    assert not out_dir.exists() or not any(out_dir.iterdir())
+
+
+def test_malformed_world_files(tmp_path, capsys):
+    for name, needle in _bad_worlds(tmp_path).items():
+        out_dir = tmp_path / f"out-{name}"
+        rc, _, err = run_main(capsys, "run", "stationary", "--quick", "--world", str(tmp_path / name),
+                              "--out", str(out_dir))
+        assert rc == 2, name
+        assert len(err.strip().splitlines()) == 1 and needle in err and "`--world`" in err, (name, err)
+        assert not out_dir.exists() or not any(out_dir.iterdir())
+
+
+def test_unwritable_output_directory(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    rc, _, err = run_main(capsys, "run", "stationary", "--quick", "--out", str(blocker / "sub"))
+    assert rc == 2 and "`--out`" in err
+
+
+def test_no_traceback_through_the_real_entry_point(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "bbn", "run", "stationary", "--steps", "0"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
