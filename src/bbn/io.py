@@ -28,6 +28,7 @@ __all__ = [
     "package_versions",
     "check_writable",
     "canonical_json",
+    "output_dirs",
 ]
 
 #: The repository root (the folder holding ``src/``).
@@ -121,3 +122,12 @@ def check_writable(directory: Path, option: str = "--out") -> Path:
     except OSError as exc:
         raise ValueError(f"`{option}` directory {directory} cannot be written ({exc.strerror or exc})") from None
     return directory
+
+
+def output_dirs(out: str | Path | None = None) -> tuple[Path, Path]:
+    """``(data_dir, figures_dir)``: the project's `DATA_DIR` and `FIGURES_DIR` when `out` is None,
+    else ``out/data`` and ``out/figures`` (quick runs and tests write there)."""
+    if out is None:
+        return DATA_DIR, FIGURES_DIR
+    out = Path(out)
+    return out / "data", out / "figures"
