@@ -112,6 +112,7 @@ def run_experiment(
     runs: Sequence[int] | None = None,
     progress: bool | None = None,
     keep_agents: bool = False,
+    measure: bool = True,
 ) -> RunResult:
     """Run every agent on every run and return per-step arrays (agent, run, step).
 
@@ -128,6 +129,8 @@ def run_experiment(
     runs : explicit run indices (e.g. ``[7]`` computes run 7 alone).
     progress : a tqdm bar; default: on when stderr is a terminal.
     keep_agents : keep the final agents and true models in ``meta`` (for tests).
+    measure : compute the transition and policy value errors (False: rewards only, for
+        the benchmark of the agents themselves).
 
     Measures (per step, per run)
     ----------------------------
@@ -198,13 +201,14 @@ def run_experiment(
             s_next = (cum[i, s, a] <= env_u[t][:, None]).sum(axis=1)  # 2. the world moves
             r = R_state[i, s_next]  # reward on arrival
             agent.update(s, a, r, s_next, t)  # 3. learn and plan
-            rows = agent.changed_rows  # 4. measure: only these model rows changed
-            p_hat_f = agent.learned_model()[0].reshape(R * S * A, S)
-            err_f[rows] = np.abs(p_hat_f[rows] - P_f[rows]).sum(axis=1)
-            l1[:, t] = err.reshape(R, -1).mean(axis=1)
             rew[:, t] = r
             rint[:, t] = agent.internal_reward
-            if t + 1 == eval_steps[e] if e < len(eval_steps) else False:
+            if measure:  # 4. measure: only the rows `changed_rows` of the learned model changed
+                rows = agent.changed_rows
+                p_hat_f = agent.learned_model()[0].reshape(R * S * A, S)
+                err_f[rows] = np.abs(p_hat_f[rows] - P_f[rows]).sum(axis=1)
+                l1[:, t] = err.reshape(R, -1).mean(axis=1)
+            if measure and e < len(eval_steps) and t + 1 == eval_steps[e]:
                 p_hat, r_hat = agent.learned_model()
                 pi_eval, _ = policy_iteration(r_hat, p_hat, eval_gamma, policy0=pi_eval)  # learned MDP
                 v_pi = policy_evaluation(r_sa, P, pi_eval, eval_gamma)  # ... evaluated in the true one

@@ -1,0 +1,88 @@
+"""Benchmark: agent-steps per second of every agent, and the wall time of the experiments.
+
+``python -m bbn.bench [--steps N] [--repeat K] [--agents NAME ...] [--no-experiments]``
+
+An *agent-step* is one run advancing one time step: the world step, the agent's
+update (counts, internal reward, planning) and its action choice.  The agent rows
+run the one run loop with ``measure=False`` (no error measurements); the experiment
+rows run the three full experiments as ``make figures`` does (all agents, 20 runs,
+3000 steps, with every measurement), without the cache.  BLAS is limited to one
+thread so the numbers are one-core numbers.  Each figure is the best of `--repeat`
+runs (the least disturbed by other load on a shared machine).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from .agents import ALL_AGENTS, REGISTRY  # noqa: E402
+from .experiments import EXPERIMENTS, ExperimentConfig  # noqa: E402
+from .runner import run_experiment  # noqa: E402
+
+__all__ = ["agent_steps_per_second", "experiment_wall_time", "main"]
+
+
+def agent_steps_per_second(name: str, n_runs: int, n_steps: int, repeat: int = 3) -> float:
+    """Best-of-`repeat` agent-steps per second of agent `name` (stationary world, no measurements)."""
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        run_experiment([(name, None)], n_runs=n_runs, n_steps=n_steps, seed=0, progress=False, measure=False)
+        best = min(best, time.perf_counter() - t0)
+    return n_runs * n_steps / best
+
+
+def experiment_wall_time(name: str, repeat: int = 1) -> float:
+    """Best-of-`repeat` wall time of experiment `name` with its default config (no cache)."""
+    cfg = ExperimentConfig(name)
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        run_experiment(cfg.agent_configs(), n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed,
+                       schedule=cfg.schedule(), eval_every=cfg.eval_every, progress=False)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bbn.bench", description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=3000, help="steps per run for the agent rows (default 3000)")
+    p.add_argument("--repeat", type=int, default=3, help="take the best of this many runs (default 3)")
+    p.add_argument("--agents", nargs="+", default=list(ALL_AGENTS), help="agents to time (default: all)")
+    p.add_argument("--no-experiments", action="store_true", help="skip the three full experiments")
+    args = p.parse_args(argv)
+    for a in args.agents:
+        if a not in REGISTRY:
+            print(f"bbn.bench: error: `--agents`: unknown agent {a!r}")
+            return 2
+    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+          f"numpy {np.__version__}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}")
+    print(f"# agent-steps per second (best of {args.repeat}; {args.steps} steps; world step + update + "
+          "planning + action choice)")
+    print(f"{'agent':<16}{'20 runs':>12}{'1 run':>12}")
+    for a in args.agents:
+        many = agent_steps_per_second(a, 20, args.steps, args.repeat)
+        one = agent_steps_per_second(a, 1, args.steps, args.repeat)
+        print(f"{a:<16}{many:>12,.0f}{one:>12,.0f}", flush=True)
+    if not args.no_experiments:
+        print("# full experiments: all agents, 20 runs x 3000 steps, with measurements (best of 1)")
+        total = 0.0
+        for e in EXPERIMENTS:
+            wall = experiment_wall_time(e)
+            total += wall
+            print(f"{e:<16}{wall:>11.1f}s", flush=True)
+        print(f"{'total':<16}{total:>11.1f}s")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
