@@ -23,7 +23,16 @@ venv: $(STAMP) ## create .venv from environment.txt (automatic for every target 
 data: $(STAMP) ## run the three experiments (20 runs x 3000 steps, all agents) into data/
 	@for e in stationary single-change periodic-change; do $(PY) -m bbn run $$e || exit $$?; done
 
-figures: data ## regenerate data/ and every figure from scratch (the main job)
+NOTEBOOKS := $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
+EXECUTED := build/notebooks.executed
+
+figures: $(EXECUTED) ## execute notebooks/NN_*.ipynb in place: data/ (cached) and figures/ (the main job)
+
+# Only the notebooks that changed run again; all of them when src/, the environment, data/ or figures/ changed
+# (a deleted data file or figure changes its directory).  bbn.notebooks prints each wall time and the total.
+$(EXECUTED): $(STAMP) $(NOTEBOOKS) $(wildcard src/bbn/*.py src/bbn/*/*.py) data/ figures/
+	$(PY) -m bbn.notebooks $(if $(filter-out $(NOTEBOOKS),$?),$(NOTEBOOKS),$(filter $(NOTEBOOKS),$?))
+	@mkdir -p $(@D) && touch $@
 
 test: $(STAMP) ## run the test suite (unit, property, CLI, doctests, quick notebooks)
 	$(PY) -m pytest

@@ -37,7 +37,7 @@ DATA_DIR = ROOT / "data"
 FIGURES_DIR = ROOT / "figures"
 
 #: Modules whose code decides the numbers in data files (a change invalidates the cache).
-ENGINE_MODULES = ("mdp.py", "gridworld.py", "schedules.py", "equations.py", "runner.py", "klucb.py", "agents")
+ENGINE_MODULES = ("mdp.py", "gridworld.py", "schedules.py", "equations.py", "runner.py", "klucb.py", "sparse.py", "agents")
 
 
 def _atomic(path: Path, write) -> None:

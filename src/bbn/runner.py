@@ -22,6 +22,7 @@ from .agents import AgentConfig, make_agent
 from .gridworld import GridConfig, make_gridworld
 from .mdp import TabularMDP, expected_reward, policy_evaluation, policy_iteration
 from .schedules import Schedule, Stationary
+from .sparse import SlotWorld, check_slot_run, make_slot_agent
 
 __all__ = ["seed_sequence", "run_experiment", "RunResult", "STREAMS", "worlds_for_runs"]
 
@@ -104,7 +105,7 @@ def run_experiment(
     n_steps: int = 3000,
     seed: int = 0,
     schedule: Schedule = Stationary(),
-    world: TabularMDP | None = None,
+    world: TabularMDP | SlotWorld | None = None,
     world_per_run: bool = False,
     grid: GridConfig = GridConfig(),
     eval_every: int = 10,
@@ -123,7 +124,10 @@ def run_experiment(
     seed : the root seed of the experiment.
     schedule : when and how the true world changes.
     world : a given world for every run; by default one grid world is generated from
-        `seed` (or one per run with `world_per_run`).
+        `seed` (or one per run with `world_per_run`).  A `bbn.sparse.SlotWorld` (successor
+        slots, for large worlds) runs the slot implementations of the agents
+        (`bbn.sparse.SLOT_AGENTS`, same names and random streams as their dense twins);
+        it must be stationary and run with ``measure=False``.
     eval_every : the policy value error is measured after every `eval_every` steps.
     eval_gamma : discount of the policy value error (the paper's gamma).
     runs : explicit run indices (e.g. ``[7]`` computes run 7 alone).
@@ -150,8 +154,11 @@ def run_experiment(
         raise ValueError(f"`eval_every` must be a positive integer; got {eval_every}")
     run_ids = np.arange(n_runs) if runs is None else np.asarray(runs, dtype=int)
     R, T = len(run_ids), int(n_steps)
+    slot = isinstance(world, SlotWorld)  # bbn.sparse: next-state axes are the K successor slots
+    if slot:
+        check_slot_run(world, n_changes=len(schedule.change_steps(T)), world_per_run=world_per_run, measure=measure)
     worlds, n_draws = worlds_for_runs(list(run_ids), seed, world=world, world_per_run=world_per_run, grid=grid)
-    base_P = np.stack([w.P for w in worlds])  # (R, S, A, S)
+    base_P = np.stack([w.P for w in worlds])  # (R, S, A, S), or (R, S, A, K) for a slot world
     R_state = np.stack([w.R for w in worlds])  # (R, S)
     start, horizon, layout = worlds[0].start, worlds[0].horizon, worlds[0].layout
     _, S, A, _ = base_P.shape
@@ -168,15 +175,17 @@ def run_experiment(
     kept: list[tuple[Any, np.ndarray]] = []
     t0 = time.perf_counter()
     for k, (name, config) in enumerate(agents):
-        agent = make_agent(name, config, R, S, A)
+        agent = make_slot_agent(name, config, R, world) if slot else make_agent(name, config, R, S, A)
         n_u = agent.n_uniforms or A
         env_u = np.stack([_rng(seed_sequence(seed, "env", r)).random(T) for r in run_ids], axis=1)  # (T, R)
         agent_u = np.stack([_rng(seed_sequence(seed, "agent", name, r)).random((T, n_u)) for r in run_ids], axis=1)
         change_rngs = [_rng(seed_sequence(seed, "changes", r)) for r in run_ids]
         P = base_P.copy()
-        P_f = P.reshape(R * S * A, S)
+        P_f = P.reshape(R * S * A, P.shape[-1])
 
         def refresh_world() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            if slot:  # stationary and unmeasured (check_slot_run): only the sampler is needed
+                return np.broadcast_to(world.cumulative(), P.shape), None, None, np.zeros((R, S, A))
             cum = np.cumsum(P, axis=-1)
             cum[..., -1] = 1.0  # no draw can fall past the last cell
             r_sa = expected_reward(P, R_state)
@@ -199,6 +208,8 @@ def run_experiment(
                 err_f = err.reshape(-1)
             a = agent.act(s, agent_u[t], t)  # 1. act
             s_next = (cum[i, s, a] <= env_u[t][:, None]).sum(axis=1)  # 2. the world moves
+            if slot:  # ... to the drawn successor slot
+                s_next = world.succ[s, s_next]
             r = R_state[i, s_next]  # reward on arrival
             agent.update(s, a, r, s_next, t)  # 3. learn and plan
             rew[:, t] = r

@@ -75,6 +75,11 @@ register("zeta-eb", AgentSpec(ZetaEBConfig, ZetaEBAgent, "zeta-EB of Lopes et al
 register("epsilon-greedy", AgentSpec(EpsilonGreedyConfig, EpsilonGreedyAgent, "model-based epsilon-greedy"))
 register("rmax", AgentSpec(RMaxConfig, RMaxAgent, "R-Max, eq. 3 (Brafman & Tennenholtz 2002)"))
 register("beb", AgentSpec(BEBConfig, BEBAgent, "Bayesian exploration bonus (Kolter & Ng 2009)"))
+from .klucb_agents import BBNKLUCBAgent, BBNKLUCBConfig, BBNNSKLUCBAgent, BBNNSKLUCBConfig  # noqa: E402
+register("bbn-klucb", AgentSpec(BBNKLUCBConfig, BBNKLUCBAgent, "BBN with the KL-UCB index (section 6)",
+                                defaults=(("index", "kl-ucb"),)))
+register("bbn-ns-klucb", AgentSpec(BBNNSKLUCBConfig, BBNNSKLUCBAgent, "BBN-NS, eq. 6 with the KL-UCB index",
+                                   defaults=(("index", "kl-ucb"),)))
 
 #: The four agents of the paper's figures.
 PAPER_AGENTS = ("bbn", "zeta-rmax", "zeta-eb", "epsilon-greedy")

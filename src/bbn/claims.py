@@ -1,0 +1,815 @@
+"""The claims of the paper's section 5, each decided by a test stated before its numbers.
+
+Layout.  An experiment's arrays (`bbn.experiments.load`) hold ``reward_ext`` and
+``transition_error_l1`` shaped (agent, run, step).  `per_run_metrics` reduces them to
+one value per run (the summary metrics of `METRICS`), `comparison_table` compares a
+BBN variant with each baseline on each metric (`bbn.stats.compare_family`, Holm within
+each family), and `decide_claims` applies `VERDICT_RULE` to the parts of each claim of
+`CLAIMS`.  `write_claims_markdown` writes ``paper/claims.md``; every number in it comes
+from the data files, formatted with fixed formats, so the file regenerates byte for byte.
+
+Which BBN.  The paper defines eq. 5 (BBN) and eq. 6 ("to account for non-stationary
+environments") but never names the variant its section 5 plots.  Every claim is decided
+for ``bbn`` (eq. 5: the primary row) and, for the non-stationary settings, also for
+``bbn-ns`` (eq. 6: a secondary row).
+
+Examples
+--------
+>>> part_verdict("better", higher_is_better=True, diff=5.0, ci_low=2.0, ci_high=8.0,
+...              p=0.001, mde=3.0)
+'supported'
+>>> combine_verdicts(["supported", "inconclusive"])
+'inconclusive'
+"""
+
+from __future__ import annotations
+
+import warnings
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from . import io, stats
+from .experiments import EXPERIMENTS, load
+
+__all__ = [
+    "ALPHA", "POWER", "N_RESAMPLES", "N_RESAMPLES_QUICK", "T_EARLY", "WINDOW_AFTER_CHANGE",
+    "RECOVERY_MARGIN", "RECOVERY_BASELINE", "BASELINES", "VARIANTS", "PRIMARY_VARIANT",
+    "VERDICTS", "PENDING", "VERDICT_RULE", "METRICS", "Metric", "Part", "ClaimSpec",
+    "CLAIMS", "ROBUSTNESS_CLAIM", "PartResult", "ClaimResult", "change_windows", "per_run_metrics",
+    "metric_values", "family_seed", "compare_metric", "comparison_table", "part_verdict",
+    "combine_verdicts", "decide_claims", "claims_table", "parts_table", "decide_robustness",
+    "robustness_from_sweeps", "load_data", "claims_markdown", "write_claims_markdown",
+    "forest_figure", "VERDICT_COLORS",
+]
+
+# --- fixed choices (stated in the generated markdown before any number) -----------------------
+ALPHA = 0.05
+"""Significance level of every decision (after Holm adjustment)."""
+POWER = 0.80
+"""Power defining the minimum detectable effect (MDE)."""
+N_RESAMPLES = 10_000
+"""Resamples of the permutation test and of the BCa bootstrap."""
+N_RESAMPLES_QUICK = 999
+"""Resamples in quick (smoke-test) mode."""
+T_EARLY = 1000
+"""The paper's "after 1,000 steps": cumulative reward over steps 0..999 (cut at the run's end)."""
+WINDOW_AFTER_CHANGE = 300
+"""Width W of the window after a change: [c, c + W), cut at the next change and at the end."""
+RECOVERY_MARGIN = 0.05
+"""Recovered = L1 error back within (1 + margin) x its pre-change level, for good."""
+RECOVERY_BASELINE = 50
+"""Steps before a change that define the pre-change level of the L1 error."""
+BASELINES = ("zeta-rmax", "zeta-eb", "epsilon-greedy")
+"""The paper's baselines (its figures' agents besides BBN)."""
+VARIANTS = ("bbn", "bbn-ns")
+"""BBN candidates: eq. 5 (primary) and eq. 6 (secondary rows in non-stationary settings)."""
+PRIMARY_VARIANT = "bbn"
+VERDICTS = ("supported", "not supported", "contradicted", "inconclusive")
+PENDING = "pending (sweeps)"
+
+VERDICT_RULE = f"""\
+Each claim is split into *parts*. A part compares one BBN variant with one baseline on one
+per-run metric: d = mean(BBN) - mean(baseline) over the runs.
+
+- **Family and p-value.** A family is one setting x one metric x one BBN variant: its
+  comparisons with the three baselines (zeta-R-Max, zeta-EB, epsilon-greedy). The p-values
+  are Holm-adjusted within the family. The deciding p-value is the two-sided permutation
+  test of d ({N_RESAMPLES:,} resamples). For the variance parts it is the Brown-Forsythe test.
+- **CI.** The {1 - ALPHA:.0%} BCa bootstrap interval of d ({N_RESAMPLES:,} resamples).
+- **MDE.** The minimum detectable effect: the smallest Cohen's d that a two-sided two-sample
+  t test at alpha = {ALPHA} detects with power {POWER} at these sample sizes
+  ({stats.min_detectable_effect(20, 20, ALPHA, POWER):.2f} for 20 vs 20), times the pooled SD of the two samples. It is the smallest effect this design reliably sees.
+- **"BBN better than B"** (strict; "worse" is the same with the direction reversed; for an
+  error or a time, better means lower):
+  - *supported*: d points the claimed way and Holm p < {ALPHA};
+  - *contradicted*: d points the other way and Holm p < {ALPHA};
+  - *not supported*: Holm p >= {ALPHA} and the CI excludes every effect in the claimed
+    direction that is at least as large as the MDE (an equivalence-style statement);
+  - *inconclusive*: otherwise.
+- **"BBN not worse than B"** (the "only" in "outperformed only by"):
+  - *contradicted*: BBN is worse and Holm p < {ALPHA};
+  - *supported*: BBN is better and Holm p < {ALPHA}, or the CI excludes every shortfall at
+    least as large as the MDE;
+  - *inconclusive*: otherwise.
+- **Variance parts** ("significantly lower variance"): the metric is each run's absolute
+  deviation from its agent's median, |x - median(x)|. The Brown-Forsythe test is an ANOVA on
+  exactly these deviations, so "lower variance" is the part "better" on them, decided by the
+  Holm-adjusted Brown-Forsythe p.
+- **Claim = all of its parts.** It is contradicted if any part is contradicted. Otherwise it
+  is supported if every part is supported. Otherwise it is not supported if any part is not
+  supported. Otherwise it is inconclusive.
+- Words that no test can check ("slightly", "suggests ... biased toward exploration") are
+  not tested. Their magnitudes are in the tables.
+"""
+
+
+# --- metrics ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Metric:
+    """A per-run summary metric (one value per run of one agent)."""
+
+    name: str
+    label: str
+    higher_is_better: bool
+    fmt: str
+    """Format spec of its values, differences and CI bounds."""
+    definition: str
+    settings: tuple[str, ...]
+    """Experiments where it is defined."""
+    spread_of: str | None = None
+    """For a variance metric: the metric whose spread (|x - median|) it is."""
+
+
+_CHANGING = ("single-change", "periodic-change")
+METRICS: dict[str, Metric] = {m.name: m for m in (
+    Metric("cum_reward_1000", "cumulative reward at t = 1000", True, ".1f",
+           f"sum of the rewards of steps 0..{T_EARLY - 1} (cut at the end of shorter runs)", EXPERIMENTS),
+    Metric("cum_reward_final", "cumulative reward at the final step", True, ".1f",
+           "sum of the rewards of every step", EXPERIMENTS),
+    Metric("cum_reward_auc", "AUC of the cumulative-reward curve", True, ".1f",
+           "mean over steps of the running cumulative reward (the area under the curve of the "
+           "paper's left panels, divided by the number of steps)", EXPERIMENTS),
+    Metric("reward_after_change", "reward in the window after a change", True, ".1f",
+           f"sum of the rewards in [c, c + W), W = {WINDOW_AFTER_CHANGE}, cut at the next change and at "
+           "the end; the mean over the changes c (single change: [900, 1200))", _CHANGING),
+    Metric("l1_final", "final L1 transition error", False, ".4f",
+           "average L1 transition error at the last step", EXPERIMENTS),
+    Metric("l1_auc", "AUC of the L1 transition error", False, ".4f",
+           "mean over steps of the average L1 transition error", EXPERIMENTS),
+    Metric("l1_excess_after_change", "excess L1 error after a change", False, ".4f",
+           f"mean L1 error in the window after a change minus its mean over the {RECOVERY_BASELINE} "
+           "steps before it (cut at the previous change); the mean over the changes", _CHANGING),
+    Metric("recovery_time", "time to recover (L1 error)", False, ".1f",
+           f"steps after the change until the L1 error is back within (1 + {RECOVERY_MARGIN}) x its mean "
+           f"over the {RECOVERY_BASELINE} steps before the change and stays there "
+           "(`bbn.stats.time_to_recover`); runs that never recover count as the remaining run length",
+           ("single-change",)),
+    Metric("spread_cum_reward_final", "spread of the final cumulative reward", False, ".1f",
+           "|x - median(x)| of the final cumulative reward (Brown-Forsythe deviations)", EXPERIMENTS,
+           spread_of="cum_reward_final"),
+    Metric("spread_l1_final", "spread of the final L1 error", False, ".4f",
+           "|x - median(x)| of the final L1 error (Brown-Forsythe deviations)", EXPERIMENTS,
+           spread_of="l1_final"),
+)}
+
+
+def _metric(name: str) -> Metric:
+    if name not in METRICS:
+        raise ValueError(f"`metric` must be one of {', '.join(METRICS)}; got {name!r}")
+    return METRICS[name]
+
+
+def change_windows(change_steps: Sequence[int], n_steps: int, width: int = WINDOW_AFTER_CHANGE) -> list[tuple[int, int]]:
+    """``[(start, stop), ...]``: the window after each change, cut at the next change and at the end.
+
+    >>> change_windows([900], 3000)
+    [(900, 1200)]
+    >>> change_windows([200, 400], 500)
+    [(200, 400), (400, 500)]
+    """
+    if int(width) != width or width < 1:
+        raise ValueError(f"`width` must be a positive integer; got {width}")
+    cs = [int(c) for c in change_steps]
+    ends = cs[1:] + [int(n_steps)]
+    return [(c, min(c + width, e)) for c, e in zip(cs, ends)]
+
+
+def _metric_runs(name: str, reward: np.ndarray, l1: np.ndarray, changes: np.ndarray) -> np.ndarray:
+    """Metric `name` of one agent: reward, l1 (runs, steps) -> (runs,)."""
+    n_steps = reward.shape[1]
+    if name == "cum_reward_1000":
+        return stats.cumulative_at(reward, min(T_EARLY, n_steps))
+    if name == "cum_reward_final":
+        return stats.cumulative_at(reward, n_steps)
+    if name == "cum_reward_auc":
+        return stats.area_under_curve(np.cumsum(reward, axis=1))
+    if name == "l1_final":
+        return stats.final_value(l1)
+    if name == "l1_auc":
+        return stats.area_under_curve(l1)
+    if len(changes) == 0:
+        raise ValueError(f"`metric` {name!r} needs a change in the run; this experiment has none")
+    windows = change_windows(changes, n_steps)
+    if name == "reward_after_change":
+        return np.mean([stats.window_sum(reward, a, b) for a, b in windows], axis=0)
+    if name == "l1_excess_after_change":
+        # pre-change level: the RECOVERY_BASELINE steps before the change, cut at the previous change
+        starts = [max(a - RECOVERY_BASELINE, prev) for (a, _), prev in zip(windows, [0, *changes[:-1]])]
+        return np.mean([stats.area_under_curve(l1, a, b) - stats.area_under_curve(l1, int(s0), a)
+                        for (a, b), s0 in zip(windows, starts)], axis=0)
+    if name == "recovery_time":
+        res = stats.time_to_recover(l1, int(changes[0]), RECOVERY_MARGIN, RECOVERY_BASELINE)
+        return res.steps.astype(float)
+    raise ValueError(f"`metric` must be one of {', '.join(METRICS)}; got {name!r}")
+
+
+def metric_values(arrays: Mapping[str, np.ndarray], metric: str) -> dict[str, np.ndarray]:
+    """``{agent: values (runs,)}`` of `metric` in one experiment's arrays."""
+    m = _metric(metric)
+    agents = [str(a) for a in arrays["agents"]]
+    changes = np.asarray(arrays["change_steps"], dtype=int)
+    base = m.spread_of or m.name
+    out = {}
+    for k, a in enumerate(agents):
+        x = _metric_runs(base, arrays["reward_ext"][k], arrays["transition_error_l1"][k], changes)
+        out[a] = np.abs(x - np.median(x)) if m.spread_of else x
+    return out
+
+
+def _defined(metric: str, arrays: Mapping[str, np.ndarray]) -> bool:
+    m = METRICS[metric]
+    base = METRICS[m.spread_of] if m.spread_of else m
+    if base.name == "recovery_time":
+        return len(arrays["change_steps"]) == 1
+    return base.settings == EXPERIMENTS or len(arrays["change_steps"]) > 0
+
+
+def per_run_metrics(arrays: Mapping[str, np.ndarray], metrics: Sequence[str] | None = None) -> pd.DataFrame:
+    """Long table (agent, run, metric, value) of the metrics defined for this experiment."""
+    names = [m for m in (metrics or METRICS) if _defined(m, arrays)]
+    rows = []
+    for name in names:
+        for agent, x in metric_values(arrays, name).items():
+            rows.extend({"agent": agent, "run": r, "metric": name, "value": float(v)} for r, v in enumerate(x))
+    return pd.DataFrame(rows, columns=["agent", "run", "metric", "value"])
+
+
+# --- comparisons ----------------------------------------------------------------------------------
+def family_seed(experiment: str, metric: str, variant: str) -> int:
+    """Seed of one family: CRC-32 of ``"experiment|metric|variant"`` (independent of any other family)."""
+    return zlib.crc32(f"{experiment}|{metric}|{variant}".encode())
+
+
+def compare_metric(
+    values: Mapping[str, np.ndarray],
+    metric: str,
+    variant: str,
+    *,
+    baselines: Sequence[str] = BASELINES,
+    seed: int = 0,
+    n_resamples: int = N_RESAMPLES,
+    raw: Mapping[str, np.ndarray] | None = None,
+) -> pd.DataFrame:
+    """One family: `variant` against each baseline on `metric` (`bbn.stats.compare_family`).
+
+    Adds ``mde_d`` (Cohen's d), ``sd_pooled``, ``mde`` (= mde_d x sd_pooled, in the metric's
+    units), ``bf_p_holm`` and ``p`` (the deciding Holm-adjusted p-value: the permutation
+    test's, or for a variance metric the Brown-Forsythe test's on the `raw` values, whose
+    spread `values` are).
+    """
+    m = _metric(metric)
+    missing = [a for a in (variant, *baselines) if a not in values]
+    if missing:
+        raise ValueError(f"`values` lacks agent(s) {', '.join(missing)} for metric {metric!r}")
+    samples = {variant: np.asarray(values[variant], dtype=float)}
+    samples.update({b: np.asarray(values[b], dtype=float) for b in baselines})
+    with warnings.catch_warnings():
+        # Welch's t (reported, never decisive) warns when one sample is constant, e.g. every
+        # run censored at the same recovery time; BCa may warn on degenerate resamples (its
+        # CI is then NaN and the part is inconclusive).
+        warnings.filterwarnings("ignore", message="Precision loss occurred", category=RuntimeWarning)
+        warnings.filterwarnings("ignore", message=".*BCa.*", category=RuntimeWarning)
+        df = stats.compare_family(samples, variant, n_resamples=n_resamples, seed=seed)
+    n_a = samples[variant].size
+    n_b = np.array([samples[b].size for b in df["baseline"]])
+    df["mde_d"] = [stats.min_detectable_effect(n_a, int(nb), ALPHA, POWER) for nb in n_b]
+    df["sd_pooled"] = np.sqrt(((n_a - 1) * df["sd_a"] ** 2 + (n_b - 1) * df["sd_b"] ** 2) / (n_a + n_b - 2))
+    df["mde"] = df["mde_d"] * df["sd_pooled"]
+    if m.spread_of is not None:
+        if raw is None:
+            raise ValueError(f"`raw`: metric {metric!r} is a spread; its raw values are needed")
+        bf = np.array([stats.brown_forsythe(raw[variant], raw[b])[1] for b in df["baseline"]])
+        df["bf_p"] = bf
+        df["bf_p_holm"] = stats.holm(bf)
+        df["sd_a"] = float(np.std(raw[variant], ddof=1))
+        df["sd_b"] = [float(np.std(raw[b], ddof=1)) for b in df["baseline"]]
+        df["p"] = df["bf_p_holm"]
+    else:
+        df["bf_p_holm"] = stats.holm(df["bf_p"].to_numpy())
+        df["p"] = df["perm_p_holm"]
+    df.insert(0, "variant", variant)
+    df.insert(0, "metric", metric)
+    return df
+
+
+def comparison_table(
+    data: Mapping[str, Mapping[str, np.ndarray]],
+    *,
+    variants: Sequence[str] = VARIANTS,
+    metrics: Sequence[str] | None = None,
+    baselines: Sequence[str] = BASELINES,
+    n_resamples: int = N_RESAMPLES,
+) -> pd.DataFrame:
+    """Every family: experiment x metric x variant against `baselines` (one row per baseline)."""
+    frames = []
+    for exp, arrays in data.items():
+        for metric in metrics or METRICS:
+            if not _defined(metric, arrays):
+                continue
+            frames.extend(_family(exp, arrays, metric, v, baselines, n_resamples) for v in variants)
+    return pd.concat(frames, ignore_index=True)
+
+
+def _family(exp: str, arrays: Mapping[str, np.ndarray], metric: str, variant: str,
+            baselines: Sequence[str], n_resamples: int) -> pd.DataFrame:
+    m = METRICS[metric]
+    values = metric_values(arrays, metric)
+    raw = metric_values(arrays, m.spread_of) if m.spread_of else None
+    df = compare_metric(values, metric, variant, baselines=baselines, seed=family_seed(exp, metric, variant),
+                        n_resamples=n_resamples, raw=raw)
+    df.insert(0, "experiment", exp)
+    return df
+
+
+# --- verdicts -------------------------------------------------------------------------------------
+Relation = Literal["better", "worse", "not worse"]
+
+
+def part_verdict(
+    relation: Relation,
+    *,
+    higher_is_better: bool,
+    diff: float,
+    ci_low: float,
+    ci_high: float,
+    p: float,
+    mde: float,
+    alpha: float = ALPHA,
+) -> str:
+    """Verdict of one part by `VERDICT_RULE` (``diff = mean(BBN) - mean(baseline)``).
+
+    `p` is the Holm-adjusted deciding p-value (NaN counts as not significant), `mde` the
+    minimum detectable effect in the metric's units (>= 0).  A NaN CI bound never excludes
+    anything.
+
+    >>> part_verdict("worse", higher_is_better=False, diff=-0.1, ci_low=-0.2, ci_high=0.0,
+    ...              p=0.01, mde=0.05)
+    'contradicted'
+    >>> part_verdict("not worse", higher_is_better=True, diff=-1.0, ci_low=-2.0, ci_high=0.5,
+    ...              p=0.4, mde=3.0)
+    'supported'
+    """
+    if relation not in ("better", "worse", "not worse"):
+        raise ValueError(f"`relation` must be 'better', 'worse' or 'not worse'; got {relation!r}")
+    if not mde >= 0:
+        raise ValueError(f"`mde` must be >= 0; got {mde}")
+    # s = +1 when the claim expects d > 0 (BBN's mean above the baseline's), -1 when d < 0
+    good = 1.0 if higher_is_better else -1.0
+    s = -good if relation == "worse" else good
+    significant = bool(p < alpha)  # False for NaN
+    toward, against = s * diff > 0, s * diff < 0
+    # the CI bound in the claimed direction, and the one against it, on the oriented axis s*d
+    far = s * ci_high if s > 0 else s * ci_low
+    near = s * ci_low if s > 0 else s * ci_high
+    if relation == "not worse":
+        if significant and against:
+            return "contradicted"
+        if (significant and toward) or near > -mde:
+            return "supported"
+        return "inconclusive"
+    if significant and toward:
+        return "supported"
+    if significant and against:
+        return "contradicted"
+    if far < mde:
+        return "not supported"
+    return "inconclusive"
+
+
+def combine_verdicts(verdicts: Sequence[str]) -> str:
+    """The verdict of a claim from those of its parts (all must hold; see `VERDICT_RULE`).
+
+    >>> combine_verdicts(["supported", "supported"]), combine_verdicts(["supported", "contradicted"])
+    ('supported', 'contradicted')
+    >>> combine_verdicts(["not supported", "inconclusive"])
+    'not supported'
+    """
+    if not verdicts:
+        raise ValueError("`verdicts` must not be empty")
+    bad = [v for v in verdicts if v not in VERDICTS]
+    if bad:
+        raise ValueError(f"`verdicts` must be among {', '.join(VERDICTS)}; got {bad[0]!r}")
+    if "contradicted" in verdicts:
+        return "contradicted"
+    if all(v == "supported" for v in verdicts):
+        return "supported"
+    if "not supported" in verdicts:
+        return "not supported"
+    return "inconclusive"
+
+
+# --- the claims -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Part:
+    """One comparison of a claim: BBN is `relation` than `baseline` on `metric`."""
+
+    metric: str
+    baseline: str
+    relation: Relation
+
+
+@dataclass(frozen=True)
+class ClaimSpec:
+    """A claim of section 5 and the test that decides it (all parts must hold)."""
+
+    id: str
+    setting: str
+    quote: str
+    """The paper's words, short."""
+    test: str
+    """What is tested, in words."""
+    parts: tuple[Part, ...]
+    variants: tuple[str, ...] = ("bbn",)
+    """BBN variants decided (the first is the primary row)."""
+    secondary_metrics: tuple[str, ...] = ()
+    """Each gives a secondary row: the same parts on that metric instead."""
+    note: str = ""
+
+
+def _all(metric: str, relation: Relation = "better") -> tuple[Part, ...]:
+    return tuple(Part(metric, b, relation) for b in BASELINES)
+
+
+CLAIMS: tuple[ClaimSpec, ...] = (
+    ClaimSpec(
+        "C1", "stationary",
+        "BBN is slightly outperformed by only zeta-R-max after 1,000 steps",
+        "cumulative reward at t = 1000: BBN worse than zeta-R-Max; not worse than zeta-EB or epsilon-greedy",
+        (Part("cum_reward_1000", "zeta-rmax", "worse"), Part("cum_reward_1000", "zeta-eb", "not worse"),
+         Part("cum_reward_1000", "epsilon-greedy", "not worse")),
+        secondary_metrics=("cum_reward_final",),
+        note="'slightly' is not tested; stationary worlds use eq. 5, so only bbn is decided",
+    ),
+    ClaimSpec(
+        "C2", "stationary",
+        "In terms of precision of the forward model, BBN outperforms all other algorithms",
+        "final L1 transition error: BBN lower than every baseline",
+        _all("l1_final"), secondary_metrics=("l1_auc",),
+    ),
+    ClaimSpec(
+        "C3", "single-change",
+        "BBN outperforms zeta-EB and is outperformed by zeta-R-max in terms of cumulative reward",
+        "final cumulative reward: BBN above zeta-EB and below zeta-R-Max",
+        (Part("cum_reward_final", "zeta-eb", "better"), Part("cum_reward_final", "zeta-rmax", "worse")),
+        variants=VARIANTS, secondary_metrics=("reward_after_change", "cum_reward_auc"),
+    ),
+    ClaimSpec(
+        "C4", "single-change",
+        "it recovers slightly more slowly than zeta-EB, though faster than zeta-R-max in terms of transition error",
+        "time to recover the pre-change L1 error: BBN longer than zeta-EB, shorter than zeta-R-Max",
+        (Part("recovery_time", "zeta-eb", "worse"), Part("recovery_time", "zeta-rmax", "better")),
+        variants=VARIANTS, secondary_metrics=("l1_excess_after_change",),
+        note="'slightly' is not tested",
+    ),
+    ClaimSpec(
+        "C5", "periodic-change",
+        "BBN outperforms all other algorithms in terms of cumulative reward",
+        "final cumulative reward: BBN above every baseline",
+        _all("cum_reward_final"), variants=VARIANTS,
+        secondary_metrics=("reward_after_change", "cum_reward_auc"),
+    ),
+    ClaimSpec(
+        "C6", "periodic-change",
+        "[BBN outperforms all other algorithms in terms of] transition error",
+        "AUC of the L1 transition error: BBN lower than every baseline",
+        _all("l1_auc"), variants=VARIANTS, secondary_metrics=("l1_final",),
+        note="primary metric is the AUC: with a change every 200 steps the final value is one phase of the cycle",
+    ),
+    ClaimSpec(
+        "C7", "periodic-change",
+        "with a significantly lower variance",
+        "Brown-Forsythe: BBN's spread lower than every baseline's, for the final cumulative reward and "
+        "for the final L1 error",
+        _all("spread_cum_reward_final") + _all("spread_l1_final"), variants=VARIANTS,
+    ),
+)
+
+ROBUSTNESS_CLAIM = ClaimSpec(
+    "C8", "sweeps",
+    "The goal of the experiments is to study the robustness of BBN w.r.t. the algorithm hyper-parameters",
+    "decided by the hyper-parameter sweeps (`bbn.sweeps`, notebook 06) through `robustness_from_sweeps`",
+    (),
+)
+
+
+@dataclass(frozen=True)
+class PartResult:
+    """A decided part: the family row of its comparison and its verdict."""
+
+    part: Part
+    variant: str
+    row: dict[str, Any]
+    verdict: str
+
+
+@dataclass(frozen=True)
+class ClaimResult:
+    """A decided claim row: one variant and one metric choice."""
+
+    claim: ClaimSpec
+    variant: str
+    metric: str
+    """The metric(s) of the row, ``+``-joined."""
+    role: str
+    """``primary`` or ``secondary (...)``."""
+    parts: tuple[PartResult, ...]
+    verdict: str
+
+
+def _replace_metric(parts: tuple[Part, ...], metric: str) -> tuple[Part, ...]:
+    return tuple(Part(metric, p.baseline, p.relation) for p in parts)
+
+
+def decide_claims(
+    data: Mapping[str, Mapping[str, np.ndarray]],
+    *,
+    claims: Sequence[ClaimSpec] = CLAIMS,
+    secondary_variants: bool = True,
+    secondary_metrics: bool = True,
+    n_resamples: int = N_RESAMPLES,
+) -> list[ClaimResult]:
+    """Decide every claim on `data` (``{experiment: arrays}``).
+
+    The first variant with the claim's own metric gives the primary row.  Secondary rows:
+    the other variants (`secondary_variants`) and the secondary metrics
+    (`secondary_metrics`, for every variant).  Families are computed once each and seeded
+    by `family_seed`, so a row never depends on which other rows were asked for.
+    """
+    cache: dict[tuple[str, str, str], pd.DataFrame] = {}
+
+    def family(exp: str, metric: str, variant: str) -> pd.DataFrame:
+        key = (exp, metric, variant)
+        if key not in cache:
+            if exp not in data:
+                raise ValueError(f"`data` lacks experiment {exp!r}")
+            cache[key] = _family(exp, data[exp], metric, variant, BASELINES, n_resamples).set_index("baseline")
+        return cache[key]
+
+    out = []
+    for c in claims:
+        variants = c.variants if secondary_variants else c.variants[:1]
+        metric_sets = [(c.parts, None)]
+        if secondary_metrics:
+            metric_sets += [(_replace_metric(c.parts, m), m) for m in c.secondary_metrics]
+        for vi, variant in enumerate(variants):
+            for parts, alt in metric_sets:
+                why = [w for w in ((f"variant {variant}" if vi else ""), (f"metric {alt}" if alt else "")) if w]
+                role = "secondary (" + ", ".join(why) + ")" if why else "primary"
+                results = []
+                for p in parts:
+                    row = family(c.setting, p.metric, variant).loc[p.baseline].to_dict()
+                    v = part_verdict(p.relation, higher_is_better=METRICS[p.metric].higher_is_better,
+                                     diff=row["diff"], ci_low=row["ci_low"], ci_high=row["ci_high"],
+                                     p=row["p"], mde=row["mde"])
+                    results.append(PartResult(p, variant, row, v))
+                metric = "+".join(dict.fromkeys(p.metric for p in parts))
+                out.append(ClaimResult(c, variant, metric, role, tuple(results),
+                                       combine_verdicts([r.verdict for r in results])))
+    return out
+
+
+def decide_robustness(data_dir: Path) -> tuple[str, str]:
+    """(verdict, statistic) of claim C8: pending until sweeps exist in ``data_dir/sweeps``."""
+    files = sorted((Path(data_dir) / "sweeps").glob("*.npz"))
+    if not files:
+        return PENDING, "no data/sweeps/*.npz yet"
+    decided = robustness_from_sweeps(files)
+    if decided is None:
+        return PENDING, "the sweeps are incomplete (run notebook 06 or `python -m bbn.sweeps`)"
+    return decided
+
+
+def robustness_from_sweeps(files: Sequence[Path]) -> tuple[str, str] | None:
+    """Decide C8 from the sweep files; ``(verdict, statistic)``, or None until all sweeps exist.
+
+    The rule (`bbn.sweeps.ROBUSTNESS_RULE`, stated in notebook 06 before the numbers): for
+    each setting and metric (final cumulative reward, final L1 error), the *local spread* of
+    BBN is the max - min of the cell means over the 3x3 block of the grid around the paper's
+    values (C = 5, gamma = 0.95); the *local ratio* divides it by the spread between the four
+    agents' means at their paper values.  A ratio below 1 supports robustness; a ratio of 1
+    or more whose spread exceeds the cells' noise contradicts it; a claim holds only if every
+    (setting, metric) supports it.
+    """
+    from .sweeps import robustness_from_files
+
+    return robustness_from_files(files)
+
+
+# --- tables ---------------------------------------------------------------------------------------
+def _f(x: float, spec: str) -> str:
+    """Fixed formatting; NaN as 'nan'; no negative zero."""
+    if x is None or not np.isfinite(x):
+        return "nan" if x is None or np.isnan(x) else ("inf" if x > 0 else "-inf")
+    s = format(float(x), spec)
+    return s[1:] if s.startswith("-") and float(s) == 0 else s
+
+
+def _fp(p: float) -> str:
+    return _f(p, ".4f")
+
+
+def _expects(part: Part) -> str:
+    m = METRICS[part.metric]
+    if part.relation == "not worse":
+        return "not worse"
+    up = m.higher_is_better == (part.relation == "better")
+    return f"{part.relation} ({'higher' if up else 'lower'})"
+
+
+def parts_table(results: Sequence[ClaimResult]) -> pd.DataFrame:
+    """One row per decided part (numbers as floats)."""
+    rows = []
+    for r in results:
+        for pr in r.parts:
+            row = pr.row
+            rows.append({
+                "claim": r.claim.id, "role": r.role, "variant": pr.variant, "metric": pr.part.metric,
+                "baseline": pr.part.baseline, "expects": _expects(pr.part),
+                "mean_bbn": row["mean_a"], "mean_baseline": row["mean_b"], "diff": row["diff"],
+                "ci_low": row["ci_low"], "ci_high": row["ci_high"], "mde": row["mde"],
+                "p_holm": row["p"], "a12": row["a12"], "sd_bbn": row["sd_a"], "sd_baseline": row["sd_b"],
+                "verdict": pr.verdict, "claim_verdict": r.verdict,
+            })
+    return pd.DataFrame(rows)
+
+
+def claims_table(results: Sequence[ClaimResult]) -> pd.DataFrame:
+    """One row per decided claim row: claim, role, variant, metric, verdict, part verdicts."""
+    return pd.DataFrame([{
+        "claim": r.claim.id, "setting": r.claim.setting, "role": r.role, "variant": r.variant,
+        "metric": r.metric, "verdict": r.verdict,
+        "parts": _parts_summary(r),
+    } for r in results])
+
+
+def _parts_summary(r: ClaimResult) -> str:
+    several = len({p.part.metric for p in r.parts}) > 1
+    return ", ".join((f"{p.part.metric} vs " if several else "") + f"{p.part.baseline}: {p.verdict}" for p in r.parts)
+
+
+# --- data and markdown ----------------------------------------------------------------------------
+def load_data(data_dir: Path, experiments: Sequence[str] = EXPERIMENTS) -> tuple[dict, dict]:
+    """``({experiment: arrays}, {experiment: sidecar})`` from `data_dir` (ValueError if one is missing)."""
+    data, metas = {}, {}
+    for name in experiments:
+        data[name], metas[name] = load(name, Path(data_dir))
+    return data, metas
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    esc = lambda s: str(s).replace("|", "\\|")  # noqa: E731
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(esc(c) for c in row) + " |" for row in rows]
+    return out
+
+
+def _key_stats(r: ClaimResult) -> str:
+    bits = []
+    several = len({p.part.metric for p in r.parts}) > 1
+    for pr in r.parts:
+        m, row = METRICS[pr.part.metric], pr.row
+        bits.append((f"{pr.part.metric} " if several else "") + f"vs {pr.part.baseline}: d = {_f(row['diff'], m.fmt)} "
+                    f"[{_f(row['ci_low'], m.fmt)}, {_f(row['ci_high'], m.fmt)}], p = {_fp(row['p'])} "
+                    f"({pr.verdict})")
+    return "; ".join(bits)
+
+
+def claims_markdown(
+    data: Mapping[str, Mapping[str, np.ndarray]],
+    metas: Mapping[str, Mapping[str, Any]],
+    results: Sequence[ClaimResult],
+    robustness: tuple[str, str],
+) -> str:
+    """The text of ``paper/claims.md`` (deterministic: fixed formats, no dates, no paths)."""
+    L = ["# The claims of section 5, decided", "",
+         "Generated by `bbn.claims.write_claims_markdown` from the data files. Do not edit by hand:",
+         "`tests/test_claims.py` regenerates this file and compares it byte for byte.", ""]
+    L += ["## Data", ""]
+    rows = []
+    for name in data:
+        cfg = metas[name].get("config", {})
+        a = data[name]
+        rows.append([name, str(a["reward_ext"].shape[1]), str(a["reward_ext"].shape[2]),
+                     str(cfg.get("seed", "?")), str(metas[name].get("world", "?")),
+                     ", ".join(str(c) for c in a["change_steps"][:3]) + (", ..." if len(a["change_steps"]) > 3 else ""),
+                     str(metas[name].get("config_hash", "?")), str(metas[name].get("source_hash", "?"))[:12]])
+    L += _md_table(["experiment", "runs", "steps", "seed", "world", "changes before step", "config hash",
+                    "engine hash"], rows)
+    L += ["", "## Verdict rule (stated before the numbers)", "", VERDICT_RULE.rstrip(), ""]
+    L += [f"Which BBN: `bbn` (eq. 5) gives the primary row of every claim. In the two non-stationary "
+          f"settings, `bbn-ns` (eq. 6) gives a secondary row, because the paper defines eq. 6 for "
+          f"non-stationary worlds but does not say which variant its figures show. Secondary metric rows "
+          f"use the same parts on another reasonable metric. Only the primary row gives the claim's verdict.", ""]
+    L += ["## Metrics (one value per run)", ""]
+    L += _md_table(["metric", "definition", "better"],
+                   [[f"`{m.name}`", m.definition, "higher" if m.higher_is_better else "lower"] for m in METRICS.values()])
+    L += ["", "## Verdicts", ""]
+    prim = [r for r in results if r.role == "primary"]
+    rows = [[r.claim.id, r.claim.setting, f"\"{r.claim.quote}\"", r.claim.test, _key_stats(r), f"**{r.verdict}**"]
+            for r in prim]
+    rows.append([ROBUSTNESS_CLAIM.id, "hyper-parameter sweeps", f"\"{ROBUSTNESS_CLAIM.quote}\"",
+                 ROBUSTNESS_CLAIM.test, robustness[1], f"**{robustness[0]}**"])
+    L += _md_table(["claim", "setting", "paper's words", "test", "key statistics (d = BBN - baseline, 95% BCa CI, "
+                    "Holm p)", "verdict"], rows)
+    L += ["", "## Secondary rows (bbn-ns, other metrics)", ""]
+    L += _md_table(["claim", "row", "metric", "parts", "verdict"],
+                   [[r.claim.id, r.role, f"`{r.metric}`", _parts_summary(r), r.verdict] for r in results if r.role != "primary"])
+    L += ["", "## Every part", ""]
+    for c in CLAIMS:
+        rs = [r for r in results if r.claim.id == c.id]
+        if not rs:
+            continue
+        L += [f"### {c.id} ({c.setting}): \"{c.quote}\"", "", f"Test: {c.test}." + (f" Note: {c.note}." if c.note else ""), ""]
+        rows = []
+        for r in rs:
+            for pr in r.parts:
+                m, row = METRICS[pr.part.metric], pr.row
+                rows.append([r.role, pr.variant, f"`{m.name}`", pr.part.baseline, _expects(pr.part),
+                             _f(row["mean_a"], m.fmt), _f(row["mean_b"], m.fmt),
+                             _f(row["sd_a"], m.fmt), _f(row["sd_b"], m.fmt), _f(row["diff"], m.fmt),
+                             f"[{_f(row['ci_low'], m.fmt)}, {_f(row['ci_high'], m.fmt)}]", _f(row["mde"], m.fmt),
+                             _fp(row["p"]), _f(row["a12"], ".2f"), pr.verdict])
+        L += _md_table(["row", "BBN", "metric", "baseline", "BBN expected", "mean BBN", "mean baseline",
+                        "SD BBN", "SD baseline", "d", "95% BCa CI", "MDE", "Holm p", "A12", "part verdict"], rows)
+        if any(pr.part.metric == "recovery_time" for r in rs for pr in r.parts):
+            arrays = data[c.setting]
+            agents = [str(a) for a in arrays["agents"]]
+            rec = []
+            for a in (*VARIANTS, *BASELINES):
+                k = agents.index(a)
+                res = stats.time_to_recover(arrays["transition_error_l1"][k], int(arrays["change_steps"][0]),
+                                            RECOVERY_MARGIN, RECOVERY_BASELINE)
+                rec.append(f"{a} {int(res.recovered.sum())}/{res.recovered.size}")
+            L += ["", "Runs that recovered (the others count as censored at the end of the run): " + ", ".join(rec) + "."]
+        L += [""]
+    L += ["A12 = P(BBN > baseline) + P(tie)/2 over all pairs of runs. The p-value of a variance part is the "
+          "Holm-adjusted Brown-Forsythe p. Its d, CI and A12 are computed on the absolute deviations from "
+          "the median, and its SD columns give the SD of the raw values.", ""]
+    return "\n".join(L)
+
+
+def write_claims_markdown(data_dir: Path, path: Path, *, n_resamples: int = N_RESAMPLES) -> str:
+    """Decide every claim from the experiments in `data_dir` and write the markdown to `path`."""
+    data, metas = load_data(Path(data_dir))
+    results = decide_claims(data, n_resamples=n_resamples)
+    text = claims_markdown(data, metas, results, decide_robustness(Path(data_dir)))
+    io.atomic_write_text(Path(path), text)
+    return text
+
+
+# --- figures --------------------------------------------------------------------------------------
+#: Verdict colours (Okabe & Ito's colour-blind-safe palette, as `bbn.plots`).
+VERDICT_COLORS = {"supported": "#009E73", "not supported": "#56B4E9", "contradicted": "#D55E00",
+                  "inconclusive": "#BBBBBB", PENDING: "#FFFFFF"}
+
+
+def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("primary",)):
+    """Forest plot of every part of the rows with a role in `roles` (a `Figure`, not in pyplot).
+
+    x is the standardized difference d / pooled SD with its 95% BCa CI likewise scaled,
+    oriented so that right = BBN better (higher reward, lower error, time or spread);
+    the right margin shows what the claim expects (``>`` better, ``<`` worse, ``>=`` not
+    worse); the dashed lines are +-MDE (Cohen's d); colour = the part's verdict.
+    """
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    from .plots import style
+
+    items = [(r, pr) for r in results if r.role in roles for pr in r.parts]
+    with style():
+        fig = Figure(figsize=(8.0, 0.26 * len(items) + 1.4))
+        ax = fig.add_subplot()
+        for y, (r, pr) in enumerate(items):
+            m, row = METRICS[pr.part.metric], pr.row
+            good = 1.0 if m.higher_is_better else -1.0
+            sd = row["sd_pooled"] if row["sd_pooled"] > 0 else np.nan
+            lo, hi = sorted((good * row["ci_low"] / sd, good * row["ci_high"] / sd))
+            col = VERDICT_COLORS[pr.verdict]
+            ax.plot([lo, hi], [y, y], color=col, lw=2.2, solid_capstyle="butt")
+            ax.plot([good * row["diff"] / sd], [y], "o", color=col, ms=4.5, mec="black", mew=0.4)
+            mark = {"better": ">", "worse": "<", "not worse": ">="}[pr.part.relation]
+            ax.text(1.01, y, mark, transform=ax.get_yaxis_transform(), va="center", fontsize=8)
+        if items:
+            mde = items[0][1].row["mde_d"]
+            for v in (-mde, mde):
+                ax.axvline(v, color="0.5", ls="--", lw=0.8)
+        ax.axvline(0, color="black", lw=0.8)
+        ax.set_yticks(range(len(items)))
+        ax.set_yticklabels([f"{r.claim.id} {pr.variant} vs {pr.part.baseline} · {pr.part.metric}"
+                            for r, pr in items], fontsize=7)
+        ax.set_ylim(len(items) - 0.5, -0.5)
+        ax.grid(axis="y", visible=False)
+        ax.set_xlabel("standardized difference d / pooled SD (95% BCa CI); right: BBN better")
+        handles = [Line2D([], [], color=VERDICT_COLORS[v], lw=2.2, label=v) for v in VERDICTS]
+        ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.06, 1.0),
+                  title="part verdict", title_fontsize=7)
+        ax.set_title("Claims of section 5: every part (right margin: what the claim expects; dashed: +-MDE)",
+                     fontsize=9)
+        fig.tight_layout()
+    return fig

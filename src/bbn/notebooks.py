@@ -1,0 +1,267 @@
+"""Execute the notebooks: ``python -m bbn.notebooks [--quick] [--out DIR] NOTEBOOK...``.
+
+A notebook has one code cell tagged ``parameters`` holding ``QUICK = False`` and
+``OUT = None``.  `execute` runs it top to bottom in a kernel of *this* interpreter
+(``sys.executable -m ipykernel_launcher``, whatever kernelspecs are installed),
+with a cell injected right after the parameters cell that sets ``QUICK`` and ``OUT``.
+
+Where things go:
+
+- ``quick=False, out=None``: the notebook computes into the project's ``data/`` and
+  ``figures/`` and is written back in place with its outputs (what ``make figures``
+  does), so a reader sees every figure without running anything;
+- ``out=DIR``: data, figures and the executed notebook go to ``DIR/data``,
+  ``DIR/figures`` and ``DIR/notebooks`` (the project's files are not touched);
+- ``quick=True`` without `out`: as ``out=build/quick`` (quick numbers never overwrite
+  the committed ones).
+
+Outputs are stable: no execution timestamps, and the injected cell is not kept in a
+notebook written in place (a copy under `out` keeps it), so re-running unchanged code
+rewrites identical files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+from . import io
+
+__all__ = ["execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "QUICK_OUT", "main"]
+
+#: Where quick runs go when no `out` is given (``build/`` is not committed).
+QUICK_OUT = io.ROOT / "build" / "quick"
+#: Tag of the cell holding the defaults, and of the cell that overrides them.
+PARAMETERS_TAG = "parameters"
+INJECTED_TAG = "injected-parameters"
+_KERNEL_NAME = "bbn-this-interpreter"
+
+
+def output_root(quick: bool, out: str | Path | None) -> Path | None:
+    """The output folder of a run: `out`; `QUICK_OUT` for a quick run without `out`;
+    None (the project's own folders) otherwise."""
+    if out is not None:
+        return Path(out)
+    return QUICK_OUT if quick else None
+
+
+def output_dirs(quick: bool, out: str | Path | None) -> tuple[Path, Path]:
+    """``(data_dir, figures_dir)`` a notebook writes to (`bbn.io.output_dirs` of `output_root`).
+
+    >>> output_dirs(False, None) == (io.DATA_DIR, io.FIGURES_DIR)
+    True
+    >>> output_dirs(False, "/tmp/x")[1].as_posix()
+    '/tmp/x/figures'
+    """
+    return io.output_dirs(output_root(quick, out))
+
+
+class NotebookError(RuntimeError):
+    """A notebook failed: which one, which cell (1-based, in the file) and why."""
+
+    def __init__(self, path: Path, cell: int | None, source: str, reason: str) -> None:
+        self.path, self.cell, self.source, self.reason = Path(path), cell, source, reason
+        where = f"cell {cell}" if cell is not None else "before any cell ran"
+        first = source.strip().splitlines()[0] if source.strip() else ""
+        if len(first) > 60:
+            first = first[:57] + "..."
+        super().__init__(f"{path}: {where}" + (f" ({first})" if first else "") + f": {reason}")
+
+
+def _tags(cell: Any) -> list[str]:
+    return list(cell.get("metadata", {}).get("tags", []))
+
+
+def inject_parameters(nb, quick: bool, out: str | Path | None):
+    """A copy of `nb` with a cell setting ``QUICK`` and ``OUT`` right after the ``parameters`` cell.
+
+    Cells injected by an earlier run are dropped first.  Raises ValueError when no
+    cell is tagged ``parameters``.
+    """
+    import copy
+
+    import nbformat
+
+    nb = copy.deepcopy(nb)
+    nb.cells = [c for c in nb.cells if INJECTED_TAG not in _tags(c)]
+    where = [i for i, c in enumerate(nb.cells) if PARAMETERS_TAG in _tags(c)]
+    if not where:
+        raise ValueError(f"the notebook has no cell tagged `{PARAMETERS_TAG}` (QUICK = False, OUT = None)")
+    out_value = None if out is None else str(out)
+    cell = nbformat.v4.new_code_cell(
+        f"# Parameters injected by bbn.notebooks\nQUICK = {bool(quick)!r}\nOUT = {out_value!r}",
+        metadata={"tags": [INJECTED_TAG]},
+    )
+    cell["id"] = INJECTED_TAG  # a fixed id: no random ids in written files
+    nb.cells.insert(where[0] + 1, cell)
+    return nb
+
+
+def _stable(nb, keep_injected: bool = False):
+    """Drop what changes from one execution to the next (timestamps) and, unless
+    `keep_injected`, the injected cell (renumbering the execution counts)."""
+    if not keep_injected:
+        nb.cells = [c for c in nb.cells if INJECTED_TAG not in _tags(c)]
+    count = 0
+    for cell in nb.cells:
+        cell.get("metadata", {}).pop("execution", None)
+        if cell.cell_type == "code" and cell.get("execution_count") is not None:
+            count += 1  # renumber without the dropped cell: 1, 2, 3, ...
+            cell["execution_count"] = count
+            for output in cell.get("outputs", []):
+                if "execution_count" in output:
+                    output["execution_count"] = count
+    nb.metadata.pop("papermill", None)
+    return nb
+
+
+def _kernel_manager():
+    """A kernel manager whose only kernelspec is this interpreter running ipykernel."""
+    from jupyter_client import AsyncKernelManager
+    from jupyter_client.kernelspec import KernelSpec, KernelSpecManager
+
+    class ThisInterpreter(KernelSpecManager):
+        def get_kernel_spec(self, kernel_name: str) -> KernelSpec:
+            return KernelSpec(
+                argv=[sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+                display_name=f"Python ({sys.executable})",
+                language="python",
+                name=kernel_name,
+                metadata={"supported_encryption": ["curve"]},  # as ipykernel's own kernelspec declares
+            )
+
+    import zmq
+
+    return AsyncKernelManager(
+        kernel_name=_KERNEL_NAME,
+        kernel_spec_manager=ThisInterpreter(),
+        transport_encryption="auto" if zmq.has("curve") else "disabled",  # CurveZMQ keys when pyzmq has them
+    )
+
+
+def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = None, timeout: int = 600):
+    """Execute notebook `path` and write it with its outputs (see the module docstring for where).
+
+    Parameters
+    ----------
+    path : the ``.ipynb`` file.
+    quick : run the quick preset (``QUICK = True``).
+    out : output folder (data, figures and the executed notebook); None: the project's.
+    timeout : seconds a single cell may run.
+
+    Returns
+    -------
+    nbformat.NotebookNode
+        The executed notebook, as written.
+
+    Raises
+    ------
+    NotebookError
+        When a cell fails (or the kernel dies or a cell times out), naming the notebook
+        and the cell.  A notebook written in place is then left as it was.
+    """
+    import nbformat
+    from nbclient import NotebookClient
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"`NOTEBOOK` {path} does not exist")
+    source = nbformat.read(path, as_version=4)
+    try:
+        nb = inject_parameters(source, quick, out)
+    except ValueError as exc:
+        raise NotebookError(path, None, "", str(exc)) from None
+    root = output_root(quick, out)
+    target = path if root is None else root / "notebooks" / path.name
+
+    # map positions in the executed notebook back to cells of the file (without the injected cell)
+    file_index = []
+    k = 0
+    for cell in nb.cells:
+        injected = INJECTED_TAG in _tags(cell)
+        file_index.append(None if injected else k + 1)
+        k += not injected
+    current: dict[str, Any] = {"index": None}
+
+    def on_cell_start(cell: Any, cell_index: int, **_: Any) -> None:
+        current["index"] = cell_index
+
+    client = NotebookClient(
+        nb,
+        km=_kernel_manager(),
+        timeout=timeout,
+        allow_errors=False,
+        record_timing=False,
+        resources={"metadata": {"path": str(path.parent.resolve())}},  # the kernel's working directory
+        extra_arguments=["--HistoryManager.hist_file=:memory:"],  # no shared history database
+        on_cell_start=on_cell_start,
+        shutdown_kernel="immediate",  # every cell has finished: nothing to wait for
+    )
+    try:
+        client.execute(cleanup_kc=True)
+    except Exception as exc:  # CellExecutionError, CellTimeoutError, DeadKernelError, kernel start failures
+        i = current["index"]
+        cell = nb.cells[i] if i is not None else None
+        reason = _reason(exc)
+        if target != path:  # keep the partial notebook next to the other outputs, for debugging
+            _write(_stable(nb, keep_injected=True), target)
+        raise NotebookError(path, file_index[i] if i is not None else None,
+                            cell.source if cell is not None else "", reason) from exc
+    _stable(nb, keep_injected=target != path)  # a copy elsewhere shows the parameters it ran with
+    _write(nb, target)
+    return nb
+
+
+def _reason(exc: Exception) -> str:
+    """One line saying why a cell failed."""
+    ename, evalue = getattr(exc, "ename", None), getattr(exc, "evalue", None)
+    if ename:
+        first = str(evalue or "").strip().splitlines()
+        return f"{ename}: {first[0]}" if first else str(ename)
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+
+
+def _write(nb, target: Path) -> None:
+    import nbformat
+
+    text = nbformat.writes(nb)
+    io.atomic_write_text(target, text if text.endswith("\n") else text + "\n")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line (see the module docstring); returns the exit status."""
+    p = argparse.ArgumentParser(prog="python -m bbn.notebooks", description="Execute notebooks top to bottom.")
+    p.add_argument("notebooks", nargs="+", metavar="NOTEBOOK", help="notebooks to execute, in order")
+    p.add_argument("--quick", action="store_true", help="the quick preset (few runs and steps)")
+    p.add_argument("--out", metavar="DIR", help="write data, figures and executed notebooks under DIR "
+                   "(default: the project's data/ and figures/, notebooks in place; build/quick with --quick)")
+    p.add_argument("--timeout", type=int, default=600, metavar="S", help="seconds a single cell may run (600)")
+    args = p.parse_args(argv)
+    missing = [nb for nb in args.notebooks if not Path(nb).is_file()]
+    if missing:
+        print(f"bbn.notebooks: error: `NOTEBOOK` {missing[0]} does not exist", file=sys.stderr)
+        return 2
+    t_all = time.perf_counter()
+    for nb in args.notebooks:
+        t0 = time.perf_counter()
+        try:
+            execute(nb, quick=args.quick, out=args.out, timeout=args.timeout)
+        except NotebookError as exc:
+            print(f"bbn.notebooks: error: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print(f"bbn.notebooks: interrupted in {nb}", file=sys.stderr)
+            return 130
+        print(f"{nb}: {time.perf_counter() - t0:6.1f} s", flush=True)
+    n = len(args.notebooks)
+    print(f"total: {time.perf_counter() - t_all:.1f} s for {n} notebook{'s' if n > 1 else ''}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

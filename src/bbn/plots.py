@@ -1,0 +1,661 @@
+"""Every figure of the artifact: one palette, the panels of the paper, byte-stable files.
+
+Each agent has one colour (Okabe & Ito's colour-blind-safe palette), one display name
+and one line style in every figure (`agent_style`); an agent this module does not
+know (an extension such as ``bbn-toy``) gets a deterministic fallback style.
+
+The panels draw on a given `~matplotlib.axes.Axes` from the arrays of an experiment
+file (`bbn.experiments.load`): ``reward_ext``, ``transition_error_l1`` shaped
+(agent, run, step), ``policy_value_error`` shaped (agent, run, eval) with
+``eval_steps``, and ``change_steps``.  A curve is the mean over runs with a 95%
+Student-t confidence band of that mean (`mean_band`).  The figure builders
+(`curves_figure`, `world_figure`) return a `~matplotlib.figure.Figure` that is not
+registered with pyplot (no backend, no ``plt.show``, nothing to close);
+`save_figure` writes it as PNG and PDF without dates or version strings, so the
+same data give byte-identical files.
+
+All rcParams are set inside `style` (a context manager); nothing global changes.
+
+>>> steps = np.arange(1, 4)
+>>> with style():
+...     fig = Figure()
+...     ax = fig.add_subplot()
+...     line = curve_band(ax, steps, np.array([[0.0, 1, 2], [2, 3, 4]]), "bbn")
+>>> line.get_label(), line.get_color()
+('BBN', '#D55E00')
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io as _stdio
+import os
+import tempfile
+import textwrap
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Mapping, Sequence
+
+import matplotlib
+import matplotlib.style
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.layout_engine import PlaceHolderLayoutEngine
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Rectangle
+from scipy import stats
+
+from .gridworld import MOVES, intended_cell
+
+__all__ = [
+    "OKABE_ITO",
+    "AgentStyle",
+    "AGENT_STYLES",
+    "agent_style",
+    "style",
+    "mean_band",
+    "curve_band",
+    "mark_changes",
+    "cumulative_reward_panel",
+    "transition_error_panel",
+    "policy_value_error_panel",
+    "PANELS",
+    "world_panel",
+    "curves_figure",
+    "world_figure",
+    "final_summary",
+    "save_figure",
+    "LABELS",
+]
+
+#: Okabe & Ito (2008), "Color Universal Design": eight colours distinguishable with every
+#: common colour-vision deficiency (no agent gets yellow: it vanishes on white).
+OKABE_ITO = {
+    "black": "#000000",
+    "orange": "#E69F00",
+    "sky blue": "#56B4E9",
+    "bluish green": "#009E73",
+    "yellow": "#F0E442",
+    "blue": "#0072B2",
+    "vermillion": "#D55E00",
+    "reddish purple": "#CC79A7",
+}
+
+
+@dataclass(frozen=True)
+class AgentStyle:
+    """How one agent is drawn in every figure."""
+
+    label: str
+    """Display name (legend)."""
+    color: str
+    """Line and band colour (hex)."""
+    linestyle: str | tuple
+    """A matplotlib line style (a second cue for grayscale prints)."""
+
+
+#: The style of every registered agent (`bbn.agents.REGISTRY`).
+AGENT_STYLES: dict[str, AgentStyle] = {
+    "bbn": AgentStyle("BBN", OKABE_ITO["vermillion"], "-"),
+    "bbn-ns": AgentStyle("BBN-ns", OKABE_ITO["reddish purple"], "--"),
+    "zeta-rmax": AgentStyle("ζ-R-Max", OKABE_ITO["blue"], "-"),
+    "zeta-eb": AgentStyle("ζ-EB", OKABE_ITO["sky blue"], "--"),
+    "epsilon-greedy": AgentStyle("ε-greedy", OKABE_ITO["black"], ":"),
+    "rmax": AgentStyle("R-Max", OKABE_ITO["bluish green"], "-."),
+    "beb": AgentStyle("BEB", OKABE_ITO["orange"], (0, (6, 1.5, 1.5, 1.5, 1.5, 1.5))),
+    "bbn-klucb": AgentStyle("BBN (KL-UCB)", OKABE_ITO["vermillion"], ":"),
+    "bbn-ns-klucb": AgentStyle("BBN-ns (KL-UCB)", OKABE_ITO["reddish purple"], "-."),
+}
+
+#: Colours for agents not in `AGENT_STYLES` (Paul Tol's "muted" scheme, also
+#: colour-blind safe and distinct from the Okabe-Ito colours above).
+_FALLBACK_COLORS = ("#332288", "#117733", "#44AA99", "#88CCEE", "#999933", "#882255", "#AA4499", "#DDCC77")
+_FALLBACK_LINESTYLES = ("-", "--", "-.", (0, (1, 1)), (0, (5, 2, 1, 2, 1, 2)))
+
+#: Axis labels, with their units.
+LABELS = {
+    "step": "time step",
+    "cumulative_reward": "cumulative reward",
+    "transition_error": "mean L1 transition error\n(per state-action pair)",
+    "policy_value_error": r"policy value error $V^*(s_0) - V^{\pi}(s_0)$",
+}
+
+#: Colour of the change markers (neutral, never an agent colour).
+_CHANGE_COLOR = "#7F7F7F"
+
+_STYLE_RC = {
+    "font.family": "DejaVu Sans",  # ships with matplotlib: the same glyphs on every machine
+    "font.size": 10,
+    "axes.titlesize": 10.5,
+    "axes.labelsize": 10,
+    "legend.fontsize": 9.5,
+    "xtick.labelsize": 9,
+    "ytick.labelsize": 9,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "axes.grid": True,
+    "grid.color": "#DDDDDD",
+    "grid.linewidth": 0.6,
+    "lines.linewidth": 1.6,
+    "legend.frameon": False,
+    "figure.dpi": 100,
+    "figure.facecolor": "white",
+    "savefig.dpi": 150,
+    "savefig.facecolor": "white",
+    "pdf.fonttype": 42,  # embedded TrueType: selectable text
+    "svg.hashsalt": "bbn",  # fixed ids should anyone save SVG
+    "svg.fonttype": "path",
+    "path.simplify": True,
+}
+
+#: Metadata that would otherwise carry dates and version strings into the files.
+_METADATA = {
+    "png": {"Software": None},
+    "pdf": {"Creator": None, "Producer": None, "CreationDate": None, "ModDate": None},
+    "svg": {"Creator": None, "Date": None},
+}
+
+
+@contextlib.contextmanager
+def style(**rc: object) -> Iterator[None]:
+    """Matplotlib's defaults plus the artifact's settings (and `rc`), only inside the block.
+
+    A user's ``matplotlibrc`` does not leak in: figures look (and hash) the same everywhere.
+    """
+    with matplotlib.style.context(["default", {**_STYLE_RC, **rc}]):
+        yield
+
+
+def agent_style(agent: str) -> AgentStyle:
+    """The style of `agent`; unknown names get a deterministic fallback (CRC-32 of the name).
+
+    >>> agent_style("zeta-eb").label
+    'ζ-EB'
+    >>> agent_style("bbn-toy") == agent_style("bbn-toy"), agent_style("bbn-toy").label
+    (True, 'BBN-toy')
+    >>> agent_style("my-agent").label
+    'my-agent'
+    """
+    if not isinstance(agent, str):
+        raise TypeError(f"`agent` must be an agent name (str); got {type(agent).__name__}")
+    if agent in AGENT_STYLES:
+        return AGENT_STYLES[agent]
+    h = zlib.crc32(agent.encode())
+    base = max((k for k in AGENT_STYLES if agent.startswith(k + "-")), key=len, default=None)
+    return AgentStyle(
+        agent if base is None else AGENT_STYLES[base].label + agent[len(base):],  # bbn-klucb -> BBN-klucb
+        _FALLBACK_COLORS[h % len(_FALLBACK_COLORS)],
+        _FALLBACK_LINESTYLES[(h // len(_FALLBACK_COLORS)) % len(_FALLBACK_LINESTYLES)],
+    )
+
+
+def mean_band(values: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over runs and the two-sided Student-t confidence interval of that mean.
+
+    Parameters
+    ----------
+    values : array_like, shape (runs, steps)
+        One row per independent run.
+    level : float, default 0.95
+        Confidence level of the interval.
+
+    Returns
+    -------
+    mean, low, high : numpy.ndarray, each shape (steps,)
+        ``mean -+ t_{(1+level)/2, runs-1} * sd / sqrt(runs)`` with the sample
+        standard deviation (``ddof=1``).  With a single run the band is the mean.
+
+    Examples
+    --------
+    Two runs, so ``t = t_{0.975, 1} = 12.706`` and ``sd / sqrt(2) = |x1 - x2| / 2``:
+
+    >>> mean, low, high = mean_band([[0.0, 0.0], [2.0, 4.0]])
+    >>> mean, np.round(high - mean, 3)
+    (array([1., 2.]), array([12.706, 25.412]))
+    """
+    v = np.asarray(values, dtype=float)
+    if v.ndim != 2 or v.shape[0] < 1:
+        raise ValueError(f"`values` must be a 2-D array (runs, steps) with at least one run; got shape {v.shape}")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"`level` must be in (0, 1); got {level}")
+    n = v.shape[0]
+    mean = v.mean(axis=0)
+    if n < 2:
+        return mean, mean.copy(), mean.copy()
+    half = stats.t.ppf(0.5 + level / 2.0, n - 1) * v.std(axis=0, ddof=1) / np.sqrt(n)
+    return mean, mean - half, mean + half
+
+
+def curve_band(
+    ax: Axes, steps: np.ndarray, values: np.ndarray, agent: str, *, level: float = 0.95, band_alpha: float = 0.2
+) -> Line2D:
+    """Draw the mean of `values` (runs, steps) over runs against `steps`, with its band.
+
+    Returns the mean's line (its label is the agent's display name).
+    """
+    steps = np.asarray(steps)
+    mean, low, high = mean_band(values, level)
+    if steps.shape != mean.shape:
+        raise ValueError(f"`steps` has shape {steps.shape} but `values` has {mean.shape[0]} steps")
+    st = agent_style(agent)
+    (line,) = ax.plot(steps, mean, color=st.color, linestyle=st.linestyle, label=st.label, zorder=3)
+    dark = st.color.upper() in ("#000000", "#332288", "#882255")  # a dark band would hide the others
+    ax.fill_between(steps, low, high, color=st.color, alpha=band_alpha * (0.6 if dark else 1.0), linewidth=0,
+                    zorder=2)
+    return line
+
+
+def mark_changes(ax: Axes, change_steps: Sequence[int]) -> Line2D | None:
+    """Mark every change of the world: a dashed vertical line at each step count in
+    `change_steps` (the world changes after that many steps) and a triangle on top.
+
+    Returns one proxy line labelled "world changes" for the legend (None without changes).
+    """
+    change_steps = [int(c) for c in np.asarray(change_steps, dtype=int).ravel()]
+    if not change_steps:
+        return None
+    ax.grid(False, axis="x")  # vertical grid lines would read as more changes
+    for c in change_steps:
+        ax.axvline(c, color=_CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, alpha=0.8, zorder=1)
+    ax.plot(change_steps, [1.0] * len(change_steps), linestyle="none", marker="v", markersize=6,
+            color=_CHANGE_COLOR, transform=ax.get_xaxis_transform(), clip_on=False, zorder=4)
+    label = "world changes" if len(change_steps) > 1 else f"world change (after step {change_steps[0]})"
+    return Line2D([], [], color=_CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, marker="v", markersize=6,
+                  label=label)
+
+
+def _agent_row(arrays: Mapping[str, np.ndarray], agent: str) -> int:
+    names = [str(a) for a in arrays["agents"]]
+    if agent not in names:
+        raise ValueError(f"`agents`: {agent!r} is not in these data (they hold {', '.join(names)})")
+    return names.index(agent)
+
+
+def _steps(n: int) -> np.ndarray:
+    return np.arange(1, n + 1)  # a value at index t is measured after t + 1 steps
+
+
+def cumulative_reward_panel(
+    ax: Axes, arrays: Mapping[str, np.ndarray], agents: Sequence[str], *, changes: bool = True
+) -> list[Line2D]:
+    """Fig. 1b / Fig. 2 left: running sum of the arrival rewards of each run."""
+    lines = []
+    for agent in agents:
+        reward = np.asarray(arrays["reward_ext"][_agent_row(arrays, agent)])  # (runs, steps)
+        lines.append(curve_band(ax, _steps(reward.shape[1]), np.cumsum(reward, axis=1), agent))
+    ax.axhline(0.0, color="#BBBBBB", linewidth=0.8, zorder=1)
+    return _finish(ax, arrays, lines, "cumulative_reward", changes)
+
+
+def transition_error_panel(
+    ax: Axes, arrays: Mapping[str, np.ndarray], agents: Sequence[str], *, changes: bool = True
+) -> list[Line2D]:
+    """Fig. 1c / Fig. 2 right: mean over (s, a) of the L1 distance between true and learned P."""
+    lines = []
+    for agent in agents:
+        err = np.asarray(arrays["transition_error_l1"][_agent_row(arrays, agent)])
+        lines.append(curve_band(ax, _steps(err.shape[1]), err, agent))
+    ax.set_ylim(bottom=0.0)
+    return _finish(ax, arrays, lines, "transition_error", changes)
+
+
+def policy_value_error_panel(
+    ax: Axes, arrays: Mapping[str, np.ndarray], agents: Sequence[str], *, changes: bool = True
+) -> list[Line2D]:
+    """Lopes12's measure: ``V*(s0) - V^pi(s0)`` of the learned model's greedy policy, in the true MDP."""
+    lines = []
+    for agent in agents:
+        pve = np.asarray(arrays["policy_value_error"][_agent_row(arrays, agent)])  # (runs, evals)
+        lines.append(curve_band(ax, np.asarray(arrays["eval_steps"]), pve, agent))
+    ax.set_ylim(bottom=0.0)
+    return _finish(ax, arrays, lines, "policy_value_error", changes)
+
+
+def _finish(ax: Axes, arrays: Mapping[str, np.ndarray], lines: list[Line2D], measure: str, changes: bool):
+    ax.set_xlabel(LABELS["step"])
+    ax.set_ylabel(LABELS[measure])
+    ax.set_xlim(0, np.asarray(arrays["reward_ext"]).shape[-1])
+    if changes:
+        marker = mark_changes(ax, arrays.get("change_steps", ()))
+        if marker is not None:
+            lines.append(marker)
+    return lines
+
+
+#: The panel function of each measure name (the `measures` of `curves_figure`).
+PANELS = {
+    "cumulative_reward": cumulative_reward_panel,
+    "transition_error": transition_error_panel,
+    "policy_value_error": policy_value_error_panel,
+}
+
+
+def curves_figure(
+    arrays: Mapping[str, np.ndarray],
+    measures: Sequence[str],
+    agents: Sequence[str] | Sequence[Sequence[str]],
+    *,
+    titles: Sequence[str | None] | None = None,
+    suptitle: str | None = None,
+    panel_size: tuple[float, float] = (4.0, 3.3),
+    legend: str = "below",
+) -> Figure:
+    """One row of panels (one per name in `measures`, see `PANELS`) with one shared legend.
+
+    Parameters
+    ----------
+    arrays : the arrays of one experiment file (`bbn.experiments.load`).
+    measures : panel names, left to right (a name may repeat, with other agents).
+    agents : agent names for every panel, or one sequence of names per panel.
+    titles : one title per panel (None: no titles).
+    suptitle : a title above the row.
+    panel_size : (width, height) in inches of one panel.
+    legend : ``"below"`` (one row under the panels) or ``"right"`` (a column beside them).
+    """
+    measures = list(measures)
+    unknown = [m for m in measures if m not in PANELS]
+    if not measures or unknown:
+        raise ValueError(f"`measures` must be names among {', '.join(PANELS)}; got {measures}")
+    groups = [list(agents)] * len(measures) if agents and isinstance(agents[0], str) else [list(g) for g in agents]
+    if len(groups) != len(measures):
+        raise ValueError(f"`agents` gives {len(groups)} agent lists for {len(measures)} panels")
+    if titles is not None and len(titles) != len(measures):
+        raise ValueError(f"`titles` must have one entry per panel ({len(measures)}); got {len(titles)}")
+    if legend not in ("below", "right"):
+        raise ValueError(f"`legend` must be 'below' or 'right'; got {legend!r}")
+    with style():
+        w, h = panel_size
+        n = len(measures)
+        fig = Figure(figsize=(w * n + (1.6 if legend == "right" else 0.0), h + (0.55 if legend == "below" else 0.0)),
+                     layout="constrained")
+        fig.get_layout_engine().set(wspace=0.06)  # tick labels of neighbouring panels must not touch
+        axes = fig.subplots(1, n, squeeze=False, sharey=len(set(measures)) == 1)[0]  # same measure: same scale
+        handles: dict[str, Line2D] = {}
+        markers: dict[str, Line2D] = {}  # the change marker goes last
+        for i, (ax, measure, group) in enumerate(zip(axes, measures, groups)):
+            for line in PANELS[measure](ax, arrays, group):
+                (markers if line.get_label().startswith("world change") else handles).setdefault(
+                    line.get_label(), line)
+            if titles is not None and titles[i]:
+                ax.set_title(titles[i], loc="left", pad=10)  # room for the change markers
+        handles.update(markers)
+        if len(set(measures)) == 1:
+            for ax in axes[1:]:
+                ax.set_ylabel("")  # the shared axis is labelled once, on the left
+        if suptitle:
+            fig.suptitle(_wrap(suptitle, fig.get_figwidth()), x=0.01, ha="left", fontsize=10.5)
+        if legend == "below":
+            k = len(handles)
+            ncols = (k if k <= 5 else -(-k // 2)) if n > 1 else min(k, 2)
+            fig.legend(handles=list(handles.values()), loc="outside lower center", ncols=ncols, handlelength=2.6,
+                       columnspacing=1.4)
+        else:
+            fig.legend(handles=list(handles.values()), loc="outside right center", handlelength=2.6)
+    return fig
+
+
+def _wrap(text: str, width_inches: float, chars_per_inch: float = 11.5) -> str:
+    """Break each line of `text` so that it fits a figure `width_inches` wide (10.5 pt type).
+
+    >>> _wrap("aaaa bbbb cccc", 1.0)
+    'aaaa bbbb\\ncccc'
+    """
+    width = max(int(width_inches * chars_per_inch), 10)
+    return "\n".join(textwrap.fill(line, width) for line in text.split("\n"))
+
+
+# --- the world -------------------------------------------------------------------------------
+
+_CELL_COLORS = {"low": "#FFFFFF", "noisy": "#000000", "gray": "#A6A6A6"}
+_RED_DOT = "#E8000B"
+
+
+def _greedy_path(policy: np.ndarray, start: int, shape: tuple[int, int], goal: Sequence[int]) -> list[int]:
+    """Cells visited from `start` when every action has its intended outcome (stops at a goal or a loop)."""
+    path, s = [start], start
+    while s not in goal:
+        nxt = intended_cell(s, int(policy[s]), shape)
+        if nxt in path:
+            break
+        path.append(nxt)
+        s = nxt
+    return path
+
+
+def world_panel(
+    ax: Axes,
+    mdp,
+    policy: np.ndarray | None = None,
+    V: np.ndarray | None = None,
+    *,
+    cmap: str = "cividis",
+    numbers: bool = True,
+):
+    """Draw a grid world (Fig. 1a).
+
+    Without `V`: the cell types as in the paper (white low-noise cells, black noisy
+    cells, gray penalty cells), start I, goal G, a red dot on every cell the change
+    schedules touch.  With `V` (S,): a heatmap of `V` with its value in each cell
+    (the cell types are then shown by the other panel).  With `policy` (S,): an arrow
+    per cell for its action (a ring for *stay*); the path the policy takes from the
+    start when every move succeeds is drawn bold.
+
+    Parameters
+    ----------
+    ax : the axes to draw on.
+    mdp : a `bbn.mdp.TabularMDP` with a ``layout``.
+    policy : (S,) integer actions in `bbn.gridworld.ACTIONS` order, or None.
+    V : (S,) state values, or None.
+    numbers : write the cell index in each cell's corner.
+
+    Returns
+    -------
+    The heatmap's image (for a colour bar) when `V` is given, else None.
+    """
+    layout = getattr(mdp, "layout", None)
+    if layout is None:
+        raise ValueError("`mdp` has no grid layout to draw (mdp.layout is None)")
+    rows, cols = layout.shape
+    S = rows * cols
+    gray, noisy, goal, red = set(layout.gray), set(layout.noisy), set(layout.goal), set(layout.red)
+    if policy is not None and np.shape(policy) != (S,):
+        raise ValueError(f"`policy` must have shape ({S},); got {np.shape(policy)}")
+    if V is not None and np.shape(V) != (S,):
+        raise ValueError(f"`V` must have shape ({S},); got {np.shape(V)}")
+
+    image = None
+    dark = np.zeros(S, dtype=bool)  # cells drawn dark: their marks are white
+    if V is None:
+        for s in range(S):
+            kind = "gray" if s in gray else "noisy" if s in noisy else "low"
+            r, c = divmod(s, cols)
+            ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, facecolor=_CELL_COLORS[kind], edgecolor="none"))
+            dark[s] = kind == "noisy"
+    else:
+        V = np.asarray(V, dtype=float)
+        image = ax.imshow(V.reshape(rows, cols), cmap=cmap, origin="upper", interpolation="nearest", zorder=0)
+        rgba = image.cmap(image.norm(V))
+        dark = (0.299 * rgba[:, 0] + 0.587 * rgba[:, 1] + 0.114 * rgba[:, 2]) < 0.5
+    ink = np.where(dark, "white", "black")
+
+    for k in range(rows + 1):  # cell borders
+        ax.plot([-0.5, cols - 0.5], [k - 0.5, k - 0.5], color="#555555", linewidth=0.8, zorder=1)
+    for k in range(cols + 1):
+        ax.plot([k - 0.5, k - 0.5], [-0.5, rows - 0.5], color="#555555", linewidth=0.8, zorder=1)
+
+    for s in range(S):
+        r, c = divmod(s, cols)
+        if s == mdp.start or s in goal:
+            ax.text(c - 0.42, r - 0.40, "I" if s == mdp.start else "G", ha="left", va="top", fontsize=11,
+                    fontweight="bold", color=ink[s], zorder=5)
+        if numbers:
+            ax.text(c + 0.44, r + 0.44, str(s), ha="right", va="bottom", fontsize=6.5, color=ink[s], alpha=0.7,
+                    zorder=5)
+        if V is not None:
+            ax.text(c - 0.44, r + 0.44, f"{V[s]:.2f}", ha="left", va="bottom", fontsize=7, color=ink[s], zorder=5)
+        elif s in red:
+            ax.plot(c + 0.32, r - 0.32, marker="o", markersize=6.5, color=_RED_DOT, markeredgecolor="white",
+                    markeredgewidth=0.6, zorder=5)
+
+    if policy is not None:
+        on_path = set(_greedy_path(np.asarray(policy), mdp.start, layout.shape, sorted(goal))[:-1])
+        half = 0.3 if V is None else 0.2  # shorter beside the value labels
+        for s in range(S):
+            r, c = divmod(s, cols)
+            dr, dc = MOVES[int(policy[s])]
+            bold = s in on_path
+            if (dr, dc) == (0, 0):
+                ax.plot(c, r, marker="o", markersize=7 if bold else 5, markerfacecolor="none",
+                        markeredgecolor=ink[s], markeredgewidth=2.0 if bold else 1.2, zorder=4)
+                continue
+            ax.annotate("", xy=(c + half * dc, r + half * dr), xytext=(c - half * dc, r - half * dr),
+                        arrowprops=dict(arrowstyle="-|>", color=ink[s], linewidth=2.4 if bold else 1.1,
+                                        mutation_scale=14 if bold else 9, shrinkA=0, shrinkB=0),
+                        zorder=4)
+
+    ax.set_xlim(-0.5, cols - 0.5)
+    ax.set_ylim(rows - 0.5, -0.5)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.grid(False)
+    for spine in ax.spines.values():
+        spine.set_visible(False)
+    return image
+
+
+def world_figure(
+    mdp,
+    policy: np.ndarray,
+    V: np.ndarray,
+    *,
+    gamma: float = 0.95,
+    penalty: float | None = None,
+    alpha_low: float = 0.1,
+    alpha_noisy: float = 1.0,
+    title: str | None = None,
+) -> Figure:
+    """Fig. 1a: the cell types with the optimal policy (left) and ``V*`` with the policy (right).
+
+    Parameters
+    ----------
+    mdp : a `bbn.mdp.TabularMDP` with a layout.
+    policy, V : (S,) optimal policy and its values (`bbn.mdp.policy_iteration`).
+    gamma : the discount of `V` (for the colour-bar label).
+    penalty : reward of the gray cells (legend; default: read from ``mdp.R``).
+    alpha_low, alpha_noisy : the Dirichlet concentrations of the world (legend; defaults: `GridConfig`'s).
+    title : a title above the panels (e.g. which world this is and how common its optimal path is).
+    """
+    layout = mdp.layout
+    if penalty is None:
+        penalty = float(mdp.R[layout.gray[0]]) if layout.gray else 0.0
+    with style():
+        fig = Figure(figsize=(8.0, 4.55 if title else 4.3), layout="constrained")
+        left, right = fig.subplots(1, 2)
+        world_panel(left, mdp, policy)
+        image = world_panel(right, mdp, policy, V)
+        left.set_title("cells and optimal policy", loc="left")
+        right.set_title(f"optimal values $V^*(s)$, γ = {gamma:g}", loc="left")
+        fig.colorbar(image, ax=right, shrink=0.85, label=r"$V^*(s)$ (discounted reward)")
+        handles = [
+            Patch(facecolor=_CELL_COLORS["low"], edgecolor="#555555", label=f"low noise (α = {alpha_low:g})"),
+            Patch(facecolor=_CELL_COLORS["noisy"], edgecolor="#555555", label=f"noisy (α = {alpha_noisy:g})"),
+            Patch(facecolor=_CELL_COLORS["gray"], edgecolor="#555555",
+                  label=f"penalty ({penalty:g} on arrival)".replace("-", "\u2212")),  # a true minus sign
+            Line2D([], [], linestyle="none", marker="o", markersize=6.5, color=_RED_DOT, label="cells that change"),
+            Line2D([], [], linestyle="none", marker=r"$\rightarrow$", markersize=11, color="black",
+                   label="optimal action (bold: path from I)"),
+        ]
+        if np.any(np.asarray(policy) == MOVES.index((0, 0))):
+            handles.append(Line2D([], [], linestyle="none", marker="o", markerfacecolor="none",
+                                  markeredgecolor="black", markersize=6, label="optimal action: stay"))
+        fig.legend(handles=handles, loc="outside lower center", ncols=3, handlelength=1.6, columnspacing=1.2)
+        if title:
+            fig.suptitle(_wrap(title, fig.get_figwidth()), x=0.01, ha="left", fontsize=10.5)
+    return fig
+
+
+# --- numbers and files -----------------------------------------------------------------------
+
+
+def final_summary(arrays: Mapping[str, np.ndarray], agents: Sequence[str], level: float = 0.95):
+    """A table of each agent's values after the last step: mean over runs and the `level` t-interval.
+
+    Columns: cumulative reward, transition error, policy value error, each as
+    ``mean``, ``low``, ``high``.  Returns a `pandas.DataFrame` indexed by display name.
+    """
+    import pandas as pd
+
+    rows = {}
+    for agent in agents:
+        k = _agent_row(arrays, agent)
+        last = {
+            "cumulative reward": np.asarray(arrays["reward_ext"][k]).sum(axis=1),
+            "transition error": np.asarray(arrays["transition_error_l1"][k])[:, -1],
+            "policy value error": np.asarray(arrays["policy_value_error"][k])[:, -1],
+        }
+        row = {}
+        for measure, values in last.items():
+            mean, low, high = mean_band(values[:, None], level)
+            row.update({(measure, "mean"): mean[0], (measure, "low"): low[0], (measure, "high"): high[0]})
+        rows[agent_style(agent).label] = row
+    table = pd.DataFrame.from_dict(rows, orient="index")
+    table.columns = pd.MultiIndex.from_tuples(table.columns)
+    return table
+
+
+def _write_if_changed(path: Path, data: bytes) -> None:
+    """Write `data` atomically (temporary file, then rename); leave an identical file alone."""
+    if path.is_file() and path.read_bytes() == data:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_figure(
+    fig: Figure, figures_dir: str | Path, stem: str, *, formats: Sequence[str] = ("png", "pdf"), dpi: int = 150
+) -> dict[str, Path]:
+    """Write `fig` as ``<figures_dir>/<stem>.<format>`` for each format; byte-identical on re-runs.
+
+    Dates, creator and producer strings are left out of the files, so the same figure
+    gives the same bytes whenever and wherever it is saved (with the pinned versions);
+    a file that already holds those bytes is not rewritten.  The figure's layout is
+    computed once and then frozen (its layout engine becomes ``"none"``), so every
+    format and every later save use the same positions.
+
+    Returns
+    -------
+    dict
+        Format -> path written, e.g. ``{"png": .../fig1b.png, "pdf": .../fig1b.pdf}``.
+    """
+    if not stem or "/" in stem or os.sep in stem:
+        raise ValueError(f"`stem` must be a file name without directory or suffix; got {stem!r}")
+    unknown = [f for f in formats if f not in _METADATA]
+    if unknown:
+        raise ValueError(f"`formats` must be among {', '.join(_METADATA)}; got {unknown}")
+    figures_dir = Path(figures_dir)
+    paths = {}
+    with style():
+        # Lay the figure out once, then freeze it: a layout engine re-run on every save starts from the
+        # previous positions (last-bit differences) and measures text per renderer (PNG vs PDF).
+        if fig.get_layout_engine() is not None and not isinstance(fig.get_layout_engine(), PlaceHolderLayoutEngine):
+            fig.draw_without_rendering()
+            fig.set_layout_engine("none")
+        for fmt in formats:
+            buf = _stdio.BytesIO()
+            fig.savefig(buf, format=fmt, dpi=dpi, metadata=_METADATA[fmt])
+            paths[fmt] = figures_dir / f"{stem}.{fmt}"
+            _write_if_changed(paths[fmt], buf.getvalue())
+    return paths

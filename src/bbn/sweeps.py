@@ -1,0 +1,703 @@
+"""Hyper-parameter sweeps as plain data, run in parallel through joblib.
+
+A `Sweep` is one experiment setting, one agent and a grid of one or two of its
+parameters (two give a heatmap).  It expands into independent *cells*, one
+`ExperimentConfig` per grid point; a cell is one `run_experiment` call (20 runs x
+3000 steps by default) of which only summary metrics are kept (`METRICS`, per run
+and their mean).  Every cell of a sweep shares the root seed, hence the world, the
+environment draws and the agent's tie-breaking draws (common random numbers):
+two cells differ only by the parameter values.  A cell's numbers depend only on
+its config (the seeds are keyed by root seed, agent name and run index), so the
+results are bit-identical for any number of jobs and any joblib backend (tested).
+
+One ``.npz`` plus a JSON sidecar per sweep go to ``<data_dir>/sweeps/<name>.*``,
+written atomically; a sweep whose sidecar carries the same config hash and source
+hash is reused, not recomputed (as `bbn.experiments.run` does).
+
+Layout of a sweep file (grid shape ``(n_1[, n_2])``, ``R`` runs):
+``<metric>`` is ``(n_1[, n_2], R)``, ``<metric>_mean`` is ``(n_1[, n_2])``,
+``values_0[, values_1]`` the grid values, ``param_names``, ``runs`` and
+``cell_wall_time_s``.
+
+Command line::
+
+    python -m bbn.sweeps [--jobs N] [--quick] [--out DIR] [--backend NAME] [--force]
+
+Default sweeps (`default_sweeps`), each in the three settings, centred on the
+paper's values (factor-2 steps; gamma and delta by factor-2 steps of the horizon
+``1 / (1 - gamma)``): C x gamma for ``bbn``, C x delta for ``bbn-ns``, k x m for
+``zeta-rmax``, k x beta for ``zeta-eb``.
+
+Sweeps on a cluster
+-------------------
+Cells are dispatched by ``joblib.Parallel(n_jobs=jobs)`` under whatever backend is
+active, so the same code runs on a Dask or Ray cluster (neither is installed here;
+the switch itself is tested with joblib's built-in backends)::
+
+    # Dask: pip install "dask[distributed]"
+    from distributed import Client
+    import joblib
+    from bbn.sweeps import default_sweeps, run_sweeps
+    client = Client("tcp://scheduler:8786")      # or Client() for a local cluster
+    with joblib.parallel_config(backend="dask"):
+        run_sweeps(default_sweeps(), jobs=-1)
+
+    # Ray: pip install "ray[default]"
+    import ray
+    from ray.util.joblib import register_ray
+    ray.init(address="auto")
+    register_ray()
+    with joblib.parallel_config(backend="ray"):
+        run_sweeps(default_sweeps(), jobs=-1)
+
+The workers need the `bbn` package (``pip install -e .`` in the same environment
+on every node); results come back to the calling process, which writes the files.
+From the command line, ``--backend NAME`` selects any backend registered in that
+process (loky, threading, multiprocessing; dask once a `Client` exists).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import inspect
+import itertools
+import json
+import sys
+import time
+from contextlib import nullcontext
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from . import io
+from .agents import REGISTRY, make_config
+from .experiments import EXPERIMENTS, QUICK, ExperimentConfig
+
+__all__ = [
+    "METRICS",
+    "GRIDS",
+    "Sweep",
+    "SweepResult",
+    "run_cell",
+    "run_sweeps",
+    "default_sweeps",
+    "sweep_paths",
+    "load_sweep",
+    "load_sweep_file",
+    "robustness_table",
+    "ROBUSTNESS_RULE",
+    "VERDICT_METRICS",
+    "robustness_verdict",
+    "robustness_from_files",
+    "plot_heatmap",
+    "heatmap_figure",
+    "main",
+]
+
+#: Summary metrics kept per cell and run: name -> meaning.
+METRICS: dict[str, str] = {
+    "final_cumulative_reward": "sum of the external reward over all steps",
+    "final_transition_error_l1": "L1 transition error after the last step",
+    "auc_cumulative_reward": "mean over steps of the cumulative reward curve",
+    "auc_transition_error_l1": "mean over steps of the L1 transition error (normalised area)",
+    "final_policy_value_error": "V*(s0) - V^pi(s0) at the last evaluation",
+}
+
+#: The default grids: agent -> ((parameter, values), (parameter, values)); the paper's
+#: value (C = 5, gamma = .95, delta = .98, k = 10, m = 0.9; beta = 3 from Re23) is central.
+GRIDS: dict[str, tuple[tuple[str, tuple[Any, ...]], ...]] = {
+    "bbn": (("C", (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0)), ("gamma", (0.8, 0.9, 0.95, 0.975, 0.9875))),
+    "bbn-ns": (("C", (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0)), ("delta", (0.92, 0.96, 0.98, 0.99, 0.995))),
+    "zeta-rmax": (("k", (3, 5, 10, 20, 40)), ("m", (0.225, 0.45, 0.9, 1.8, 3.6))),
+    "zeta-eb": (("k", (3, 5, 10, 20, 40)), ("beta", (0.75, 1.5, 3.0, 6.0, 12.0))),
+}
+
+
+def _normalise_grid(grid: Mapping[str, Sequence[Any]] | Sequence[tuple[str, Sequence[Any]]]) -> tuple:
+    items = list(grid.items()) if isinstance(grid, Mapping) else list(grid)
+    out = []
+    for item in items:
+        if not (isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], str)):
+            raise ValueError(f"`grid` must map parameter names to sequences of values; got {item!r}")
+        name, values = item
+        values = tuple(values.tolist() if isinstance(values, np.ndarray) else values)
+        if not values:
+            raise ValueError(f"`grid`: parameter {name!r} has no values")
+        if len(set(values)) != len(values):
+            raise ValueError(f"`grid`: parameter {name!r} lists a value twice")
+        out.append((name, values))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One setting, one agent and a grid of its parameters (plain data; hashable)."""
+
+    experiment: str
+    """Setting: one of `bbn.experiments.EXPERIMENTS`."""
+    agent: str
+    """A registered agent name."""
+    grid: tuple[tuple[str, tuple[Any, ...]], ...]
+    """(parameter, values) pairs, one or two (a dict is accepted and converted)."""
+    n_runs: int = 20
+    """Runs per cell."""
+    n_steps: int = 3000
+    """Steps per run."""
+    seed: int = 0
+    """Root seed, shared by every cell (common random numbers)."""
+    change_step: int = 900
+    """Single change: the step before which the world changes."""
+    period: int = 200
+    """Periodic change: steps between two swaps."""
+    fixed: tuple[tuple[str, Any], ...] = ()
+    """Other (parameter, value) settings of the agent, the same in every cell."""
+    world_per_run: bool = False
+    """Each run on its own generated world."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "grid", _normalise_grid(self.grid))
+        object.__setattr__(self, "fixed", tuple((str(k), v) for k, v in dict(self.fixed).items()))
+        if self.experiment not in EXPERIMENTS:
+            raise ValueError(f"`experiment` must be one of {', '.join(EXPERIMENTS)}; got {self.experiment!r}")
+        if self.agent not in REGISTRY:
+            raise ValueError(f"`agent` must be one of {', '.join(REGISTRY)}; got {self.agent!r}")
+        if not 1 <= len(self.grid) <= 2:
+            raise ValueError(f"`grid` must have one or two parameters; got {len(self.grid)}")
+        names = [p for p, _ in self.grid] + [p for p, _ in self.fixed]
+        if len(set(names)) != len(names):
+            raise ValueError(f"`grid`/`fixed`: a parameter appears twice in {names}")
+        self.cells()  # validates every parameter value through the agent's config
+
+    @property
+    def params(self) -> tuple[str, ...]:
+        """The swept parameters, in axis order."""
+        return tuple(p for p, _ in self.grid)
+
+    @property
+    def values(self) -> tuple[tuple[Any, ...], ...]:
+        """The values of each swept parameter."""
+        return tuple(v for _, v in self.grid)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(v) for v in self.values)
+
+    @property
+    def name(self) -> str:
+        """File stem: ``<agent>_<p1>-x-<p2>_<experiment>``."""
+        return f"{self.agent}_{'-x-'.join(self.params)}_{self.experiment}"
+
+    def cell_config(self, values: Sequence[Any]) -> ExperimentConfig:
+        """The experiment of the cell with parameter `values` (one per swept parameter)."""
+        settings = [*self.fixed, *zip(self.params, values)]
+        return ExperimentConfig(
+            name=self.experiment, agents=(self.agent,), n_runs=self.n_runs, n_steps=self.n_steps,
+            seed=self.seed, change_step=self.change_step, period=self.period, world_per_run=self.world_per_run,
+            overrides=tuple((self.agent, p, v) for p, v in settings),
+        )
+
+    def cells(self) -> list[tuple[tuple[int, ...], ExperimentConfig]]:
+        """(grid index, experiment config) of every cell, in C order."""
+        out = []
+        for idx in itertools.product(*(range(n) for n in self.shape)):
+            out.append((idx, self.cell_config([vals[i] for vals, i in zip(self.values, idx)])))
+        return out
+
+    def default_index(self) -> tuple[int | None, ...]:
+        """Grid position of the agent's default value of each swept parameter (None if absent)."""
+        cfg = make_config(self.agent, **dict(self.fixed))
+        out = []
+        for p, vals in self.grid:
+            d = getattr(cfg, p)
+            out.append(next((i for i, v in enumerate(vals) if v == d), None))
+        return tuple(out)
+
+    def quick(self) -> "Sweep":
+        """The same sweep in the quick preset of the experiments (`bbn.experiments.QUICK`)."""
+        return replace(self, **{k: v for k, v in QUICK.items() if k in {f.name for f in fields(self)}})
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "experiment": self.experiment, "agent": self.agent,
+            "grid": [[p, list(v)] for p, v in self.grid], "n_runs": self.n_runs, "n_steps": self.n_steps,
+            "seed": self.seed, "change_step": self.change_step, "period": self.period,
+            "fixed": [list(kv) for kv in self.fixed], "world_per_run": self.world_per_run,
+        }
+
+    def hash(self) -> str:
+        """Cache key: the sweep's fields and the config hash of every cell (agent defaults included)."""
+        key = {"sweep": self.to_dict(), "cells": [cfg.hash() for _, cfg in self.cells()]}
+        return hashlib.sha256(io.canonical_json(key).encode()).hexdigest()[:16]
+
+
+@dataclass
+class SweepResult:
+    """The summary metrics of a computed (or loaded) sweep.
+
+    ``per_run[metric]`` is ``shape + (R,)``; `mean` reduces the run axis.
+    """
+
+    sweep: Sweep
+    per_run: dict[str, np.ndarray]
+    cell_wall_time_s: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+    computed: bool = True
+
+    def mean(self, metric: str) -> np.ndarray:
+        """Cell means of `metric`, shaped like the grid."""
+        return self._metric(metric).mean(axis=-1)
+
+    def sem(self, metric: str) -> np.ndarray:
+        """Standard error of each cell mean (ddof=1; 0 with one run)."""
+        x = self._metric(metric)
+        if x.shape[-1] < 2:
+            return np.zeros(x.shape[:-1])
+        return x.std(axis=-1, ddof=1) / np.sqrt(x.shape[-1])
+
+    def _metric(self, metric: str) -> np.ndarray:
+        if metric not in self.per_run:
+            raise ValueError(f"`metric` must be one of {', '.join(self.per_run)}; got {metric!r}")
+        return self.per_run[metric]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        sw = self.sweep
+        out: dict[str, np.ndarray] = {"param_names": np.array(sw.params)}
+        for i, vals in enumerate(sw.values):
+            out[f"values_{i}"] = np.asarray(vals, dtype=float)
+        for m, x in self.per_run.items():
+            out[m] = x
+            out[f"{m}_mean"] = x.mean(axis=-1)
+        out["runs"] = np.arange(sw.n_runs)
+        out["cell_wall_time_s"] = self.cell_wall_time_s
+        return out
+
+
+def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
+    """Compute one cell: one `run_experiment` call, reduced to `METRICS` (each ``(R,)``).
+
+    Mirrors the call of `bbn.experiments.run` (same world, schedule and measures);
+    returns the metrics and the cell's wall time in seconds.
+    """
+    from .gridworld import GridConfig
+    from .mdp import load_world
+    from .runner import run_experiment
+    from .stats import area_under_curve, cumulative_at, final_value
+
+    t0 = time.perf_counter()
+    res = run_experiment(
+        cfg.agent_configs(), n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed, schedule=cfg.schedule(),
+        world=load_world(cfg.world_file) if cfg.world_file else None, world_per_run=cfg.world_per_run,
+        grid=GridConfig(red=None if cfg.red is None else tuple(cfg.red)), eval_every=cfg.eval_every,
+        progress=False,
+    )
+    reward, l1 = res.reward_ext[0], res.transition_error_l1[0]
+    metrics = {
+        "final_cumulative_reward": cumulative_at(reward, reward.shape[1]),
+        "final_transition_error_l1": final_value(l1),
+        "auc_cumulative_reward": area_under_curve(np.cumsum(reward, axis=1)),
+        "auc_transition_error_l1": area_under_curve(l1),
+        "final_policy_value_error": (
+            res.policy_value_error[0, :, -1] if res.policy_value_error.shape[-1] else np.full(cfg.n_runs, np.nan)
+        ),
+    }
+    return metrics, time.perf_counter() - t0
+
+
+# -- files ------------------------------------------------------------------------------------
+def sweep_paths(name: str, data_dir: Path = io.DATA_DIR) -> tuple[Path, Path]:
+    """``(<data_dir>/sweeps/<name>.npz, .json)``."""
+    d = Path(data_dir) / "sweeps"
+    return d / f"{name}.npz", d / f"{name}.json"
+
+
+def _source_hash() -> str:
+    """The engine's source hash plus what decides the metrics: `run_cell` and `bbn.stats`
+    (not the rest of this module, so editing a plot keeps the data)."""
+    h = hashlib.sha256(io.source_hash().encode())
+    h.update(inspect.getsource(run_cell).encode())
+    h.update((Path(__file__).resolve().parent / "stats.py").read_bytes())
+    return h.hexdigest()
+
+
+def _cached_meta(sweep: Sweep, data_dir: Path) -> dict[str, Any] | None:
+    npz, side = sweep_paths(sweep.name, data_dir)
+    if not (npz.is_file() and side.is_file()):
+        return None
+    try:
+        meta = json.loads(side.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    ok = meta.get("config_hash") == sweep.hash() and meta.get("source_hash") == _source_hash()
+    return meta if ok else None
+
+
+def _save(result: SweepResult, data_dir: Path) -> Path:
+    sw = result.sweep
+    npz, side = sweep_paths(sw.name, data_dir)
+    meta = {
+        **result.meta,
+        "sweep": sw.to_dict(),
+        "name": sw.name,
+        "config_hash": sw.hash(),
+        "source_hash": _source_hash(),
+        "root_seed": sw.seed,
+        "agent_config": asdict(make_config(sw.agent, **dict(sw.fixed))),
+        "default_index": list(sw.default_index()),
+        "cells": [{"index": list(idx), "config_hash": cfg.hash(),
+                   "values": {p: vals[i] for p, vals, i in zip(sw.params, sw.values, idx)}}
+                  for idx, cfg in sw.cells()],
+        "metrics": METRICS,
+        "array_layout": "<metric>: grid shape + (run,); <metric>_mean: grid shape; values_i: grid axis i",
+        "versions": io.package_versions(),
+        "git_commit": io.git_commit(),
+    }
+    io.atomic_write_npz(npz, **result.arrays())
+    io.atomic_write_text(side, json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n")
+    return npz
+
+
+def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:
+    """The stored result of `sweep` in `data_dir` (ValueError if missing or stale)."""
+    meta = _cached_meta(sweep, data_dir)
+    if meta is None:
+        raise ValueError(f"no up-to-date data for sweep `{sweep.name}` in {data_dir}: run `python -m bbn.sweeps`")
+    return _read(sweep_paths(sweep.name, data_dir)[0], sweep, meta)
+
+
+def _read(npz: Path, sweep: Sweep, meta: dict[str, Any]) -> SweepResult:
+    with np.load(npz, allow_pickle=False) as f:
+        per_run = {m: f[m] for m in METRICS}
+        wall = f["cell_wall_time_s"]
+    return SweepResult(sweep, per_run, wall, meta=meta, computed=False)
+
+
+def load_sweep_file(npz: str | Path) -> SweepResult:
+    """A sweep file read by path (its `Sweep` rebuilt from the sidecar; no staleness check)."""
+    npz = Path(npz)
+    side = npz.with_suffix(".json")
+    if not (npz.is_file() and side.is_file()):
+        raise ValueError(f"`npz`: {npz} and its sidecar {side.name} must both exist")
+    meta = json.loads(side.read_text())
+    d = meta["sweep"]
+    sweep = Sweep(**{**d, "grid": [(p, tuple(v)) for p, v in d["grid"]], "fixed": [tuple(kv) for kv in d["fixed"]]})
+    return _read(npz, sweep, meta)
+
+
+# -- running ----------------------------------------------------------------------------------
+def _progress(total: int, enabled: bool | None):
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled or total == 0:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc="sweep cells", unit="cell")
+
+
+def run_sweeps(
+    sweeps: Iterable[Sweep],
+    data_dir: Path = io.DATA_DIR,
+    *,
+    jobs: int = 1,
+    force: bool = False,
+    progress: bool | None = None,
+) -> list[SweepResult]:
+    """Compute every sweep (unless cached) and write its files; results in input order.
+
+    All cells of all sweeps that need computing go through one
+    ``joblib.Parallel(n_jobs=jobs)`` under the active backend (loky processes by
+    default; see the module docstring for Dask and Ray); a sweep is written as soon
+    as its last cell is back.  `jobs` follows joblib (``-1``: all cores).
+    """
+    from joblib import Parallel, delayed
+
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs == 0:
+        raise ValueError(f"`jobs` must be a non-zero integer (-1: all cores); got {jobs!r}")
+    sweeps = list(sweeps)
+    data_dir = io.check_writable(Path(data_dir))
+    results: list[SweepResult | None] = [None] * len(sweeps)
+    todo: list[int] = []
+    for k, sw in enumerate(sweeps):
+        if not force and _cached_meta(sw, data_dir) is not None:
+            results[k] = load_sweep(sw, data_dir)
+        else:
+            todo.append(k)
+    tasks = [(k, idx, cfg) for k in todo for idx, cfg in sweeps[k].cells()]
+    if not tasks:
+        return results  # type: ignore[return-value]
+    bar = _progress(len(tasks), progress)
+    pending = {k: len(sweeps[k].cells()) for k in todo}
+    partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}
+    parallel = Parallel(n_jobs=int(jobs), return_as="generator")
+    try:
+        for (k, idx, cfg), (metrics, wall) in zip(tasks, parallel(delayed(run_cell)(cfg) for _, _, cfg in tasks)):
+            sw = sweeps[k]
+            if k not in partial:
+                partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in METRICS}, np.zeros(sw.shape))
+            per_run, walls = partial[k]
+            for m in METRICS:
+                per_run[m][idx] = metrics[m]
+            walls[idx] = wall
+            pending[k] -= 1
+            if pending[k] == 0:
+                res = SweepResult(sw, per_run, walls, meta={"cells_wall_time_s": round(float(walls.sum()), 3)})
+                _save(res, data_dir)
+                results[k] = res
+                del partial[k]
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return results  # type: ignore[return-value]
+
+
+def default_sweeps(quick: bool = False, *, seed: int = 0) -> list[Sweep]:
+    """The default sweeps (`GRIDS`) in every setting; `quick`: a 2 x 2 grid around the
+    paper's values and the quick preset of runs and steps (smoke tests)."""
+    out = []
+    for experiment in EXPERIMENTS:
+        for agent in ("zeta-eb", "zeta-rmax", "bbn", "bbn-ns"):  # slowest first: better load balance
+            grid = GRIDS[agent]
+            if quick:
+                d = Sweep(experiment, agent, grid).default_index()
+                grid = tuple((p, vals[di:di + 2]) for (p, vals), di in zip(grid, d))
+            sw = Sweep(experiment, agent, grid, seed=seed)
+            out.append(sw.quick() if quick else sw)
+    return out
+
+
+# -- analysis ---------------------------------------------------------------------------------
+def _local_block(sweep: Sweep, arr: np.ndarray) -> np.ndarray:
+    """Cells within one grid step of the default in every swept parameter (all if no default)."""
+    sl = []
+    for d, n in zip(sweep.default_index(), sweep.shape):
+        sl.append(slice(None) if d is None else slice(max(d - 1, 0), min(d + 2, n)))
+    return arr[tuple(sl)]
+
+
+def robustness_table(results: Sequence[SweepResult], metric: str = "final_cumulative_reward"):
+    """One row per (setting, agent): how much the grid moves `metric`, against the gap between agents.
+
+    Columns: ``default`` (cell mean at the agent's default values), ``local_spread``
+    (max - min of the cell means within one grid step of the default: factor 2 in
+    each parameter for the default grids), ``grid_spread`` (max - min over the whole
+    grid), ``spread_p1``, ``spread_p2`` (the local spread along the first / second
+    parameter alone, the other at its default), ``between_agents`` (max - min over the
+    agents' defaults in the same setting),
+    ``local_ratio`` and ``grid_ratio`` (spread / between_agents), ``sem_median`` (the
+    median standard error of a cell mean: the noise floor) and ``robust``
+    (``local_ratio < 1``).
+    """
+    import pandas as pd
+
+    rows = []
+    for r in results:
+        m = r.mean(metric)
+        d = r.sweep.default_index()
+        default = float(m[d]) if None not in d else np.nan
+        local = _local_block(r.sweep, m)
+        axis_spreads = {}
+        for k in range(2):  # along one parameter, the other at its default, within the block
+            if k < m.ndim and None not in d:
+                line = _local_block(r.sweep, m)[tuple(slice(None) if j == k else min(d[j], 1) for j in range(m.ndim))]
+                axis_spreads[f"spread_p{k + 1}"] = float(np.ptp(line))
+            else:
+                axis_spreads[f"spread_p{k + 1}"] = np.nan
+        rows.append({
+            "setting": r.sweep.experiment, "agent": r.sweep.agent, "params": " x ".join(r.sweep.params),
+            "default": default, "local_spread": float(np.ptp(local)), **axis_spreads, "grid_spread": float(np.ptp(m)),
+            "grid_min": float(m.min()), "grid_max": float(m.max()), "sem_median": float(np.median(r.sem(metric))),
+        })
+    df = pd.DataFrame(rows)
+    gap = df.groupby("setting")["default"].agg(lambda x: float(np.ptp(x.dropna())) if x.notna().any() else np.nan)
+    df["between_agents"] = df["setting"].map(gap)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        df["local_ratio"] = df["local_spread"] / df["between_agents"]
+        df["grid_ratio"] = df["grid_spread"] / df["between_agents"]
+    df["robust"] = df["local_ratio"] < 1.0
+    return df
+
+
+#: The metrics the robustness verdict uses.
+VERDICT_METRICS = ("final_cumulative_reward", "final_transition_error_l1")
+#: A local spread below this many median standard errors of a cell mean may be noise.
+NOISE_SEMS = 3.0
+
+#: The rule of `robustness_verdict`, stated before any number (notebook 06 shows it verbatim).
+ROBUSTNESS_RULE = """\
+**Rule (robustness to hyper-parameters).** For each setting, each agent and each of two metrics
+(final cumulative reward, final L1 transition error), take the cells of the agent's sweep within
+one grid step of its paper values: each of the two parameters halved, kept or doubled (gamma and
+delta through their horizon 1/(1 - gamma)), a 3 x 3 block. Its *local spread* is max - min of the
+cell means (20 runs per cell). The yardstick is the *between-agent gap*: max - min, over the four
+swept agents (BBN, BBN-ns, zeta-R-Max, zeta-EB), of their means at their paper values in the same
+setting. The *local ratio* is local spread / gap: below 1, halving or doubling the agent's
+parameters moves its result less than the choice of algorithm does.
+
+- The paper's claim (BBN, eq. 5) is **supported** if BBN's local ratio is below 1 on both metrics
+  in all three settings;
+- **contradicted** if in some setting, on some metric, the ratio is at least 1 and the local spread
+  is more than 3 median standard errors of a cell mean (so it is not noise);
+- **inconclusive** otherwise.
+
+BBN-ns and the two baselines get the same numbers for context (is BBN more or less robust than
+them?), and so does the whole grid (factor 8 each way for C, 4 for the others).
+"""
+
+
+def robustness_verdict(results: Sequence[SweepResult], variant: str = "bbn",
+                       metrics: Sequence[str] = VERDICT_METRICS) -> tuple[str, str]:
+    """``(verdict, statistic)`` of `ROBUSTNESS_RULE` for agent `variant`.
+
+    ``statistic`` lists the local ratio per metric and setting, e.g.
+    ``"final_cumulative_reward: stationary 0.31, ...; final_transition_error_l1: ..."``.
+    """
+    parts, verdicts = [], []
+    for metric in metrics:
+        df = robustness_table(results, metric)
+        rows = df[df["agent"] == variant].set_index("setting")
+        missing = [e for e in EXPERIMENTS if e not in rows.index]
+        if missing:
+            return "inconclusive", f"no {variant} sweep for {', '.join(missing)}"
+        cells = []
+        for e in EXPERIMENTS:
+            r = rows.loc[e]
+            cells.append(f"{e} {r['local_ratio']:.2f}")
+            if r["local_ratio"] < 1.0:
+                verdicts.append("supported")
+            elif r["local_spread"] > NOISE_SEMS * r["sem_median"]:
+                verdicts.append("contradicted")
+            else:
+                verdicts.append("inconclusive")
+        parts.append(f"{metric}: " + ", ".join(cells))
+    if "contradicted" in verdicts:
+        verdict = "contradicted"
+    elif all(v == "supported" for v in verdicts):
+        verdict = "supported"
+    else:
+        verdict = "inconclusive"
+    return verdict, f"local ratio of {variant} (local spread / between-agent gap); " + "; ".join(parts)
+
+
+def robustness_from_files(files: Sequence[str | Path], variant: str = "bbn") -> tuple[str, str] | None:
+    """`robustness_verdict` from sweep files (e.g. ``sorted(data_dir.glob("sweeps/*.npz"))``);
+    None when they do not hold a full set (four agents x three settings)."""
+    results = [load_sweep_file(f) for f in files]
+    have = {(r.sweep.experiment, r.sweep.agent) for r in results}
+    if not {(e, a) for e in EXPERIMENTS for a in GRIDS} <= have:
+        return None
+    return robustness_verdict(results, variant)
+
+
+def plot_heatmap(ax, result: SweepResult, metric: str = "final_cumulative_reward", *, cmap: str = "viridis",
+                 fmt: str = "{:.0f}", vmin: float | None = None, vmax: float | None = None):
+    """Heatmap of the cell means of `metric` on `ax` (rows: first parameter), each cell
+    annotated, the default cell outlined; returns the image (for a colorbar)."""
+    from matplotlib.patches import Rectangle
+
+    sw = result.sweep
+    m = result.mean(metric)
+    m2 = m if m.ndim == 2 else m[:, None]
+    im = ax.imshow(m2, origin="lower", aspect="auto", cmap=cmap, vmin=vmin, vmax=vmax)
+    for (i, j), v in np.ndenumerate(m2):
+        r, g, b, _ = im.cmap(im.norm(v))
+        dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5  # white text on dark cells
+        ax.text(j, i, fmt.format(v), ha="center", va="center", fontsize=7, color="white" if dark else "black")
+    ax.set_yticks(range(m2.shape[0]), [f"{v:g}" for v in sw.values[0]])
+    ax.set_ylabel(sw.params[0])
+    if m.ndim == 2:
+        ax.set_xticks(range(m2.shape[1]), [f"{v:g}" for v in sw.values[1]])
+        ax.set_xlabel(sw.params[1])
+    else:
+        ax.set_xticks([])
+    d = [0 if i is None else i for i in sw.default_index()] + [0]
+    if None not in sw.default_index():
+        ax.add_patch(Rectangle((d[1] - 0.5, d[0] - 0.5), 1, 1, fill=False, edgecolor="red", linewidth=1.5))
+    return im
+
+
+_METRIC_LABELS = {
+    "final_cumulative_reward": "final cumulative reward",
+    "final_transition_error_l1": "final L1 transition error",
+    "auc_cumulative_reward": "AUC of the cumulative reward",
+    "auc_transition_error_l1": "AUC of the L1 transition error",
+    "final_policy_value_error": "final policy value error",
+}
+
+
+def heatmap_figure(results: Sequence[SweepResult], agent: str,
+                   metrics: Sequence[str] = VERDICT_METRICS, *, title: str | None = None):
+    """One row per metric, one column per setting: the heatmaps of `agent`'s sweeps.
+
+    Colour scales are shared along a row (the settings are comparable); the red box is
+    the paper's values.  Returns a `matplotlib.figure.Figure` (save with
+    `bbn.plots.save_figure`).
+    """
+    from matplotlib.figure import Figure
+
+    from .plots import style
+
+    by_setting = {r.sweep.experiment: r for r in results if r.sweep.agent == agent}
+    settings = [e for e in EXPERIMENTS if e in by_setting]
+    if not settings:
+        raise ValueError(f"`agent`: no sweep of {agent!r} among the results")
+    with style():
+        fig = Figure(figsize=(3.6 * len(settings) + 0.8, 3.0 * len(metrics) + 0.6), layout="constrained")
+        axes = fig.subplots(len(metrics), len(settings), squeeze=False)
+        for row, metric in zip(axes, metrics):
+            means = [by_setting[e].mean(metric) for e in settings]
+            vmin, vmax = min(float(m.min()) for m in means), max(float(m.max()) for m in means)
+            fmt = "{:.0f}" if "reward" in metric else "{:.3f}"
+            cmap = "viridis" if "reward" in metric else "viridis_r"  # bright = good in both rows
+            for ax, e in zip(row, settings):
+                im = plot_heatmap(ax, by_setting[e], metric, cmap=cmap, fmt=fmt, vmin=vmin, vmax=vmax)
+                ax.set_title(e, loc="left")
+                ax.grid(False)
+            fig.colorbar(im, ax=list(row), shrink=0.9, label=_METRIC_LABELS.get(metric, metric))
+        if title:
+            fig.suptitle(title, x=0.01, ha="left", fontsize=10.5)
+    return fig
+
+
+# -- command line -----------------------------------------------------------------------------
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m bbn.sweeps``: run the default sweeps; prints the wall time."""
+    p = argparse.ArgumentParser(prog="python -m bbn.sweeps", description=__doc__.splitlines()[0])
+    p.add_argument("--jobs", type=int, default=1, help="parallel jobs (joblib n_jobs; -1: all cores; default 1)")
+    p.add_argument("--quick", action="store_true", help="2 x 2 grids, few runs and steps (smoke test)")
+    p.add_argument("--out", default=str(io.DATA_DIR), metavar="DIR",
+                   help="data directory; files go to DIR/sweeps/ (default data/)")
+    p.add_argument("--backend", default=None, metavar="NAME",
+                   help="joblib backend: loky (default), threading, multiprocessing, or a registered one")
+    p.add_argument("--force", action="store_true", help="recompute even if cached sweeps match")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    import joblib
+
+    try:
+        if args.jobs == 0:
+            raise ValueError("`--jobs` must be a non-zero integer (-1: all cores); got 0")
+        sweeps = default_sweeps(args.quick)
+        t0 = time.perf_counter()
+        with joblib.parallel_config(backend=args.backend) if args.backend else nullcontext():
+            results = run_sweeps(sweeps, Path(args.out), jobs=args.jobs, force=args.force,
+                                 progress=False if args.quiet else None)
+        wall = time.perf_counter() - t0
+    except ValueError as exc:
+        print(f"bbn.sweeps: error: {exc}", file=sys.stderr)
+        return 2
+    n_cells = sum(int(np.prod(r.sweep.shape)) for r in results if r.computed)
+    cpu = sum(float(r.cell_wall_time_s.sum()) for r in results if r.computed)
+    reused = sum(not r.computed for r in results)
+    print(f"{len(results)} sweeps in {Path(args.out) / 'sweeps'}: {n_cells} cells computed "
+          f"({cpu:.1f} s of cell time), {reused} sweeps reused; wall time {wall:.1f} s "
+          f"(jobs={args.jobs}, backend={args.backend or 'loky'})")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

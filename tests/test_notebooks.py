@@ -1,0 +1,149 @@
+"""Every notebook runs top to bottom in quick mode, writing only into a scratch folder."""
+
+import json
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import nbformat
+import pytest
+
+from bbn import io, notebooks
+
+NOTEBOOKS = sorted((io.ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+
+#: The figures each notebook of this issue must write (other notebooks: no error is enough).
+FIGURES = {
+    "00_world": ["fig1a_world"],
+    "01_stationary": ["fig1b_cumulative_reward", "fig1c_transition_error", "fig1_companion",
+                      "fig1_policy_value_error"],
+    "02_single_change": ["fig2_top_single_change", "fig2_top_companion", "fig2_top_policy_value_error"],
+    "03_periodic_change": ["fig2_bottom_periodic_change", "fig2_bottom_companion",
+                           "fig2_bottom_policy_value_error"],
+}
+FIGURES.update({
+    "04_statistics": ["claims_forest"],
+    "05_kl_ucb": ["kl_ucb_stationary", "kl_ucb_single-change", "kl_ucb_periodic-change"],
+    "06_sensitivity": ["sweep_bbn", "sweep_bbn-ns", "sweep_zeta-rmax", "sweep_zeta-eb"],
+    "07_scaling": ["scaling"],
+    "08_interpretations": ["sensitivity_verdicts"],
+})
+DATA = {"00_world": ["world_census.json"], "01_stationary": ["stationary.npz"],
+        "02_single_change": ["single-change.npz"], "03_periodic_change": ["periodic-change.npz"],
+        "07_scaling": ["scaling.npz"]}
+
+
+def _state(path):
+    return (path.stat().st_size, path.stat().st_mtime_ns) if path.exists() else None
+
+
+def _project_files(path):
+    """The notebook and the project files it would write without `out` (none may change)."""
+    return [path, *(io.DATA_DIR / n for n in DATA.get(path.stem, [])),
+            *(io.FIGURES_DIR / f"{s}.{e}" for s in FIGURES.get(path.stem, []) for e in ("png", "pdf"))]
+
+
+@pytest.fixture(scope="module")
+def executed(tmp_path_factory):
+    """Execute every notebook once, several at a time (each in its own kernel and scratch folder)."""
+    root = tmp_path_factory.mktemp("notebooks")
+    before = {p: _state(p) for path in NOTEBOOKS for p in _project_files(path)}
+
+    def run(path):
+        try:
+            return notebooks.execute(path, quick=True, out=root / path.stem), None
+        except Exception as exc:  # reported by the notebook's own test
+            return None, exc
+
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+        results = dict(zip(NOTEBOOKS, pool.map(run, NOTEBOOKS)))
+    return root, before, results
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_runs_in_quick_mode(path, executed):
+    root, before, results = executed
+    nb, error = results[path]
+    if error is not None:
+        pytest.fail(str(error), pytrace=False)
+    tmp_path = root / path.stem
+
+    assert not [o for c in nb.cells for o in c.get("outputs", []) if o.output_type == "error"]
+    written = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file())
+    for stem in FIGURES.get(path.stem, []):
+        assert f"figures/{stem}.png" in written and f"figures/{stem}.pdf" in written, stem
+    for name in DATA.get(path.stem, []):
+        assert f"data/{name}" in written
+    assert f"notebooks/{path.name}" in written
+    # the project's files (the notebook itself, its committed data and figures) are untouched
+    for p in _project_files(path):
+        assert _state(p) == before[p], p
+    # the executed copy records the injected parameters and no timestamps
+    executed = nbformat.read(tmp_path / "notebooks" / path.name, as_version=4)
+    injected = [c for c in executed.cells if notebooks.INJECTED_TAG in c.metadata.get("tags", [])]
+    assert len(injected) == 1 and "QUICK = True" in injected[0].source and repr(str(tmp_path)) in injected[0].source
+    assert not [c for c in executed.cells if "execution" in c.metadata]
+
+
+def test_notebooks_are_thin_and_have_a_parameters_cell():
+    for path in NOTEBOOKS:
+        nb = nbformat.read(path, as_version=4)
+        params = [c for c in nb.cells if notebooks.PARAMETERS_TAG in c.metadata.get("tags", [])]
+        assert len(params) == 1, path.name
+        assert "QUICK = False" in params[0].source and "OUT = None" in params[0].source, path.name
+        assert nb.cells[0].cell_type == "markdown" and nb.cells[0].source.startswith("# "), path.name
+        assert not [c for c in nb.cells if notebooks.INJECTED_TAG in c.metadata.get("tags", [])], path.name
+        for cell in nb.cells:
+            if cell.cell_type == "code":
+                assert "\ndef " not in "\n" + cell.source and "\nclass " not in "\n" + cell.source, path.name
+
+
+def _notebook(*sources, tagged=0):
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_markdown_cell("# t")] + [nbformat.v4.new_code_cell(s) for s in sources]
+    if tagged is not None:
+        nb.cells[1 + tagged].metadata["tags"] = ["parameters"]
+    return nb
+
+
+def test_inject_parameters_goes_after_the_parameters_cell():
+    nb = _notebook("QUICK = False\nOUT = None", "print(QUICK)")
+    once = notebooks.inject_parameters(nb, True, "/x")
+    assert [c.source.splitlines()[-1] for c in once.cells[1:]] == ["OUT = None", "OUT = '/x'", "print(QUICK)"]
+    assert once.cells[2].id == notebooks.INJECTED_TAG and len(nb.cells) == 3  # the input is not changed
+    twice = notebooks.inject_parameters(once, False, None)  # an earlier injection is replaced
+    injected = [c.source for c in twice.cells if notebooks.INJECTED_TAG in c.metadata.get("tags", [])]
+    assert injected == ["# Parameters injected by bbn.notebooks\nQUICK = False\nOUT = None"] and len(twice.cells) == 4
+    with pytest.raises(ValueError, match="`parameters`"):
+        notebooks.inject_parameters(_notebook("x = 1", tagged=None), False, None)
+
+
+def test_stable_drops_timestamps_and_the_injected_cell():
+    nb = notebooks.inject_parameters(_notebook("QUICK = False\nOUT = None", "1"), False, None)
+    for k, cell in enumerate(c for c in nb.cells if c.cell_type == "code"):
+        cell.execution_count = k + 1
+        cell.metadata["execution"] = {"iopub.status.busy": "2026-01-01T00:00:00Z"}
+        cell.outputs = [nbformat.v4.new_output("execute_result", {"text/plain": "1"}, execution_count=k + 1)]
+    out = notebooks._stable(nb)
+    assert [c.execution_count for c in out.cells[1:]] == [1, 2]
+    assert out.cells[2].outputs[0].execution_count == 2
+    assert "execution" not in json.dumps([c.metadata for c in out.cells])
+
+
+def test_quick_runs_never_default_to_the_project_folders():
+    assert notebooks.output_dirs(True, None) == io.output_dirs(notebooks.QUICK_OUT)
+    assert notebooks.output_dirs(False, None) == (io.DATA_DIR, io.FIGURES_DIR)
+
+
+def test_cli_reports_the_failing_cell_in_one_line(tmp_path, capsys):
+    path = tmp_path / "99_broken.ipynb"
+    nbformat.write(_notebook("QUICK = False\nOUT = None", "x = 1", "raise ValueError('no luck\\nsecond line')"), path)
+    assert notebooks.main([str(path), "--quick", "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert str(path) in err and "cell 4" in err and "ValueError: no luck" in err
+    assert (tmp_path / "out" / "notebooks" / path.name).is_file()  # the partial notebook, for debugging
+
+
+def test_cli_rejects_a_missing_notebook(tmp_path, capsys):
+    assert notebooks.main([str(tmp_path / "nope.ipynb")]) == 2
+    assert "nope.ipynb does not exist" in capsys.readouterr().err
