@@ -1,8 +1,9 @@
-"""Every notebook runs top to bottom in quick mode, writing only into a scratch folder."""
+"""`make figures` in quick mode from an empty folder: the data steps, then every notebook top to bottom,
+writing only into a scratch folder."""
 
 import json
-import os
-from concurrent.futures import ThreadPoolExecutor
+import subprocess
+import sys
 
 import nbformat
 import pytest
@@ -42,38 +43,50 @@ def _project_files(path):
             *(io.FIGURES_DIR / f"{s}.{e}" for s in FIGURES.get(path.stem, []) for e in ("png", "pdf"))]
 
 
+def _make_figures(root):
+    """``make figures`` in quick mode into `root`, through the same targets as the main job."""
+    cmd = ["make", "--no-print-directory", "-C", str(io.ROOT), "figures", "QUICK=1", f"OUT={root}",
+           "NO_VENV=1", f"PY={sys.executable}", "JOBS=2"]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+
+
 @pytest.fixture(scope="module")
 def executed(tmp_path_factory):
-    """Execute every notebook once, several at a time (each in its own kernel and scratch folder)."""
-    root = tmp_path_factory.mktemp("notebooks")
+    """`make figures` once in quick mode from an empty folder: `make data`, then every notebook."""
+    root = tmp_path_factory.mktemp("figures")
     before = {p: _state(p) for path in NOTEBOOKS for p in _project_files(path)}
+    proc = _make_figures(root)
+    error = None if proc.returncode == 0 else f"make figures failed ({proc.returncode}): {proc.stderr[-2000:]}"
+    return root, before, proc, error
 
-    def run(path):
-        try:
-            return notebooks.execute(path, quick=True, out=root / path.stem), None
-        except Exception as exc:  # reported by the notebook's own test
-            return None, exc
 
-    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        results = dict(zip(NOTEBOOKS, pool.map(run, NOTEBOOKS)))
-    return root, before, results
+def test_make_figures_runs_data_steps_first_and_then_does_nothing_when_up_to_date(executed):
+    root, _, proc, error = executed
+    if error:
+        pytest.fail(error, pytrace=False)
+    out = proc.stdout
+    assert out.index("-m bbn data") < out.index("-m bbn.notebooks")  # the data steps run before any notebook
+    for step in ("census", "experiments", "kl-ucb", "sweeps", "scaling", "sensitivity"):
+        assert f"[{step}]" in out, step
+    again = _make_figures(root)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.count("(0 computed now)") == 2 and "wrote" not in again.stdout  # every step: cached
+    assert "bbn.notebooks" not in again.stdout  # and no notebook ran again
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs_in_quick_mode(path, executed):
-    root, before, results = executed
-    nb, error = results[path]
+    tmp_path, before, proc, error = executed
     if error is not None:
-        pytest.fail(str(error), pytrace=False)
-    tmp_path = root / path.stem
-
+        pytest.fail(error, pytrace=False)
+    assert f"{path.relative_to(io.ROOT).as_posix()}:" in proc.stdout  # executed, with its wall time
+    nb = nbformat.read(tmp_path / "notebooks" / path.name, as_version=4)
     assert not [o for c in nb.cells for o in c.get("outputs", []) if o.output_type == "error"]
     written = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file())
     for stem in FIGURES.get(path.stem, []):
         assert f"figures/{stem}.png" in written and f"figures/{stem}.pdf" in written, stem
     for name in DATA.get(path.stem, []):
         assert f"data/{name}" in written
-    assert f"notebooks/{path.name}" in written
     # the project's files (the notebook itself, its committed data and figures) are untouched
     for p in _project_files(path):
         assert _state(p) == before[p], p

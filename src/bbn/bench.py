@@ -1,6 +1,8 @@
 """Benchmark: agent-steps per second of every agent, and the wall time of the experiments.
 
 ``python -m bbn.bench [--steps N] [--repeat K] [--agents NAME ...] [--no-experiments]``
+``python -m bbn.bench --figures`` (``make bench-figures``): ``make figures`` from an empty data
+folder in a scratch copy of the repository, timed step by step.
 
 An *agent-step* is one run advancing one time step: the world step, the agent's
 update (counts, internal reward, planning) and its action choice.  The agent rows
@@ -20,15 +22,22 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import platform  # noqa: E402
+import re  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from . import io  # noqa: E402
 from .agents import ALL_AGENTS, REGISTRY  # noqa: E402
 from .experiments import EXPERIMENTS, ExperimentConfig  # noqa: E402
 from .runner import run_experiment  # noqa: E402
 
-__all__ = ["agent_steps_per_second", "experiment_wall_time", "main"]
+__all__ = ["agent_steps_per_second", "experiment_wall_time", "scratch_copy", "bench_figures", "main"]
 
 
 def agent_steps_per_second(name: str, n_runs: int, n_steps: int, repeat: int = 3) -> float:
@@ -53,13 +62,66 @@ def experiment_wall_time(name: str, repeat: int = 1) -> float:
     return best
 
 
+#: Targets of ``make bench-figures`` (seconds on the 2-core reference machine).
+FIGURES_TARGET_S = 180.0
+
+
+def scratch_copy(dest: Path) -> Path:
+    """Copy the repository's tracked files into `dest`, without the generated data (data/external stays)."""
+    root = io.ROOT
+    listed = subprocess.run(["git", "-C", str(root), "ls-files", "-z"], capture_output=True, check=True).stdout
+    for rel in filter(None, listed.decode().split("\0")):
+        if rel.startswith("data/") and not rel.startswith("data/external/"):
+            continue
+        src, dst = root / rel, dest / rel
+        if src.is_file():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst)
+    (dest / "data").mkdir(exist_ok=True)
+    return dest
+
+
+def bench_figures(python: str = sys.executable, jobs: int = 2) -> int:
+    """``make figures`` from an empty data folder in a scratch copy; prints each step's time and the total."""
+    with tempfile.TemporaryDirectory(prefix="bbn-bench-figures-") as tmp:
+        repo = scratch_copy(Path(tmp) / "repo")
+        print(f"# make figures from an empty data/ in a scratch copy ({repo}); {_machine()}", flush=True)
+        t0 = time.perf_counter()
+        proc = subprocess.run(["make", "--no-print-directory", "-C", str(repo), "figures", "NO_VENV=1",
+                               f"PY={python}", f"JOBS={jobs}"], capture_output=True, text=True)
+        total = time.perf_counter() - t0
+    if proc.returncode != 0:
+        print(proc.stdout[-3000:], proc.stderr[-3000:], sep="\n")
+        print(f"bbn.bench: error: make figures failed with status {proc.returncode}", file=sys.stderr)
+        return 1
+    print(f"{'phase':<36}{'seconds':>9}")
+    for m in re.finditer(r"^\[([\w-]+)\]\s+([\d.]+) s", proc.stdout, flags=re.M):
+        print(f"{'data: ' + m.group(1):<36}{float(m.group(2)):>9.1f}")
+    for m in re.finditer(r"^(notebooks/\S+):\s+([\d.]+) s", proc.stdout, flags=re.M):
+        print(f"{m.group(1):<36}{float(m.group(2)):>9.1f}")
+    for m in re.finditer(r"^(data|total): ([\d.]+) s", proc.stdout, flags=re.M):
+        print(f"{m.group(1) + (' (all data steps)' if m.group(1) == 'data' else ' (notebooks, ' + str(jobs) + ' at once)'):<36}"
+              f"{float(m.group(2)):>9.1f}")
+    verdict = "met" if total <= FIGURES_TARGET_S else "missed"
+    print(f"{'make figures (wall)':<36}{total:>9.1f}   target <= {FIGURES_TARGET_S:.0f} s: {verdict}")
+    return 0
+
+
+def _machine() -> str:
+    return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"numpy {np.__version__}")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bbn.bench", description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=3000, help="steps per run for the agent rows (default 3000)")
     p.add_argument("--repeat", type=int, default=3, help="take the best of this many runs (default 3)")
     p.add_argument("--agents", nargs="+", default=list(ALL_AGENTS), help="agents to time (default: all)")
     p.add_argument("--no-experiments", action="store_true", help="skip the three full experiments")
+    p.add_argument("--figures", action="store_true", help="time `make figures` from an empty data/ instead")
     args = p.parse_args(argv)
+    if args.figures:
+        return bench_figures()
     for a in args.agents:
         if a not in REGISTRY:
             print(f"bbn.bench: error: `--agents`: unknown agent {a!r}")

@@ -1,4 +1,4 @@
-"""Command line: ``python -m bbn {run, world, agents}``.
+"""Command line: ``python -m bbn {run, data, world, agents}``.
 
 Bad input ends with one line on stderr naming the parameter, exit status 2, no
 traceback, and nothing written.
@@ -78,6 +78,11 @@ def _build_parser() -> _Parser:
     r.add_argument("--quick", action="store_true", help="few runs and steps (smoke test)")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
+    from .pipeline import add_arguments
+
+    d = sub.add_parser("data", help="run the data steps every notebook reads (make data), cached")
+    add_arguments(d)
+
     w = sub.add_parser("world", help="write a generated world as .npz (P, R, start, horizon, V_star)")
     w.add_argument("--seed", type=_int("--seed"), default=0, help="seed of the world generator")
     w.add_argument("--out", required=True, metavar="FILE.npz", help="output file")
@@ -127,6 +132,12 @@ def _cmd_world(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_data(args: argparse.Namespace) -> int:
+    from .pipeline import main as data_main
+
+    return data_main(args)
+
+
 def _cmd_agents(args: argparse.Namespace) -> int:
     from .agents import REGISTRY, describe_config
 
@@ -141,7 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     try:
         args = parser.parse_args(argv)
-        return {"run": _cmd_run, "world": _cmd_world, "agents": _cmd_agents}[args.command](args)
+        return {"run": _cmd_run, "data": _cmd_data, "world": _cmd_world, "agents": _cmd_agents}[args.command](args)
     except (_UsageError, ValueError) as exc:
         print(f"bbn: error: {exc}", file=sys.stderr)
         return 2

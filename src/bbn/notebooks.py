@@ -1,4 +1,4 @@
-"""Execute the notebooks: ``python -m bbn.notebooks [--quick] [--out DIR] NOTEBOOK...``.
+"""Execute the notebooks: ``python -m bbn.notebooks [--quick] [--out DIR] [--jobs N] NOTEBOOK...``.
 
 A notebook has one code cell tagged ``parameters`` holding ``QUICK = False`` and
 ``OUT = None``.  `execute` runs it top to bottom in a kernel of *this* interpreter
@@ -30,11 +30,12 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from . import io
+from .pipeline import QUICK_ROOT
 
 __all__ = ["execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "QUICK_OUT", "main"]
 
 #: Where quick runs go when no `out` is given (``build/`` is not committed).
-QUICK_OUT = io.ROOT / "build" / "quick"
+QUICK_OUT = QUICK_ROOT
 #: Tag of the cell holding the defaults, and of the cell that overrides them.
 PARAMETERS_TAG = "parameters"
 INJECTED_TAG = "injected-parameters"
@@ -241,23 +242,39 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", metavar="DIR", help="write data, figures and executed notebooks under DIR "
                    "(default: the project's data/ and figures/, notebooks in place; build/quick with --quick)")
     p.add_argument("--timeout", type=int, default=600, metavar="S", help="seconds a single cell may run (600)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="notebooks executed at once (1)")
     args = p.parse_args(argv)
     missing = [nb for nb in args.notebooks if not Path(nb).is_file()]
     if missing:
         print(f"bbn.notebooks: error: `NOTEBOOK` {missing[0]} does not exist", file=sys.stderr)
         return 2
+    if args.jobs < 1:
+        print(f"bbn.notebooks: error: `--jobs` must be a positive integer; got {args.jobs}", file=sys.stderr)
+        return 2
     t_all = time.perf_counter()
-    for nb in args.notebooks:
+
+    def one(nb: str) -> float:
         t0 = time.perf_counter()
-        try:
-            execute(nb, quick=args.quick, out=args.out, timeout=args.timeout)
-        except NotebookError as exc:
-            print(f"bbn.notebooks: error: {exc}", file=sys.stderr)
-            return 1
-        except KeyboardInterrupt:
-            print(f"bbn.notebooks: interrupted in {nb}", file=sys.stderr)
-            return 130
+        execute(nb, quick=args.quick, out=args.out, timeout=args.timeout)
         print(f"{nb}: {time.perf_counter() - t0:6.1f} s", flush=True)
+        return time.perf_counter() - t0
+
+    try:
+        if args.jobs == 1:
+            for nb in args.notebooks:
+                one(nb)
+        else:  # independent notebooks (they only read data/), each in its own kernel
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+                for _ in pool.map(one, args.notebooks):
+                    pass
+    except NotebookError as exc:
+        print(f"bbn.notebooks: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("bbn.notebooks: interrupted (a notebook written in place is left as it was)", file=sys.stderr)
+        return 130
     n = len(args.notebooks)
     print(f"total: {time.perf_counter() - t_all:.1f} s for {n} notebook{'s' if n > 1 else ''}", flush=True)
     return 0

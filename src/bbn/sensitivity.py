@@ -14,6 +14,7 @@ claim x alternative -> verdict.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -175,24 +176,30 @@ def jobs(data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES) -> 
     return sorted(out, key=lambda j: ("converge" not in str(j[1].overrides), j[0].label, j[1].name))
 
 
-def _run_one(cfg: ExperimentConfig, out: Path) -> tuple[str, str, bool, float]:
+def _run_one(cfg: ExperimentConfig, out: Path, force: bool = False) -> tuple[str, str, bool, float]:
     t0 = time.perf_counter()
-    _, computed = run(cfg, out, progress=False)
+    _, computed = run(cfg, out, force=force, progress=False)
     return out.name, cfg.name, computed, time.perf_counter() - t0
 
 
 def run_alternatives(
-    data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES, *, n_jobs: int = 2
+    data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES, *, n_jobs: int = 2, force: bool = False,
+    progress: bool | None = False,
 ) -> pd.DataFrame:
     """Run (or reuse from the cache) every alternative experiment; one row per experiment
-    with ``computed`` and ``wall_s`` (the wall time of that job, in its worker)."""
+    with ``computed`` and ``wall_s`` (the wall time of that job, in its worker).
+    `progress`: a bar over the experiments (None: when stderr is a terminal)."""
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
     todo = jobs(data_dir, alternatives)
     if n_jobs == 1:
-        rows = [_run_one(cfg, out) for _, cfg, out in todo]
+        results = (_run_one(cfg, out, force) for _, cfg, out in todo)
     else:
-        from joblib import Parallel, delayed
-
-        rows = Parallel(n_jobs=n_jobs)(delayed(_run_one)(cfg, out) for _, cfg, out in todo)
+        results = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(_run_one)(cfg, out, force)
+                                                                 for _, cfg, out in todo)
+    enabled = sys.stderr.isatty() if progress is None else progress
+    rows = list(tqdm(results, total=len(todo), desc="sensitivity", unit="experiment", disable=not enabled))
     return pd.DataFrame(rows, columns=["alternative", "experiment", "computed", "wall_s"])
 
 
