@@ -214,10 +214,38 @@ def metric_values(arrays: Mapping[str, np.ndarray], metric: str) -> dict[str, np
     agents = [str(a) for a in arrays["agents"]]
     changes = np.asarray(arrays["change_steps"], dtype=int)
     base = m.spread_of or m.name
+    stored = arrays.get(SUMMARY_PREFIX + base) if hasattr(arrays, "get") else None
     out = {}
     for k, a in enumerate(agents):
-        x = _metric_runs(base, arrays["reward_ext"][k], arrays["transition_error_l1"][k], changes)
+        if stored is not None:  # a summary file (`summarise`): the per-run values themselves
+            x = np.asarray(stored[k], dtype=float)
+        else:
+            x = _metric_runs(base, arrays["reward_ext"][k], arrays["transition_error_l1"][k], changes)
         out[a] = np.abs(x - np.median(x)) if m.spread_of else x
+    return out
+
+
+#: Key prefix of the per-run metric arrays in a summary (`summarise`).
+SUMMARY_PREFIX = "metric__"
+
+
+def summarise(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """What a derived study keeps instead of per-step arrays: ``agents``, ``runs``, ``change_steps``
+    and ``metric__<name>`` (agent, run) for every metric defined in this experiment (spreads are
+    recomputed from their base metric).  `metric_values` reads a summary as it reads full arrays,
+    with the same numbers.
+
+    >>> a = {"agents": np.array(["x"]), "runs": np.arange(2), "change_steps": np.array([], int),
+    ...      "reward_ext": np.array([[[1.0, 0.0, 1.0], [0.0, 0.0, 1.0]]]), "transition_error_l1": np.ones((1, 2, 3))}
+    >>> s = summarise(a)
+    >>> s["metric__cum_reward_final"].tolist(), metric_values(s, "cum_reward_final")["x"].tolist()
+    ([[2.0, 1.0]], [2.0, 1.0])
+    """
+    out = {k: np.asarray(arrays[k]) for k in ("agents", "runs", "change_steps")}
+    for name, m in METRICS.items():
+        if m.spread_of is None and _defined(name, arrays):
+            values = metric_values(arrays, name)
+            out[SUMMARY_PREFIX + name] = np.stack([values[str(a)] for a in arrays["agents"]])
     return out
 
 
