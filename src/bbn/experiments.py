@@ -50,6 +50,10 @@ class ExperimentConfig:
     """Each run on its own generated world instead of one shared world."""
     world_file: str | None = None
     """A world ``.npz`` to use instead of the generated grid world."""
+    world_files: tuple[str, ...] | None = None
+    """World ``.npz`` files, one per run: run i uses file ``i mod len(world_files)``. Relative paths
+    are relative to the repository root (`bbn.io.ROOT`). A file without a grid layout gets the
+    generated grid's layout (its red cells and frame of relative moves) when it has as many states."""
     change_step: int = 900
     """Single change: the step before which the world changes."""
     change_mode: Literal["derange-actions", "swap-states"] = "derange-actions"
@@ -76,6 +80,10 @@ class ExperimentConfig:
             if isinstance(v, bool) or int(v) != v or v < 1:
                 flag = {"n_runs": "--runs", "n_steps": "--steps"}.get(name, name)
                 raise ValueError(f"`{flag}` must be a positive integer; got {v}")
+        if self.world_files is not None:
+            if not self.world_files or self.world_file is not None or self.world_per_run:
+                raise ValueError("`world_files` must be a non-empty list, without `--world` or `--world-per-run`")
+            object.__setattr__(self, "world_files", tuple(str(f) for f in self.world_files))
         for agent, param, _ in self.overrides:
             if agent not in self.agents:
                 raise ValueError(f"`--set {agent}.{param}`: agent {agent!r} is not among --agents")
@@ -169,6 +177,11 @@ def run(
         return npz, False
     world = load_world(cfg.world_file) if cfg.world_file else None
     grid = GridConfig(red=None if cfg.red is None else tuple(cfg.red))
+    worlds = None
+    if cfg.world_files:
+        worlds = [load_world(f if Path(f).is_absolute() else io.ROOT / f) for f in cfg.world_files]
+        worlds = [replace(w, layout=grid.layout) if w.layout is None and w.n_states == grid.layout.n_states
+                  else w for w in worlds]
     t0 = time.perf_counter()
     res = run_experiment(
         cfg.agent_configs(),
@@ -181,6 +194,7 @@ def run(
         grid=grid,
         eval_every=cfg.eval_every,
         progress=progress,
+        worlds=worlds,
     )
     wall = time.perf_counter() - t0
     meta = {
@@ -189,7 +203,8 @@ def run(
         "config_hash": cfg.hash(),
         "source_hash": io.source_hash(),
         "root_seed": cfg.seed,
-        "world": cfg.world_file or ("generated per run" if cfg.world_per_run else "generated, shared by all runs"),
+        "world": cfg.world_file or (f"run i on world_files[i mod {len(cfg.world_files)}]" if cfg.world_files else None)
+        or ("generated per run" if cfg.world_per_run else "generated, shared by all runs"),
         "world_draws": res.meta["world_draws"],
         "arrays": {k: list(v.shape) for k, v in res.arrays().items()},
         "array_layout": "(agent, run, step); policy_value_error: (agent, run, eval), measured after eval_steps",

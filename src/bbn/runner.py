@@ -74,9 +74,24 @@ class RunResult:
 
 
 def worlds_for_runs(
-    runs: Sequence[int], seed: int, *, world: TabularMDP | None, world_per_run: bool, grid: GridConfig
+    runs: Sequence[int], seed: int, *, world: TabularMDP | None, world_per_run: bool, grid: GridConfig,
+    worlds: Sequence[TabularMDP] | None = None,
 ) -> tuple[list[TabularMDP], list[int]]:
-    """The world of each run and the number of draws it took (0 for a given world)."""
+    """The world of each run and the number of draws it took (0 for a given world).
+
+    `worlds`: a given list of worlds; run ``r`` uses ``worlds[r % len(worlds)]`` (they must
+    share their states, actions, start, horizon and layout)."""
+    if worlds is not None:
+        if world is not None or world_per_run:
+            raise ValueError("`worlds` cannot be combined with `--world` or `--world-per-run`")
+        worlds = list(worlds)
+        if not worlds:
+            raise ValueError("`worlds` must hold at least one world")
+        w0 = worlds[0]
+        for w in worlds[1:]:
+            if (w.P.shape, w.start, w.horizon, w.layout) != (w0.P.shape, w0.start, w0.horizon, w0.layout):
+                raise ValueError("`worlds` must share their shape, start, horizon and layout")
+        return [worlds[int(r) % len(worlds)] for r in runs], [0] * len(runs)
     if world is not None:
         if world_per_run:
             raise ValueError("`world_per_run` cannot be combined with a given `--world` file")
@@ -109,6 +124,7 @@ def run_experiment(
     world_per_run: bool = False,
     grid: GridConfig = GridConfig(),
     eval_every: int = 10,
+    worlds: Sequence[TabularMDP] | None = None,
     eval_gamma: float = 0.95,
     runs: Sequence[int] | None = None,
     progress: bool | None = None,
@@ -128,6 +144,7 @@ def run_experiment(
         slots, for large worlds) runs the slot implementations of the agents
         (`bbn.sparse.SLOT_AGENTS`, same names and random streams as their dense twins);
         it must be stationary and run with ``measure=False``.
+    worlds : a list of given worlds instead: run ``r`` uses ``worlds[r % len(worlds)]``.
     eval_every : the policy value error is measured after every `eval_every` steps.
     eval_gamma : discount of the policy value error (the paper's gamma).
     runs : explicit run indices (e.g. ``[7]`` computes run 7 alone).
@@ -157,7 +174,8 @@ def run_experiment(
     slot = isinstance(world, SlotWorld)  # bbn.sparse: next-state axes are the K successor slots
     if slot:
         check_slot_run(world, n_changes=len(schedule.change_steps(T)), world_per_run=world_per_run, measure=measure)
-    worlds, n_draws = worlds_for_runs(list(run_ids), seed, world=world, world_per_run=world_per_run, grid=grid)
+    worlds, n_draws = worlds_for_runs(list(run_ids), seed, world=world, world_per_run=world_per_run, grid=grid,
+                                       worlds=worlds)
     base_P = np.stack([w.P for w in worlds])  # (R, S, A, S), or (R, S, A, K) for a slot world
     R_state = np.stack([w.R for w in worlds])  # (R, S)
     start, horizon, layout = worlds[0].start, worlds[0].horizon, worlds[0].layout
