@@ -72,6 +72,29 @@ def test_bbn_q_is_mean_internal_plus_mean_external_plus_bellman_term():
     assert agent.Q[0, 0, 0] == pytest.approx(1.0 + 0.5 * 2.0)
 
 
+@pytest.mark.parametrize("internal, external", [("mean", "mean"), ("sum", "mean"), ("mean", "sum"), ("sum", "sum")])
+def test_cumulative_rewards_as_means_or_sums(internal, external):
+    """Two visits of pair (0, 0): 0 -> 1 with reward 1, then 0 -> 2 with reward 0.
+    Internal rewards 0 then ln 2 (the entropy of (1/2, 1/2)); external rewards 1 then 0.
+    cr_i = ln 2 / 2 (mean) or ln 2 (sum); cr_e = 1 / 2 (mean) or 1 (sum)."""
+    cfg = make_config("bbn", gamma=0.5, internal=internal, external=external)
+    agent = make_agent("bbn", cfg, n_runs=1, n_states=3, n_actions=1)
+    agent.update(np.array([0]), np.array([0]), np.array([1.0]), np.array([1]), t=0)
+    agent.update(np.array([0]), np.array([0]), np.array([0.0]), np.array([2]), t=1)
+    cr_i = math.log(2) / (2 if internal == "mean" else 1)
+    cr_e = 1.0 / (2 if external == "mean" else 1)
+    assert agent.base[0, 0, 0] == pytest.approx(cr_i + cr_e)
+    # Q(0) = base + gamma * (1/2 V(1) + 1/2 V(2)); states 1 and 2 untried: V = q_untried = 0
+    assert agent.Q[0, 0, 0] == pytest.approx(cr_i + cr_e)
+
+
+def test_cumulative_reward_switches_are_validated():
+    with pytest.raises(ValueError, match="`external`"):
+        make_config("bbn", external="median")
+    with pytest.raises(ValueError, match="`internal`"):
+        make_config("bbn-ns", internal="total")
+
+
 def test_eq6_decay_and_index_as_written():
     delta, C = 0.5, 2.0
     cfg = make_config("bbn-ns", delta=delta, C=C, gamma=0.5)

@@ -103,8 +103,9 @@ def test_from_dense_round_trip_and_sampler():
 
 
 @pytest.mark.parametrize("config", [None, make_config("bbn", backup="converge"), make_config("bbn", backup="visited"),
-                                    make_config("bbn", internal="sum", q_untried=1.0)],
-                         ids=["sync", "converge", "visited", "sum"])
+                                    make_config("bbn", internal="sum", q_untried=1.0),
+                                    make_config("bbn", internal="sum", external="sum")],
+                         ids=["sync", "converge", "visited", "sum", "sums"])
 def test_slot_bbn_is_the_dense_bbn_on_the_same_world(config):
     dense, _ = make_gridworld(0)
     slot = SlotWorld.from_dense(dense)

@@ -474,7 +474,8 @@ class SparseBBNAgent(_SlotModel):
         self.internal_reward = r_i
         self._sum_ri_f[f] += r_i
         cr_i = self._sum_ri_f[f] / self._n_sa_f[f] if self.config.internal == "mean" else self._sum_ri_f[f]
-        self._base_f[f] = cr_i + self._r_hat_f[f]  # cr_i + cr_e
+        cr_e = self._r_hat_f[f] if self.config.external == "mean" else self._sum_r_f[f]
+        self._base_f[f] = cr_i + cr_e  # eq. 5: cr_i + cr_e
         self._tried_f[f] = 1.0
         self._backup(f, s)
 

@@ -41,6 +41,7 @@ class BBNConfig(AgentConfig):
     C: float = 5.0
     backup: Literal["sync", "converge", "visited"] = "sync"
     internal: Literal["mean", "sum"] = "mean"
+    external: Literal["mean", "sum"] = "mean"
     q_untried: float = 0.0
     index: str = "ucb"
     converge_tol: float = 1e-6
@@ -51,6 +52,8 @@ class BBNConfig(AgentConfig):
         "backup": "Bellman backup per step: 'sync' (one sweep over all pairs, V_t = max Q_{t-1} as written), "
         "'converge' (sweep to converge_tol), 'visited' (only the visited pair)",
         "internal": "cr_i: 'mean' of the internal rewards of the pair (default) or their 'sum'",
+        "external": "cr_e: 'mean' of the external rewards of the pair (default) or their 'sum' "
+        "(internal='sum' with external='sum': both cumulative rewards are sums)",
         "q_untried": "Q of a pair never tried (its UCB index is +inf; this value enters V = max Q)",
         "index": "bandit index: 'ucb' (eq. 5) or a registered one (e.g. 'kl-ucb')",
         "converge_tol": "sup-norm tolerance of backup='converge'",
@@ -61,6 +64,7 @@ class BBNConfig(AgentConfig):
         _check_nonneg("C", self.C)
         _check_choice("backup", self.backup, ("sync", "converge", "visited"))
         _check_choice("internal", self.internal, ("mean", "sum"))
+        _check_choice("external", self.external, ("mean", "sum"))
         _check_choice("index", self.index, tuple(INDICES))
         if not self.converge_tol > 0:
             raise ValueError(f"`converge_tol` must be > 0; got {self.converge_tol}")
@@ -127,7 +131,8 @@ class BBNAgent(CountModel):
         self.internal_reward = r_i
         self._sum_ri_f[f] += r_i
         cr_i = self._sum_ri_f[f] / self._n_sa_f[f] if self.config.internal == "mean" else self._sum_ri_f[f]
-        self._base_f[f] = cr_i + self._r_hat_f[f]  # cr_i + cr_e
+        cr_e = self._r_hat_f[f] if self.config.external == "mean" else self._sum_r_f[f]
+        self._base_f[f] = cr_i + cr_e  # eq. 5: cr_i + cr_e
         self._tried_f[f] = 1.0
         self._backup(f, self.p_hat)
 
