@@ -1,4 +1,4 @@
-"""The command line: happy paths and every bad input of the issue (one line, exit 2, no file)."""
+"""The command line: happy paths and every bad input (one line, exit 2, no file)."""
 
 import json
 import subprocess

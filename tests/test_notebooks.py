@@ -11,7 +11,7 @@ from bbn import io, notebooks
 
 NOTEBOOKS = sorted((io.ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 
-#: The figures each notebook of this issue must write (other notebooks: no error is enough).
+#: The figures each notebook must write (notebooks not listed: no error is enough).
 FIGURES = {
     "00_world": ["fig1a_world"],
     "01_stationary": ["fig1b_cumulative_reward", "fig1c_transition_error", "fig1_companion",
@@ -25,7 +25,7 @@ FIGURES.update({
     "05_kl_ucb": ["kl_ucb_stationary", "kl_ucb_single-change", "kl_ucb_periodic-change"],
     "06_sensitivity": ["sweep_bbn", "sweep_bbn-ns", "sweep_zeta-rmax", "sweep_zeta-eb"],
     "07_scaling": ["scaling"],
-    "08_interpretations": ["sensitivity_verdicts"],
+    "08_interpretations": ["sensitivity_verdicts", "c_verdict_map"],
 })
 DATA = {"00_world": ["world_census.json"], "01_stationary": ["stationary.npz"],
         "02_single_change": ["single-change.npz"], "03_periodic_change": ["periodic-change.npz"],

@@ -102,3 +102,111 @@ def test_alternatives_need_current_default_data(tmp_path):
     alt = replace(se.ALTERNATIVES[0], experiments=("stationary",))
     with pytest.raises(ValueError, match="another version of the engine"):
         se.jobs(tmp_path, [alt])
+
+
+# --- Re23's worlds, cr sums, Re23's conventions -------------------------------------------------
+def test_re23_worlds_are_in_the_repository_and_fit_the_schedules():
+    from bbn import io
+    from bbn.gridworld import GridConfig, intended_cell, reachable_cells
+    from bbn.mdp import load_world
+
+    grid = GridConfig()
+    for f in se.RE23_WORLD_FILES:
+        w = load_world(io.ROOT / f)
+        assert w.P.shape == (25, 5, 25) and (w.start, w.horizon) == (0, 30)
+        assert np.array_equal(w.R, np.where(np.isin(np.arange(25), grid.gray), -1.0, 0.0) + (np.arange(25) == 14))
+        for s in range(25):  # the grid's moves: support on the reachable cells, intended move most likely
+            for a in range(5):
+                assert set(np.flatnonzero(w.P[s, a])) <= set(reachable_cells(s, grid.shape))
+                assert np.argmax(w.P[s, a]) == intended_cell(s, a, grid.shape)
+
+
+def test_world_files_run_i_on_file_i_mod_n(tmp_path):
+    from bbn import io
+    from bbn.mdp import load_world
+    from bbn.runner import run_experiment
+
+    files = se.RE23_WORLD_FILES[:2]
+    cfg = ExperimentConfig("periodic-change", agents=("bbn", "zeta-rmax"), n_runs=3, n_steps=120, period=40,
+                           eval_every=40, world_files=files)
+    run(cfg, tmp_path, progress=False)  # the files have no layout: the grid's (red cells, moves) is used
+    a, meta = load("periodic-change", tmp_path)
+    assert "world_files[i mod 2]" in meta["world"]
+    assert se.config_from_meta(meta) == cfg
+    # run 2 is on the first file: the same numbers as run 2 computed alone on that world
+    w0 = load_world(io.ROOT / files[0])
+    from dataclasses import replace as dc_replace
+    from bbn.gridworld import GridConfig
+    alone = run_experiment(cfg.agent_configs(), n_runs=3, n_steps=120, schedule=cfg.schedule(), eval_every=40,
+                           world=dc_replace(w0, layout=GridConfig().layout), runs=[2])
+    assert np.array_equal(alone.reward_ext[:, 0], a["reward_ext"][:, 2])
+    assert np.array_equal(alone.transition_error_l1[:, 0], a["transition_error_l1"][:, 2])
+    with pytest.raises(ValueError, match="world_files"):
+        ExperimentConfig("stationary", world_files=files, world_per_run=True)
+    with pytest.raises(ValueError, match="world_files"):
+        ExperimentConfig("stationary", world_files=())
+
+
+def test_new_alternatives():
+    by = {a.label: a for a in se.ALTERNATIVES}
+    cfg = se.alternative_config(ExperimentConfig("single-change"), by["re23-worlds"])
+    assert cfg.world_files == se.RE23_WORLD_FILES and len(cfg.world_files) == 10
+    cfg = se.alternative_config(ExperimentConfig("stationary"), by["cr-sums"])
+    confs = dict(cfg.agent_configs())
+    for agent in ("bbn", "bbn-ns"):
+        assert (confs[agent].internal, confs[agent].external) == ("sum", "sum")
+    assert by["cr-sums"].agents_changed == ("bbn", "bbn-ns")
+
+
+def test_re23_baselines_alternative():
+    if "re23-baselines" in se.PENDING_ALTERNATIVES:
+        pytest.skip("pending: needs ExperimentConfig.conventions (the convention profiles)")
+    alt = {a.label: a for a in se.ALTERNATIVES}["re23-baselines"]
+    cfg = se.alternative_config(ExperimentConfig("stationary"), alt)
+    assert cfg.conventions == "re23"
+    assert cfg.hash() != ExperimentConfig("stationary", agents=se.AGENTS).hash()
+
+
+# --- the C verdict map --------------------------------------------------------------------------
+def test_c_map_tiny_end_to_end(tmp_path):
+    base = dict(agents=se.AGENTS, n_runs=3, n_steps=160, change_step=80, period=60, eval_every=40)
+    for name in EXPERIMENTS:
+        run(ExperimentConfig(name, **base), tmp_path, progress=False)
+    cs = (2.5, 5.0)
+    done = se.compute_c_map(tmp_path, n_jobs=1, c_values=cs)
+    assert len(done) == 6 and done["computed"].all()
+    assert not se.compute_c_map(tmp_path, n_jobs=1, c_values=cs)["computed"].any()  # cached
+    a, _ = load("single-change", se.c_map_dir(tmp_path, 2.5))
+    assert list(a["agents"]) == ["bbn", "bbn-ns"]  # only the BBN variants are re-run
+    assert list(load("stationary", se.c_map_dir(tmp_path, 2.5))[0]["agents"]) == ["bbn"]
+
+    data = se.c_map_data(tmp_path, 2.5)
+    a0, _ = load("single-change", tmp_path)
+    k = list(a0["agents"]).index("zeta-eb")
+    assert np.array_equal(data["single-change"]["reward_ext"][k], a0["reward_ext"][k])  # baselines reused
+    assert not np.array_equal(data["single-change"]["reward_ext"][0], a0["reward_ext"][0])
+
+    long = se.decide_c_map(tmp_path, c_values=cs, n_resamples=99, n_jobs=1)
+    wide = se.c_map_table(long)
+    assert list(wide.columns) == ["C = 2.5", "C = 5"]
+    # at the paper's C the map is exactly the claims on the default data
+    ref = cl.decide_claims({n: load(n, tmp_path)[0] for n in EXPERIMENTS}, secondary_metrics=False,
+                           n_resamples=99)
+    assert [r.verdict for r in ref] == list(wide["C = 5"])
+    jt = se.joint_table(long)
+    assert list(jt["C"]) == [2.5, 5.0] and set(jt.columns) >= set(se.JOINT_CLAIMS)
+    answer = se.joint_answer(long)
+    assert answer.startswith(("Yes", "No"))
+    text = se.c_map_markdown(long)
+    assert text == se.c_map_markdown(long) and answer in text and str(tmp_path) not in text
+    assert len(se.c_map_figure(long).axes) == 1
+
+
+def test_c_map_detects_data_from_other_defaults(tmp_path):
+    base = dict(agents=se.AGENTS, n_runs=2, n_steps=100, change_step=50, period=40, eval_every=50)
+    for name in EXPERIMENTS:
+        run(ExperimentConfig(name, **base), tmp_path, progress=False)
+    se.compute_c_map(tmp_path, n_jobs=1, c_values=(1.25,))
+    run(ExperimentConfig("stationary", **{**base, "seed": 1}), tmp_path, progress=False)  # new defaults
+    with pytest.raises(ValueError, match="rerun compute_c_map"):
+        se.c_map_data(tmp_path, 1.25)

@@ -24,14 +24,18 @@ import pandas as pd
 
 from . import claims as cl
 from . import io
-from .experiments import EXPERIMENTS, ExperimentConfig, load, run
+from .experiments import EXPERIMENTS, ExperimentConfig, data_paths, load, run
 from .gridworld import MOVES, intended_cell
+from .sweeps import GRIDS
 
 __all__ = [
     "Alternative", "DEFAULT", "ALTERNATIVES", "AGENTS", "GRID_SHAPE", "VERDICT_CODES",
     "config_from_meta", "alternative_config", "alternative_dir", "jobs", "run_alternatives",
     "decide_alternative", "decide_alternatives", "verdict_table", "sensitivity_markdown",
     "write_sensitivity_markdown", "verdict_grid_figure", "check_interior",
+    "RE23_WORLD_FILES", "PENDING_ALTERNATIVES", "C_VALUES", "JOINT_CLAIMS", "c_map_variants", "c_map_config",
+    "c_map_dir", "compute_c_map", "c_map_data", "decide_c_map", "c_map_table", "joint_table", "joint_answer",
+    "c_map_markdown", "write_c_map_markdown", "c_map_figure",
 ]
 
 #: The agents the claims use (the paper's baselines and both BBN variants).
@@ -95,6 +99,9 @@ class Alternative:
         return tuple(dict.fromkeys(a for a, _, _ in self.overrides))
 
 
+#: Re23's ten worlds with the -1 penalty (repository-relative; see data/external/re23/README.md).
+RE23_WORLD_FILES = tuple(f"data/external/re23/Stationary_-1_{i}.npz" for i in range(1, 11))
+
 DEFAULT = Alternative(
     "default", "-",
     "one world shared by the 20 runs; bbn backup 'sync'; eq. 6 'as-written'; zeta-R-Max m = 0.9; "
@@ -128,7 +135,28 @@ ALTERNATIVES: tuple[Alternative, ...] = (
     Alternative("swap-states", "N2 the single change",
                 "at t = 900 the red cells' distributions are permuted among the cells (`change_mode='swap-states'`)",
                 ("single-change",), config=(("change_mode", "swap-states"),)),
+    Alternative("re23-worlds", "W5 one world or one per run",
+                "the ten worlds of Re23 (the ReScience replication of Lopes12) with the -1 penalty, "
+                "`data/external/re23/Stationary_-1_{1..10}.npz`: run i on world (i mod 10) + 1 (`world_files`)",
+                EXPERIMENTS, config=(("world_files", RE23_WORLD_FILES),)),
+    Alternative("cr-sums", "B1 cumulative rewards",
+                "bbn and bbn-ns: cr_i and cr_e are both sums over the pair's visits, not means "
+                "(`internal='sum'`, `external='sum'`)", EXPERIMENTS,
+                overrides=tuple((a, p, "sum") for a in ("bbn", "bbn-ns") for p in ("internal", "external"))),
 )
+
+#: Every baseline under Re23's conventions (the profile ``ExperimentConfig.conventions = "re23"``).
+RE23_BASELINES = dict(
+    label="re23-baselines", axis="Z the baselines' conventions",
+    description="zeta-R-Max, zeta-EB and epsilon-greedy under the convention profile of Re23's code "
+    "(`conventions='re23'`, see paper/interpretation.md)",
+    experiments=EXPERIMENTS, config=(("conventions", "re23"),))
+#: Alternatives that this version of the engine cannot run yet: label -> what is missing.
+PENDING_ALTERNATIVES: dict[str, str] = {}
+if "conventions" in {f.name for f in fields(ExperimentConfig)}:
+    ALTERNATIVES += (Alternative(**RE23_BASELINES),)
+else:  # pending: needs the convention profiles (`ExperimentConfig.conventions`)
+    PENDING_ALTERNATIVES[RE23_BASELINES["label"]] = "needs the field `ExperimentConfig.conventions` ('re23')"
 
 
 # --- configs and runs -----------------------------------------------------------------------------
@@ -270,6 +298,9 @@ def sensitivity_markdown(long: pd.DataFrame, alternatives: Sequence[Alternative]
     L += ["## Alternatives", ""]
     L += cl._md_table(["label", "question", "what changes", "experiments re-run"],
                       [[f"`{a.label}`", a.axis, a.description, ", ".join(a.experiments) or "none"] for a in alts])
+    if PENDING_ALTERNATIVES:
+        L += ["", "Pending (this version of the engine cannot run them yet): "
+              + "; ".join(f"`{k}` ({v})" for k, v in PENDING_ALTERNATIVES.items()) + "."]
     L += ["", "## Verdicts", "",
           "A cell gives the claim's verdict and, in parentheses, the verdict of each part, in the order of "
           "`paper/claims.md`: S supported, N not supported, C contradicted, I inconclusive. "
@@ -324,7 +355,7 @@ def write_sensitivity_markdown(long: pd.DataFrame, path: Path, alternatives: Seq
     return text
 
 
-def verdict_grid_figure(long: pd.DataFrame):
+def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
     """Heatmap-like grid of the verdicts (a `Figure`): rows (claim, BBN), columns the alternatives;
     colour = the claim's verdict, text = its parts' codes; pale = the alternative does not touch the row."""
     from matplotlib.colors import to_rgba
@@ -361,6 +392,224 @@ def verdict_grid_figure(long: pd.DataFrame):
         handles = [Patch(color=cl.VERDICT_COLORS[v], label=v) for v in cl.VERDICTS]
         ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
                   title="claim verdict\n(pale: not affected)", title_fontsize=7)
-        ax.set_title("Verdicts under each interpretation (cell text: part verdicts S/N/C/I)", fontsize=9)
+        ax.set_title(title or "Verdicts under each interpretation (cell text: part verdicts S/N/C/I)", fontsize=9)
         fig.tight_layout()
     return fig
+
+
+# --- the C verdict map ----------------------------------------------------------------------------
+#: The C values of the map: the sweep grid of `bbn.sweeps.GRIDS` (factor-2 steps around the paper's 5).
+C_VALUES: tuple[float, ...] = tuple(float(c) for c in dict(GRIDS["bbn"])["C"])
+#: The claims asked about together: can one C make the reward claims hold with the model claims?
+JOINT_CLAIMS = ("C1", "C3", "C5", "C2", "C6")
+
+
+def c_map_variants(name: str) -> tuple[str, ...]:
+    """The BBN variants the claims decide in setting `name` (bbn; and bbn-ns when non-stationary)."""
+    return tuple(dict.fromkeys(v for c in cl.CLAIMS if c.setting == name for v in c.variants))
+
+
+def c_map_config(base: ExperimentConfig, C: float) -> ExperimentConfig:
+    """`base` restricted to its BBN variants, each with ``C``: the baselines are not re-run."""
+    agents = c_map_variants(base.name)
+    if not float(C) >= 0:
+        raise ValueError(f"`C` must be >= 0; got {C}")
+    missing = [a for a in (*agents, *cl.BASELINES) if a not in base.agents]
+    if missing:
+        raise ValueError(f"the default data of {base.name} lack agent(s) {', '.join(missing)}")
+    overrides = tuple(o for o in base.overrides if o[0] in agents and o[1] != "C")
+    return replace(base, agents=agents, overrides=overrides + tuple((a, "C", float(C)) for a in agents))
+
+
+def c_map_dir(data_dir: Path, C: float) -> Path:
+    return Path(data_dir) / "c-map" / f"C-{float(C):g}"
+
+
+def _main_config(data_dir: Path, name: str) -> ExperimentConfig:
+    _, meta = load(name, Path(data_dir))
+    if meta.get("source_hash") != io.source_hash():
+        raise ValueError(f"the default data of {name} in {data_dir} were made by another version of the "
+                         "engine: rerun the experiments (bbn.experiments.run) before the C map")
+    return config_from_meta(meta)
+
+
+def compute_c_map(data_dir: Path, quick: bool = False, n_jobs: int = 2,
+                  c_values: Sequence[float] = C_VALUES) -> pd.DataFrame:
+    """Run (or reuse from the cache) the BBN variants at every C of `c_values` in the three settings.
+
+    The configs derive from the default data in `data_dir` (their runs, steps, seed and world);
+    default data that are missing are computed first, in the quick preset if `quick`.  Only
+    ``bbn`` (and ``bbn-ns`` in the non-stationary settings) run, with ``--set AGENT.C=...``,
+    into ``data_dir/c-map/C-<value>/``: an agent's draws depend only on (root seed, agent, run),
+    so the baselines of the default data are exactly the baselines of these runs
+    (`decide_c_map` checks this at the default's C).  One row per job (`run_alternatives`' columns).
+    """
+    for name in EXPERIMENTS:
+        if not data_paths(name, Path(data_dir))[0].is_file():
+            cfg = ExperimentConfig(name)
+            run(cfg.quick() if quick else cfg, Path(data_dir), progress=False)
+    todo = [(c_map_config(_main_config(data_dir, name), C), c_map_dir(data_dir, C))
+            for C in c_values for name in EXPERIMENTS]
+    if n_jobs == 1:
+        rows = [_run_one(cfg, out) for cfg, out in todo]
+    else:
+        from joblib import Parallel, delayed
+
+        rows = Parallel(n_jobs=n_jobs)(delayed(_run_one)(cfg, out) for cfg, out in todo)
+    return pd.DataFrame(rows, columns=["alternative", "experiment", "computed", "wall_s"])
+
+
+_PER_AGENT = ("reward_ext", "reward_int", "transition_error_l1", "policy_value_error")
+
+
+def c_map_data(data_dir: Path, C: float) -> dict[str, dict[str, np.ndarray]]:
+    """``{experiment: arrays}`` at `C`: the default data with the rows of the BBN variants replaced
+    by the C-map runs (ValueError when those were not made from these default data)."""
+    out = {}
+    for name in EXPERIMENTS:
+        a0, m0 = load(name, Path(data_dir))
+        a1, m1 = load(name, c_map_dir(data_dir, C))
+        if (m1.get("source_hash") != m0.get("source_hash")
+                or config_from_meta(m1) != c_map_config(config_from_meta(m0), C)):
+            raise ValueError(f"the C-map data of {name} at C = {C:g} were not made from the default data in "
+                             f"{data_dir}: rerun compute_c_map")
+        merged = {k: np.array(v, copy=True) for k, v in a0.items()}
+        agents0 = [str(a) for a in a0["agents"]]
+        for k1, agent in enumerate(str(a) for a in a1["agents"]):
+            for key in _PER_AGENT:
+                merged[key][agents0.index(agent)] = a1[key][k1]
+        out[name] = merged
+    return out
+
+
+def _decide_c(data_dir: Path, C: float, n_resamples: int) -> pd.DataFrame:
+    data = c_map_data(data_dir, C)
+    for name in EXPERIMENTS:  # the reuse of the baselines is sound only if this holds
+        a0, m0 = load(name, Path(data_dir))
+        default_c = {a: getattr(c, "C", None) for a, c in config_from_meta(m0).agent_configs()}
+        agents0 = [str(a) for a in a0["agents"]]
+        for agent in c_map_variants(name):
+            if default_c[agent] == float(C):
+                k = agents0.index(agent)
+                if not all(np.array_equal(a0[key][k], data[name][key][k]) for key in _PER_AGENT):
+                    raise ValueError(f"{agent} alone at C = {C:g} differs from {agent} in the default data of "
+                                     f"{name}: its runs depend on the other agents, so baselines cannot be reused")
+    results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
+    df = cl.parts_table(results)
+    df.insert(0, "alternative", f"C = {float(C):g}")
+    df.insert(1, "C", float(C))
+    df["affected"] = True
+    return df
+
+
+def decide_c_map(data_dir: Path, *, c_values: Sequence[float] = C_VALUES, n_resamples: int = cl.N_RESAMPLES,
+                 n_jobs: int = 2) -> pd.DataFrame:
+    """Every claim of `bbn.claims.CLAIMS` decided again at each C (long table, one row per part, as
+    `decide_alternatives`; column ``C``).  Needs `compute_c_map` first."""
+    if n_jobs == 1:
+        frames = [_decide_c(data_dir, C, n_resamples) for C in c_values]
+    else:
+        from joblib import Parallel, delayed
+
+        frames = Parallel(n_jobs=n_jobs)(delayed(_decide_c)(data_dir, C, n_resamples) for C in c_values)
+    return pd.concat(frames, ignore_index=True)
+
+
+def c_map_table(long: pd.DataFrame) -> pd.DataFrame:
+    """Wide table: rows (claim, variant), columns the C values, cells the claim's verdict."""
+    return verdict_table(long)
+
+
+def joint_table(long: pd.DataFrame, claims: Sequence[str] = JOINT_CLAIMS) -> pd.DataFrame:
+    """Per C: the verdict of each claim of `claims` (bbn, the primary row; and, for the non-stationary
+    claims, the better of bbn and bbn-ns) and whether all hold (are supported) together."""
+    rows = long.drop_duplicates(["alternative", "claim", "variant"])
+    out = []
+    for C, sub in rows.groupby("C", sort=True):
+        v = {(r.claim, r.variant): r.claim_verdict for r in sub.itertuples()}
+        row: dict[str, Any] = {"C": C}
+        for c in claims:
+            row[c] = v[(c, "bbn")]
+        row["all hold (bbn)"] = all(row[c] == "supported" for c in claims)
+        either = [any(v.get((c, var)) == "supported" for var in cl.VARIANTS) for c in claims]
+        row["all hold (bbn or bbn-ns per claim)"] = all(either)
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def joint_answer(long: pd.DataFrame, claims: Sequence[str] = JOINT_CLAIMS) -> str:
+    """One plain sentence: does any C of the map make every claim of `claims` hold together?"""
+    jt = joint_table(long, claims)
+    names = ", ".join(claims[:-1]) + " and " + claims[-1]
+    both = [f"{c:g}" for c in jt.loc[jt["all hold (bbn)"], "C"]]
+    either = [f"{c:g}" for c in jt.loc[jt["all hold (bbn or bbn-ns per claim)"], "C"]]
+    grid = ", ".join(f"{c:g}" for c in jt["C"])
+    if both:
+        s = f"Yes: with bbn, {names} are all supported at C = {', '.join(both)}."
+    else:
+        s = f"No: no C of the grid ({grid}) makes {names} all supported with bbn."
+    if either and not both:
+        s += f" Allowing bbn-ns for the non-stationary claims, they are at C = {', '.join(either)}."
+    elif not either:
+        s += " Nor does any C when the non-stationary claims may use bbn-ns instead."
+    best = {c: [f"{C:g}" for C, v in zip(jt["C"], jt[c]) if v == "supported"] for c in claims}
+    s += " Supported (bbn) at: " + "; ".join(f"{c} C = {', '.join(b)}" if b else f"{c} none" for c, b in best.items())
+    return s + "."
+
+
+def c_map_markdown(long: pd.DataFrame) -> str:
+    """The text of ``paper/c_map.md`` (deterministic; no timings, dates or paths)."""
+    cs = sorted(set(long["C"]))
+    labels = list(dict.fromkeys(long["alternative"]))
+    L = ["# What C would make the claims true: the C verdict map", "",
+         "Generated by `bbn.sensitivity.write_c_map_markdown`. Do not edit by hand. Every claim of "
+         "`paper/claims.md` is decided again, by the same rule and on the same primary metrics, with the UCB "
+         "weight C of eq. 5 (and of eq. 6 for bbn-ns) set to each value of the sweep grid: "
+         + ", ".join(f"{c:g}" for c in cs) + " (the paper's C = 5 in the middle). Only bbn (and bbn-ns in the "
+         "non-stationary settings) are re-run at each C, with the default's runs, steps, seed and world. The "
+         "baselines' runs are those of the default data: an agent's random draws depend only on the root seed, "
+         "the agent and the run index, and at the default's C the BBN-only runs were checked to be "
+         "bit-identical to the default data. Claim C8 (robustness) is decided by the hyper-parameter sweeps "
+         "and is not repeated here.", ""]
+    L += ["## Can one C make C1, C3 and C5 hold together with C2 and C6?", "", joint_answer(long), ""]
+    jt = joint_table(long)
+    L += cl._md_table(["C", *JOINT_CLAIMS, "all hold (bbn)", "all hold (bbn or bbn-ns per claim)"],
+                      [[f"{r['C']:g}", *[r[c] for c in JOINT_CLAIMS], "yes" if r["all hold (bbn)"] else "no",
+                        "yes" if r["all hold (bbn or bbn-ns per claim)"] else "no"] for _, r in jt.iterrows()])
+    L += ["", "## Verdicts (claims x C)", "",
+          "A cell gives the claim's verdict and, in parentheses, the verdict of each part, in the order of "
+          "`paper/claims.md`: S supported, N not supported, C contradicted, I inconclusive.", ""]
+    keys = list(dict.fromkeys(zip(long["claim"], long["variant"])))
+    L += cl._md_table(["claim", "BBN", *labels],
+                      [[c, v, *[_cell(long, lab, c, v)[0] for lab in labels]] for c, v in keys])
+    L += ["", "## Key statistics per part", "",
+          "d = mean(BBN) - mean(baseline), the Holm-adjusted deciding p-value and the part verdict.", ""]
+    for claim, variant in keys:
+        sub = long[(long["claim"] == claim) & (long["variant"] == variant)]
+        first = sub[sub["alternative"] == labels[0]]
+        rows = []
+        for _, part in first.iterrows():
+            m = cl.METRICS[part["metric"]]
+            row = [f"`{part['metric']}`", part["baseline"], part["expects"]]
+            for lab in labels:
+                q = sub[(sub["alternative"] == lab) & (sub["metric"] == part["metric"])
+                        & (sub["baseline"] == part["baseline"])].iloc[0]
+                row.append(f"{cl._f(q['diff'], m.fmt)} (p {cl._fp(q['p_holm'])}) {VERDICT_CODES[q['verdict']]}")
+            rows.append(row)
+        L += [f"### {claim} ({variant})", ""]
+        L += cl._md_table(["metric", "baseline", "BBN expected", *labels], rows)
+        L += [""]
+    return "\n".join(L)
+
+
+def write_c_map_markdown(long: pd.DataFrame, path: Path) -> str:
+    text = c_map_markdown(long)
+    io.atomic_write_text(Path(path), text)
+    return text
+
+
+def c_map_figure(long: pd.DataFrame):
+    """The C verdict map (a `Figure`): rows (claim, BBN), columns the C values, colour = the claim's
+    verdict, text = its parts' codes."""
+    return verdict_grid_figure(long, title="Verdicts of the claims at each C of eq. 5 "
+                                           "(cell text: part verdicts S/N/C/I)")
