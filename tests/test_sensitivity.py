@@ -107,8 +107,8 @@ def test_alternatives_need_current_default_data(tmp_path):
 # --- Re23's worlds, cr sums, Re23's conventions -------------------------------------------------
 def test_re23_worlds_are_in_the_repository_and_fit_the_schedules():
     from bbn import io
-    from bbn.gridworld import GridConfig, intended_cell, reachable_cells
-    from bbn.mdp import load_world
+    from bbn.gridworld import GridConfig, follows_path, intended_cell, reachable_cells
+    from bbn.mdp import load_world, value_iteration
 
     grid = GridConfig()
     for f in se.RE23_WORLD_FILES:
@@ -119,6 +119,8 @@ def test_re23_worlds_are_in_the_repository_and_fit_the_schedules():
             for a in range(5):
                 assert set(np.flatnonzero(w.P[s, a])) <= set(reachable_cells(s, grid.shape))
                 assert np.argmax(w.P[s, a]) == intended_cell(s, a, grid.shape)
+        Q, _ = value_iteration(w.r_sa, w.P, grid.gamma, tol=1e-10)
+        assert follows_path(Q, grid.path, grid.shape)  # the figure's optimal path, as our worlds
 
 
 def test_world_files_run_i_on_file_i_mod_n(tmp_path):

@@ -1,6 +1,6 @@
 """The stochastic grid world of Lopes et al. (2012), as used by the BBN paper.
 
-Layout (REFERENCE.md, after the Lopes12 figure as reconstructed by its replication):
+Layout (paper/sources.md: the Lopes12 figure as reconstructed by its replication Re23):
 a 5x5 grid, cells numbered row-major from the top-left corner, five actions
 ``up, down, left, right, stay``.  Start 0, goal 14 (reward +1), gray penalty cells
 6, 7, 8, 12 (reward -1 in the BBN paper), noisy cells 1, 3, 11, 13 (Dirichlet
@@ -40,7 +40,7 @@ MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
 
 @dataclass(frozen=True)
 class GridConfig:
-    """Parameters of the generated grid world (defaults: the BBN paper / REFERENCE.md)."""
+    """Parameters of the generated grid world (defaults: the BBN paper / paper/sources.md)."""
 
     shape: tuple[int, int] = (5, 5)
     """(rows, cols) of the grid."""
@@ -53,7 +53,7 @@ class GridConfig:
     noisy: tuple[int, ...] = (1, 3, 11, 13)
     """Cells whose outgoing transitions use `alpha_noisy`."""
     red: tuple[int, ...] | None = None
-    """Cells the change schedules modify; ``None`` means the gray cells (see INTERPRETATION.md)."""
+    """Cells the change schedules modify; ``None`` means the gray cells (see paper/interpretation.md)."""
     goal_reward: float = 1.0
     """Reward on arriving at a goal cell."""
     penalty: float = -1.0

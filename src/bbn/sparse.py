@@ -1,4 +1,4 @@
-"""Successor-slot worlds and agents: BBN's cost under bounded branching (issue #5).
+"""Successor-slot worlds and agents: BBN's cost under bounded branching.
 
 The paper (section 4) claims that when every pair (s, a) has a bounded number of
 successors, BBN's cost is linear in the number of states.  The dense arrays of

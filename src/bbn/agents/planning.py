@@ -3,7 +3,7 @@
 zeta-R-Max and zeta-EB (Lopes et al. 2012), R-Max (Brafman & Tennenholtz 2002),
 BEB (Kolter & Ng 2009) and epsilon-greedy.  After every step each agent sets its
 planning reward ``r_plan (R, S, A)``, then runs value iteration on its planning
-model, warm-started from the previous Q, to `vi_tol` (REFERENCE.md: 1e-3, as the
+model, warm-started from the previous Q, to `vi_tol` (paper/sources.md: 1e-3, as the
 replication [Re23] does).  A pair never tried is modelled as a self-loop, so its
 value is ``r_plan / (1 - gamma)`` (the optimistic value of the unknown).  Actions
 are greedy in Q, ties broken uniformly at random.
