@@ -135,7 +135,7 @@ ALTERNATIVES: tuple[Alternative, ...] = (
     Alternative("swap-states", "N2 the single change",
                 "at t = 900 the red cells' distributions are permuted among the cells (`change_mode='swap-states'`)",
                 ("single-change",), config=(("change_mode", "swap-states"),)),
-    Alternative("re23-worlds", "W5 one world or one per run",
+    Alternative("re23-worlds", "W9 our worlds or Re23's",
                 "the ten worlds of Re23 (the ReScience replication of Lopes12) with the -1 penalty, "
                 "`data/external/re23/Stationary_-1_{1..10}.npz`: run i on world (i mod 10) + 1 (`world_files`)",
                 EXPERIMENTS, config=(("world_files", RE23_WORLD_FILES),)),
@@ -394,7 +394,8 @@ def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
             ax.spines[side].set_visible(False)
         handles = [Patch(color=cl.VERDICT_COLORS[v], label=v) for v in cl.VERDICTS]
         ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
-                  title="claim verdict\n(pale: not affected)", title_fontsize=7)
+                  title="claim verdict" + ("\n(pale: not affected)" if not long["affected"].all() else ""),
+                  title_fontsize=7)
         ax.set_title(title or "Verdicts under each interpretation (cell text: part verdicts S/N/C/I)", fontsize=9)
         fig.tight_layout()
     return fig
