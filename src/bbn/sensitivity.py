@@ -10,6 +10,11 @@ run; a run depends only on (root seed, agent, run index), so these agents' numbe
 exactly what a full run would give.  The claims are then decided again by
 `bbn.claims.decide_claims` (primary metrics, both BBN variants) and collected in a table
 claim x alternative -> verdict.
+
+The C verdict map (`compute_c_map`, `decide_c_map`) decides every claim again at each C of
+the sweep grid (`C_VALUES`).  Only the BBN variants are re-run (``data_dir/c-map/C-<value>/``);
+the baselines' rows are the default data's, which is sound because an agent's draws depend
+only on (root seed, agent, run index), and checked at the default's C.
 """
 
 from __future__ import annotations
