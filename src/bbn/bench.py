@@ -62,8 +62,28 @@ def experiment_wall_time(name: str, repeat: int = 1) -> float:
     return best
 
 
-#: Targets of ``make bench-figures`` (seconds on the 2-core reference machine).
+#: Targets: agent-steps/s of every agent with 20 runs; one 35-cell sweep (20 runs x 3000 steps per
+#: cell) and ``make figures`` from an empty data folder, in seconds on the 2-core reference machine.
+AGENT_TARGET = 100_000
+SWEEP_TARGET_S = 10.0
 FIGURES_TARGET_S = 180.0
+
+
+def sweep_wall_time(agent: str = "bbn", experiment: str = "stationary") -> tuple[int, float]:
+    """(cells, wall seconds) of the default 7 x 5 sweep of `agent` in `experiment`, computed
+    from scratch in one process (no cache), as `bbn.sweeps.run_sweeps` with one job would."""
+    from .sweeps import GRIDS, Sweep, run_cell
+
+    sweep = Sweep(experiment, agent, GRIDS[agent])
+    cells = sweep.cells()
+    t0 = time.perf_counter()
+    for _, cfg in cells:
+        run_cell(cfg)
+    return len(cells), time.perf_counter() - t0
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "missed"
 
 
 def scratch_copy(dest: Path) -> Path:
@@ -118,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeat", type=int, default=3, help="take the best of this many runs (default 3)")
     p.add_argument("--agents", nargs="+", default=list(ALL_AGENTS), help="agents to time (default: all)")
     p.add_argument("--no-experiments", action="store_true", help="skip the three full experiments")
+    p.add_argument("--no-sweep", action="store_true", help="skip the 35-cell sweep")
     p.add_argument("--figures", action="store_true", help="time `make figures` from an empty data/ instead")
     args = p.parse_args(argv)
     if args.figures:
@@ -130,11 +151,16 @@ def main(argv: list[str] | None = None) -> int:
           f"numpy {np.__version__}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}")
     print(f"# agent-steps per second (best of {args.repeat}; {args.steps} steps; world step + update + "
           "planning + action choice)")
-    print(f"{'agent':<16}{'20 runs':>12}{'1 run':>12}")
+    print(f"{'agent':<16}{'20 runs':>12}{'1 run':>12}   target (20 runs) >= {AGENT_TARGET:,}")
     for a in args.agents:
         many = agent_steps_per_second(a, 20, args.steps, args.repeat)
         one = agent_steps_per_second(a, 1, args.steps, args.repeat)
-        print(f"{a:<16}{many:>12,.0f}{one:>12,.0f}", flush=True)
+        print(f"{a:<16}{many:>12,.0f}{one:>12,.0f}   {_met(many >= AGENT_TARGET)}", flush=True)
+    if not args.no_sweep:
+        n, wall = sweep_wall_time()
+        print(f"# one sweep: bbn, C x gamma, stationary, {n} cells of 20 runs x 3000 steps, one process, no cache")
+        print(f"{'sweep':<16}{wall:>11.1f}s   target <= {SWEEP_TARGET_S:.0f} s: {_met(wall <= SWEEP_TARGET_S)}",
+              flush=True)
     if not args.no_experiments:
         print("# full experiments: all agents, 20 runs x 3000 steps, with measurements (best of 1)")
         total = 0.0
