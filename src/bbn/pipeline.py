@@ -20,6 +20,7 @@ step                    what it writes (under the data folder)                  
 ``sweeps``              ``sweeps/*.npz``: hyper-parameter sweeps                06 (04: C8)
 ``scaling``             ``scaling.npz``: time per agent-step against states     07
 ``sensitivity``         ``sensitivity/<alternative>/*.npz``                     08
+``c-map``               ``c-map/C-<value>/*.npz``: BBN at every C of the grid   08
 ======================  =====================================================  ==========
 """
 
@@ -191,6 +192,14 @@ def _sensitivity(data_dir: Path, quick: bool, force: bool, jobs: int, progress: 
     return f"{len(table)} experiments in {data_dir / 'sensitivity'} ({int(table['computed'].sum())} computed now)"
 
 
+def _c_map(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    from .sensitivity import compute_c_map
+
+    require("experiments", data_dir, quick=quick)
+    table = compute_c_map(data_dir, quick=quick, n_jobs=1 if quick else max(jobs, 1), force=force, progress=progress)
+    return f"{len(table)} experiments in {data_dir / 'c-map'} ({int(table['computed'].sum())} computed now)"
+
+
 # --- scaling ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ScalingConfig:
@@ -338,6 +347,8 @@ STEPS: dict[str, Step] = {s.name: s for s in (
     Step("scaling", "wall time per agent-step against the number of states", "07_scaling", _scaling),
     Step("sensitivity", "the three experiments under each interpretation alternative", "08_interpretations",
          _sensitivity, needs=("experiments",)),
+    Step("c-map", "BBN at every C of the sweep grid, for the claims x C verdict map", "08_interpretations",
+         _c_map, needs=("experiments",)),
 )}
 
 

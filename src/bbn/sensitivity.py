@@ -222,17 +222,23 @@ def run_alternatives(
     """Run (or reuse from the cache) every alternative experiment; one row per experiment
     with ``computed`` and ``wall_s`` (the wall time of that job, in its worker).
     `progress`: a bar over the experiments (None: when stderr is a terminal)."""
+    todo = [(cfg, out) for _, cfg, out in jobs(data_dir, alternatives)]
+    return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="sensitivity")
+
+
+def _run_jobs(todo: Sequence[tuple[ExperimentConfig, Path]], *, n_jobs: int, force: bool, progress: bool | None,
+              desc: str) -> pd.DataFrame:
+    """`_run_one` over `todo` (in `n_jobs` processes), with a progress bar; one row per job."""
     from joblib import Parallel, delayed
     from tqdm.auto import tqdm
 
-    todo = jobs(data_dir, alternatives)
     if n_jobs == 1:
-        results = (_run_one(cfg, out, force) for _, cfg, out in todo)
+        results = (_run_one(cfg, out, force) for cfg, out in todo)
     else:
         results = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(_run_one)(cfg, out, force)
-                                                                 for _, cfg, out in todo)
+                                                                 for cfg, out in todo)
     enabled = sys.stderr.isatty() if progress is None else progress
-    rows = list(tqdm(results, total=len(todo), desc="sensitivity", unit="experiment", disable=not enabled))
+    rows = list(tqdm(results, total=len(todo), desc=desc, unit="experiment", disable=not enabled))
     return pd.DataFrame(rows, columns=["alternative", "experiment", "computed", "wall_s"])
 
 
@@ -450,29 +456,24 @@ def _main_config(data_dir: Path, name: str) -> ExperimentConfig:
 
 
 def compute_c_map(data_dir: Path, quick: bool = False, n_jobs: int = 2,
-                  c_values: Sequence[float] = C_VALUES) -> pd.DataFrame:
+                  c_values: Sequence[float] = C_VALUES, *, force: bool = False,
+                  progress: bool | None = False) -> pd.DataFrame:
     """Run (or reuse from the cache) the BBN variants at every C of `c_values` in the three settings.
 
-    The configs derive from the default data in `data_dir` (their runs, steps, seed and world);
-    default data that are missing are computed first, in the quick preset if `quick`.  Only
-    ``bbn`` (and ``bbn-ns`` in the non-stationary settings) run, with ``--set AGENT.C=...``,
-    into ``data_dir/c-map/C-<value>/``: an agent's draws depend only on (root seed, agent, run),
-    so the baselines of the default data are exactly the baselines of these runs
-    (`decide_c_map` checks this at the default's C).  One row per job (`run_alternatives`' columns).
+    The configs derive from the default data in `data_dir` (their runs, steps, seed and world),
+    which must exist (``python -m bbn data experiments``).  Only ``bbn`` (and ``bbn-ns`` in the
+    non-stationary settings) run, with ``--set AGENT.C=...``, into ``data_dir/c-map/C-<value>/``:
+    an agent's draws depend only on (root seed, agent, run), so the baselines of the default data
+    are exactly the baselines of these runs (`decide_c_map` checks this at the default's C).
+    One row per job (`run_alternatives`' columns).
     """
     for name in EXPERIMENTS:
         if not data_paths(name, Path(data_dir))[0].is_file():
-            cfg = ExperimentConfig(name)
-            run(cfg.quick() if quick else cfg, Path(data_dir), progress=False)
+            raise ValueError(f"no default data of {name} in {data_dir}: run `python -m bbn data experiments"
+                             f"{' --quick' if quick else ''} --out {data_dir}` first")
     todo = [(c_map_config(_main_config(data_dir, name), C), c_map_dir(data_dir, C))
             for C in c_values for name in EXPERIMENTS]
-    if n_jobs == 1:
-        rows = [_run_one(cfg, out) for cfg, out in todo]
-    else:
-        from joblib import Parallel, delayed
-
-        rows = Parallel(n_jobs=n_jobs)(delayed(_run_one)(cfg, out) for cfg, out in todo)
-    return pd.DataFrame(rows, columns=["alternative", "experiment", "computed", "wall_s"])
+    return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="C map")
 
 
 _PER_AGENT = ("reward_ext", "reward_int", "transition_error_l1", "policy_value_error")
