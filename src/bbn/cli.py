@@ -1,12 +1,15 @@
 """Command line: ``python -m bbn {run, world, agents}``.
 
 Bad input ends with one line on stderr naming the parameter, exit status 2, no
-traceback, and nothing written.
+traceback, and nothing written; so does a write that fails (a full disk).  Ctrl-C
+ends with one line and exit status 130; a closed output pipe (``| head``) ends
+quietly with status 141, as a process killed by SIGPIPE.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -38,21 +41,36 @@ def _positive_int(flag: str):
     return parse
 
 
-def _int(flag: str):
+def _seed(flag: str):
     def parse(text: str) -> int:
         try:
-            return int(text)
+            v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"`{flag}` must be an integer; got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"`{flag}` must be a non-negative integer; got {text!r}") from None
+        if v < 0:
+            raise argparse.ArgumentTypeError(f"`{flag}` must be a non-negative integer; got {text!r}")
+        return v
+
+    return parse
+
+
+def _path(flag: str):
+    def parse(text: str) -> str:
+        if not text.strip():
+            raise argparse.ArgumentTypeError(f"`{flag}` must not be empty")
+        return text
 
     return parse
 
 
 def _cells(text: str) -> tuple[int, ...]:
     try:
-        return tuple(int(c) for c in text.split(","))
+        cells = tuple(int(c) for c in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"`--red` must be comma-separated cell indices; got {text!r}") from None
+    if len(set(cells)) != len(cells):
+        raise argparse.ArgumentTypeError(f"`--red` lists a cell twice; got {text!r}")
+    return cells
 
 
 def _build_parser() -> _Parser:
@@ -66,21 +84,23 @@ def _build_parser() -> _Parser:
     r.add_argument("--agents", nargs="+", metavar="NAME", help="agents to run (default: all)")
     r.add_argument("--runs", type=_positive_int("--runs"), help="independent runs (default 20)")
     r.add_argument("--steps", type=_positive_int("--steps"), help="steps per run (default 3000)")
-    r.add_argument("--seed", type=_int("--seed"), default=0, help="root seed (default 0)")
-    r.add_argument("--world", metavar="FILE.npz", help="a world file instead of the generated grid world")
+    r.add_argument("--seed", type=_seed("--seed"), default=0, help="root seed (default 0)")
+    r.add_argument("--world", type=_path("--world"), metavar="FILE.npz",
+                   help="a world file instead of the generated grid world")
     r.add_argument("--world-per-run", action="store_true", help="give each run its own generated world")
     r.add_argument("--red", type=_cells, metavar="CELLS", help="cells the changes touch, e.g. 6,7,8,12")
     r.add_argument("--change-mode", choices=("derange-actions", "swap-states"), help="single-change mode")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="AGENT.PARAM=VALUE",
                    help="override an agent parameter (repeatable)")
-    r.add_argument("--out", default=str(io.DATA_DIR), metavar="DIR", help="output directory (default data/)")
+    r.add_argument("--out", type=_path("--out"), default=str(io.DATA_DIR), metavar="DIR",
+                   help="output directory (default data/)")
     r.add_argument("--force", action="store_true", help="recompute even if cached data match the config")
     r.add_argument("--quick", action="store_true", help="few runs and steps (smoke test)")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
     w = sub.add_parser("world", help="write a generated world as .npz (P, R, start, horizon, V_star)")
-    w.add_argument("--seed", type=_int("--seed"), default=0, help="seed of the world generator")
-    w.add_argument("--out", required=True, metavar="FILE.npz", help="output file")
+    w.add_argument("--seed", type=_seed("--seed"), default=0, help="seed of the world generator")
+    w.add_argument("--out", type=_path("--out"), required=True, metavar="FILE.npz", help="output file")
     w.add_argument("--no-require-path", action="store_true", help="do not resample until the figure's path is optimal")
 
     sub.add_parser("agents", help="list agents with their parameters, defaults and meanings")
@@ -119,6 +139,8 @@ def _cmd_world(args: argparse.Namespace) -> int:
     from .mdp import policy_iteration, save_world
 
     out = Path(args.out)
+    if out.is_dir():
+        raise ValueError(f"`--out` {out} is a directory: give a file name, e.g. {out / 'world.npz'}")
     io.check_writable(out.parent if str(out.parent) else Path("."))
     mdp, n = make_gridworld(args.seed, GridConfig(require_path=not args.no_require_path))
     _, v = policy_iteration(mdp.r_sa, mdp.P, 0.95)
@@ -138,16 +160,34 @@ def _cmd_agents(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = _build_parser()
     try:
+        parser = _build_parser()
         args = parser.parse_args(argv)
-        return {"run": _cmd_run, "world": _cmd_world, "agents": _cmd_agents}[args.command](args)
+        rc = {"run": _cmd_run, "world": _cmd_world, "agents": _cmd_agents}[args.command](args)
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+        return rc
     except (_UsageError, ValueError) as exc:
         print(f"bbn: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return quiet_broken_pipe()
+    except OSError as exc:  # e.g. a write refused by the file system
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"bbn: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("bbn: interrupted (no partial file was written)", file=sys.stderr)
         return 130
+
+
+def quiet_broken_pipe() -> int:
+    """The reader of stdout went away (``| head``): no traceback, exit 141 (128 + SIGPIPE)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # Python's final flush must not fail again
+    except (OSError, ValueError):
+        pass
+    return 141
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -3,13 +3,15 @@
 An experiment is an `ExperimentConfig` (frozen, hashable into a cache key); `run`
 computes it with the one run loop and writes ``<out>/<name>.npz`` (arrays shaped
 (agent, run, step)) plus ``<out>/<name>.json`` (the config, its hash, the root seed,
-package versions, git commit, wall time).  Data whose sidecar carries the same
-config hash and engine-source hash are reused instead of recomputed.
+package versions, git commit, wall time, and the content hash of the arrays).  Data
+whose sidecar carries the same config hash (which covers the bytes of a world file)
+and engine-source hash, and whose arrays reproduce the sidecar's array hash, are
+reused instead of recomputed; a result that fails that check is recomputed with a
+one-line warning naming the file (`bbn.io.read_result`).
 """
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -24,7 +26,10 @@ from .mdp import load_world
 from .runner import RunResult, run_experiment
 from .schedules import PeriodicChange, Schedule, SingleChange, Stationary
 
-__all__ = ["EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths"]
+__all__ = [
+    "EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths",
+    "estimate_memory", "estimate_output_size", "check_resources",
+]
 
 EXPERIMENTS = ("stationary", "single-change", "periodic-change")
 
@@ -71,11 +76,17 @@ class ExperimentConfig:
                 raise ValueError(f"`--agents`: unknown agent {a!r} (known: {', '.join(REGISTRY)})")
         if len(set(self.agents)) != len(self.agents):
             raise ValueError("`--agents` lists an agent twice")
-        for name in ("n_runs", "n_steps", "change_step", "period", "eval_every"):
+        for name in ("n_runs", "n_steps", "change_step", "period", "eval_every", "seed"):
             v = getattr(self, name)
-            if isinstance(v, bool) or int(v) != v or v < 1:
-                flag = {"n_runs": "--runs", "n_steps": "--steps"}.get(name, name)
-                raise ValueError(f"`{flag}` must be a positive integer; got {v}")
+            lowest = 0 if name == "seed" else 1
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lowest:
+                flag = {"n_runs": "--runs", "n_steps": "--steps", "seed": "--seed"}.get(name, name)
+                kind = "a non-negative" if name == "seed" else "a positive"
+                raise ValueError(f"`{flag}` must be {kind} integer; got {v!r}")
+        if self.red is not None and len(set(self.red)) != len(self.red):
+            raise ValueError(f"`--red` lists a cell twice; got {','.join(str(c) for c in self.red)}")
+        if self.world_file is not None and not str(self.world_file).strip():
+            raise ValueError("`--world` must not be empty")
         for agent, param, _ in self.overrides:
             if agent not in self.agents:
                 raise ValueError(f"`--set {agent}.{param}`: agent {agent!r} is not among --agents")
@@ -107,10 +118,14 @@ class ExperimentConfig:
         return d
 
     def hash(self) -> str:
-        """Cache key: SHA-256 of the canonical JSON of `to_dict` (agent defaults included)."""
+        """Cache key: SHA-256 of the canonical JSON of `to_dict` (agent defaults included) and,
+        with a `world_file`, of the SHA-256 of that file's bytes (its content, not its path)."""
         import hashlib
 
-        return hashlib.sha256(io.canonical_json(self.to_dict()).encode()).hexdigest()[:16]
+        d = self.to_dict()
+        if self.world_file is not None:
+            d["world_sha256"] = io.file_sha256(self.world_file)
+        return hashlib.sha256(io.canonical_json(d).encode()).hexdigest()[:16]
 
 
 def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
@@ -146,14 +161,59 @@ def data_paths(name: str, out: Path) -> tuple[Path, Path]:
 
 
 def _cached(cfg: ExperimentConfig, out: Path) -> bool:
+    """Whether `out` holds a verified result of `cfg` (a damaged one: warning, False)."""
     npz, side = data_paths(cfg.name, out)
-    if not (npz.is_file() and side.is_file()):
-        return False
     try:
-        meta = json.loads(side.read_text())
-    except (OSError, json.JSONDecodeError):
+        io.read_result(npz, side, expect={"config_hash": cfg.hash(), "source_hash": io.source_hash()})
+    except (io.MissingResult, io.StaleResult):
         return False
-    return meta.get("config_hash") == cfg.hash() and meta.get("source_hash") == io.source_hash()
+    except io.DamagedResult as exc:
+        io.warn(f"{exc}: recomputing it")
+        return False
+    return True
+
+
+def _shape(cfg: ExperimentConfig) -> tuple[int, int]:
+    """(states, actions) of the experiment's world."""
+    if cfg.world_file:
+        w = load_world(cfg.world_file)
+        return w.n_states, w.n_actions
+    from .gridworld import MOVES
+
+    g = GridConfig()
+    return g.shape[0] * g.shape[1], len(MOVES)
+
+
+#: Arrays of shape (runs, S, A, S) alive at once while one agent runs (true model, its copy,
+#: the sampler's cumulative sums, counts, learned model, planning or discounted model and
+#: temporaries), the basis of `estimate_memory`.
+_MODEL_COPIES = 8
+
+
+def estimate_output_size(cfg: ExperimentConfig) -> int:
+    """Bytes of the recorded arrays (agent, run, step): an upper bound of the ``.npz``."""
+    n_a, R, T = len(cfg.agents), cfg.n_runs, cfg.n_steps
+    return 8 * n_a * R * (3 * T + T // cfg.eval_every) + 4096
+
+
+def estimate_memory(cfg: ExperimentConfig, n_states: int | None = None, n_actions: int | None = None) -> int:
+    """Bytes a run of `cfg` allocates: the recorded arrays, plus for one agent at a time its
+    runs x states x actions x states model arrays and its random draws (runs x steps x actions)."""
+    S, A = (n_states, n_actions) if n_states is not None else _shape(cfg)
+    R, T = cfg.n_runs, cfg.n_steps
+    per_agent = []
+    for _, c in cfg.agent_configs():
+        window = int(getattr(c, "k", 0))  # zeta agents: a ring buffer of the last k samples per pair
+        per_agent.append(8 * (_MODEL_COPIES * R * S * A * S + R * S * A * window + R * T * (1 + A)))
+    return estimate_output_size(cfg) + max(per_agent)
+
+
+def check_resources(cfg: ExperimentConfig, out: Path) -> None:
+    """Before any work: memory (`estimate_memory` against `bbn.io.available_memory`) and room
+    in `out` for the data file (ValueError, one line with the estimate)."""
+    io.check_memory(estimate_memory(cfg), f"{cfg.n_runs} runs x {cfg.n_steps} steps of {len(cfg.agents)} agent(s)",
+                    "use fewer --runs, --steps or --agents")
+    io.check_room(Path(out), estimate_output_size(cfg))
 
 
 def run(
@@ -167,6 +227,8 @@ def run(
     npz, side = data_paths(cfg.name, out)
     if not force and _cached(cfg, out):
         return npz, False
+    check_resources(cfg, out)
+    config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below
     world = load_world(cfg.world_file) if cfg.world_file else None
     grid = GridConfig(red=None if cfg.red is None else tuple(cfg.red))
     t0 = time.perf_counter()
@@ -183,13 +245,16 @@ def run(
         progress=progress,
     )
     wall = time.perf_counter() - t0
+    if cfg.world_file and cfg.hash() != config_hash:
+        raise ValueError(f"`--world` {cfg.world_file} changed while the experiment ran: nothing was written")
     meta = {
         "experiment": cfg.name,
         "config": cfg.to_dict(),
-        "config_hash": cfg.hash(),
+        "config_hash": config_hash,
         "source_hash": io.source_hash(),
         "root_seed": cfg.seed,
         "world": cfg.world_file or ("generated per run" if cfg.world_per_run else "generated, shared by all runs"),
+        "world_sha256": io.file_sha256(cfg.world_file) if cfg.world_file else None,
         "world_draws": res.meta["world_draws"],
         "arrays": {k: list(v.shape) for k, v in res.arrays().items()},
         "array_layout": "(agent, run, step); policy_value_error: (agent, run, eval), measured after eval_steps",
@@ -197,17 +262,23 @@ def run(
         "git_commit": io.git_commit(),
         "wall_time_s": round(wall, 3),
     }
-    io.atomic_write_npz(npz, **res.arrays())
-    io.atomic_write_text(side, json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n")
+    io.write_result(npz, side, res.arrays(), meta)
     return npz, True
 
 
 def load(name: str, out: Path = io.DATA_DIR) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Arrays and sidecar of experiment `name` in `out`."""
+    """Verified arrays and sidecar of experiment `name` in `out` (`bbn.io.read_result`).
+
+    Raises ValueError naming the file and the remedy when the data or the sidecar are
+    missing, or the arrays do not reproduce the sidecar's array hash.
+    """
     npz, side = data_paths(name, out)
-    if not npz.is_file():
-        raise ValueError(f"no data for `{name}` in {out}: run `python -m bbn run {name}` first")
-    with np.load(npz, allow_pickle=False) as f:
-        arrays = {k: f[k] for k in f.files}
-    meta = json.loads(side.read_text()) if side.is_file() else {}
-    return arrays, meta
+    where = "" if Path(out).resolve() == io.DATA_DIR.resolve() else f" --out {out}"
+    try:
+        return io.read_result(npz, side)
+    except io.MissingResult as exc:
+        raise ValueError(f"no data for `{name}`: {exc}; run `python -m bbn run {name}{where}` "
+                         "(or the notebook that writes it) first") from None
+    except io.DamagedResult as exc:
+        raise ValueError(f"{exc}; recompute it with `python -m bbn run {name}{where} --force` with the "
+                         "options that made it (or rerun the notebook that writes it)") from None

@@ -1,7 +1,15 @@
-"""Files: atomic writes, data files with JSON sidecars, project paths, hashes.
+"""Files: atomic writes, verified result files, project paths, hashes, resources.
 
 Every path the package writes by default is resolved from the repository root
 (`ROOT`), never from the working directory.
+
+A *result* is one ``.npz`` of arrays plus its JSON sidecar.  `write_result` records
+a content hash of the arrays (`arrays_hash`) in the sidecar and writes the pair
+under an exclusive lock of the folder (both temporary files first, then two
+renames); `read_result` reads the pair under a shared lock and accepts it only when
+the arrays reproduce that hash (and the sidecar carries the expected config and
+engine hashes).  A damaged, truncated, replaced, half-written or hash-less result
+is therefore never served: readers raise `DamagedResult` naming the file.
 """
 
 from __future__ import annotations
@@ -10,10 +18,18 @@ import hashlib
 import json
 import os
 import platform
+import shutil
 import subprocess
+import sys
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator, Mapping
+
+try:  # POSIX advisory locks; elsewhere the array hash alone guards the pairs
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None  # type: ignore[assignment]
 
 import numpy as np
 
@@ -24,9 +40,27 @@ __all__ = [
     "atomic_write_npz",
     "atomic_write_text",
     "source_hash",
+    "engine_files",
+    "REPORT_ONLY_MODULES",
+    "file_sha256",
+    "arrays_hash",
+    "ARRAYS_HASH_KEY",
+    "UnverifiedResult",
+    "MissingResult",
+    "StaleResult",
+    "DamagedResult",
+    "read_result",
+    "write_result",
+    "result_lock",
+    "warn",
+    "available_memory",
+    "check_memory",
+    "check_room",
+    "format_bytes",
     "git_commit",
     "package_versions",
     "check_writable",
+    "nonempty_path",
     "canonical_json",
     "output_dirs",
 ]
@@ -36,8 +70,11 @@ ROOT = Path(__file__).resolve().parents[2]
 DATA_DIR = ROOT / "data"
 FIGURES_DIR = ROOT / "figures"
 
-#: Modules whose code decides the numbers in data files (a change invalidates the cache).
-ENGINE_MODULES = ("mdp.py", "gridworld.py", "schedules.py", "equations.py", "runner.py", "klucb.py", "sparse.py", "agents")
+#: Modules of the package that cannot change a number in a result file: they draw figures,
+#: time the code, render the claims from loaded data, execute notebooks or parse the command
+#: line into a config (which is hashed itself).  Every *other* module of the package, present
+#: or future, is part of the engine hash (`source_hash`): the rule cannot drift.
+REPORT_ONLY_MODULES = ("__main__.py", "bench.py", "claims.py", "cli.py", "notebooks.py", "plots.py")
 
 
 def _atomic(path: Path, write) -> None:
@@ -73,19 +110,244 @@ def canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
 
 
-def source_hash() -> str:
-    """SHA-256 of the engine's source files (`ENGINE_MODULES`), in path order."""
-    pkg = Path(__file__).resolve().parent
+def engine_files(pkg: str | Path | None = None) -> list[Path]:
+    """The package's modules that can change a number: every ``*.py`` below `pkg` (default:
+    this package) except `REPORT_ONLY_MODULES`, in path order."""
+    pkg = Path(__file__).resolve().parent if pkg is None else Path(pkg)
+    out = []
+    for p in sorted(pkg.rglob("*.py")):
+        rel = p.relative_to(pkg).as_posix()
+        if "__pycache__" in p.parts or rel in REPORT_ONLY_MODULES:
+            continue
+        out.append(p)
+    return out
+
+
+def source_hash(pkg: str | Path | None = None) -> str:
+    """SHA-256 of the engine's source (`engine_files`): relative path and bytes of each file."""
+    pkg = Path(__file__).resolve().parent if pkg is None else Path(pkg)
     h = hashlib.sha256()
-    files: list[Path] = []
-    for name in ENGINE_MODULES:
-        p = pkg / name
-        files.extend(sorted(p.rglob("*.py")) if p.is_dir() else [p])
-    for p in files:
-        if p.exists():
-            h.update(p.relative_to(pkg).as_posix().encode())
-            h.update(p.read_bytes())
+    for p in engine_files(pkg):
+        h.update(p.relative_to(pkg).as_posix().encode() + b"\0")
+        h.update(p.read_bytes())
+        h.update(b"\0")
     return h.hexdigest()
+
+
+def file_sha256(path: str | Path, option: str = "--world") -> str:
+    """SHA-256 of a file's bytes (ValueError naming `option` if it cannot be read)."""
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as exc:
+        raise ValueError(f"`{option}` file {path} cannot be read ({exc.strerror or exc})") from None
+
+
+# -- verified results -----------------------------------------------------------------------------
+#: Sidecar key of the arrays' content hash.
+ARRAYS_HASH_KEY = "arrays_sha256"
+
+
+def arrays_hash(arrays: Mapping[str, np.ndarray]) -> str:
+    """SHA-256 of arrays by content: name, dtype, shape and C-order bytes of each, in name order."""
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+class UnverifiedResult(ValueError):
+    """A result file that cannot be used as it is; ``path`` names it, ``reason`` says why."""
+
+    def __init__(self, path: Path, reason: str) -> None:
+        self.path, self.reason = Path(path), reason
+        super().__init__(f"{path} {reason}")
+
+
+class MissingResult(UnverifiedResult):
+    """The data file or its sidecar does not exist."""
+
+
+class StaleResult(UnverifiedResult):
+    """An intact result made from another config or another engine (a normal cache miss)."""
+
+
+class DamagedResult(UnverifiedResult):
+    """A result whose arrays do not reproduce the hash in its sidecar (or cannot be read)."""
+
+
+@contextmanager
+def result_lock(directory: Path, *, shared: bool = False) -> Iterator[None]:
+    """An advisory lock (``flock``) on `directory`: shared to read a result, exclusive to write one.
+
+    No lock file is created.  Where locks are unavailable (no ``fcntl``, a file system
+    without ``flock``, a folder that cannot be opened) the body runs unlocked: the array
+    hash still rejects any mixed pair, at the cost of a recomputation.
+    """
+    fd = None
+    if fcntl is not None:
+        try:
+            fd = os.open(directory, os.O_RDONLY)
+            fcntl.flock(fd, fcntl.LOCK_SH if shared else fcntl.LOCK_EX)
+        except OSError:
+            if fd is not None:
+                os.close(fd)
+            fd = None
+    try:
+        yield
+    finally:
+        if fd is not None:
+            os.close(fd)  # closing the descriptor releases the lock
+
+
+def _read_pair(npz: Path, side: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    if not npz.is_file():
+        raise MissingResult(npz, "does not exist")
+    if not side.is_file():
+        raise MissingResult(npz, f"has no sidecar {side.name}")
+    try:
+        meta = json.loads(side.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DamagedResult(side, f"is not a readable JSON sidecar ({type(exc).__name__})") from None
+    if not isinstance(meta, dict):
+        raise DamagedResult(side, "is not a JSON object")
+    try:
+        with np.load(npz, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except Exception as exc:  # BadZipFile, zlib.error, EOFError, ValueError, OSError ...
+        raise DamagedResult(npz, f"cannot be read ({type(exc).__name__}): it is truncated or damaged") from None
+    return arrays, meta
+
+
+def read_result(
+    npz: str | Path, side: str | Path, expect: Mapping[str, Any] | None = None
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """``(arrays, sidecar)`` of a verified result.
+
+    Raises `MissingResult` (a file is absent), `StaleResult` (the sidecar's values differ
+    from `expect`, e.g. ``{"config_hash": ..., "source_hash": ...}``) or `DamagedResult`
+    (unreadable, or the arrays do not reproduce the sidecar's `ARRAYS_HASH_KEY`, or the
+    sidecar has none).  All are ValueErrors whose message names the file.
+    """
+    npz, side = Path(npz), Path(side)
+    with result_lock(npz.parent, shared=True):
+        arrays, meta = _read_pair(npz, side)
+    for key, want in (expect or {}).items():
+        if meta.get(key) != want:
+            raise StaleResult(npz, f"was made with another {key.replace('_', ' ')} ({meta.get(key)!r} in {side.name})")
+    recorded = meta.get(ARRAYS_HASH_KEY)
+    if recorded is None:
+        raise DamagedResult(npz, f"cannot be verified: its sidecar {side.name} records no array hash "
+                                 "(written by an older version of bbn)")
+    if arrays_hash(arrays) != recorded:
+        raise DamagedResult(npz, f"does not match the array hash in its sidecar {side.name} "
+                                 "(damaged, replaced or half-written)")
+    return arrays, meta
+
+
+def _tmp_write(path: Path, write) -> Path:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would surprise other readers
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return Path(tmp)
+
+
+def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
+    """Write a result: `arrays` to `npz`, `meta` plus their `arrays_hash` to the JSON `side`.
+
+    Both files are written to temporary files in the folder first and renamed only when
+    both are complete, under an exclusive `result_lock`: a failure (ENOSPC, Ctrl-C) leaves
+    the previous pair as it was and no temporary file; concurrent writers cannot interleave.
+    An `OSError` is re-raised as a one-line ValueError naming the file.  Returns the hash.
+    """
+    npz, side = Path(npz), Path(side)
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    digest = arrays_hash(arrays)
+    text = json.dumps({**meta, ARRAYS_HASH_KEY: digest}, indent=2, sort_keys=True, default=str) + "\n"
+    tmps: list[Path] = []
+    try:
+        npz.parent.mkdir(parents=True, exist_ok=True)
+        with result_lock(npz.parent):
+            tmps.append(_tmp_write(npz, lambda fh: np.savez_compressed(fh, **arrays)))
+            tmps.append(_tmp_write(side, lambda fh: fh.write(text.encode())))
+            os.replace(tmps[0], npz)  # a reader holds the shared lock: it sees the old pair or the new one
+            os.replace(tmps[1], side)
+    except OSError as exc:
+        raise ValueError(f"cannot write {npz}: {exc.strerror or exc} (nothing was written; "
+                         "any previous result there is unchanged)") from None
+    finally:
+        for t in tmps:
+            t.unlink(missing_ok=True)
+    return digest
+
+
+def warn(message: str) -> None:
+    """One line on stderr: ``bbn: warning: <message>``."""
+    print(f"bbn: warning: {message}", file=sys.stderr, flush=True)
+
+
+# -- resources ------------------------------------------------------------------------------------
+def format_bytes(n: float) -> str:
+    """``1.5 GB``-style size (powers of 1000)."""
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(n) < 1000 or unit == "PB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n:.1f} PB"  # pragma: no cover
+
+
+def available_memory() -> int:
+    """Bytes of memory available to this process: ``MemAvailable`` of ``/proc/meminfo`` (else
+    the physical memory), capped by a cgroup v2 ``memory.max`` limit when there is one."""
+    avail = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                avail = int(line.split()[1]) * 1024
+                break
+    except (OSError, ValueError, IndexError):
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):  # pragma: no cover
+            return 1 << 62
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        if limit.isdigit():
+            avail = min(avail, int(limit))
+    except OSError:
+        pass
+    return int(avail)
+
+
+def check_memory(needed: float, what: str, remedy: str) -> None:
+    """ValueError (one line, with the estimate) when `needed` bytes exceed `available_memory`."""
+    have = available_memory()
+    if needed > have:
+        raise ValueError(f"{what} needs about {format_bytes(needed)} of memory but {format_bytes(have)} "
+                         f"are available: {remedy}")
+
+
+def check_room(directory: Path, needed: float, option: str = "--out") -> None:
+    """ValueError naming `option` when `directory` has less than `needed` bytes free."""
+    try:
+        free = shutil.disk_usage(directory).free
+    except OSError:
+        return
+    if needed > free:
+        raise ValueError(f"`{option}` {directory} has {format_bytes(free)} free but the result needs up to "
+                         f"{format_bytes(needed)}")
 
 
 def git_commit() -> str:
@@ -122,6 +384,14 @@ def check_writable(directory: Path, option: str = "--out") -> Path:
     except OSError as exc:
         raise ValueError(f"`{option}` directory {directory} cannot be written ({exc.strerror or exc})") from None
     return directory
+
+
+def nonempty_path(text: str, option: str = "--out") -> Path:
+    """`text` as a Path; ValueError naming `option` when it is empty (``Path('')`` is the
+    working directory, which nobody means)."""
+    if not str(text).strip():
+        raise ValueError(f"`{option}` must not be empty")
+    return Path(text)
 
 
 def output_dirs(out: str | Path | None = None) -> tuple[Path, Path]:

@@ -74,6 +74,14 @@ class TabularMDP:
     layout: GridLayout | None = field(default=None)
 
     def __post_init__(self) -> None:
+        for name in ("P", "R"):
+            kind = np.asarray(getattr(self, name)).dtype.kind
+            if kind not in "biuf":  # complex (its imaginary part would be dropped), strings, objects
+                raise ValueError(f"`{name}` must be a real array; got dtype {np.asarray(getattr(self, name)).dtype}")
+        for name in ("start", "horizon"):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"`{name}` must be an integer; got {v!r}")
         P = np.asarray(self.P, dtype=float)
         R = np.asarray(self.R, dtype=float)
         if P.ndim != 3 or P.shape[0] != P.shape[2] or P.shape[1] < 1:
@@ -273,10 +281,20 @@ def load_world(path: str | Path) -> TabularMDP:
     if P.ndim != 3 or P.shape[0] != P.shape[2]:
         raise ValueError(f"`--world` {path}: `P` must have shape (S, A, S); got {P.shape}")
     R = arrays.get("R", np.zeros(P.shape[0]))
-    start = int(arrays.get("start", 0))
-    horizon = int(arrays.get("horizon", 30))
+    scalars = {}
+    for name, default in (("start", 0), ("horizon", 30)):
+        v = np.asarray(arrays.get(name, default))
+        if v.ndim != 0 or v.dtype.kind not in "iu":  # 1.5 would be truncated, an array is not a state
+            raise ValueError(f"`--world` {path}: `{name}` must be an integer scalar; got "
+                             f"{v.tolist() if v.size <= 4 else f'an array of shape {v.shape}'} ({v.dtype})")
+        scalars[name] = int(v)
+    start, horizon = scalars["start"], scalars["horizon"]
     layout = None
     if "grid_shape" in arrays:
+        for k in ("grid_shape", "goal", "gray", "noisy", "red"):
+            v = np.asarray(arrays.get(k, np.zeros(0, dtype=int)))
+            if v.ndim != 1 or (v.size and v.dtype.kind not in "iu"):
+                raise ValueError(f"`--world` {path}: `{k}` must be a 1-d array of integers; got {v.dtype} {v.shape}")
         cells = {k: tuple(int(c) for c in arrays.get(k, ())) for k in ("goal", "gray", "noisy", "red")}
         layout = GridLayout(tuple(int(x) for x in arrays["grid_shape"]), **cells)
     try:

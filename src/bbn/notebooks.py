@@ -22,6 +22,11 @@ rewrites identical files.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # python -m bbn.notebooks: Ctrl-C while the imports below load
+    from . import _exit_on_interrupt
+
+    _exit_on_interrupt("bbn.notebooks")
+
 import argparse
 import sys
 import time
@@ -31,7 +36,10 @@ from typing import Any, Sequence
 
 from . import io
 
-__all__ = ["execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "QUICK_OUT", "main"]
+__all__ = [
+    "execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "QUICK_OUT", "main", "read_notebook",
+    "check_outputs",
+]
 
 #: Where quick runs go when no `out` is given (``build/`` is not committed).
 QUICK_OUT = io.ROOT / "build" / "quick"
@@ -143,6 +151,47 @@ def _kernel_manager():
     )
 
 
+def read_notebook(path: str | Path):
+    """The notebook at `path` (nbformat v4), checked to hold a ``parameters`` cell.
+
+    Raises ValueError (one line, naming the file) when it is missing, is not a Jupyter
+    notebook (not JSON, ``{}``, an invalid structure) or has no ``parameters`` cell.
+    """
+    import nbformat
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"`NOTEBOOK` {path} does not exist")
+    try:
+        nb = nbformat.read(path, as_version=4)
+        nbformat.validate(nb)
+    except Exception as exc:  # NotJSONError, ValidationError, UnicodeDecodeError, KeyError ...
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        if len(first) > 100:
+            first = first[:97] + "..."
+        raise ValueError(f"`NOTEBOOK` {path} is not a Jupyter notebook ({type(exc).__name__}: {first})") from None
+    if not any(PARAMETERS_TAG in _tags(c) for c in nb.cells):
+        raise ValueError(f"`NOTEBOOK` {path} has no cell tagged `{PARAMETERS_TAG}` (QUICK = False, OUT = None)")
+    return nb
+
+
+def check_outputs(paths: Sequence[str | Path], quick: bool, out: str | Path | None) -> None:
+    """Before any notebook runs: every folder a run writes (data, figures, executed notebooks)
+    can be written (ValueError naming `--out`, or the notebook's folder when written in place)."""
+    if out is not None and not str(out).strip():
+        raise ValueError("`--out` must not be empty")
+    root = output_root(quick, out)
+    data_dir, fig_dir = output_dirs(quick, out)
+    option = "--out" if out is not None else "data/figures"
+    io.check_writable(data_dir, option)
+    io.check_writable(fig_dir, option)
+    if root is not None:
+        io.check_writable(root / "notebooks", "--out")
+    else:
+        for p in paths:
+            io.check_writable(Path(p).resolve().parent, "NOTEBOOK")
+
+
 def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = None, timeout: int = 600):
     """Execute notebook `path` and write it with its outputs (see the module docstring for where).
 
@@ -164,13 +213,10 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
         When a cell fails (or the kernel dies or a cell times out), naming the notebook
         and the cell.  A notebook written in place is then left as it was.
     """
-    import nbformat
     from nbclient import NotebookClient
 
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"`NOTEBOOK` {path} does not exist")
-    source = nbformat.read(path, as_version=4)
+    source = read_notebook(path)
     try:
         nb = inject_parameters(source, quick, out)
     except ValueError as exc:
@@ -201,9 +247,12 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
         on_cell_start=on_cell_start,
         shutdown_kernel="immediate",  # every cell has finished: nothing to wait for
     )
+    interrupted = _watch_interrupts()
     try:
         client.execute(cleanup_kc=True)
     except Exception as exc:  # CellExecutionError, CellTimeoutError, DeadKernelError, kernel start failures
+        if interrupted():  # Ctrl-C reached the kernel (a cell failed) or the event loop (any error): stop
+            raise KeyboardInterrupt from None
         i = current["index"]
         cell = nb.cells[i] if i is not None else None
         reason = _reason(exc)
@@ -211,9 +260,46 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
             _write(_stable(nb, keep_injected=True), target)
         raise NotebookError(path, file_index[i] if i is not None else None,
                             cell.source if cell is not None else "", reason) from exc
+    finally:
+        interrupted.restore()
+    if interrupted():
+        raise KeyboardInterrupt
     _stable(nb, keep_injected=target != path)  # a copy elsewhere shows the parameters it ran with
     _write(nb, target)
     return nb
+
+
+class _Interrupts:
+    """Records a SIGINT while a notebook runs (and raises KeyboardInterrupt as Python does),
+    so that whatever the event loop or the kernel turn it into is reported as an interrupt."""
+
+    def __init__(self) -> None:
+        import signal
+        import threading
+
+        self.seen = False
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, self._handler)
+
+    def _handler(self, signum, frame) -> None:  # noqa: ARG002
+        self.seen = True
+        raise KeyboardInterrupt
+
+    def __call__(self) -> bool:
+        return self.seen
+
+    def restore(self) -> None:
+        import signal
+
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+            self.previous = None
+
+
+def _watch_interrupts() -> _Interrupts:
+    return _Interrupts()
 
 
 def _reason(exc: Exception) -> str:
@@ -235,17 +321,34 @@ def _write(nb, target: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (see the module docstring); returns the exit status."""
-    p = argparse.ArgumentParser(prog="python -m bbn.notebooks", description="Execute notebooks top to bottom.")
+    from . import _default_interrupt
+
+    _default_interrupt()
+
+    class Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+            print(f"bbn.notebooks: error: {message}", file=sys.stderr)
+            raise SystemExit(2)
+
+    p = Parser(prog="python -m bbn.notebooks", description="Execute notebooks top to bottom.")
     p.add_argument("notebooks", nargs="+", metavar="NOTEBOOK", help="notebooks to execute, in order")
     p.add_argument("--quick", action="store_true", help="the quick preset (few runs and steps)")
     p.add_argument("--out", metavar="DIR", help="write data, figures and executed notebooks under DIR "
                    "(default: the project's data/ and figures/, notebooks in place; build/quick with --quick)")
     p.add_argument("--timeout", type=int, default=600, metavar="S", help="seconds a single cell may run (600)")
-    args = p.parse_args(argv)
-    missing = [nb for nb in args.notebooks if not Path(nb).is_file()]
-    if missing:
-        print(f"bbn.notebooks: error: `NOTEBOOK` {missing[0]} does not exist", file=sys.stderr)
+    try:
+        args = p.parse_args(argv)
+        if args.timeout < 1:
+            raise ValueError(f"`--timeout` must be a positive integer; got {args.timeout}")
+        for nb in args.notebooks:  # every input and output is checked before the first notebook runs
+            read_notebook(nb)
+        check_outputs(args.notebooks, args.quick, args.out)
+    except ValueError as exc:
+        print(f"bbn.notebooks: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("bbn.notebooks: interrupted (no partial file was written)", file=sys.stderr)
+        return 130
     t_all = time.perf_counter()
     for nb in args.notebooks:
         t0 = time.perf_counter()
@@ -254,8 +357,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         except NotebookError as exc:
             print(f"bbn.notebooks: error: {exc}", file=sys.stderr)
             return 1
+        except (ValueError, OSError) as exc:  # e.g. the executed notebook cannot be written (full disk)
+            print(f"bbn.notebooks: error: {nb}: {exc}", file=sys.stderr)
+            return 2
         except KeyboardInterrupt:
-            print(f"bbn.notebooks: interrupted in {nb}", file=sys.stderr)
+            print(f"bbn.notebooks: interrupted in {nb} (it was not rewritten; a rerun starts it again)",
+                  file=sys.stderr)
             return 130
         print(f"{nb}: {time.perf_counter() - t0:6.1f} s", flush=True)
     n = len(args.notebooks)

@@ -11,8 +11,10 @@ its config (the seeds are keyed by root seed, agent name and run index), so the
 results are bit-identical for any number of jobs and any joblib backend (tested).
 
 One ``.npz`` plus a JSON sidecar per sweep go to ``<data_dir>/sweeps/<name>.*``,
-written atomically; a sweep whose sidecar carries the same config hash and source
-hash is reused, not recomputed (as `bbn.experiments.run` does).
+written as one verified unit (`bbn.io.write_result`); a sweep whose sidecar carries
+the same config hash and engine hash, and whose arrays reproduce the sidecar's array
+hash, is reused, not recomputed (as `bbn.experiments.run` does); a damaged one is
+recomputed with a one-line warning naming the file.
 
 Layout of a sweep file (grid shape ``(n_1[, n_2])``, ``R`` runs):
 ``<metric>`` is ``(n_1[, n_2], R)``, ``<metric>_mean`` is ``(n_1[, n_2])``,
@@ -58,11 +60,14 @@ process (loky, threading, multiprocessing; dask once a `Client` exists).
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # python -m bbn.sweeps: Ctrl-C while the imports below load
+    from . import _exit_on_interrupt
+
+    _exit_on_interrupt("bbn.sweeps")
+
 import argparse
 import hashlib
-import inspect
 import itertools
-import json
 import sys
 import time
 from contextlib import nullcontext
@@ -314,24 +319,27 @@ def sweep_paths(name: str, data_dir: Path = io.DATA_DIR) -> tuple[Path, Path]:
 
 
 def _source_hash() -> str:
-    """The engine's source hash plus what decides the metrics: `run_cell` and `bbn.stats`
-    (not the rest of this module, so editing a plot keeps the data)."""
-    h = hashlib.sha256(io.source_hash().encode())
-    h.update(inspect.getsource(run_cell).encode())
-    h.update((Path(__file__).resolve().parent / "stats.py").read_bytes())
-    return h.hexdigest()
+    """The engine hash (`bbn.io.source_hash`: this module, `run_cell` and `bbn.stats` included)."""
+    return io.source_hash()
+
+
+def _verified(sweep: Sweep, data_dir: Path, *, warn: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+    """Arrays and sidecar of `sweep` in `data_dir` when they are a verified, up-to-date result;
+    None otherwise (a damaged result also prints a one-line warning naming the file)."""
+    npz, side = sweep_paths(sweep.name, data_dir)
+    try:
+        return io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash()})
+    except (io.MissingResult, io.StaleResult):
+        return None
+    except io.DamagedResult as exc:
+        if warn:
+            io.warn(f"{exc}: recomputing it")
+        return None
 
 
 def _cached_meta(sweep: Sweep, data_dir: Path) -> dict[str, Any] | None:
-    npz, side = sweep_paths(sweep.name, data_dir)
-    if not (npz.is_file() and side.is_file()):
-        return None
-    try:
-        meta = json.loads(side.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-    ok = meta.get("config_hash") == sweep.hash() and meta.get("source_hash") == _source_hash()
-    return meta if ok else None
+    got = _verified(sweep, data_dir, warn=False)
+    return None if got is None else got[1]
 
 
 def _save(result: SweepResult, data_dir: Path) -> Path:
@@ -354,36 +362,43 @@ def _save(result: SweepResult, data_dir: Path) -> Path:
         "versions": io.package_versions(),
         "git_commit": io.git_commit(),
     }
-    io.atomic_write_npz(npz, **result.arrays())
-    io.atomic_write_text(side, json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n")
+    io.write_result(npz, side, result.arrays(), meta)
     return npz
 
 
 def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:
-    """The stored result of `sweep` in `data_dir` (ValueError if missing or stale)."""
-    meta = _cached_meta(sweep, data_dir)
-    if meta is None:
-        raise ValueError(f"no up-to-date data for sweep `{sweep.name}` in {data_dir}: run `python -m bbn.sweeps`")
-    return _read(sweep_paths(sweep.name, data_dir)[0], sweep, meta)
+    """The stored result of `sweep` in `data_dir` (ValueError naming the file if missing, stale
+    or damaged)."""
+    npz, side = sweep_paths(sweep.name, data_dir)
+    try:
+        arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash()})
+    except io.UnverifiedResult as exc:
+        raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.sweeps"
+                         f"{'' if Path(data_dir).resolve() == io.DATA_DIR.resolve() else f' --out {data_dir}'}`") from None
+    return _from_arrays(arrays, sweep, meta)
 
 
-def _read(npz: Path, sweep: Sweep, meta: dict[str, Any]) -> SweepResult:
-    with np.load(npz, allow_pickle=False) as f:
-        per_run = {m: f[m] for m in METRICS}
-        wall = f["cell_wall_time_s"]
-    return SweepResult(sweep, per_run, wall, meta=meta, computed=False)
+def _from_arrays(arrays: dict[str, np.ndarray], sweep: Sweep, meta: dict[str, Any]) -> SweepResult:
+    missing = [m for m in (*METRICS, "cell_wall_time_s") if m not in arrays]
+    if missing:
+        raise ValueError(f"sweep `{sweep.name}`: its data file lacks the array {missing[0]!r}")
+    return SweepResult(sweep, {m: arrays[m] for m in METRICS}, arrays["cell_wall_time_s"], meta=meta, computed=False)
 
 
 def load_sweep_file(npz: str | Path) -> SweepResult:
-    """A sweep file read by path (its `Sweep` rebuilt from the sidecar; no staleness check)."""
+    """A sweep file read by path (its `Sweep` rebuilt from the sidecar; the arrays are verified
+    against the sidecar's array hash, but not checked for staleness)."""
     npz = Path(npz)
     side = npz.with_suffix(".json")
-    if not (npz.is_file() and side.is_file()):
-        raise ValueError(f"`npz`: {npz} and its sidecar {side.name} must both exist")
-    meta = json.loads(side.read_text())
+    try:
+        arrays, meta = io.read_result(npz, side)
+    except io.MissingResult:
+        raise ValueError(f"`npz`: {npz} and its sidecar {side.name} must both exist") from None
+    except io.DamagedResult as exc:
+        raise ValueError(f"{exc}; recompute it with `python -m bbn.sweeps --force`") from None
     d = meta["sweep"]
     sweep = Sweep(**{**d, "grid": [(p, tuple(v)) for p, v in d["grid"]], "fixed": [tuple(kv) for kv in d["fixed"]]})
-    return _read(npz, sweep, meta)
+    return _from_arrays(arrays, sweep, meta)
 
 
 # -- running ----------------------------------------------------------------------------------
@@ -421,13 +436,15 @@ def run_sweeps(
     results: list[SweepResult | None] = [None] * len(sweeps)
     todo: list[int] = []
     for k, sw in enumerate(sweeps):
-        if not force and _cached_meta(sw, data_dir) is not None:
-            results[k] = load_sweep(sw, data_dir)
+        got = None if force else _verified(sw, data_dir)
+        if got is not None:
+            results[k] = _from_arrays(got[0], sw, got[1])
         else:
             todo.append(k)
     tasks = [(k, idx, cfg) for k in todo for idx, cfg in sweeps[k].cells()]
     if not tasks:
         return results  # type: ignore[return-value]
+    _check_resources([sweeps[k] for k in todo], data_dir, jobs, len(tasks))
     bar = _progress(len(tasks), progress)
     pending = {k: len(sweeps[k].cells()) for k in todo}
     partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}
@@ -453,6 +470,21 @@ def run_sweeps(
         if bar is not None:
             bar.close()
     return results  # type: ignore[return-value]
+
+
+def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int, n_tasks: int) -> None:
+    """Before any cell runs: the memory of the largest cell times the parallel workers, and room
+    in ``data_dir/sweeps`` for the files (ValueError, one line with the estimate)."""
+    import os
+
+    from .experiments import estimate_memory
+
+    workers = min(n_tasks, (os.cpu_count() or 1) if jobs < 0 else jobs)
+    cell = max(estimate_memory(cfg) for sw in sweeps for _, cfg in sw.cells()[:1])
+    io.check_memory(cell * max(workers, 1), f"{n_tasks} sweep cells on {workers} worker(s)",
+                    "use fewer --jobs")
+    size = sum(8 * int(np.prod(sw.shape)) * (sw.n_runs + 2) * len(METRICS) + 4096 for sw in sweeps)
+    io.check_room(data_dir, size)
 
 
 def default_sweeps(quick: bool = False, *, seed: int = 0) -> list[Sweep]:
@@ -664,21 +696,38 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
 
 
 # -- command line -----------------------------------------------------------------------------
+def _nonempty(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("`--out` must not be empty")
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m bbn.sweeps``: run the default sweeps; prints the wall time."""
-    p = argparse.ArgumentParser(prog="python -m bbn.sweeps", description=__doc__.splitlines()[0])
+    """``python -m bbn.sweeps``: run the default sweeps; prints the wall time.
+
+    Bad input or a failed write: one line, exit 2; Ctrl-C: one line, exit 130."""
+    from . import _default_interrupt
+
+    _default_interrupt()
+
+    class Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+            print(f"bbn.sweeps: error: {message}", file=sys.stderr)
+            raise SystemExit(2)
+
+    p = Parser(prog="python -m bbn.sweeps", description=__doc__.splitlines()[0])
     p.add_argument("--jobs", type=int, default=1, help="parallel jobs (joblib n_jobs; -1: all cores; default 1)")
     p.add_argument("--quick", action="store_true", help="2 x 2 grids, few runs and steps (smoke test)")
-    p.add_argument("--out", default=str(io.DATA_DIR), metavar="DIR",
+    p.add_argument("--out", type=_nonempty, default=str(io.DATA_DIR), metavar="DIR",
                    help="data directory; files go to DIR/sweeps/ (default data/)")
     p.add_argument("--backend", default=None, metavar="NAME",
                    help="joblib backend: loky (default), threading, multiprocessing, or a registered one")
     p.add_argument("--force", action="store_true", help="recompute even if cached sweeps match")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    args = p.parse_args(argv)
-    import joblib
-
     try:
+        args = p.parse_args(argv)
+        import joblib
+
         if args.jobs == 0:
             raise ValueError("`--jobs` must be a non-zero integer (-1: all cores); got 0")
         sweeps = default_sweeps(args.quick)
@@ -690,6 +739,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"bbn.sweeps: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"bbn.sweeps: error: {exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("bbn.sweeps: interrupted (no partial file was written; a rerun reuses the finished sweeps)",
+              file=sys.stderr)
+        return 130
     n_cells = sum(int(np.prod(r.sweep.shape)) for r in results if r.computed)
     cpu = sum(float(r.cell_wall_time_s.sum()) for r in results if r.computed)
     reused = sum(not r.computed for r in results)

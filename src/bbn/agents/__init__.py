@@ -102,8 +102,8 @@ def make_config(name: str, **overrides: Any) -> AgentConfig:
         raise ValueError(f"`{name}.{unknown[0]}` is not a parameter of {name} (known: {', '.join(sorted(known))})")
     try:
         return spec.config(**overrides)
-    except ValueError as exc:
-        raise ValueError(f"agent {name}: {exc}") from None
+    except ValueError as exc:  # ConfigTypeError included (it is both a TypeError and a ValueError)
+        raise type(exc)(f"agent {name}: {exc}") from None
 
 
 def make_agent(name: str, config: AgentConfig | None, n_runs: int, n_states: int, n_actions: int):

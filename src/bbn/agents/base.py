@@ -12,22 +12,109 @@ keeps the per-step cost low.
 
 from __future__ import annotations
 
+import functools
+import math
+import typing
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-__all__ = ["AgentConfig", "CountModel", "describe_config"]
+__all__ = ["AgentConfig", "CountModel", "ConfigTypeError", "describe_config", "field_ranges", "parse_range"]
+
+
+class ConfigTypeError(TypeError, ValueError):
+    """A config field of the wrong type (both a TypeError and a ValueError, so every
+    ``except ValueError`` that reports bad input reports it too)."""
+
+
+def parse_range(text: str) -> tuple[float, float, bool, bool]:
+    """``"(0, 1]"`` -> ``(0.0, 1.0, False, True)``: bounds and whether each is included.
+
+    >>> parse_range("[0, inf)")
+    (0.0, inf, True, False)
+    """
+    text = text.strip()
+    lo, hi = (float(x) for x in text[1:-1].split(","))
+    return lo, hi, text[0] == "[", text[-1] == "]"
+
+
+def field_ranges(cls: type) -> dict[str, str]:
+    """The documented range of each numeric field: the ``FIELD_RANGES`` of `cls` and of its
+    bases (a subclass entry wins)."""
+    out: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        out.update(vars(klass).get("FIELD_RANGES", {}))
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def _hints(cls: type) -> tuple[dict[str, Any], dict[str, str]]:
+    return typing.get_type_hints(cls), field_ranges(cls)
+
+
+def _check_field(name: str, kind: Any, value: Any, interval: str | None) -> None:
+    """Generic check of one field from its annotation and documented range (one line, naming it)."""
+    origin = typing.get_origin(kind)
+    if origin is Literal:
+        if value not in typing.get_args(kind):
+            raise ValueError(f"`{name}` must be one of {', '.join(map(str, typing.get_args(kind)))}; got {value!r}")
+        return
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigTypeError(f"`{name}` must be a string; got {value!r} ({type(value).__name__})")
+        return
+    if kind is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ConfigTypeError(f"`{name}` must be true or false; got {value!r}")
+        return
+    if kind not in (int, float):
+        return
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigTypeError(f"`{name}` must be a number ({kind.__name__}); got {value!r} ({type(value).__name__})")
+    if kind is int and not isinstance(value, (int, np.integer)):
+        raise ConfigTypeError(f"`{name}` must be an integer; got {value!r}")
+    if kind is int:
+        x: float | int = int(value)  # exact: an integer is finite, however large
+    else:
+        try:
+            x = float(value)
+        except OverflowError:  # an int beyond the float range
+            x = math.inf
+        if not math.isfinite(x):
+            raise ValueError(f"`{name}` must be finite; got {_short(value)}")
+    if interval is not None:
+        lo, hi, lo_in, hi_in = parse_range(interval)
+        if not ((x >= lo if lo_in else x > lo) and (x <= hi if hi_in else x < hi)):
+            raise ValueError(f"`{name}` must be in {interval}; got {_short(value)}")
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """Base of every agent config (frozen; defaults are the paper's values or documented choices)."""
+    """Base of every agent config (frozen; defaults are the paper's values or documented choices).
 
-    def validate(self) -> None:  # overridden where a field has a range
+    Every field is checked generically at construction, from its annotation and its
+    documented range in ``FIELD_RANGES`` (interval notation, e.g. ``"(0, 1)"``, ``"[0, inf)"``;
+    collected along the bases by `field_ranges`): a ``float`` or ``int`` field must be a
+    real number of that type (an ``int`` field an integer), finite and in its range; a
+    ``str`` field a string and a ``Literal`` field one of its values.  A subclass then adds
+    its cross-field checks in `validate`.
+    """
+
+    FIELD_RANGES: ClassVar[dict[str, str]] = {}
+
+    def validate(self) -> None:  # overridden for checks the field metadata cannot express
         """Raise ValueError naming the offending field."""
 
     def __post_init__(self) -> None:
+        hints, ranges = _hints(type(self))
+        for f in fields(self):
+            _check_field(f.name, hints.get(f.name), getattr(self, f.name), ranges.get(f.name))
         self.validate()
 
 

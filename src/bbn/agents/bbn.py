@@ -55,6 +55,9 @@ class BBNConfig(AgentConfig):
         "index": "bandit index: 'ucb' (eq. 5) or a registered one (e.g. 'kl-ucb')",
         "converge_tol": "sup-norm tolerance of backup='converge'",
     }
+    FIELD_RANGES: ClassVar[dict[str, str]] = {
+        "gamma": "(0, 1)", "C": "[0, inf)", "q_untried": "(-inf, inf)", "converge_tol": "(0, inf)",
+    }
 
     def validate(self) -> None:
         _check_open_unit("gamma", self.gamma)
@@ -80,6 +83,7 @@ class BBNNSConfig(BBNConfig):
         "visit; counts n * delta^dt), 'recursive' (Q_{t-dt} is Q_ns itself: no Bellman term), "
         "'discounted-ucb' (Garivier & Moulines: discounted means and model plus the Bellman term)",
     }
+    FIELD_RANGES: ClassVar[dict[str, str]] = {"delta": "(0, 1)"}
 
     def validate(self) -> None:
         super().validate()

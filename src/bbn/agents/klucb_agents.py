@@ -228,6 +228,10 @@ class KLUCBFields(AgentConfig):
     r_max: float = 1.0
     range_pad: float = 0.5
 
+    FIELD_RANGES: ClassVar[dict[str, str]] = {
+        "klucb_c": "[0, inf)", "r_min": "(-inf, inf)", "r_max": "(-inf, inf)", "range_pad": "[0, inf)",
+    }
+
     def validate(self) -> None:
         super().validate()  # the BBN config next in the MRO
         _check_choice("q_map", self.q_map, ("bounds", "state-range"))

@@ -58,6 +58,7 @@ class PlanningConfig(AgentConfig):
     r_max: float = 1.0
 
     FIELD_DOCS: ClassVar[dict[str, str]] = dict(_PLAN_DOCS)
+    FIELD_RANGES: ClassVar[dict[str, str]] = {"gamma": "(0, 1)", "vi_tol": "(0, inf)", "r_max": "(-inf, inf)"}
 
     def validate(self) -> None:
         _check_open_unit("gamma", self.gamma)
@@ -82,6 +83,9 @@ class _ZetaConfig(PlanningConfig):
         "zeta_initial": "zeta of a pair with at most k samples (Re23: 10)",
         "zeta_floor": "lower bound of zeta (Re23: 1e-3)",
     }
+    FIELD_RANGES: ClassVar[dict[str, str]] = {
+        "k": "[1, inf)", "alpha": "[0, inf)", "prior": "(0, inf)", "zeta_initial": "(0, inf)", "zeta_floor": "(0, inf)",
+    }
 
     def validate(self) -> None:
         super().validate()
@@ -99,6 +103,7 @@ class ZetaRMaxConfig(_ZetaConfig):
         **_ZetaConfig.FIELD_DOCS,
         "m": "R_max is used while zeta >= m (BBN paper: 0.9 'as in [1]'; Re23 fitted 2)",
     }
+    FIELD_RANGES: ClassVar[dict[str, str]] = {"m": "[0, inf)"}
 
 
 @dataclass(frozen=True)
@@ -109,6 +114,7 @@ class ZetaEBConfig(_ZetaConfig):
         **_ZetaConfig.FIELD_DOCS,
         "beta": "bonus scale of zeta-EB, r + beta / (1 + 1/sqrt(zeta)) (not in Lopes12; Re23 fitted 3)",
     }
+    FIELD_RANGES: ClassVar[dict[str, str]] = {"beta": "[0, inf)"}
 
     def validate(self) -> None:
         super().validate()
@@ -119,6 +125,7 @@ class ZetaEBConfig(_ZetaConfig):
 class RMaxConfig(PlanningConfig):
     m: float = 8.0
     FIELD_DOCS: ClassVar[dict[str, str]] = {**_PLAN_DOCS, "m": "visits after which a pair is known (Re23: 8)"}
+    FIELD_RANGES: ClassVar[dict[str, str]] = {"m": "[0, inf)"}
 
 
 @dataclass(frozen=True)
@@ -130,6 +137,7 @@ class BEBConfig(PlanningConfig):
         "beta": "bonus scale, r + beta / (1 + n0 + n) (Re23 fitted 7)",
         "prior_count": "Dirichlet pseudo-count n0 of the pair (0: no prior knowledge of the world)",
     }
+    FIELD_RANGES: ClassVar[dict[str, str]] = {"beta": "[0, inf)", "prior_count": "[0, inf)"}
 
     def validate(self) -> None:
         super().validate()
@@ -144,6 +152,7 @@ class EpsilonGreedyConfig(PlanningConfig):
         **_PLAN_DOCS,
         "epsilon": "probability of a uniformly random action (0.1; Re23 used 0.3 or 0.01 by metric)",
     }
+    FIELD_RANGES: ClassVar[dict[str, str]] = {"epsilon": "[0, 1]"}
 
     def validate(self) -> None:
         super().validate()
