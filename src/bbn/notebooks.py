@@ -251,7 +251,10 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
     try:
         client.execute(cleanup_kc=True)
     except Exception as exc:  # CellExecutionError, CellTimeoutError, DeadKernelError, kernel start failures
-        if interrupted():  # Ctrl-C reached the kernel (a cell failed) or the event loop (any error): stop
+        # Ctrl-C while a cell runs: nbclient's own SIGINT handler shuts the kernel down (it records
+        # `_async_cleanup_kernel_future`), and the cell then fails with DeadKernelError or an
+        # AssertionError of the second cleanup; outside the event loop our handler saw it
+        if interrupted() or getattr(client, "_async_cleanup_kernel_future", None) is not None:
             raise KeyboardInterrupt from None
         i = current["index"]
         cell = nb.cells[i] if i is not None else None
@@ -262,7 +265,7 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
                             cell.source if cell is not None else "", reason) from exc
     finally:
         interrupted.restore()
-    if interrupted():
+    if interrupted() or getattr(client, "_async_cleanup_kernel_future", None) is not None:
         raise KeyboardInterrupt
     _stable(nb, keep_injected=target != path)  # a copy elsewhere shows the parameters it ran with
     _write(nb, target)
