@@ -2,7 +2,8 @@
 
 Recomputes the three experiments at their full size (20 runs x 3000 steps, all
 agents; about a minute on the 2-core reference machine) into a temporary folder and
-compares every array with the committed ``data/<experiment>.npz``.
+compares every array with the committed ``data/<experiment>.npz`` (and the content
+hash of the arrays recorded in the two sidecars, which must then agree too).
 """
 
 import json
@@ -29,3 +30,5 @@ def test_committed_data_regenerate_bit_for_bit(name, tmp_path):
         assert sorted(old.files) == sorted(new.files)
         for key in old.files:
             assert np.array_equal(old[key], new[key]), f"{name}: array {key} differs"
+    new_meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta.get(io.ARRAYS_HASH_KEY) == new_meta[io.ARRAYS_HASH_KEY], "committed sidecar lacks or differs in its array hash"

@@ -151,11 +151,15 @@ def _cmd_world(args: argparse.Namespace) -> int:
 
 def _cmd_agents(args: argparse.Namespace) -> int:
     from .agents import REGISTRY, describe_config
+    from .agents.base import field_ranges
 
     for name, spec in REGISTRY.items():
         print(f"{name}: {spec.summary}")
+        ranges = field_ranges(spec.config_cls)
         for field, _, default, doc in describe_config(spec.config_cls):
-            print(f"    {field} = {default!r}  {doc}")
+            r = ranges.get(field)
+            where = "" if r is None else "; any finite number" if r == "(-inf, inf)" else f"; range {r}"
+            print(f"    {field} = {default!r}  {doc}{where}")
     return 0
 
 
