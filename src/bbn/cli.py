@@ -144,7 +144,10 @@ def _cmd_world(args: argparse.Namespace) -> int:
     io.check_writable(out.parent if str(out.parent) else Path("."))
     mdp, n = make_gridworld(args.seed, GridConfig(require_path=not args.no_require_path))
     _, v = policy_iteration(mdp.r_sa, mdp.P, 0.95)
-    save_world(mdp, out, V_star=v)
+    try:
+        save_world(mdp, out, V_star=v)
+    except OSError as exc:  # a full disk: the temporary file is already removed
+        raise ValueError(f"cannot write {out}: {exc.strerror or exc} (nothing was written)") from None
     print(f"wrote {out} ({n} draw{'s' if n > 1 else ''}; V*(start) = {v[mdp.start]:.4f} at gamma 0.95)")
     return 0
 

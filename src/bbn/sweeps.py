@@ -477,10 +477,12 @@ def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int, n_tasks
     in ``data_dir/sweeps`` for the files (ValueError, one line with the estimate)."""
     import os
 
-    from .experiments import estimate_memory
+    from .experiments import _shape, estimate_memory
 
     workers = min(n_tasks, (os.cpu_count() or 1) if jobs < 0 else jobs)
-    cell = max(estimate_memory(cfg) for sw in sweeps for _, cfg in sw.cells()[:1])
+    cfgs = [cfg for sw in sweeps for _, cfg in sw.cells()]
+    S, A = _shape(cfgs[0])  # sweeps run on the generated grid world
+    cell = max(estimate_memory(cfg, S, A) for cfg in cfgs)
     io.check_memory(cell * max(workers, 1), f"{n_tasks} sweep cells on {workers} worker(s)",
                     "use fewer --jobs")
     size = sum(8 * int(np.prod(sw.shape)) * (sw.n_runs + 2) * len(METRICS) + 4096 for sw in sweeps)
