@@ -509,8 +509,8 @@ def test_ctrl_c_in_the_notebook_runner_exits_130(tmp_path, capsys, monkeypatch):
 @pytest.mark.parametrize("module,argv,delay", [
     ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 0.3),  # loading
     ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 1.5),  # computing
-    ("bbn.sweeps", ["--quick", "--jobs", "1", "--quiet"], 1.5),
-], ids=["bbn-loading", "bbn-computing", "bbn.sweeps"])
+    ("bbn.sweeps", ["--jobs", "2", "--quiet"], 2.5),  # the full sweeps: joblib workers are busy
+], ids=["bbn-loading", "bbn-computing", "bbn.sweeps-joblib"])
 def test_sigint_exits_130_with_one_line_and_no_partial_file(tmp_path, module, argv, delay):
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", module, *argv, "--out", str(out)], env=subprocess_env(),

@@ -70,6 +70,7 @@ import hashlib
 import itertools
 import sys
 import time
+import warnings
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -449,8 +450,9 @@ def run_sweeps(
     pending = {k: len(sweeps[k].cells()) for k in todo}
     partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}
     parallel = Parallel(n_jobs=int(jobs), return_as="generator")
+    outputs = parallel(delayed(run_cell)(cfg) for _, _, cfg in tasks)
     try:
-        for (k, idx, cfg), (metrics, wall) in zip(tasks, parallel(delayed(run_cell)(cfg) for _, _, cfg in tasks)):
+        for (k, idx, cfg), (metrics, wall) in zip(tasks, outputs):
             sw = sweeps[k]
             if k not in partial:
                 partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in METRICS}, np.zeros(sw.shape))
@@ -467,6 +469,9 @@ def run_sweeps(
             if bar is not None:
                 bar.update(1)
     finally:
+        with warnings.catch_warnings():  # after Ctrl-C or an error: joblib's note on cancelled tasks
+            warnings.filterwarnings("ignore", message=".*tasks which were still being processed", category=UserWarning)
+            outputs.close()  # stops the workers now
         if bar is not None:
             bar.close()
     return results  # type: ignore[return-value]
