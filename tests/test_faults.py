@@ -34,7 +34,7 @@ import nbformat
 import numpy as np
 import pytest
 
-from bbn import cli, experiments, io, notebooks, runner, sweeps
+from bbn import cli, experiments, io, notebooks, sweeps
 from bbn.agents import REGISTRY, make_config
 from bbn.agents.base import field_ranges, parse_range
 from bbn.experiments import ExperimentConfig
