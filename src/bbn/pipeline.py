@@ -61,11 +61,25 @@ def _config_hash(cfg: Any) -> str:
     return hashlib.sha256(io.canonical_json(asdict(cfg)).encode()).hexdigest()[:16]
 
 
+def _content_hash(obj: dict[str, Any]) -> str:
+    import hashlib
+
+    body = {k: v for k, v in obj.items() if k != "content_sha256"}
+    return hashlib.sha256(io.canonical_json(body).encode()).hexdigest()
+
+
 def _fresh(side: Path, cfg: Any) -> dict[str, Any] | None:
-    """The sidecar's metadata when it records `cfg`'s hash and the current engine, else None."""
+    """The JSON result's content when it is intact (its recorded content hash matches) and records
+    `cfg`'s hash and the current engine; else None (a damaged file also gets a one-line warning)."""
     try:
         meta = json.loads(side.read_text())
-    except (OSError, json.JSONDecodeError):
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        io.warn(f"{side} is not readable JSON: recomputing it")
+        return None
+    if not isinstance(meta, dict) or meta.get("content_sha256") != _content_hash(meta):
+        io.warn(f"{side} does not match its content hash (damaged or edited): recomputing it")
         return None
     if meta.get("config_hash") != _config_hash(cfg) or meta.get("source_hash") != io.source_hash():
         return None
@@ -79,7 +93,10 @@ def _meta(cfg: Any, wall: float, **extra: Any) -> dict[str, Any]:
 
 
 def _write_json(path: Path, obj: dict[str, Any]) -> None:
-    io.atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
+    """Write a JSON result with the SHA-256 of its own content (checked by `_fresh` on reuse)."""
+    obj = json.loads(json.dumps(obj, default=str))  # the values as they will be read back
+    io.atomic_write_text(path, json.dumps({**obj, "content_sha256": _content_hash(obj)}, indent=2, sort_keys=True)
+                         + "\n")
 
 
 # --- census ----------------------------------------------------------------------------------------
@@ -258,8 +275,14 @@ def run_scaling(cfg: ScalingConfig, out: Path, *, force: bool = False, progress:
     from .sparse import loglog_slope, scaling_sweep
 
     npz, side = Path(out) / "scaling.npz", Path(out) / "scaling.json"
-    if not force and npz.is_file() and _fresh(side, cfg) is not None:
-        return npz, False
+    if not force:
+        try:
+            io.read_result(npz, side, expect={"config_hash": _config_hash(cfg), "source_hash": io.source_hash()})
+            return npz, False
+        except (io.MissingResult, io.StaleResult):
+            pass
+        except io.DamagedResult as exc:
+            io.warn(f"{exc}: measuring it again")
     load_before = os.getloadavg()[0]
     t = scaling_sweep(cfg.sides, cfg.series(), cfg.runs, cfg.repeats, world_seed=cfg.world_seed, seed=cfg.seed,
                       progress=bool(progress))
@@ -271,24 +294,22 @@ def run_scaling(cfg: ScalingConfig, out: Path, *, force: bool = False, progress:
             for scope, sl in (("all sizes", slice(None)), ("3 largest", slice(-3, None))):
                 keys.append(f"{label}|{n}|{scope}")
                 fits.append(loglog_slope(S[sl], times[sl]))
-    io.atomic_write_npz(npz, **t.arrays(), fit_keys=np.array(keys),
-                        fit_slope=np.array([f.slope for f in fits]), fit_low=np.array([f.low for f in fits]),
-                        fit_high=np.array([f.high for f in fits]))
+    arrays = {**t.arrays(), "fit_keys": np.array(keys), "fit_slope": np.array([f.slope for f in fits]),
+              "fit_low": np.array([f.low for f in fits]), "fit_high": np.array([f.high for f in fits])}
     machine = _machine() | {"load_average_before": load_before}
-    _write_json(side, _meta(cfg, t.wall_time_s, machine=machine,
-                            what="seconds per agent-step, times[series, runs, sizes, repeats]",
-                            fits={k: asdict(f) for k, f in zip(keys, fits)}))
+    meta = json.loads(json.dumps(_meta(cfg, t.wall_time_s, machine=machine, fits={k: asdict(f) for k, f in zip(keys, fits)},
+                                       what="seconds per agent-step, times[series, runs, sizes, repeats]"), default=str))
+    io.write_result(npz, side, arrays, meta)
     return npz, True
 
 
 def load_scaling(data_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Arrays and sidecar of the scaling study in `data_dir`."""
-    npz = Path(data_dir) / "scaling.npz"
-    if not npz.is_file():
-        raise ValueError(f"no scaling data in {data_dir}: run `python -m bbn data scaling` (or `make data`)")
-    with np.load(npz, allow_pickle=False) as f:
-        arrays = {k: f[k] for k in f.files}
-    return arrays, json.loads((Path(data_dir) / "scaling.json").read_text())
+    npz, side = Path(data_dir) / "scaling.npz", Path(data_dir) / "scaling.json"
+    try:
+        return io.read_result(npz, side)
+    except io.UnverifiedResult as exc:
+        raise ValueError(f"{exc}: run `python -m bbn data scaling --out {data_dir}` (or `make data`)") from None
 
 
 def scaling_tables(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
