@@ -65,13 +65,17 @@ def test_tiny_end_to_end(tmp_path):
     assert done["computed"].all()
     assert not se.run_alternatives(tmp_path, alts, n_jobs=1)["computed"].any()  # cached
 
-    # the runs of the agents an override does not touch are bit-identical to the default's
+    # an alternative keeps per-run metrics only; those of the agents an override does not touch are
+    # bit-identical to the default's
     a0, _ = load("single-change", tmp_path)
-    a1, _ = load("single-change", se.alternative_dir(tmp_path, alts[0]))
+    a1, m1 = load("single-change", se.alternative_dir(tmp_path, alts[0]))
+    assert "reward_ext" not in a1 and m1["summary"].startswith("bbn.claims.summarise:")
+    s0 = cl.summarise(a0)
+    assert sorted(s0) == sorted(a1)
     for k, agent in enumerate(a1["agents"]):
         if agent != "zeta-rmax":
-            for key in ("reward_ext", "reward_int", "transition_error_l1", "policy_value_error"):
-                assert np.array_equal(a0[key][list(a0["agents"]).index(agent)], a1[key][k]), (agent, key)
+            for key in (k_ for k_ in s0 if k_.startswith(cl.SUMMARY_PREFIX)):
+                assert np.array_equal(s0[key][list(a0["agents"]).index(agent)], a1[key][k]), (agent, key)
 
     long = se.decide_alternatives(tmp_path, alts, n_resamples=99, n_jobs=1)
     wide = se.verdict_table(long)
@@ -185,8 +189,10 @@ def test_c_map_tiny_end_to_end(tmp_path):
     data = se.c_map_data(tmp_path, 2.5)
     a0, _ = load("single-change", tmp_path)
     k = list(a0["agents"]).index("zeta-eb")
-    assert np.array_equal(data["single-change"]["reward_ext"][k], a0["reward_ext"][k])  # baselines reused
-    assert not np.array_equal(data["single-change"]["reward_ext"][0], a0["reward_ext"][0])
+    key = cl.SUMMARY_PREFIX + "cum_reward_final"
+    s0 = cl.summarise(a0)
+    assert np.array_equal(data["single-change"][key][k], s0[key][k])  # baselines reused
+    assert not np.array_equal(data["single-change"][key][0], s0[key][0])
 
     long = se.decide_c_map(tmp_path, c_values=cs, n_resamples=99, n_jobs=1)
     wide = se.c_map_table(long)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Callable, Literal
 
 import numpy as np
 
@@ -171,11 +171,24 @@ def data_paths(name: str, out: Path) -> tuple[Path, Path]:
     return Path(out) / f"{name}.npz", Path(out) / f"{name}.json"
 
 
-def _cached(cfg: ExperimentConfig, out: Path) -> bool:
+def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None) -> str | None:
+    """What a summarised result records of the function that reduced its arrays: its name and the
+    SHA-256 of its module's source (so an edit of the metrics invalidates the stored summaries)."""
+    if summarise is None:
+        return None
+    import hashlib
+    import inspect
+
+    source = Path(inspect.getsourcefile(summarise)).read_bytes()
+    return f"{summarise.__module__}.{summarise.__qualname__}:{hashlib.sha256(source).hexdigest()[:16]}"
+
+
+def _cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None) -> bool:
     """Whether `out` holds a verified result of `cfg` (a damaged one: warning, False)."""
     npz, side = data_paths(cfg.name, out)
     try:
-        io.read_result(npz, side, expect={"config_hash": cfg.hash(), "source_hash": io.source_hash()})
+        io.read_result(npz, side, expect={"config_hash": cfg.hash(), "source_hash": io.source_hash(),
+                                          "summary": summary_id(summarise)})
     except (io.MissingResult, io.StaleResult):
         return False
     except io.DamagedResult as exc:
@@ -228,15 +241,19 @@ def check_resources(cfg: ExperimentConfig, out: Path) -> None:
 
 
 def run(
-    cfg: ExperimentConfig, out: Path = io.DATA_DIR, *, force: bool = False, progress: bool | None = None
+    cfg: ExperimentConfig, out: Path = io.DATA_DIR, *, force: bool = False, progress: bool | None = None,
+    summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
 ) -> tuple[Path, bool]:
     """Compute `cfg` (unless cached) and write its data file and sidecar.
 
+    `summarise`: keep ``summarise(arrays)`` instead of the per-step arrays (a derived study that
+    needs only per-run metrics, e.g. `bbn.claims.summarise`); the sidecar records it (`summary_id`)
+    and a cached file is reused only by a call with the same function and source.
     Returns the path of the ``.npz`` and whether it was computed (False: reused).
     """
     out = io.check_writable(Path(out))
     npz, side = data_paths(cfg.name, out)
-    if not force and _cached(cfg, out):
+    if not force and _cached(cfg, out, summarise):
         return npz, False
     check_resources(cfg, out)
     config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below
@@ -264,6 +281,7 @@ def run(
     wall = time.perf_counter() - t0
     if cfg.world_file and cfg.hash() != config_hash:
         raise ValueError(f"`--world` {cfg.world_file} changed while the experiment ran: nothing was written")
+    arrays = res.arrays() if summarise is None else summarise(res.arrays())
     meta = {
         "experiment": cfg.name,
         "config": cfg.to_dict(),
@@ -274,13 +292,15 @@ def run(
         or ("generated per run" if cfg.world_per_run else "generated, shared by all runs"),
         "world_sha256": io.file_sha256(cfg.world_file) if cfg.world_file else None,
         "world_draws": res.meta["world_draws"],
-        "arrays": {k: list(v.shape) for k, v in res.arrays().items()},
-        "array_layout": "(agent, run, step); policy_value_error: (agent, run, eval), measured after eval_steps",
+        "arrays": {k: list(v.shape) for k, v in arrays.items()},
+        "array_layout": (f"per-run metrics (agent, run) of {summary_id(summarise).split(':')[0]}" if summarise else
+                         "(agent, run, step); policy_value_error: (agent, run, eval), measured after eval_steps"),
+        "summary": summary_id(summarise),
         "versions": io.package_versions(),
         "git_commit": io.git_commit(),
         "wall_time_s": round(wall, 3),
     }
-    io.write_result(npz, side, res.arrays(), meta)
+    io.write_result(npz, side, arrays, meta)
     return npz, True
 
 

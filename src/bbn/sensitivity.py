@@ -210,8 +210,10 @@ def jobs(data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES) -> 
 
 
 def _run_one(cfg: ExperimentConfig, out: Path, force: bool = False) -> tuple[str, str, bool, float]:
+    """Run one derived experiment, keeping only its per-run metrics (`bbn.claims.summarise`):
+    the claims decided from them are the claims decided from the per-step arrays."""
     t0 = time.perf_counter()
-    _, computed = run(cfg, out, force=force, progress=False)
+    _, computed = run(cfg, out, force=force, progress=False, summarise=cl.summarise)
     return out.name, cfg.name, computed, time.perf_counter() - t0
 
 
@@ -476,12 +478,10 @@ def compute_c_map(data_dir: Path, quick: bool = False, n_jobs: int = 2,
     return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="C map")
 
 
-_PER_AGENT = ("reward_ext", "reward_int", "transition_error_l1", "policy_value_error")
-
-
 def c_map_data(data_dir: Path, C: float) -> dict[str, dict[str, np.ndarray]]:
-    """``{experiment: arrays}`` at `C`: the default data with the rows of the BBN variants replaced
-    by the C-map runs (ValueError when those were not made from these default data)."""
+    """``{experiment: per-run metrics}`` at `C` (`bbn.claims.summarise`): the default data's, with the
+    rows of the BBN variants replaced by the C-map runs (ValueError when those were not made from
+    these default data)."""
     out = {}
     for name in EXPERIMENTS:
         a0, m0 = load(name, Path(data_dir))
@@ -490,11 +490,12 @@ def c_map_data(data_dir: Path, C: float) -> dict[str, dict[str, np.ndarray]]:
                 or config_from_meta(m1) != c_map_config(config_from_meta(m0), C)):
             raise ValueError(f"the C-map data of {name} at C = {C:g} were not made from the default data in "
                              f"{data_dir}: rerun compute_c_map")
-        merged = {k: np.array(v, copy=True) for k, v in a0.items()}
+        merged = cl.summarise(a0)
         agents0 = [str(a) for a in a0["agents"]]
         for k1, agent in enumerate(str(a) for a in a1["agents"]):
-            for key in _PER_AGENT:
-                merged[key][agents0.index(agent)] = a1[key][k1]
+            for key in merged:
+                if key.startswith(cl.SUMMARY_PREFIX):
+                    merged[key][agents0.index(agent)] = a1[key][k1]
         out[name] = merged
     return out
 
@@ -503,12 +504,14 @@ def _decide_c(data_dir: Path, C: float, n_resamples: int) -> pd.DataFrame:
     data = c_map_data(data_dir, C)
     for name in EXPERIMENTS:  # the reuse of the baselines is sound only if this holds
         a0, m0 = load(name, Path(data_dir))
+        s0 = cl.summarise(a0)
         default_c = {a: getattr(c, "C", None) for a, c in config_from_meta(m0).agent_configs()}
         agents0 = [str(a) for a in a0["agents"]]
         for agent in c_map_variants(name):
             if default_c[agent] == float(C):
                 k = agents0.index(agent)
-                if not all(np.array_equal(a0[key][k], data[name][key][k]) for key in _PER_AGENT):
+                if not all(np.array_equal(s0[key][k], data[name][key][k]) for key in s0
+                           if key.startswith(cl.SUMMARY_PREFIX)):
                     raise ValueError(f"{agent} alone at C = {C:g} differs from {agent} in the default data of "
                                      f"{name}: its runs depend on the other agents, so baselines cannot be reused")
     results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
