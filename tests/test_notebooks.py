@@ -2,6 +2,7 @@
 writing only into a scratch folder."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -70,7 +71,8 @@ def test_make_figures_runs_data_steps_first_and_then_does_nothing_when_up_to_dat
         assert f"[{step}]" in out, step
     again = _make_figures(root)
     assert again.returncode == 0, again.stderr
-    assert again.stdout.count("(0 computed now)") == 2 and "wrote" not in again.stdout  # every step: cached
+    computed_now = re.findall(r"\((\d+) computed now\)", again.stdout)
+    assert computed_now and set(computed_now) == {"0"} and "wrote" not in again.stdout  # every step: cached
     assert "bbn.notebooks" not in again.stdout  # and no notebook ran again
 
 
