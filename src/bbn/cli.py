@@ -73,13 +73,19 @@ def _build_parser() -> _Parser:
     r.add_argument("--change-mode", choices=("derange-actions", "swap-states"), help="single-change mode")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="AGENT.PARAM=VALUE",
                    help="override an agent parameter (repeatable)")
+    r.add_argument("--conventions", choices=("default", "re23"), default="default",
+                   help="convention profile of the baselines: default, or re23 (the independent replication's "
+                   "code); an explicit --set still wins")
     r.add_argument("--out", default=str(io.DATA_DIR), metavar="DIR", help="output directory (default data/)")
     r.add_argument("--force", action="store_true", help="recompute even if cached data match the config")
     r.add_argument("--quick", action="store_true", help="few runs and steps (smoke test)")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
-    w = sub.add_parser("world", help="write a generated world as .npz (P, R, start, horizon, V_star)")
-    w.add_argument("--seed", type=_int("--seed"), default=0, help="seed of the world generator")
+    w = sub.add_parser("world", help="write the generated world of `run --seed N` as .npz (P, R, start, horizon, V_star)")
+    w.add_argument("--seed", type=_int("--seed"), default=0, help="root seed of the experiment (as `run --seed`)")
+    w.add_argument("--run", type=_int("--run"), metavar="I",
+                   help="the world of run I of `run --world-per-run` (default: the world all runs share)")
+    w.add_argument("--red", type=_cells, metavar="CELLS", help="cells the changes touch (as `run --red`)")
     w.add_argument("--out", required=True, metavar="FILE.npz", help="output file")
     w.add_argument("--no-require-path", action="store_true", help="do not resample until the figure's path is optimal")
 
@@ -96,15 +102,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     agents = tuple(args.agents) if args.agents else ALL_AGENTS
     overrides = tuple(parse_override(o, agents) for o in args.overrides)
     cfg = ExperimentConfig(name=args.experiment, agents=agents, seed=args.seed, overrides=overrides,
-                           world_file=args.world, world_per_run=args.world_per_run)
+                           world_file=args.world, world_per_run=args.world_per_run, conventions=args.conventions)
     if args.quick:
         cfg = replace(cfg, **QUICK)
     changes = {"n_runs": args.runs, "n_steps": args.steps, "red": args.red, "change_mode": args.change_mode}
     cfg = replace(cfg, **{k: v for k, v in changes.items() if v is not None})
     if cfg.world_file:
+        from .experiments import resolve_world_file
         from .mdp import load_world
 
-        load_world(cfg.world_file)  # fail before any work on a malformed world
+        load_world(resolve_world_file(cfg.world_file))  # fail before any work on a malformed world
     out = io.check_writable(Path(args.out))
     path, computed = run(cfg, out, force=args.force, progress=None if not args.quiet else False)
     if not args.quiet:
@@ -115,12 +122,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_world(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .gridworld import GridConfig, make_gridworld
+    from .gridworld import GridConfig
     from .mdp import policy_iteration, save_world
+    from .runner import worlds_for_runs
 
+    if args.run is not None and args.run < 0:
+        raise ValueError(f"`--run` must be a run index >= 0; got {args.run}")
     out = Path(args.out)
     io.check_writable(out.parent if str(out.parent) else Path("."))
-    mdp, n = make_gridworld(args.seed, GridConfig(require_path=not args.no_require_path))
+    grid = GridConfig(require_path=not args.no_require_path, red=args.red)
+    # the very world `run --seed N` (or run I of `run --world-per-run`) uses: same keyed stream
+    (mdp,), (n,) = worlds_for_runs([args.run or 0], args.seed, world=None,
+                                   world_per_run=args.run is not None, grid=grid)
     _, v = policy_iteration(mdp.r_sa, mdp.P, 0.95)
     save_world(mdp, out, V_star=v)
     print(f"wrote {out} ({n} draw{'s' if n > 1 else ''}; V*(start) = {v[mdp.start]:.4f} at gamma 0.95)")

@@ -18,13 +18,14 @@ from typing import Any, Literal
 import numpy as np
 
 from . import io
-from .agents import ALL_AGENTS, REGISTRY, make_config
+from .agents import ALL_AGENTS, CONVENTIONS, REGISTRY, convention_overrides, make_config
 from .gridworld import GridConfig
-from .mdp import load_world
+from .mdp import load_world, save_world, save_worlds
 from .runner import RunResult, run_experiment
 from .schedules import PeriodicChange, Schedule, SingleChange, Stationary
 
-__all__ = ["EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths"]
+__all__ = ["EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths", "world_path",
+           "resolve_world_file"]
 
 EXPERIMENTS = ("stationary", "single-change", "periodic-change")
 
@@ -62,6 +63,9 @@ class ExperimentConfig:
     """Steps between two measurements of the policy value error."""
     overrides: tuple[tuple[str, str, Any], ...] = ()
     """(agent, parameter, value) settings applied on top of the agent defaults."""
+    conventions: str = "default"
+    """Named convention profile (`bbn.agents.CONVENTIONS`): "default" or "re23" (the independent
+    replication's conventions).  Applied on top of the agent defaults, under `overrides`."""
 
     def __post_init__(self) -> None:
         if self.name not in EXPERIMENTS:
@@ -76,16 +80,18 @@ class ExperimentConfig:
             if isinstance(v, bool) or int(v) != v or v < 1:
                 flag = {"n_runs": "--runs", "n_steps": "--steps"}.get(name, name)
                 raise ValueError(f"`{flag}` must be a positive integer; got {v}")
+        if self.conventions not in CONVENTIONS:
+            raise ValueError(f"`--conventions` must be one of {', '.join(CONVENTIONS)}; got {self.conventions!r}")
         for agent, param, _ in self.overrides:
             if agent not in self.agents:
                 raise ValueError(f"`--set {agent}.{param}`: agent {agent!r} is not among --agents")
         self.agent_configs()  # validates every override
 
     def agent_configs(self) -> list[tuple[str, Any]]:
-        """(name, config) of each agent with the overrides applied."""
+        """(name, config) of each agent: its defaults, the `conventions` profile, then the overrides."""
         out = []
         for a in self.agents:
-            kw = {p: v for ag, p, v in self.overrides if ag == a}
+            kw = {**convention_overrides(self.conventions, a), **{p: v for ag, p, v in self.overrides if ag == a}}
             out.append((a, make_config(a, **kw)))
         return out
 
@@ -126,7 +132,11 @@ def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
         raise ValueError(f"`--set {key}`: {agent} has no parameter {param!r} (known: {', '.join(sorted(known))})")
     default = known[param].default
     try:
-        if isinstance(default, bool):
+        if default is None:  # an optional number (e.g. rmax.m_noisy): "none" or a float
+            value = None if raw.lower() == "none" else float(raw)
+        elif isinstance(default, tuple):  # cell indices, comma-separated (e.g. rmax.noisy_cells)
+            value = tuple(int(c) for c in raw.split(",") if c.strip())
+        elif isinstance(default, bool):
             if raw.lower() not in ("true", "false", "1", "0"):
                 raise ValueError
             value: Any = raw.lower() in ("true", "1")
@@ -143,6 +153,22 @@ def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
 
 def data_paths(name: str, out: Path) -> tuple[Path, Path]:
     return Path(out) / f"{name}.npz", Path(out) / f"{name}.json"
+
+
+def world_path(name: str, out: Path) -> Path:
+    """``<out>/<name>.world.npz``: the world(s) the data of `name` were computed on, written beside
+    them (`bbn.mdp.save_world`, or `save_worlds` with one world per run), so any result can be
+    rerun from its own files: ``--world <name>.world.npz``, or ``load_world(path, run=i)``."""
+    return Path(out) / f"{name}.world.npz"
+
+
+def resolve_world_file(path: str) -> Path:
+    """A world file as given; a relative path that does not exist from the working directory is
+    read from the repository root (so configs can name ``data/external/...`` portably)."""
+    p = Path(path)
+    if not p.is_absolute() and not p.exists() and (io.ROOT / p).exists():
+        return io.ROOT / p
+    return p
 
 
 def _cached(cfg: ExperimentConfig, out: Path) -> bool:
@@ -167,7 +193,7 @@ def run(
     npz, side = data_paths(cfg.name, out)
     if not force and _cached(cfg, out):
         return npz, False
-    world = load_world(cfg.world_file) if cfg.world_file else None
+    world = load_world(resolve_world_file(cfg.world_file)) if cfg.world_file else None
     grid = GridConfig(red=None if cfg.red is None else tuple(cfg.red))
     t0 = time.perf_counter()
     res = run_experiment(
@@ -197,6 +223,12 @@ def run(
         "git_commit": io.git_commit(),
         "wall_time_s": round(wall, 3),
     }
+    meta["world_saved"] = world_path(cfg.name, out).name  # rerun: --world FILE (one shared world)
+    worlds = res.meta["worlds"]
+    if cfg.world_per_run:
+        save_worlds(worlds, res.runs, world_path(cfg.name, out))
+    else:
+        save_world(worlds[0], world_path(cfg.name, out))
     io.atomic_write_npz(npz, **res.arrays())
     io.atomic_write_text(side, json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n")
     return npz, True

@@ -24,6 +24,7 @@ __all__ = [
     "policy_iteration",
     "greedy_policy",
     "save_world",
+    "save_worlds",
     "load_world",
 ]
 
@@ -252,10 +253,31 @@ def save_world(mdp: TabularMDP, path: str | Path, **extra: np.ndarray) -> None:
     )
 
 
-def load_world(path: str | Path) -> TabularMDP:
+def save_worlds(mdps: list[TabularMDP], runs: np.ndarray, path: str | Path) -> None:
+    """Write the worlds of several runs as one ``.npz``: ``P`` (n, S, A, S), ``R`` (n, S), ``runs`` (n,)
+    and the shared ``start``, ``horizon`` and layout; read one back with ``load_world(path, run=i)``."""
+    from .io import atomic_write_npz
+
+    first = mdps[0]
+    layout = {}
+    if first.layout is not None:
+        L = first.layout
+        layout = {"grid_shape": np.array(L.shape), "goal": np.array(L.goal, dtype=int),
+                  "gray": np.array(L.gray, dtype=int), "noisy": np.array(L.noisy, dtype=int),
+                  "red": np.array(L.red, dtype=int)}
+    atomic_write_npz(
+        Path(path), P=np.stack([m.P for m in mdps]), R=np.stack([m.R for m in mdps]),
+        runs=np.asarray(runs, dtype=np.int64), start=np.int64(first.start), horizon=np.int64(first.horizon), **layout,
+    )
+
+
+def load_world(path: str | Path, run: int | None = None) -> TabularMDP:
     """Read a world written by `save_world` (or by hand: ``P`` required, ``R`` (S,) state rewards,
     optional ``start`` (default 0), ``horizon`` (default 30) and the layout arrays
     ``grid_shape``, ``goal``, ``gray``, ``noisy``, ``red`` written by `save_world`).
+
+    A file of `save_worlds` (one world per run, ``P`` of shape (n, S, A, S)) needs `run`: the
+    world of that run index is returned.
 
     Raises ``ValueError`` naming the file and the problem for anything malformed.
     """
@@ -270,6 +292,15 @@ def load_world(path: str | Path) -> TabularMDP:
     if "P" not in arrays:
         raise ValueError(f"`--world` {path} lacks the array `P`")
     P = arrays["P"]
+    if P.ndim == 4 and "runs" in arrays:  # one world per run (save_worlds)
+        runs = [int(r) for r in arrays["runs"]]
+        if run is None or run not in runs:
+            raise ValueError(f"`--world` {path} holds the worlds of runs {runs[0]}..{runs[-1]}; "
+                             f"pick one with `run` (got {run})")
+        i = runs.index(run)
+        P, arrays["R"] = P[i], arrays["R"][i]
+    elif run is not None:
+        raise ValueError(f"`run`: {path} holds a single world (no per-run worlds)")
     if P.ndim != 3 or P.shape[0] != P.shape[2]:
         raise ValueError(f"`--world` {path}: `P` must have shape (S, A, S); got {P.shape}")
     R = arrays.get("R", np.zeros(P.shape[0]))

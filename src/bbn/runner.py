@@ -2,7 +2,9 @@
 
 Randomness is explicit and keyed (`seed_sequence`): the world of a run, its
 environment draws and its changes depend only on ``(root seed, run index)``; an
-agent's draws only on ``(root seed, agent name, run index)``.  Every array a run
+agent's draws only on ``(root seed, agent name, run index)`` (its uniforms from the
+"agent" stream; an agent that needs other variates, such as BEB's posterior draws,
+gets one generator per run from the "agent-draws" stream).  Every array a run
 touches is its own slice of the batch and every iterative computation stops on
 the run's own residual, so run ``i`` of a batch of 20 is bit-identical to run
 ``i`` computed alone.
@@ -27,7 +29,7 @@ from .sparse import SlotWorld, check_slot_run, make_slot_agent
 __all__ = ["seed_sequence", "run_experiment", "RunResult", "STREAMS", "worlds_for_runs"]
 
 #: Stream codes of the keyed seed sequences.
-STREAMS = {"world": 0, "env": 1, "changes": 2, "agent": 3}
+STREAMS = {"world": 0, "env": 1, "changes": 2, "agent": 3, "agent-draws": 4}
 
 
 def seed_sequence(root: int, stream: str, *key: int | str) -> np.random.SeedSequence:
@@ -176,6 +178,10 @@ def run_experiment(
     t0 = time.perf_counter()
     for k, (name, config) in enumerate(agents):
         agent = make_slot_agent(name, config, R, world) if slot else make_agent(name, config, R, S, A)
+        if getattr(agent, "needs_rngs", False):  # e.g. BEB's posterior draws: one generator per run
+            agent.set_rngs([_rng(seed_sequence(seed, "agent-draws", name, r)) for r in run_ids])
+        if getattr(agent, "needs_true_model", False):  # e.g. BEB's informative prior (Re23)
+            agent.set_true_model(base_P)
         n_u = agent.n_uniforms or A
         env_u = np.stack([_rng(seed_sequence(seed, "env", r)).random(T) for r in run_ids], axis=1)  # (T, R)
         agent_u = np.stack([_rng(seed_sequence(seed, "agent", name, r)).random((T, n_u)) for r in run_ids], axis=1)
@@ -239,6 +245,7 @@ def run_experiment(
     meta = {
         "wall_time_s": time.perf_counter() - t0,
         "world_draws": n_draws,
+        "worlds": worlds,  # the TabularMDP of each run (experiments.run stores them beside the data)
         "n_states": S,
         "n_actions": A,
         "start": start,

@@ -44,6 +44,8 @@ __all__ = [
     "INDICES",
     "AgentConfig",
     "CountModel",
+    "CONVENTIONS",
+    "convention_overrides",
 ]
 
 
@@ -111,3 +113,30 @@ def make_agent(name: str, config: AgentConfig | None, n_runs: int, n_states: int
     spec = _spec(name)
     cfg = spec.config() if config is None else config
     return spec.agent_cls(cfg, n_runs, n_states, n_actions)
+
+
+#: Named convention profiles: agent -> {field: value}, applied under explicit overrides.
+#: "default" keeps every agent's defaults.  "re23" sets every convention in which the code of
+#: the independent replication (Chartouny, Nadal & Khamassi, ReScience C, "Re23") differs from
+#: the defaults: value iteration to 1e-3 warm-started, untried pairs at their start value,
+#: zeta from before the visit, R-Max's m = 12 in the noisy cells, BEB's informative Dirichlet
+#: prior of total weight 2 and planning on a posterior draw (paper/interpretation.md, X1-X7).
+#: Parameters (alpha, beta, m, epsilon) are not conventions and are not set here.
+_RE23_PLANNING = (("planner", "value-iteration"), ("vi_tol", 1e-3), ("untried", "start-value"))
+CONVENTIONS: dict[str, dict[str, dict[str, Any]]] = {
+    "default": {},
+    "re23": {
+        "zeta-rmax": dict(_RE23_PLANNING, zeta_timing="previous"),
+        "zeta-eb": dict(_RE23_PLANNING, zeta_timing="previous"),
+        "rmax": dict(_RE23_PLANNING, m_noisy=12.0, noisy_cells=(1, 3, 11, 13)),
+        "beb": dict(_RE23_PLANNING, prior_count=2.0, prior_shape="informative", model="posterior-draw"),
+        "epsilon-greedy": dict(_RE23_PLANNING),
+    },
+}
+
+
+def convention_overrides(profile: str, name: str) -> dict[str, Any]:
+    """The fields profile `profile` (a key of `CONVENTIONS`) sets for agent `name` ({} if none)."""
+    if profile not in CONVENTIONS:
+        raise ValueError(f"`conventions` must be one of {', '.join(CONVENTIONS)}; got {profile!r}")
+    return dict(CONVENTIONS[profile].get(name, {}))

@@ -3,10 +3,16 @@
 zeta-R-Max and zeta-EB (Lopes et al. 2012), R-Max (Brafman & Tennenholtz 2002),
 BEB (Kolter & Ng 2009) and epsilon-greedy.  After every step each agent sets its
 planning reward ``r_plan (R, S, A)``, then runs value iteration on its planning
-model, warm-started from the previous Q, to `vi_tol` (REFERENCE.md: 1e-3, as the
-replication [Re23] does).  A pair never tried is modelled as a self-loop, so its
-value is ``r_plan / (1 - gamma)`` (the optimistic value of the unknown).  Actions
-are greedy in Q, ties broken uniformly at random.
+model (exact policy iteration by default; value iteration to `vi_tol`, warm-started,
+as the replication [Re23] does, with ``planner="value-iteration"``).  A pair never
+tried is by default modelled as a self-loop with its planning reward, so its value
+is ``r_plan + gamma V(s)`` (the optimistic value of the unknown); with
+``untried="start-value"`` it keeps its start value until its first visit, as in
+Re23.  Actions are greedy in Q, ties broken uniformly at random.
+
+Every convention in which Re23's code differs from the defaults is a field
+(`untried`, `planner`, `zeta_timing`, R-Max's `m_noisy`, BEB's `prior_count`,
+`prior_shape` and `model`); `bbn.agents.CONVENTIONS["re23"]` sets them all.
 """
 
 from __future__ import annotations
@@ -47,6 +53,9 @@ _PLAN_DOCS = {
     "(warm-started, to vi_tol, as Re23)",
     "vi_tol": "value iteration stops when the sup-norm change of Q is below this (Re23: 1e-3)",
     "r_max": "maximal reward R_max (1, the goal reward)",
+    "untried": "value of a pair never tried: 'self-loop' (a self-loop with its planning reward, "
+    "r_plan + gamma V(s)) or 'start-value' (fixed at the agent's start value, R_max/(1-gamma) or "
+    "(R_max+beta)/(1-gamma) for the bonus agents, until its first visit; Re23)",
 }
 
 
@@ -56,12 +65,14 @@ class PlanningConfig(AgentConfig):
     planner: Literal["policy-iteration", "value-iteration"] = "policy-iteration"
     vi_tol: float = 1e-3
     r_max: float = 1.0
+    untried: Literal["self-loop", "start-value"] = "self-loop"
 
     FIELD_DOCS: ClassVar[dict[str, str]] = dict(_PLAN_DOCS)
 
     def validate(self) -> None:
         _check_open_unit("gamma", self.gamma)
         _check_choice("planner", self.planner, ("policy-iteration", "value-iteration"))
+        _check_choice("untried", self.untried, ("self-loop", "start-value"))
         if not self.vi_tol > 0:
             raise ValueError(f"`vi_tol` must be > 0; got {self.vi_tol}")
 
@@ -73,6 +84,7 @@ class _ZetaConfig(PlanningConfig):
     prior: float = 0.01
     zeta_initial: float = 10.0
     zeta_floor: float = 1e-3
+    zeta_timing: Literal["current", "previous"] = "current"
 
     FIELD_DOCS: ClassVar[dict[str, str]] = {
         **_PLAN_DOCS,
@@ -81,6 +93,8 @@ class _ZetaConfig(PlanningConfig):
         "prior": "pseudo-count added to every next state in the leave-one-out log-loss (Re23: 0.01)",
         "zeta_initial": "zeta of a pair with at most k samples (Re23: 10)",
         "zeta_floor": "lower bound of zeta (Re23: 1e-3)",
+        "zeta_timing": "zeta the planning reward uses: 'current' (updated with the pair's newest sample) "
+        "or 'previous' (its value before the pair's last visit, kept until the next visit; Re23)",
     }
 
     def validate(self) -> None:
@@ -90,6 +104,7 @@ class _ZetaConfig(PlanningConfig):
         _check_nonneg("alpha", self.alpha)
         if not self.prior > 0:
             raise ValueError(f"`prior` must be > 0; got {self.prior}")
+        _check_choice("zeta_timing", self.zeta_timing, ("current", "previous"))
 
 
 @dataclass(frozen=True)
@@ -118,23 +133,58 @@ class ZetaEBConfig(_ZetaConfig):
 @dataclass(frozen=True)
 class RMaxConfig(PlanningConfig):
     m: float = 8.0
-    FIELD_DOCS: ClassVar[dict[str, str]] = {**_PLAN_DOCS, "m": "visits after which a pair is known (Re23: 8)"}
+    m_noisy: float | None = None
+    noisy_cells: tuple[int, ...] = (1, 3, 11, 13)
+    FIELD_DOCS: ClassVar[dict[str, str]] = {
+        **_PLAN_DOCS,
+        "m": "visits after which a pair is known (Re23: 8)",
+        "m_noisy": "m in the cells `noisy_cells` (None: m everywhere; Re23's 'informative' R-Max: 12)",
+        "noisy_cells": "cells that use m_noisy (the grid's noisy cells 1, 3, 11, 13)",
+    }
+
+    def validate(self) -> None:
+        super().validate()
+        _check_nonneg("m", self.m)
+        if self.m_noisy is not None:
+            _check_nonneg("m_noisy", self.m_noisy)
+        if not isinstance(self.noisy_cells, tuple) or any(
+            isinstance(c, bool) or int(c) != c or c < 0 for c in self.noisy_cells
+        ):
+            raise ValueError(f"`noisy_cells` must be a tuple of cell indices; got {self.noisy_cells!r}")
+
+    def m_of_state(self, n_states: int) -> np.ndarray:
+        """(S, 1) m of each state (broadcasts over actions)."""
+        m = np.full((n_states, 1), float(self.m))
+        if self.m_noisy is not None:
+            if max(self.noisy_cells, default=-1) >= n_states:
+                raise ValueError(f"`noisy_cells` {self.noisy_cells} do not fit a world of {n_states} states")
+            m[list(self.noisy_cells)] = float(self.m_noisy)
+        return m
 
 
 @dataclass(frozen=True)
 class BEBConfig(PlanningConfig):
     beta: float = 7.0
     prior_count: float = 0.0
+    prior_shape: Literal["uniform", "informative"] = "uniform"
+    model: Literal["empirical", "posterior-draw"] = "empirical"
     FIELD_DOCS: ClassVar[dict[str, str]] = {
         **_PLAN_DOCS,
         "beta": "bonus scale, r + beta / (1 + n0 + n) (Re23 fitted 7)",
-        "prior_count": "Dirichlet pseudo-count n0 of the pair (0: no prior knowledge of the world)",
+        "prior_count": "total weight n0 of the Dirichlet prior of a pair (0: no prior knowledge of the "
+        "world; Re23: 2, so its bonus is beta / (3 + n))",
+        "prior_shape": "how n0 is spread over next states: 'uniform' (n0/S each) or 'informative' "
+        "(n0 times the true initial P of the pair, given by the run loop; Re23)",
+        "model": "transition model planned on: 'empirical' (n(s,a,.)/n(s,a)) or 'posterior-draw' (a draw "
+        "from Dirichlet(n0 prior + n(s,a,.)), redrawn for the visited pair after each step; Re23)",
     }
 
     def validate(self) -> None:
         super().validate()
         _check_nonneg("beta", self.beta)
         _check_nonneg("prior_count", self.prior_count)
+        _check_choice("prior_shape", self.prior_shape, ("uniform", "informative"))
+        _check_choice("model", self.model, ("empirical", "posterior-draw"))
 
 
 @dataclass(frozen=True)
@@ -158,12 +208,18 @@ class PlanningAgent(CountModel):
         super().__init__(n_runs, n_states, n_actions)
         self.config = config
         R, S, A = n_runs, n_states, n_actions
-        # planning model: learned rows once tried, a self-loop before
+        self.start_value = self._start_value()
+        # planning model: learned rows once tried; before, a self-loop, or (untried="start-value")
+        # an empty row with reward start_value, so that Q = start_value exactly
         self.p_plan = np.zeros((R, S, A, S))
-        self.p_plan[:, np.arange(S), :, np.arange(S)] = 1.0
+        if config.untried == "self-loop":
+            self.p_plan[:, np.arange(S), :, np.arange(S)] = 1.0
         self._p_plan_f = self.p_plan.reshape(R * S * A, S)
-        self.r_plan = self.planning_reward()
-        self.Q = self.r_plan / (1.0 - config.gamma)  # optimistic start: the self-loop value
+        self.r_plan = self._planning_reward()
+        if config.untried == "self-loop":
+            self.Q = self.r_plan / (1.0 - config.gamma)  # optimistic start: the self-loop value
+        else:
+            self.Q = np.full((R, S, A), self.start_value)
         self.policy = np.zeros((R, S), dtype=np.intp)  # warm start of policy iteration
         self.vi_sweeps = 0  # total sweeps / policy evaluations (for the benchmark's profile)
         self._eye = np.eye(S)
@@ -171,6 +227,21 @@ class PlanningAgent(CountModel):
 
     def planning_reward(self) -> np.ndarray:
         raise NotImplementedError
+
+    def _start_value(self) -> float:
+        """Q of every pair before any data: R_max / (1 - gamma) (the bonus agents override it)."""
+        return self.config.r_max / (1.0 - self.config.gamma)
+
+    def _planning_reward(self) -> np.ndarray:
+        """`planning_reward`, with the start value on untried pairs when ``untried="start-value"``."""
+        r = self.planning_reward()
+        if self.config.untried == "start-value":
+            r = np.where(self.n_sa > 0, r, self.start_value)
+        return r
+
+    def _planning_rows(self, f: np.ndarray) -> np.ndarray:
+        """Planning-model rows of the just-visited pairs `f` (default: the empirical p_hat)."""
+        return self._p_hat_f[f]
 
     def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
         return argmax_random(self.Q[self._runs, s], u)
@@ -180,9 +251,9 @@ class PlanningAgent(CountModel):
 
     def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
         f = self.observe(s, a, r, s_next)
-        self._p_plan_f[f] = self._p_hat_f[f]
+        self._p_plan_f[f] = self._planning_rows(f)
         self._after_observe(f, s_next)
-        self.r_plan = self.planning_reward()
+        self.r_plan = self._planning_reward()
         self._plan()
 
     def _plan(self) -> None:
@@ -242,6 +313,8 @@ class _ZetaAgent(PlanningAgent):
     def __init__(self, config: _ZetaConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         R, S, A = n_runs, n_states, n_actions
         self.zeta = np.full((R, S, A), float(config.zeta_initial))
+        # zeta the planning reward reads: zeta itself ("current"), or its value before the last visit
+        self.zeta_plan = self.zeta if config.zeta_timing == "current" else self.zeta.copy()
         self.recent = np.zeros((R * S * A, config.k), dtype=np.intp)  # ring buffer of the last k s'
         super().__init__(config, n_runs, n_states, n_actions)
 
@@ -255,15 +328,17 @@ class _ZetaAgent(PlanningAgent):
             self._n_sas_f[f], recent_counts, k=cfg.k, alpha=cfg.alpha, prior=cfg.prior,
             initial=cfg.zeta_initial, floor=cfg.zeta_floor,
         )
+        self.internal_reward = z  # the fresh zeta of the visited pair, whatever the timing
+        if cfg.zeta_timing == "previous":  # Re23: plan with the zeta from before this visit, until the next one
+            self.zeta_plan.reshape(-1)[f] = self.zeta.reshape(-1)[f]
         self.zeta.reshape(-1)[f] = z
-        self.internal_reward = z
 
 
 class ZetaRMaxAgent(_ZetaAgent):
     """zeta-R-Max, eq. (4): R_max while the learning progress zeta(s,a) >= m."""
 
     def planning_reward(self) -> np.ndarray:
-        return zeta_rmax_reward(self.r_hat, self.zeta, self.config.m, self.config.r_max)  # eq. 4
+        return zeta_rmax_reward(self.r_hat, self.zeta_plan, self.config.m, self.config.r_max)  # eq. 4
 
 
 class ZetaEBAgent(_ZetaAgent):
@@ -271,17 +346,24 @@ class ZetaEBAgent(_ZetaAgent):
 
     def __init__(self, config: ZetaEBConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(config, n_runs, n_states, n_actions)
-        self.Q = np.full_like(self.Q, (config.r_max + config.beta) / (1.0 - config.gamma))  # Re23's start
+        self.Q = np.full_like(self.Q, self.start_value)  # Re23's start
+
+    def _start_value(self) -> float:
+        return (self.config.r_max + self.config.beta) / (1.0 - self.config.gamma)
 
     def planning_reward(self) -> np.ndarray:
-        return zeta_eb_reward(self.r_hat, self.zeta, self.config.beta)
+        return zeta_eb_reward(self.r_hat, self.zeta_plan, self.config.beta)
 
 
 class RMaxAgent(PlanningAgent):
     """R-Max, eq. (3): R_max until n(s,a) >= m."""
 
+    def __init__(self, config: RMaxConfig, n_runs: int, n_states: int, n_actions: int) -> None:
+        self._m = config.m if config.m_noisy is None else config.m_of_state(n_states)  # (S, 1) per state
+        super().__init__(config, n_runs, n_states, n_actions)
+
     def planning_reward(self) -> np.ndarray:
-        return rmax_reward(self.r_hat, self.n_sa, self.config.m, self.config.r_max)  # eq. 3
+        return rmax_reward(self.r_hat, self.n_sa, self._m, self.config.r_max)  # eq. 3
 
 
 class BEBAgent(PlanningAgent):
@@ -289,7 +371,57 @@ class BEBAgent(PlanningAgent):
 
     def __init__(self, config: BEBConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(config, n_runs, n_states, n_actions)
-        self.Q = np.full_like(self.Q, (config.r_max + config.beta) / (1.0 - config.gamma))
+        self.Q = np.full_like(self.Q, self.start_value)
+        self.rngs: list[np.random.Generator] | None = None  # one per run (`set_rngs`), for model="posterior-draw"
+        self._prior_f: np.ndarray | None = None  # (R*S*A, S) Dirichlet prior n0 * base
+        if config.prior_shape == "uniform":
+            self._prior_f = np.full((n_runs * n_states * n_actions, n_states), config.prior_count / n_states)
+
+    @property
+    def needs_rngs(self) -> bool:
+        """Whether the run loop must call `set_rngs` (posterior draws need gamma variates)."""
+        return self.config.model == "posterior-draw"
+
+    @property
+    def needs_true_model(self) -> bool:
+        """Whether the run loop must call `set_true_model` (the informative prior)."""
+        return self.config.prior_shape == "informative"
+
+    def set_rngs(self, rngs: list[np.random.Generator]) -> None:
+        """One generator per run, from the run's own agent stream (so runs stay independent)."""
+        if len(rngs) != self.n_runs:
+            raise ValueError(f"`rngs` must hold one generator per run ({self.n_runs}); got {len(rngs)}")
+        self.rngs = list(rngs)
+
+    def set_true_model(self, P: np.ndarray) -> None:
+        """The informative prior: n0 times the true initial transitions P (R, S, A, S) of each run.
+
+        This is prior knowledge of the world that no other agent has (Re23's "informative"
+        condition); it stays fixed when the world changes."""
+        P = np.asarray(P, dtype=float)
+        R, S, A = self.n_runs, self.n_states, self.n_actions
+        if P.shape != (R, S, A, S):
+            raise ValueError(f"`P` must have shape {(R, S, A, S)}; got {P.shape}")
+        self._prior_f = self.config.prior_count * P.reshape(R * S * A, S)
+
+    def _start_value(self) -> float:
+        return (self.config.r_max + self.config.beta) / (1.0 - self.config.gamma)
+
+    def _planning_rows(self, f: np.ndarray) -> np.ndarray:
+        if self.config.model == "empirical":
+            return self._p_hat_f[f]
+        if self._prior_f is None:
+            raise ValueError("`prior_shape`: the informative prior needs the true P (`set_true_model`)")
+        if self.rngs is None:
+            raise ValueError("`model`: posterior draws need one generator per run (`set_rngs`)")
+        alpha = self._prior_f[f] + self._n_sas_f[f]  # posterior Dirichlet of each visited pair
+        rows = np.zeros_like(alpha)
+        for j, rng in enumerate(self.rngs):  # one draw per run, from that run's own stream
+            pos = alpha[j] > 0
+            g = rng.standard_gamma(alpha[j, pos])  # Dirichlet draw = normalised gamma variates
+            total = g.sum()
+            rows[j, pos] = g / total if total > 0 else alpha[j, pos] / alpha[j, pos].sum()
+        return rows
 
     def planning_reward(self) -> np.ndarray:
         return beb_reward(self.r_hat, self.n_sa, self.config.beta, self.config.prior_count)

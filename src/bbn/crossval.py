@@ -1,0 +1,262 @@
+"""Cross-validation of the baselines against the independent replication's code (Re23).
+
+Re23 (Chartouny, Nadal & Khamassi, ReScience C; code ``AugustinChrtn/Reproduction``,
+commit c9d71d7, DOI 10.5281/zenodo.11612146) is the only other public implementation of
+zeta-R-Max, zeta-EB, R-Max, BEB and epsilon-greedy on the world of Lopes et al. (2012).
+``data/external/re23/`` holds its world ``Stationary_-1_1`` and the per-run results of its
+own code there (20 runs x 3000 steps, its fitted parameters).  This module runs our five
+baselines on that world with the same parameters, through the normal cached
+`bbn.experiments.run`, under a convention profile (`bbn.agents.CONVENTIONS`), and
+compares the cumulative reward at step 3000 run distribution by run distribution.
+
+The verdict rule (`VERDICT_RULE`) is fixed before any number is computed: an agent
+*agrees* when the 95% confidence interval of the difference of means (ours minus Re23's)
+lies within +-10% of the spread between Re23's best and worst agent means on that world
+(an equivalence statement); otherwise it *differs*.
+
+Every function returns plain data (DataFrames, dicts, strings); the notebook
+``notebooks/09_cross_validation.ipynb`` only calls them.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import pandas as pd
+
+from . import io
+from .agents import CONVENTIONS
+from .experiments import ExperimentConfig, load, run
+from .stats import bootstrap_ci_mean_diff, permutation_test_mean_diff
+
+__all__ = [
+    "RE23_DIR",
+    "RE23_WORLD",
+    "BASELINES",
+    "TOLERANCE_FRACTION",
+    "VERDICT_RULE",
+    "VARIANTS",
+    "re23_results",
+    "re23_parameters",
+    "re23_cum_reward",
+    "tolerance",
+    "crossval_config",
+    "run_variant",
+    "compare_with_re23",
+    "compare_variants",
+    "verdict_markdown",
+    "crossval_figure",
+]
+
+#: Re23's worlds and results, copied into the repository (see its README.md).
+RE23_DIR = io.DATA_DIR / "external" / "re23"
+#: The world of the comparison, relative to the repository root (portable in the config hash).
+RE23_WORLD = "data/external/re23/Stationary_-1_1.npz"
+RESULTS_FILE = RE23_DIR / "results_Stationary_-1_1.json"
+#: Our five baselines, in the order of the tables.
+BASELINES = ("zeta-rmax", "zeta-eb", "rmax", "beb", "epsilon-greedy")
+TOLERANCE_FRACTION = 0.10
+VERDICT_RULE = (
+    "An agent *agrees* with Re23 when the 95% bootstrap confidence interval (BCa, 10,000 resamples) "
+    "of the difference of mean cumulative reward at step 3000 (ours minus Re23's, 20 runs each) lies "
+    "inside +-10% of the spread between Re23's best and worst agent means on the same world "
+    "(an equivalence margin; about +-120 reward on Stationary_-1_1). Otherwise it *differs*. "
+    "The difference in units of the combined standard error and a two-sided permutation test "
+    "are reported alongside."
+)
+
+#: Each convention of the re23 profile as a group of fields, to switch one at a time.
+_GROUPS: dict[str, tuple[str, ...]] = {
+    "planner": ("planner", "vi_tol"),
+    "untried": ("untried",),
+    "zeta-timing": ("zeta_timing",),
+    "rmax-m-noisy": ("m_noisy", "noisy_cells"),
+    "beb-prior": ("prior_count", "prior_shape", "model"),
+}
+#: The variants of the comparison: the full profiles, then each convention alone (on default).
+VARIANTS = ("re23", "default", *(f"only-{g}" for g in _GROUPS))
+
+
+def re23_results(path: Path = RESULTS_FILE) -> dict[str, Any]:
+    """The results file of Re23's own code (settings, metrics, per-agent runs)."""
+    return json.loads(Path(path).read_text())
+
+
+#: Re23 parameter name -> our field, per agent (everything else is a convention or is equal).
+_PARAMS = {
+    "zeta-rmax": {"gamma": "gamma", "m": "m", "alpha": "alpha", "step_update": "k", "prior_LP": "prior", "Rmax": "r_max"},
+    "zeta-eb": {"gamma": "gamma", "beta": "beta", "alpha": "alpha", "step_update": "k", "prior_LP": "prior"},
+    "rmax": {"gamma": "gamma", "m": "m", "Rmax": "r_max"},
+    "beb": {"gamma": "gamma", "beta": "beta"},
+    "epsilon-greedy": {"gamma": "gamma", "epsilon": "epsilon"},
+}
+
+
+def re23_parameters(results: dict[str, Any] | None = None) -> tuple[tuple[str, str, Any], ...]:
+    """Re23's fitted parameters as `ExperimentConfig.overrides` (agent, field, value).
+
+    R-Max's ``m_u = 12`` in its uncertain states and BEB's ``coeff_prior = 2`` are part of
+    the re23 convention profile, and this function checks that they match it."""
+    results = re23_results() if results is None else results
+    out = []
+    for agent in BASELINES:
+        params = results["agents"][agent]["parameters"]
+        for theirs, ours in _PARAMS[agent].items():
+            value = params[theirs]
+            out.append((agent, ours, int(value) if ours == "k" else float(value)))
+    prof = CONVENTIONS["re23"]
+    rmax, beb = results["agents"]["rmax"]["parameters"], results["agents"]["beb"]["parameters"]
+    if (float(rmax["m_u"]) != prof["rmax"]["m_noisy"] or tuple(rmax["uncertain_states"]) != prof["rmax"]["noisy_cells"]
+            or float(beb["coeff_prior"]) != prof["beb"]["prior_count"]):
+        raise ValueError("`results`: Re23's m_u, uncertain_states or coeff_prior differ from the re23 profile")
+    return tuple(out)
+
+
+def re23_cum_reward(results: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
+    """Re23's cumulative reward at step 3000, per agent: (20,) arrays."""
+    results = re23_results() if results is None else results
+    return {a: np.asarray(results["agents"][a]["cum_reward"], dtype=float) for a in BASELINES}
+
+
+def tolerance(re23: dict[str, np.ndarray], fraction: float = TOLERANCE_FRACTION) -> float:
+    """The equivalence margin: `fraction` of the spread of Re23's agent means."""
+    means = [float(np.mean(v)) for v in re23.values()]
+    return fraction * (max(means) - min(means))
+
+
+def _variant_overrides(variant: str) -> tuple[str, tuple[tuple[str, str, Any], ...]]:
+    """(conventions profile, extra overrides) of a variant."""
+    if variant in CONVENTIONS:
+        return variant, ()
+    group = variant.removeprefix("only-")
+    if not variant.startswith("only-") or group not in _GROUPS:
+        raise ValueError(f"`variant` must be one of {', '.join(VARIANTS)}; got {variant!r}")
+    extra = [(a, f, v) for a, kw in CONVENTIONS["re23"].items() if a in BASELINES
+             for f, v in kw.items() if f in _GROUPS[group]]
+    return "default", tuple(extra)
+
+
+def crossval_config(variant: str = "re23", *, n_runs: int = 20, n_steps: int = 3000, seed: int = 0) -> ExperimentConfig:
+    """The experiment of one variant: our five baselines on Stationary_-1_1 with Re23's parameters."""
+    conventions, extra = _variant_overrides(variant)
+    return ExperimentConfig(
+        name="stationary", agents=BASELINES, n_runs=n_runs, n_steps=n_steps, seed=seed, world_file=RE23_WORLD,
+        conventions=conventions, overrides=re23_parameters() + extra,
+    )
+
+
+def run_variant(
+    variant: str, data_dir: str | Path = io.DATA_DIR / "crossval", *, n_runs: int = 20, n_steps: int = 3000,
+    progress: bool | None = False,
+) -> dict[str, np.ndarray]:
+    """Run (or reuse from ``<data_dir>/<variant>/``) one variant; cumulative reward per agent (runs,)."""
+    cfg = crossval_config(variant, n_runs=n_runs, n_steps=n_steps)
+    out = Path(data_dir) / variant
+    run(cfg, out, progress=progress)
+    arrays, _ = load(cfg.name, out)
+    names = [str(a) for a in arrays["agents"]]
+    return {a: arrays["reward_ext"][names.index(a)].sum(axis=1) for a in BASELINES}
+
+
+def compare_with_re23(
+    ours: dict[str, np.ndarray], re23: dict[str, np.ndarray], *, margin: float | None = None,
+    n_resamples: int = 10_000, seed: int = 0,
+) -> pd.DataFrame:
+    """One row per agent: both means and standard errors, the difference, its 95% CI, the
+    difference in combined SE, the permutation p-value and the verdict of `VERDICT_RULE`."""
+    margin = tolerance(re23) if margin is None else margin
+    rows = []
+    for agent in BASELINES:
+        a, b = np.asarray(ours[agent], float), np.asarray(re23[agent], float)
+        se_a, se_b = a.std(ddof=1) / np.sqrt(a.size), b.std(ddof=1) / np.sqrt(b.size)
+        lo, hi = bootstrap_ci_mean_diff(a, b, 0.95, n_resamples, seed)
+        diff, p = permutation_test_mean_diff(a, b, n_resamples, seed)
+        agrees = -margin <= lo and hi <= margin
+        rows.append({
+            "agent": agent, "ours": a.mean(), "ours_se": se_a, "re23": b.mean(), "re23_se": b.std(ddof=1) / np.sqrt(b.size),
+            "diff": diff, "ci_low": lo, "ci_high": hi, "diff_se": diff / np.hypot(se_a, se_b), "perm_p": p,
+            "margin": margin, "verdict": "agrees" if agrees else "differs",
+        })
+    return pd.DataFrame(rows).set_index("agent")
+
+
+def compare_variants(
+    variants: Sequence[str] = VARIANTS, data_dir: str | Path = io.DATA_DIR / "crossval", *, n_runs: int = 20,
+    n_steps: int = 3000, n_resamples: int = 10_000,
+) -> pd.DataFrame:
+    """`compare_with_re23` for each variant, stacked with a ``variant`` index level."""
+    re23 = re23_cum_reward()
+    frames = {v: compare_with_re23(run_variant(v, data_dir, n_runs=n_runs, n_steps=n_steps), re23,
+                                   n_resamples=n_resamples) for v in variants}
+    return pd.concat(frames, names=["variant"])
+
+
+_LABELS = {"zeta-rmax": "zeta-R-Max", "zeta-eb": "zeta-EB", "rmax": "R-Max", "beb": "BEB", "epsilon-greedy": "epsilon-greedy"}
+
+
+def verdict_markdown(table: pd.DataFrame, *, n_runs: int = 20, n_steps: int = 3000) -> str:
+    """The verdict tables as markdown: one per full profile, then each convention alone."""
+    margin = float(table["margin"].iloc[0])
+    lines = [
+        "# Cross-validation of the baselines against the independent replication (Re23)",
+        "",
+        "Generated by `bbn.crossval` (notebook `notebooks/09_cross_validation.ipynb`); do not edit by hand.",
+        "",
+        f"World `Stationary_-1_1` of Re23 (Chartouny, Nadal & Khamassi, ReScience C, DOI 10.5281/zenodo.11612146), "
+        f"Re23's fitted parameters, {n_runs} runs x {n_steps} steps here against Re23's own 20 runs. "
+        "Measure: cumulative reward at the last step.",
+        "",
+        f"**Rule (stated before the numbers).** {VERDICT_RULE} Here the margin is +-{margin:.1f}.",
+        "",
+    ]
+    for variant in table.index.get_level_values("variant").unique():
+        t = table.loc[variant]
+        title = {"re23": "Under the re23 convention profile", "default": "Under the default conventions"}.get(
+            variant, f"Default conventions with one Re23 convention switched on: `{variant.removeprefix('only-')}`")
+        lines += [f"## {title}", "",
+                  "| agent | this project | Re23's code | difference [95% CI] | difference / combined SE | permutation p | verdict |",
+                  "|---|---:|---:|---:|---:|---:|---|"]
+        for agent, r in t.iterrows():
+            lines.append(
+                f"| {_LABELS.get(agent, agent)} | {r.ours:.0f} +- {r.ours_se:.0f} | {r.re23:.0f} +- {r.re23_se:.0f} | "
+                f"{r['diff']:+.0f} [{r.ci_low:+.0f}, {r.ci_high:+.0f}] | {r.diff_se:+.1f} | {r.perm_p:.3g} | {r.verdict} |")
+        lines.append("")
+    lines.append("Means +- one standard error over runs.")
+    return "\n".join(lines) + "\n"
+
+
+def crossval_figure(table: pd.DataFrame, variants: Sequence[str] = ("re23", "default")):
+    """Mean cumulative reward and 95% t-interval per agent: Re23's code next to ours, per variant."""
+    import matplotlib.pyplot as plt
+    from scipy import stats as st
+
+    fig, axes = plt.subplots(1, len(variants), figsize=(4.2 * len(variants), 3.4), sharey=True, layout="constrained")
+    axes = np.atleast_1d(axes)
+    x = np.arange(len(BASELINES))
+    half = st.t.ppf(0.975, 19)
+    for ax, variant in zip(axes, variants):
+        t = table.loc[variant].loc[list(BASELINES)]
+        ax.errorbar(x - 0.12, t.re23, yerr=half * t.re23_se, fmt="s", color="0.35", capsize=3, label="Re23's code")
+        ax.errorbar(x + 0.12, t.ours, yerr=half * t.ours_se, fmt="o", color="C0", capsize=3, label="this project")
+        for xi, (_, r) in zip(x, t.iterrows()):
+            if r.verdict == "differs":
+                ax.annotate("differs", (xi, max(r.ours, r.re23) + 60), ha="center", fontsize=7, color="C3")
+        ax.set_xticks(x, [_LABELS[a] for a in BASELINES], rotation=30, ha="right")
+        ax.set_title(f"{variant} conventions", fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("cumulative reward at step 3000")
+    axes[0].legend(fontsize=7, loc="upper left")
+    return fig
+
+
+def quick_sizes(quick: bool) -> dict[str, int]:
+    """Runs and steps of the notebook: 20 x 3000, or 3 x 300 in quick mode."""
+    return {"n_runs": 3, "n_steps": 300} if quick else {"n_runs": 20, "n_steps": 3000}
+
+
+def config_for_quick(cfg: ExperimentConfig, quick: bool) -> ExperimentConfig:  # pragma: no cover - helper
+    return replace(cfg, **quick_sizes(quick)) if quick else cfg
