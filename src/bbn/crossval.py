@@ -50,6 +50,12 @@ __all__ = [
     "compare_variants",
     "verdict_markdown",
     "crossval_figure",
+    "sizes",
+    "re23_summary",
+    "profile_table",
+    "convention_costs",
+    "tail_check",
+    "write_markdown",
 ]
 
 #: Re23's worlds and results, copied into the repository (see its README.md).
@@ -198,8 +204,11 @@ def compare_variants(
 _LABELS = {"zeta-rmax": "zeta-R-Max", "zeta-eb": "zeta-EB", "rmax": "R-Max", "beb": "BEB", "epsilon-greedy": "epsilon-greedy"}
 
 
-def verdict_markdown(table: pd.DataFrame, *, n_runs: int = 20, n_steps: int = 3000) -> str:
-    """The verdict tables as markdown: one per full profile, then each convention alone."""
+def verdict_markdown(
+    table: pd.DataFrame, *, n_runs: int = 20, n_steps: int = 3000, tails: dict[str, pd.DataFrame] | None = None
+) -> str:
+    """The verdict tables as markdown: one per full profile, then each convention alone, the
+    difference to Re23 per variant, and the `tail_check` of each agent that still differs."""
     margin = float(table["margin"].iloc[0])
     lines = [
         "# Cross-validation of the baselines against the independent replication (Re23)",
@@ -226,6 +235,27 @@ def verdict_markdown(table: pd.DataFrame, *, n_runs: int = 20, n_steps: int = 30
                 f"{r['diff']:+.0f} [{r.ci_low:+.0f}, {r.ci_high:+.0f}] | {r.diff_se:+.1f} | {r.perm_p:.3g} | {r.verdict} |")
         lines.append("")
     lines.append("Means +- one standard error over runs.")
+    costs = convention_costs(table)
+    lines += ["", "## What each convention costs", "",
+              "Difference of mean cumulative reward, this project minus Re23's code, per variant "
+              "(`only-X`: the default conventions with the single Re23 convention X switched on).", "",
+              "| variant | " + " | ".join(_LABELS[a] for a in costs.columns) + " |",
+              "|---|" + "---:|" * len(costs.columns)]
+    for variant, r in costs.iterrows():
+        lines.append(f"| {variant} | " + " | ".join(f"{v:+.0f}" for v in r) + " |")
+    for agent, tail in (tails or {}).items():
+        ours = tail.iloc[-1]
+        low_col = [c for c in tail.columns if c.startswith("share below")][0]
+        lines += ["", f"## Why {_LABELS.get(agent, agent)} still differs under the re23 profile", "",
+                  f"The same agent with {int(ours.runs)} runs (the first {int(tail.iloc[1].runs)} are the runs above). "
+                  "If the bulk of the distribution agrees and the gap comes from a few poor runs, the "
+                  "difference is one of sampling in the tail, not of the implementation.", "",
+                  f"| sample | runs | mean | median | SE | {low_col} | difference [95% CI] | verdict |",
+                  "|---|---:|---:|---:|---:|---:|---:|---|"]
+        for label, r in tail.iterrows():
+            d = "" if pd.isna(r.get("diff")) else f"{r['diff']:+.0f} [{r.ci_low:+.0f}, {r.ci_high:+.0f}]"
+            lines.append(f"| {label} | {int(r.runs)} | {r['mean']:.0f} | {r['median']:.0f} | {r.se:.0f} | "
+                         f"{r[low_col]:.2f} | {d} | {'' if pd.isna(r.get('verdict')) else r.verdict} |")
     return "\n".join(lines) + "\n"
 
 
@@ -253,10 +283,76 @@ def crossval_figure(table: pd.DataFrame, variants: Sequence[str] = ("re23", "def
     return fig
 
 
-def quick_sizes(quick: bool) -> dict[str, int]:
-    """Runs and steps of the notebook: 20 x 3000, or 3 x 300 in quick mode."""
-    return {"n_runs": 3, "n_steps": 300} if quick else {"n_runs": 20, "n_steps": 3000}
+def sizes(quick: bool) -> dict[str, int]:
+    """Runs, steps and resamples of the notebook: 20 x 3000, or 3 x 300 in quick mode."""
+    return {"n_runs": 3, "n_steps": 300, "n_resamples": 1000} if quick else {"n_runs": 20, "n_steps": 3000,
+                                                                           "n_resamples": 10_000}
 
 
-def config_for_quick(cfg: ExperimentConfig, quick: bool) -> ExperimentConfig:  # pragma: no cover - helper
-    return replace(cfg, **quick_sizes(quick)) if quick else cfg
+def re23_summary(results: dict[str, Any] | None = None) -> pd.DataFrame:
+    """Re23's own results per agent: its parameters, mean and SE of the cumulative reward, range."""
+    results = re23_results() if results is None else results
+    rows = []
+    for a in BASELINES:
+        entry = results["agents"][a]
+        x = np.asarray(entry["cum_reward"], float)
+        rows.append({"agent": a, "re23 name": entry["re23_name"], "parameters": ", ".join(
+            f"{k}={v}" for k, v in entry["parameters"].items() if k != "gamma"),
+            "runs": x.size, "mean": x.mean(), "se": x.std(ddof=1) / np.sqrt(x.size), "min": x.min(), "max": x.max()})
+    return pd.DataFrame(rows).set_index("agent")
+
+
+def profile_table(profile: str = "re23") -> pd.DataFrame:
+    """The fields a convention profile sets, one row per (agent, field), with the default it replaces."""
+    from .agents import make_config
+
+    rows = []
+    for agent, kw in CONVENTIONS[profile].items():
+        default = make_config(agent)
+        for f, v in kw.items():
+            rows.append({"agent": agent, "field": f, "default": getattr(default, f), profile: v})
+    return pd.DataFrame(rows)
+
+
+def convention_costs(table: pd.DataFrame) -> pd.DataFrame:
+    """Difference to Re23 (ours minus Re23's mean cumulative reward) per variant (rows) and agent."""
+    return table["diff"].unstack("agent")[list(BASELINES)].round(1)
+
+
+def tail_check(
+    agent: str = "rmax", data_dir: str | Path = io.DATA_DIR / "crossval", *, n_runs: int = 100,
+    n_steps: int = 3000, first: int = 20, low: float = 1000.0, n_resamples: int = 10_000,
+) -> pd.DataFrame:
+    """More runs of one agent under the re23 profile, to see whether a difference is in the bulk
+    of the run distribution or in a few poor runs.
+
+    Runs ``0..n_runs-1`` (its first `first` runs are bit-identical to those of the 20-run
+    comparison).  Rows: Re23's runs, our first `first` runs, all our runs; columns: mean,
+    median, SE, the share of runs below `low`, and the rule's verdict against Re23."""
+    cfg = replace(crossval_config("re23", n_runs=n_runs, n_steps=n_steps), agents=(agent,),
+                  overrides=tuple(o for o in crossval_config("re23").overrides if o[0] == agent))
+    out = Path(data_dir) / f"re23-{agent}-{n_runs}runs"
+    run(cfg, out, progress=False)
+    arrays, _ = load(cfg.name, out)
+    ours = arrays["reward_ext"][0].sum(axis=1)
+    re23_all = re23_cum_reward()
+    margin = tolerance(re23_all)
+    samples = {"Re23's code": re23_all[agent], f"ours, runs 0-{first - 1}": ours[:first],
+               f"ours, runs 0-{n_runs - 1}": ours}
+    rows = []
+    for label, x in samples.items():
+        row = {"sample": label, "runs": x.size, "mean": x.mean(), "median": float(np.median(x)),
+               "se": x.std(ddof=1) / np.sqrt(x.size), f"share below {low:g}": float((x < low).mean())}
+        if label != "Re23's code":
+            lo, hi = bootstrap_ci_mean_diff(x, re23_all[agent], 0.95, n_resamples, 0)
+            row.update({"diff": x.mean() - re23_all[agent].mean(), "ci_low": lo, "ci_high": hi,
+                        "verdict": "agrees" if -margin <= lo and hi <= margin else "differs"})
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("sample")
+
+
+def write_markdown(text: str, root: Path | None) -> Path:
+    """Write the verdict tables to ``paper/crossval.md`` (or ``<root>/crossval.md`` for quick runs)."""
+    path = io.ROOT / "paper" / "crossval.md" if root is None else Path(root) / "crossval.md"
+    io.atomic_write_text(path, text)
+    return path
