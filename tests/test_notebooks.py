@@ -26,6 +26,7 @@ FIGURES.update({
     "06_sensitivity": ["sweep_bbn", "sweep_bbn-ns", "sweep_zeta-rmax", "sweep_zeta-eb"],
     "07_scaling": ["scaling"],
     "08_interpretations": ["sensitivity_verdicts"],
+    "09_cross_validation": ["crossval"],
 })
 DATA = {"00_world": ["world_census.json"], "01_stationary": ["stationary.npz"],
         "02_single_change": ["single-change.npz"], "03_periodic_change": ["periodic-change.npz"],

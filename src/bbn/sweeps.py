@@ -354,9 +354,25 @@ def _save(result: SweepResult, data_dir: Path) -> Path:
         "versions": io.package_versions(),
         "git_commit": io.git_commit(),
     }
+    _save_world(sw, npz.with_suffix(".world.npz"))
+    meta["world_saved"] = npz.with_suffix(".world.npz").name
     io.atomic_write_npz(npz, **result.arrays())
     io.atomic_write_text(side, json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n")
     return npz
+
+
+def _save_world(sw: Sweep, path: Path) -> None:
+    """The world(s) every cell of `sw` ran on, beside its data (as `bbn.experiments.run` does)."""
+    from .gridworld import GridConfig
+    from .mdp import save_world, save_worlds
+    from .runner import worlds_for_runs
+
+    runs = list(range(sw.n_runs))
+    worlds, _ = worlds_for_runs(runs, sw.seed, world=None, world_per_run=sw.world_per_run, grid=GridConfig())
+    if sw.world_per_run:
+        save_worlds(worlds, np.array(runs), path)
+    else:
+        save_world(worlds[0], path)
 
 
 def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:
