@@ -120,7 +120,7 @@ def make_agent(name: str, config: AgentConfig | None, n_runs: int, n_states: int
 #: the independent replication (Chartouny, Nadal & Khamassi, ReScience C, "Re23") differs from
 #: the defaults: value iteration to 1e-3 warm-started, untried pairs at their start value,
 #: zeta from before the visit, R-Max's m = 12 in the noisy cells, BEB's informative Dirichlet
-#: prior of total weight 2 and planning on a posterior draw (paper/interpretation.md, X1-X7).
+#: prior of total weight 2 and planning on a posterior draw (paper/interpretation.md, X1-X6).
 #: Parameters (alpha, beta, m, epsilon) are not conventions and are not set here.
 _RE23_PLANNING = (("planner", "value-iteration"), ("vi_tol", 1e-3), ("untried", "start-value"))
 CONVENTIONS: dict[str, dict[str, dict[str, Any]]] = {
