@@ -183,7 +183,8 @@ def compare_with_re23(
         diff, p = permutation_test_mean_diff(a, b, n_resamples, seed)
         agrees = -margin <= lo and hi <= margin
         rows.append({
-            "agent": agent, "ours": a.mean(), "ours_se": se_a, "re23": b.mean(), "re23_se": b.std(ddof=1) / np.sqrt(b.size),
+            "agent": agent, "ours": a.mean(), "ours_se": se_a, "ours_n": a.size, "re23": b.mean(), "re23_se": se_b,
+            "re23_n": b.size,
             "diff": diff, "ci_low": lo, "ci_high": hi, "diff_se": diff / np.hypot(se_a, se_b), "perm_p": p,
             "margin": margin, "verdict": "agrees" if agrees else "differs",
         })
@@ -267,11 +268,11 @@ def crossval_figure(table: pd.DataFrame, variants: Sequence[str] = ("re23", "def
     fig, axes = plt.subplots(1, len(variants), figsize=(4.2 * len(variants), 3.4), sharey=True, layout="constrained")
     axes = np.atleast_1d(axes)
     x = np.arange(len(BASELINES))
-    half = st.t.ppf(0.975, 19)
     for ax, variant in zip(axes, variants):
         t = table.loc[variant].loc[list(BASELINES)]
-        ax.errorbar(x - 0.12, t.re23, yerr=half * t.re23_se, fmt="s", color="0.35", capsize=3, label="Re23's code")
-        ax.errorbar(x + 0.12, t.ours, yerr=half * t.ours_se, fmt="o", color="C0", capsize=3, label="this project")
+        half_re23, half_ours = st.t.ppf(0.975, t.re23_n - 1), st.t.ppf(0.975, t.ours_n - 1)  # 95% t-intervals
+        ax.errorbar(x - 0.12, t.re23, yerr=half_re23 * t.re23_se, fmt="s", color="0.35", capsize=3, label="Re23's code")
+        ax.errorbar(x + 0.12, t.ours, yerr=half_ours * t.ours_se, fmt="o", color="C0", capsize=3, label="this project")
         for xi, (_, r) in zip(x, t.iterrows()):
             if r.verdict == "differs":
                 ax.annotate("differs", (xi, max(r.ours, r.re23) + 60), ha="center", fontsize=7, color="C3")
