@@ -142,6 +142,11 @@ class RMaxConfig(PlanningConfig):
         "noisy_cells": "cells that use m_noisy (the grid's noisy cells 1, 3, 11, 13)",
     }
 
+    def __post_init__(self) -> None:
+        if isinstance(self.noisy_cells, list):  # e.g. read back from a JSON sidecar
+            object.__setattr__(self, "noisy_cells", tuple(self.noisy_cells))
+        super().__post_init__()
+
     def validate(self) -> None:
         super().validate()
         _check_nonneg("m", self.m)
