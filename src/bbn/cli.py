@@ -56,6 +56,7 @@ def _cells(text: str) -> tuple[int, ...]:
 
 
 def _build_parser() -> _Parser:
+    from .agents import CONVENTIONS
     from .experiments import EXPERIMENTS
 
     p = _Parser(prog="python -m bbn", description="Bellmanian Bandit Network reproduction.")
@@ -73,7 +74,7 @@ def _build_parser() -> _Parser:
     r.add_argument("--change-mode", choices=("derange-actions", "swap-states"), help="single-change mode")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="AGENT.PARAM=VALUE",
                    help="override an agent parameter (repeatable)")
-    r.add_argument("--conventions", choices=("default", "re23"), default="default",
+    r.add_argument("--conventions", choices=tuple(CONVENTIONS), default="default",
                    help="convention profile of the baselines: default, or re23 (the independent replication's "
                    "code); an explicit --set still wins")
     r.add_argument("--out", default=str(io.DATA_DIR), metavar="DIR", help="output directory (default data/)")
