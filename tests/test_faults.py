@@ -117,7 +117,7 @@ def test_a_damaged_result_is_recomputed_with_a_warning(good_result, capsys, dama
     assert same_arrays(experiments.load("stationary", out_dir)[0], original)  # the right numbers again
     rc, out, err = run_tiny(capsys, out_dir)
     assert rc == 0 and "up to date" in out and err == ""
-    assert files(out_dir) == ["stationary.json", "stationary.npz"]
+    assert files(out_dir) == ["stationary.json", "stationary.npz", "stationary.world.npz"]
 
 
 def test_a_foreign_npz_beside_the_sidecar_is_not_reused(tmp_path, capsys):
@@ -199,7 +199,7 @@ def test_a_kill_between_the_two_renames_is_caught_on_reuse(tmp_path, capsys, mon
 
     def replace(src, dst):
         calls.append(dst)
-        if len(calls) == 2:  # the npz is renamed, the sidecar not yet
+        if len(calls) == 3:  # the world file and the npz are renamed, the sidecar not yet
             raise KeyboardInterrupt
         real(src, dst)
 
@@ -207,7 +207,7 @@ def test_a_kill_between_the_two_renames_is_caught_on_reuse(tmp_path, capsys, mon
     rc, _, err = run_tiny(capsys, tmp_path)  # seed 0: interrupted between the renames
     assert rc == 130 and one_line(err, "bbn: interrupted")
     monkeypatch.setattr(io.os, "replace", real)
-    assert files(tmp_path) == ["stationary.json", "stationary.npz"]  # no temporary file left
+    assert files(tmp_path) == ["stationary.json", "stationary.npz", "stationary.world.npz"]  # no temporary file left
     assert not same_arrays(arrays_of(tmp_path / "stationary.npz"), seed1)  # a mixed pair on disk ...
     rc, out, err = run_tiny(capsys, tmp_path, "--seed", "1")
     assert rc == 0 and "wrote" in out and "recomputing" in one_line(err, "bbn: warning:")  # ... never reused
@@ -239,7 +239,7 @@ def test_a_failure_inside_the_writer_keeps_the_old_pair(good_result, capsys, mon
     else:
         assert rc == 130 and one_line(err, "bbn: interrupted")
     assert {p: p.read_bytes() for p in before} == before  # the previous result, untouched
-    assert files(out_dir) == ["stationary.json", "stationary.npz"]
+    assert files(out_dir) == ["stationary.json", "stationary.npz", "stationary.world.npz"]
     assert same_arrays(experiments.load("stationary", out_dir)[0], original)
 
 
@@ -309,7 +309,7 @@ def test_two_concurrent_cli_runs_leave_a_verified_result(tmp_path):
     arrays, meta = experiments.load("stationary", tmp_path)  # verified: arrays and sidecar of one run
     cfg = ExperimentConfig("stationary", agents=("bbn",), n_runs=2, n_steps=20, seed=meta["root_seed"])
     assert meta["config_hash"] == cfg.hash()
-    assert files(tmp_path) == ["stationary.json", "stationary.npz"]
+    assert files(tmp_path) == ["stationary.json", "stationary.npz", "stationary.world.npz"]
 
 
 # --- every non-finite, out-of-range and wrong-type value --------------------------------------------
@@ -356,7 +356,8 @@ def test_string_fields_reject_wrong_types_and_values(agent):
     for f in fields(REGISTRY[agent].config_cls):
         if hints[f.name] in (int, float):
             continue
-        for value in (5, "no-such-choice"):
+        optional_number = hints[f.name] in (float | None, int | None)  # 5 is a valid value of these
+        for value in ("no-such-choice",) if optional_number else (5, "no-such-choice"):
             with pytest.raises(ValueError, match=f"`{f.name}`"):
                 make_config(agent, **{f.name: value})
 

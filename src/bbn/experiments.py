@@ -20,15 +20,15 @@ from typing import Any, Callable, Literal
 import numpy as np
 
 from . import io
-from .agents import ALL_AGENTS, REGISTRY, make_config
+from .agents import ALL_AGENTS, CONVENTIONS, REGISTRY, convention_overrides, make_config
 from .gridworld import GridConfig
-from .mdp import load_world
+from .mdp import load_world, world_arrays, worlds_arrays
 from .runner import RunResult, run_experiment
 from .schedules import PeriodicChange, Schedule, SingleChange, Stationary
 
 __all__ = [
-    "EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths",
-    "estimate_memory", "estimate_output_size", "check_resources",
+    "EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths", "world_path",
+    "resolve_world_file", "summary_id", "estimate_memory", "estimate_output_size", "check_resources",
 ]
 
 EXPERIMENTS = ("stationary", "single-change", "periodic-change")
@@ -71,6 +71,9 @@ class ExperimentConfig:
     """Steps between two measurements of the policy value error."""
     overrides: tuple[tuple[str, str, Any], ...] = ()
     """(agent, parameter, value) settings applied on top of the agent defaults."""
+    conventions: str = "default"
+    """Named convention profile (`bbn.agents.CONVENTIONS`): "default" or "re23" (the independent
+    replication's conventions).  Applied on top of the agent defaults, under `overrides`."""
 
     def __post_init__(self) -> None:
         if self.name not in EXPERIMENTS:
@@ -95,16 +98,18 @@ class ExperimentConfig:
             if not self.world_files or self.world_file is not None or self.world_per_run:
                 raise ValueError("`world_files` must be a non-empty list, without `--world` or `--world-per-run`")
             object.__setattr__(self, "world_files", tuple(str(f) for f in self.world_files))
+        if self.conventions not in CONVENTIONS:
+            raise ValueError(f"`--conventions` must be one of {', '.join(CONVENTIONS)}; got {self.conventions!r}")
         for agent, param, _ in self.overrides:
             if agent not in self.agents:
                 raise ValueError(f"`--set {agent}.{param}`: agent {agent!r} is not among --agents")
         self.agent_configs()  # validates every override
 
     def agent_configs(self) -> list[tuple[str, Any]]:
-        """(name, config) of each agent with the overrides applied."""
+        """(name, config) of each agent: its defaults, the `conventions` profile, then the overrides."""
         out = []
         for a in self.agents:
-            kw = {p: v for ag, p, v in self.overrides if ag == a}
+            kw = {**convention_overrides(self.conventions, a), **{p: v for ag, p, v in self.overrides if ag == a}}
             out.append((a, make_config(a, **kw)))
         return out
 
@@ -132,7 +137,7 @@ class ExperimentConfig:
 
         d = self.to_dict()
         if self.world_file is not None:
-            d["world_sha256"] = io.file_sha256(self.world_file)
+            d["world_sha256"] = io.file_sha256(resolve_world_file(self.world_file))
         if self.world_files:
             d["world_files_sha256"] = [io.file_sha256(f if Path(f).is_absolute() else io.ROOT / f, "world_files")
                                        for f in self.world_files]
@@ -152,7 +157,11 @@ def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
         raise ValueError(f"`--set {key}`: {agent} has no parameter {param!r} (known: {', '.join(sorted(known))})")
     default = known[param].default
     try:
-        if isinstance(default, bool):
+        if default is None:  # an optional number (e.g. rmax.m_noisy): "none" or a float
+            value = None if raw.lower() == "none" else float(raw)
+        elif isinstance(default, tuple):  # cell indices, comma-separated (e.g. rmax.noisy_cells)
+            value = tuple(int(c) for c in raw.split(",") if c.strip())
+        elif isinstance(default, bool):
             if raw.lower() not in ("true", "false", "1", "0"):
                 raise ValueError
             value: Any = raw.lower() in ("true", "1")
@@ -169,6 +178,22 @@ def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
 
 def data_paths(name: str, out: Path) -> tuple[Path, Path]:
     return Path(out) / f"{name}.npz", Path(out) / f"{name}.json"
+
+
+def world_path(name: str, out: Path) -> Path:
+    """``<out>/<name>.world.npz``: the world(s) the data of `name` were computed on, written beside
+    them (`bbn.mdp.save_world`, or `save_worlds` with one world per run), so any result can be
+    rerun from its own files: ``--world <name>.world.npz``, or ``load_world(path, run=i)``."""
+    return Path(out) / f"{name}.world.npz"
+
+
+def resolve_world_file(path: str) -> Path:
+    """A world file as given; a relative path that does not exist from the working directory is
+    read from the repository root (so configs can name ``data/external/...`` portably)."""
+    p = Path(path)
+    if not p.is_absolute() and not p.exists() and (io.ROOT / p).exists():
+        return io.ROOT / p
+    return p
 
 
 def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None) -> str | None:
@@ -257,7 +282,7 @@ def run(
         return npz, False
     check_resources(cfg, out)
     config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below
-    world = load_world(cfg.world_file) if cfg.world_file else None
+    world = load_world(resolve_world_file(cfg.world_file)) if cfg.world_file else None
     grid = GridConfig(red=None if cfg.red is None else tuple(cfg.red))
     worlds = None
     if cfg.world_files:
@@ -290,7 +315,7 @@ def run(
         "root_seed": cfg.seed,
         "world": cfg.world_file or (f"run i on world_files[i mod {len(cfg.world_files)}]" if cfg.world_files else None)
         or ("generated per run" if cfg.world_per_run else "generated, shared by all runs"),
-        "world_sha256": io.file_sha256(cfg.world_file) if cfg.world_file else None,
+        "world_sha256": io.file_sha256(resolve_world_file(cfg.world_file)) if cfg.world_file else None,
         "world_draws": res.meta["world_draws"],
         "arrays": {k: list(v.shape) for k, v in arrays.items()},
         "array_layout": (f"per-run metrics (agent, run) of {summary_id(summarise).split(':')[0]}" if summarise else
@@ -300,7 +325,13 @@ def run(
         "git_commit": io.git_commit(),
         "wall_time_s": round(wall, 3),
     }
-    io.write_result(npz, side, arrays, meta)
+    # the world(s) beside the data, in the same verified unit: rerun with --world FILE (one shared
+    # world), or load_world(FILE, run=i) for one world per run
+    worlds = res.meta["worlds"]
+    per_run = cfg.world_per_run or bool(cfg.world_files)
+    meta["world_saved"] = world_path(cfg.name, out).name
+    io.write_result(npz, side, arrays, meta, extra={meta["world_saved"]: (
+        worlds_arrays(worlds, res.runs) if per_run else world_arrays(worlds[0]))})
     return npz, True
 
 

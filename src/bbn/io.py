@@ -201,6 +201,10 @@ def result_lock(directory: Path, *, shared: bool = False) -> Iterator[None]:
             os.close(fd)  # closing the descriptor releases the lock
 
 
+#: Sidecar key of the array hashes of a result's other files (`write_result`'s `extra`).
+EXTRA_HASH_KEY = "extra_arrays_sha256"
+
+
 def _read_pair(npz: Path, side: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     if not npz.is_file():
         raise MissingResult(npz, "does not exist")
@@ -243,6 +247,17 @@ def read_result(
     if arrays_hash(arrays) != recorded:
         raise DamagedResult(npz, f"does not match the array hash in its sidecar {side.name} "
                                  "(damaged, replaced or half-written)")
+    for name, want in (meta.get(EXTRA_HASH_KEY) or {}).items():  # the other files of the result
+        other = npz.parent / name
+        try:
+            with np.load(other, allow_pickle=False) as f:
+                got = arrays_hash({k: f[k] for k in f.files})
+        except FileNotFoundError:
+            raise MissingResult(npz, f"lacks its file {name}") from None
+        except Exception as exc:
+            raise DamagedResult(other, f"cannot be read ({type(exc).__name__})") from None
+        if got != want:
+            raise DamagedResult(other, f"does not match its hash in {side.name} (damaged or replaced)")
     return arrays, meta
 
 
@@ -262,26 +277,37 @@ def _tmp_write(path: Path, write) -> Path:
     return Path(tmp)
 
 
-def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
+def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any],
+                 extra: Mapping[str, Mapping[str, np.ndarray]] | None = None) -> str:
     """Write a result: `arrays` to `npz`, `meta` plus their `arrays_hash` to the JSON `side`.
 
-    Both files are written to temporary files in the folder first and renamed only when
-    both are complete, under an exclusive `result_lock`: a failure (ENOSPC, Ctrl-C) leaves
-    the previous pair as it was and no temporary file; concurrent writers cannot interleave.
-    An `OSError` is re-raised as a one-line ValueError naming the file.  Returns the hash.
+    `extra`: more ``.npz`` files of the same result, ``{file name in npz's folder: arrays}`` (e.g.
+    the world it ran on); the sidecar records each one's array hash (`EXTRA_HASH_KEY`), and
+    `read_result` checks them too.  All files are written to temporary files in the folder first
+    and renamed only when all are complete (the sidecar last), under an exclusive `result_lock`:
+    a failure (ENOSPC, Ctrl-C) leaves the previous result as it was and no temporary file;
+    concurrent writers cannot interleave.  An `OSError` is re-raised as a one-line ValueError
+    naming the file.  Returns the hash.
     """
     npz, side = Path(npz), Path(side)
     arrays = {k: np.asarray(v) for k, v in arrays.items()}
     digest = arrays_hash(arrays)
-    text = json.dumps({**meta, ARRAYS_HASH_KEY: digest}, indent=2, sort_keys=True, default=str) + "\n"
+    extra = {str(name): {k: np.asarray(v) for k, v in a.items()} for name, a in (extra or {}).items()}
+    record = {**meta, ARRAYS_HASH_KEY: digest}
+    if extra:
+        record[EXTRA_HASH_KEY] = {name: arrays_hash(a) for name, a in extra.items()}
+    text = json.dumps(record, indent=2, sort_keys=True, default=str) + "\n"
     tmps: list[Path] = []
     try:
         npz.parent.mkdir(parents=True, exist_ok=True)
         with result_lock(npz.parent):
+            targets = [npz.parent / name for name in extra] + [npz, side]
+            for name, a in extra.items():
+                tmps.append(_tmp_write(npz.parent / name, lambda fh, a=a: np.savez_compressed(fh, **a)))
             tmps.append(_tmp_write(npz, lambda fh: np.savez_compressed(fh, **arrays)))
             tmps.append(_tmp_write(side, lambda fh: fh.write(text.encode())))
-            os.replace(tmps[0], npz)  # a reader holds the shared lock: it sees the old pair or the new one
-            os.replace(tmps[1], side)
+            for tmp, target in zip(tmps, targets):  # a reader holds the shared lock: it sees old or new
+                os.replace(tmp, target)
     except OSError as exc:
         raise ValueError(f"cannot write {npz}: {exc.strerror or exc} (nothing was written; "
                          "any previous result there is unchanged)") from None

@@ -21,6 +21,8 @@ step                    what it writes (under the data folder)                  
 ``scaling``             ``scaling.npz``: time per agent-step against states     07
 ``sensitivity``         ``sensitivity/<alternative>/*.npz``                     08
 ``c-map``               ``c-map/C-<value>/*.npz``: BBN at every C of the grid   08
+``crossval``            ``crossval/<variant>/*.npz``: the baselines against     09
+                        the independent replication's code
 ======================  =====================================================  ==========
 """
 
@@ -217,6 +219,15 @@ def _c_map(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool |
     return f"{len(table)} experiments in {data_dir / 'c-map'} ({int(table['computed'].sum())} computed now)"
 
 
+def _crossval(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    from .crossval import compute
+
+    table = compute(data_dir / "crossval", quick=quick)
+    verdicts = table.loc["re23", "verdict"]
+    return (f"{data_dir / 'crossval'}: under the re23 profile {int((verdicts == 'agrees').sum())} of "
+            f"{len(verdicts)} baselines agree with the replication's code")
+
+
 # --- scaling ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ScalingConfig:
@@ -370,6 +381,8 @@ STEPS: dict[str, Step] = {s.name: s for s in (
          _sensitivity, needs=("experiments",)),
     Step("c-map", "BBN at every C of the sweep grid, for the claims x C verdict map", "08_interpretations",
          _c_map, needs=("experiments",)),
+    Step("crossval", "the baselines on the replication's world, under its conventions and ours",
+         "09_cross_validation", _crossval),
 )}
 
 

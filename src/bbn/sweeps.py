@@ -363,8 +363,20 @@ def _save(result: SweepResult, data_dir: Path) -> Path:
         "versions": io.package_versions(),
         "git_commit": io.git_commit(),
     }
-    io.write_result(npz, side, result.arrays(), meta)
+    meta["world_saved"] = npz.with_suffix(".world.npz").name
+    io.write_result(npz, side, result.arrays(), meta, extra={meta["world_saved"]: _world_arrays(sw)})
     return npz
+
+
+def _world_arrays(sw: Sweep) -> dict[str, np.ndarray]:
+    """The world(s) every cell of `sw` ran on, stored beside its data (as `bbn.experiments.run` does)."""
+    from .gridworld import GridConfig
+    from .mdp import world_arrays, worlds_arrays
+    from .runner import worlds_for_runs
+
+    runs = list(range(sw.n_runs))
+    worlds, _ = worlds_for_runs(runs, sw.seed, world=None, world_per_run=sw.world_per_run, grid=GridConfig())
+    return worlds_arrays(worlds, np.array(runs)) if sw.world_per_run else world_arrays(worlds[0])
 
 
 def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:

@@ -55,6 +55,11 @@ def _hints(cls: type) -> tuple[dict[str, Any], dict[str, str]]:
 
 def _check_field(name: str, kind: Any, value: Any, interval: str | None) -> None:
     """Generic check of one field from its annotation and documented range (one line, naming it)."""
+    args = typing.get_args(kind)
+    if type(None) in args and len(args) == 2:  # Optional[X]: None, or a valid X
+        if value is None:
+            return
+        kind = next(a for a in args if a is not type(None))
     origin = typing.get_origin(kind)
     if origin is Literal:
         if value not in typing.get_args(kind):
