@@ -521,7 +521,7 @@ def test_sigint_exits_130_with_one_line_and_no_partial_file(tmp_path, module, ar
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
     assert len(err.strip().splitlines()) == 1 and "interrupted" in err, err
-    for npz in sorted(out.rglob("*.npz")) if out.exists() else []:  # only finished results (a sweep
+    for npz in sorted(p for p in out.rglob("*.npz") if not p.name.endswith(".world.npz")) if out.exists() else []:  # only finished results (a sweep
         io.read_result(npz, npz.with_suffix(".json"))  # done before the interrupt), each one verified
     assert not out.exists() or not [f for f in files(out) if f.endswith(".tmp")]
 

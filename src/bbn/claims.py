@@ -603,7 +603,7 @@ def decide_claims(
 
 def decide_robustness(data_dir: Path) -> tuple[str, str]:
     """(verdict, statistic) of claim C8: pending until sweeps exist in ``data_dir/sweeps``."""
-    files = sorted((Path(data_dir) / "sweeps").glob("*.npz"))
+    files = sorted(p for p in (Path(data_dir) / "sweeps").glob("*.npz") if not p.name.endswith(".world.npz"))
     if not files:
         return PENDING, "no data/sweeps/*.npz yet"
     decided = robustness_from_sweeps(files)
