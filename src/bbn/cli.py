@@ -73,7 +73,9 @@ def _build_parser() -> _Parser:
     r.add_argument("--change-mode", choices=("derange-actions", "swap-states"), help="single-change mode")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="AGENT.PARAM=VALUE",
                    help="override an agent parameter (repeatable)")
-    r.add_argument("--out", default=str(io.DATA_DIR), metavar="DIR", help="output directory (default data/)")
+    r.add_argument("--out", metavar="DIR", help="output directory (default: data/ under the project root)")
+    r.add_argument("--root", metavar="DIR", help="project root (default: $BBN_ROOT, else the repository holding "
+                   "the current directory, else the current directory)")
     r.add_argument("--force", action="store_true", help="recompute even if cached data match the config")
     r.add_argument("--quick", action="store_true", help="few runs and steps (smoke test)")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
@@ -105,7 +107,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from .mdp import load_world
 
         load_world(cfg.world_file)  # fail before any work on a malformed world
-    out = io.check_writable(Path(args.out))
+    if args.root is not None:
+        io.set_root(args.root)  # also what the sidecar's git commit is read from
+    out = io.check_writable(Path(args.out) if args.out is not None else io.DATA_DIR,
+                            "--out" if args.out is not None else "--root")
     path, computed = run(cfg, out, force=args.force, progress=None if not args.quiet else False)
     if not args.quiet:
         print(f"{'wrote' if computed else 'up to date (same config hash):'} {path}")

@@ -1,7 +1,9 @@
 """Files: atomic writes, data files with JSON sidecars, project paths, hashes.
 
-Every path the package writes by default is resolved from the repository root
-(`ROOT`), never from the working directory.
+Every path the package writes by default is resolved from the project root
+(`ROOT`, see `find_root`): the ``BBN_ROOT`` environment variable (or the CLI's
+``--root``), else the repository holding the current directory, else the current
+directory.  Never from where the package is installed (site-packages).
 """
 
 from __future__ import annotations
@@ -21,6 +23,10 @@ __all__ = [
     "ROOT",
     "DATA_DIR",
     "FIGURES_DIR",
+    "PAPER_DIR",
+    "ROOT_ENV",
+    "find_root",
+    "set_root",
     "atomic_write_npz",
     "atomic_write_text",
     "source_hash",
@@ -31,10 +37,46 @@ __all__ = [
     "output_dirs",
 ]
 
-#: The repository root (the folder holding ``src/``).
-ROOT = Path(__file__).resolve().parents[2]
+#: The environment variable naming the project root explicitly.
+ROOT_ENV = "BBN_ROOT"
+
+
+def find_root(start: str | Path | None = None, environ: dict[str, str] | None = None) -> Path:
+    """The project root: ``$BBN_ROOT`` if set; else the nearest folder at or above
+    `start` (default: the current directory) holding both ``pyproject.toml`` and
+    ``data/`` (a checkout of this repository); else `start` itself.
+
+    >>> find_root("/", environ={"BBN_ROOT": "/srv/bbn"}).as_posix()
+    '/srv/bbn'
+    """
+    environ = os.environ if environ is None else environ
+    explicit = environ.get(ROOT_ENV, "").strip()
+    if explicit:
+        return Path(explicit).expanduser().resolve()
+    here = Path.cwd() if start is None else Path(start)
+    here = here.resolve()
+    for folder in (here, *here.parents):
+        if (folder / "pyproject.toml").is_file() and (folder / "data").is_dir():
+            return folder
+    return here
+
+
+def set_root(root: str | Path) -> Path:
+    """Make `root` the project root: `ROOT`, `DATA_DIR`, `FIGURES_DIR`, `PAPER_DIR` and
+    ``$BBN_ROOT`` (so notebook kernels started from here inherit it).  Code that read
+    the old values at import (default arguments) keeps them: pass paths explicitly there."""
+    global ROOT, DATA_DIR, FIGURES_DIR, PAPER_DIR
+    ROOT = Path(root).expanduser().resolve()
+    DATA_DIR, FIGURES_DIR, PAPER_DIR = ROOT / "data", ROOT / "figures", ROOT / "paper"
+    os.environ[ROOT_ENV] = str(ROOT)
+    return ROOT
+
+
+#: The project root, resolved once at import by `find_root` (`set_root` changes it).
+ROOT = find_root()
 DATA_DIR = ROOT / "data"
 FIGURES_DIR = ROOT / "figures"
+PAPER_DIR = ROOT / "paper"
 
 #: Modules whose code decides the numbers in data files (a change invalidates the cache).
 ENGINE_MODULES = ("mdp.py", "gridworld.py", "schedules.py", "equations.py", "runner.py", "klucb.py", "sparse.py", "agents")
@@ -88,14 +130,16 @@ def source_hash() -> str:
     return h.hexdigest()
 
 
-def git_commit() -> str:
-    """The repository's HEAD commit (with ``-dirty`` when the tree has changes), or ``unknown``."""
+def git_commit(root: str | Path | None = None) -> str:
+    """HEAD commit of the repository at `root` (default `ROOT`, the project root resolved
+    above), with ``-dirty`` when its tree has changes; ``unknown`` outside a git repository."""
+    root = str(ROOT if root is None else root)
     try:
         head = subprocess.run(
-            ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+            ["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+            ["git", "-C", root, "status", "--porcelain", "--untracked-files=no"],
             capture_output=True, text=True, timeout=10,
         ).stdout.strip()
         return head + ("-dirty" if dirty else "")

@@ -1,0 +1,96 @@
+"""Where the package reads and writes: the project root follows the user, never the install."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bbn import cli, io
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _fake_repo(tmp_path: Path) -> Path:
+    repo = tmp_path / "checkout"
+    (repo / "data").mkdir(parents=True)
+    (repo / "pyproject.toml").write_text("[project]\nname = 'x'\n")
+    (repo / "notebooks" / "deep").mkdir(parents=True)
+    return repo
+
+
+def test_root_is_the_repository_holding_the_current_directory(tmp_path):
+    repo = _fake_repo(tmp_path)
+    assert io.find_root(repo / "notebooks" / "deep", environ={}) == repo.resolve()
+    assert io.find_root(repo, environ={}) == repo.resolve()
+
+
+def test_root_needs_both_pyproject_and_data(tmp_path):
+    (tmp_path / "only-pyproject").mkdir()
+    (tmp_path / "only-pyproject" / "pyproject.toml").write_text("")
+    assert io.find_root(tmp_path / "only-pyproject", environ={}) == (tmp_path / "only-pyproject").resolve()
+
+
+def test_root_falls_back_to_the_current_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert io.find_root(environ={}) == tmp_path.resolve()
+
+
+def test_bbn_root_wins(tmp_path):
+    repo = _fake_repo(tmp_path)
+    elsewhere = tmp_path / "elsewhere"
+    assert io.find_root(repo, environ={"BBN_ROOT": str(elsewhere)}) == elsewhere.resolve()
+    assert io.find_root(repo, environ={"BBN_ROOT": "  "}) == repo.resolve()  # blank: not set
+
+
+def test_this_checkout_resolves_to_itself():
+    """The test suite runs from the repository, so the module-level paths point into it."""
+    assert io.ROOT == REPO
+    assert (io.DATA_DIR, io.FIGURES_DIR, io.PAPER_DIR) == (REPO / "data", REPO / "figures", REPO / "paper")
+    assert "site-packages" not in io.ROOT.parts
+
+
+def test_paths_are_computed_at_import_from_the_rule(tmp_path):
+    repo = _fake_repo(tmp_path)
+    env = {k: v for k, v in os.environ.items() if k != "BBN_ROOT"}
+    code = "from bbn import io; print(io.ROOT); print(io.DATA_DIR); print(io.git_commit())"
+    lines = subprocess.run([sys.executable, "-c", code], cwd=repo / "notebooks", env=env, capture_output=True,
+                           text=True, check=True).stdout.splitlines()
+    assert lines == [str(repo.resolve()), str(repo.resolve() / "data"), "unknown"]  # no git repository there
+    env["BBN_ROOT"] = str(tmp_path / "chosen")
+    lines = subprocess.run([sys.executable, "-c", code], cwd=repo, env=env, capture_output=True,
+                           text=True, check=True).stdout.splitlines()
+    assert lines[:2] == [str(tmp_path / "chosen"), str(tmp_path / "chosen" / "data")]
+
+
+def test_git_commit_reads_the_resolved_repository():
+    commit = io.git_commit(REPO)
+    assert commit == "unknown" or len(commit.split("-")[0]) == 40
+
+
+def test_cli_root_flag_writes_under_root(tmp_path, monkeypatch):
+    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
+        monkeypatch.setattr(io, name, getattr(io, name))  # set_root changes them: undone after the test
+    monkeypatch.setenv("BBN_ROOT", str(io.ROOT))
+    root = tmp_path / "project"
+    rc = cli.main(["run", "stationary", "--quick", "--agents", "bbn", "--runs", "2", "--steps", "30", "--quiet",
+                   "--root", str(root)])
+    assert rc == 0
+    assert (root / "data" / "stationary.npz").is_file()
+    meta = json.loads((root / "data" / "stationary.json").read_text())
+    assert meta["git_commit"] == "unknown"  # tmp_path is no git repository
+    assert os.environ["BBN_ROOT"] == str(root.resolve())
+
+
+def test_cli_root_unwritable_names_the_flag(tmp_path, monkeypatch, capsys):
+    if os.geteuid() == 0:
+        pytest.skip("root can write anywhere")
+    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
+        monkeypatch.setattr(io, name, getattr(io, name))
+    monkeypatch.setenv("BBN_ROOT", str(io.ROOT))
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    assert cli.main(["run", "stationary", "--quick", "--root", str(locked)]) == 2
+    assert "`--root`" in capsys.readouterr().err
