@@ -102,7 +102,7 @@ def test_curve_band_draws_the_mean_and_the_band():
         ax = fig.add_subplot()
         line = plots.curve_band(ax, np.arange(1, 3), np.array([[1.0, 2.0], [3.0, 6.0], [5.0, 10.0]]), "zeta-eb")
     np.testing.assert_allclose(line.get_ydata(), [3.0, 6.0])
-    assert line.get_label() == "ζ-EB" and line.get_linestyle() == "--"
+    assert line.get_label() == "ζ-EB" and line.get_linestyle() == "-." and line.get_marker() == "^"
     (band,) = ax.collections
     ys = band.get_paths()[0].vertices[:, 1]
     assert ys.max() == pytest.approx(6.0 + 4.302653 * 4 / np.sqrt(3), rel=1e-6)
@@ -216,3 +216,91 @@ def test_save_figure_leaves_an_identical_file_alone(tmp_path):
         plots.save_figure(fig, tmp_path, "a/b")
     with pytest.raises(ValueError, match="`formats`"):
         plots.save_figure(fig, tmp_path, "x", formats=("gif",))
+
+
+# --- grayscale -------------------------------------------------------------------------------
+
+
+def _gray(fig) -> np.ndarray:
+    """`fig` rendered (Agg, 100 dpi) to luminance in [0, 1], as a grayscale print would show it."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    rgb = np.asarray(canvas.buffer_rgba())[..., :3] / 255.0
+    return rgb @ np.array([0.299, 0.587, 0.114])
+
+
+def _ink(gray: np.ndarray) -> np.ndarray:
+    return gray < 0.92
+
+
+def _pattern_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Share of the inked pixels of `a` or `b` that only one of them inks (0: the same shape)."""
+    h, w = min(a.shape[0], b.shape[0]), min(a.shape[1], b.shape[1])
+    ia, ib = _ink(a[:h, :w]), _ink(b[:h, :w])
+    return float((ia ^ ib).sum() / max((ia | ib).sum(), 1))
+
+
+def test_agents_differ_in_grayscale_on_the_same_curve():
+    """Same data for every agent: only the style tells them apart, and in gray it must."""
+    steps = np.arange(1, 301)
+    values = np.tile(np.sin(steps / 40.0), (3, 1))
+    images = {}
+    for agent in ALL_AGENTS:
+        with plots.style():
+            fig = Figure(figsize=(4.0, 1.6), dpi=100)
+            ax = fig.add_axes((0, 0, 1, 1))
+            ax.set_axis_off()
+            plots.curve_band(ax, steps, values, agent)
+            ax.set_xlim(1, 300)
+            ax.set_ylim(-1.3, 1.3)
+        images[agent] = _gray(fig)
+    for i, a in enumerate(ALL_AGENTS):
+        for b in ALL_AGENTS[i + 1:]:
+            assert _pattern_gap(images[a], images[b]) > 0.2, f"{a} and {b} look alike in grayscale"
+
+
+def test_main_curves_figure_legend_keys_differ_in_grayscale():
+    """The cumulative-reward figure of the paper's agents, in gray: every legend key is its own."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = plots.curves_figure(_arrays(n_agents=len(ALL_AGENTS)), ["cumulative_reward", "transition_error"],
+                              list(PAPER_AGENTS))
+    gray = _gray(fig)
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    legend = fig.legends[0]
+    keys = {}
+    for handle, text in zip(legend.legend_handles, legend.get_texts()):
+        if text.get_text().startswith("world change"):
+            continue
+        box = handle.get_window_extent(renderer).padded(3)
+        top, bottom = int(gray.shape[0] - box.y1), int(gray.shape[0] - box.y0)
+        keys[text.get_text()] = gray[max(top, 0):bottom, max(int(box.x0), 0):int(box.x1)]
+    assert sorted(keys) == sorted(plots.agent_style(a).label for a in PAPER_AGENTS)
+    names = list(keys)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            assert _pattern_gap(keys[a], keys[b]) > 0.15, f"legend keys of {a} and {b} look alike in grayscale"
+
+
+# --- sweep heat maps for print ---------------------------------------------------------------
+
+
+def test_heatmap_labels_are_print_sized_with_stated_colour_direction():
+    from bbn import sweeps
+
+    wanted = [s for s in sweeps.default_sweeps() if s.agent == "bbn"]
+    if not all(sweeps.sweep_paths(s.name)[0].is_file() for s in wanted):
+        pytest.skip("the committed sweeps are not in data/sweeps")
+    fig = sweeps.heatmap_figure([sweeps.load_sweep(s) for s in wanted], "bbn", title="BBN")
+    assert fig.get_figwidth() <= 7.5  # a page's text width: the sizes below are the printed sizes
+    texts = [t for t in fig.findobj(matplotlib.text.Text) if t.get_text().strip()]
+    assert texts and min(t.get_fontsize() for t in texts) >= 8
+    cell_labels = [t for ax in fig.axes for t in ax.texts]
+    assert len(cell_labels) >= 3 * 2 * 4  # every cell of every panel
+    bars = [ax for ax in fig.axes if "better" in ax.get_xlabel()]
+    assert len(bars) == 2 and all("bright" in ax.get_xlabel() for ax in bars)
+    assert any("reversed" in ax.get_xlabel() for ax in bars)
+    labels = {ax.get_xlabel() for ax in fig.axes} | {ax.get_ylabel() for ax in fig.axes}
+    assert "γ" in labels and "gamma" not in labels

@@ -1,8 +1,9 @@
 """Every figure of the artifact: one palette, the panels of the paper, byte-stable files.
 
-Each agent has one colour (Okabe & Ito's colour-blind-safe palette), one display name
-and one line style in every figure (`agent_style`); an agent this module does not
-know (an extension such as ``bbn-toy``) gets a deterministic fallback style.
+Each agent has one colour (Okabe & Ito's colour-blind-safe palette), one display name,
+one line style and one marker in every figure (`agent_style`): no two agents share both
+line style and marker, so the curves stay apart in a grayscale print.  An agent this
+module does not know (an extension such as ``bbn-toy``) gets a deterministic fallback.
 
 The panels draw on a given `~matplotlib.axes.Axes` from the arrays of an experiment
 file (`bbn.experiments.load`): ``reward_ext``, ``transition_error_l1`` shaped
@@ -94,25 +95,33 @@ class AgentStyle:
     """Line and band colour (hex)."""
     linestyle: str | tuple
     """A matplotlib line style (a second cue for grayscale prints)."""
+    marker: str = "o"
+    """A matplotlib marker, drawn every tenth of the axes' diagonal (a third cue)."""
+    mark_offset: float = 0.0
+    """Where along the curve the markers start (a fraction of the axes' diagonal), so that
+    the markers of different agents do not sit on one another."""
 
 
 #: The style of every registered agent (`bbn.agents.REGISTRY`).
 AGENT_STYLES: dict[str, AgentStyle] = {
-    "bbn": AgentStyle("BBN", OKABE_ITO["vermillion"], "-"),
-    "bbn-ns": AgentStyle("BBN-ns", OKABE_ITO["reddish purple"], "--"),
-    "zeta-rmax": AgentStyle("ζ-R-Max", OKABE_ITO["blue"], "-"),
-    "zeta-eb": AgentStyle("ζ-EB", OKABE_ITO["sky blue"], "--"),
-    "epsilon-greedy": AgentStyle("ε-greedy", OKABE_ITO["black"], ":"),
-    "rmax": AgentStyle("R-Max", OKABE_ITO["bluish green"], "-."),
-    "beb": AgentStyle("BEB", OKABE_ITO["orange"], (0, (6, 1.5, 1.5, 1.5, 1.5, 1.5))),
-    "bbn-klucb": AgentStyle("BBN (KL-UCB)", OKABE_ITO["vermillion"], ":"),
-    "bbn-ns-klucb": AgentStyle("BBN-ns (KL-UCB)", OKABE_ITO["reddish purple"], "-."),
+    # the paper's four: four line styles and four markers
+    "bbn": AgentStyle("BBN", OKABE_ITO["vermillion"], "-", "o", 0.00),
+    "zeta-rmax": AgentStyle("ζ-R-Max", OKABE_ITO["blue"], "--", "s", 0.025),
+    "zeta-eb": AgentStyle("ζ-EB", OKABE_ITO["sky blue"], "-.", "^", 0.05),
+    "epsilon-greedy": AgentStyle("ε-greedy", OKABE_ITO["black"], ":", "D", 0.075),
+    # the companions: other markers again
+    "bbn-ns": AgentStyle("BBN-ns", OKABE_ITO["reddish purple"], "--", "v", 0.0125),
+    "rmax": AgentStyle("R-Max", OKABE_ITO["bluish green"], "-.", "P", 0.0375),
+    "beb": AgentStyle("BEB", OKABE_ITO["orange"], (0, (6, 1.5, 1.5, 1.5, 1.5, 1.5)), "X", 0.0625),
+    "bbn-klucb": AgentStyle("BBN (KL-UCB)", OKABE_ITO["vermillion"], ":", "o", 0.05),
+    "bbn-ns-klucb": AgentStyle("BBN-ns (KL-UCB)", OKABE_ITO["reddish purple"], "-.", "v", 0.0625),
 }
 
 #: Colours for agents not in `AGENT_STYLES` (Paul Tol's "muted" scheme, also
 #: colour-blind safe and distinct from the Okabe-Ito colours above).
 _FALLBACK_COLORS = ("#332288", "#117733", "#44AA99", "#88CCEE", "#999933", "#882255", "#AA4499", "#DDCC77")
 _FALLBACK_LINESTYLES = ("-", "--", "-.", (0, (1, 1)), (0, (5, 2, 1, 2, 1, 2)))
+_FALLBACK_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "h")
 
 #: Axis labels, with their units.
 LABELS = {
@@ -188,6 +197,8 @@ def agent_style(agent: str) -> AgentStyle:
         agent if base is None else AGENT_STYLES[base].label + agent[len(base):],  # bbn-klucb -> BBN-klucb
         _FALLBACK_COLORS[h % len(_FALLBACK_COLORS)],
         _FALLBACK_LINESTYLES[(h // len(_FALLBACK_COLORS)) % len(_FALLBACK_LINESTYLES)],
+        _FALLBACK_MARKERS[(h // 7) % len(_FALLBACK_MARKERS)],
+        (h % 8) / 80,
     )
 
 
@@ -240,7 +251,9 @@ def curve_band(
     if steps.shape != mean.shape:
         raise ValueError(f"`steps` has shape {steps.shape} but `values` has {mean.shape[0]} steps")
     st = agent_style(agent)
-    (line,) = ax.plot(steps, mean, color=st.color, linestyle=st.linestyle, label=st.label, zorder=3)
+    (line,) = ax.plot(steps, mean, color=st.color, linestyle=st.linestyle, label=st.label, zorder=3,
+                      marker=st.marker, markevery=(st.mark_offset, 0.1), markersize=4.5,
+                      markeredgecolor="white", markeredgewidth=0.5)
     dark = st.color.upper() in ("#000000", "#332288", "#882255")  # a dark band would hide the others
     ax.fill_between(steps, low, high, color=st.color, alpha=band_alpha * (0.6 if dark else 1.0), linewidth=0,
                     zorder=2)

@@ -630,36 +630,59 @@ _METRIC_LABELS = {
 
 
 def heatmap_figure(results: Sequence[SweepResult], agent: str,
-                   metrics: Sequence[str] = VERDICT_METRICS, *, title: str | None = None):
-    """One row per metric, one column per setting: the heatmaps of `agent`'s sweeps.
+                   metrics: Sequence[str] = VERDICT_METRICS, *, title: str | None = None,
+                   label_size: float = 8.0):
+    """One column per metric, one row per setting: the heatmaps of `agent`'s sweeps.
 
-    Colour scales are shared along a row (the settings are comparable); the red box is
-    the paper's values.  Returns a `matplotlib.figure.Figure` (save with
-    `bbn.plots.save_figure`).
+    Colour scales are shared down a column (the settings are comparable); the red box
+    is the paper's values.  The figure is 3.4 in wide per metric (7.2 in for two, a
+    page's text width), so its cell and tick labels (`label_size` pt, at least 8) keep
+    their size in print.  Bright is better in every panel, and the colour bar under each
+    column says so: the error columns use a reversed scale, drawn with the lowest error on
+    the right, as the highest reward is.  Parameters are written as symbols (γ, δ, β).
+    Returns a `matplotlib.figure.Figure` (save with `bbn.plots.save_figure`).
     """
     from matplotlib.figure import Figure
 
     from .plots import style
 
+    if not label_size >= 8:
+        raise ValueError(f"`label_size` must be at least 8 (pt, for print); got {label_size}")
+    symbols = {"gamma": "γ", "delta": "δ", "beta": "β", "epsilon": "ε", "zeta": "ζ"}
     by_setting = {r.sweep.experiment: r for r in results if r.sweep.agent == agent}
     settings = [e for e in EXPERIMENTS if e in by_setting]
     if not settings:
         raise ValueError(f"`agent`: no sweep of {agent!r} among the results")
-    with style():
-        fig = Figure(figsize=(3.6 * len(settings) + 0.8, 3.0 * len(metrics) + 0.6), layout="constrained")
-        axes = fig.subplots(len(metrics), len(settings), squeeze=False)
-        for row, metric in zip(axes, metrics):
+    rc = {"xtick.labelsize": label_size, "ytick.labelsize": label_size, "axes.labelsize": label_size + 1,
+          "axes.titlesize": label_size + 1, "font.size": label_size + 1}
+    with style(**rc):
+        fig = Figure(figsize=(3.4 * len(metrics) + 0.4, 2.05 * len(settings) + 1.1 + (0.3 if title else 0.0)),
+                     layout="constrained")
+        axes = fig.subplots(len(settings), len(metrics), squeeze=False)
+        for column, metric in zip(axes.T, metrics):
             means = [by_setting[e].mean(metric) for e in settings]
             vmin, vmax = min(float(m.min()) for m in means), max(float(m.max()) for m in means)
-            fmt = "{:.0f}" if "reward" in metric else "{:.3f}"
-            cmap = "viridis" if "reward" in metric else "viridis_r"  # bright = good in both rows
-            for ax, e in zip(row, settings):
+            reward = "reward" in metric
+            fmt = "{:.0f}" if reward else "{:.2f}"
+            cmap = "viridis" if reward else "viridis_r"  # bright = good in every column
+            for ax, e in zip(column, settings):
                 im = plot_heatmap(ax, by_setting[e], metric, cmap=cmap, fmt=fmt, vmin=vmin, vmax=vmax)
+                for text in ax.texts:
+                    text.set_fontsize(label_size)
+                ax.set_xlabel(symbols.get(ax.get_xlabel(), ax.get_xlabel()))
+                ax.set_ylabel(symbols.get(ax.get_ylabel(), ax.get_ylabel()))
                 ax.set_title(e, loc="left")
                 ax.grid(False)
-            fig.colorbar(im, ax=list(row), shrink=0.9, label=_METRIC_LABELS.get(metric, metric))
+            name = _METRIC_LABELS.get(metric, metric)
+            direction = ("higher is better (bright, right)" if reward else
+                         "lower is better (bright, right; reversed scale)")
+            bar = fig.colorbar(im, ax=list(column), location="bottom", shrink=0.9, aspect=30,
+                               label=f"{name}\n{direction}")
+            bar.ax.tick_params(labelsize=label_size)
+            if not reward:
+                bar.ax.invert_xaxis()  # the best values on the right in every colour bar
         if title:
-            fig.suptitle(title, x=0.01, ha="left", fontsize=10.5)
+            fig.suptitle(title, x=0.01, ha="left", fontsize=label_size + 2)
     return fig
 
 
