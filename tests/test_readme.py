@@ -1,0 +1,48 @@
+"""The README speaks to a stranger: the files its tables name exist, and no internal wording."""
+
+import re
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+README = (REPO / "README.md").read_text()
+
+_FILE = re.compile(r"^[\w.-]+(/[\w.-]*)*$")
+_EXT = (".txt", ".py", ".md", ".ipynb", ".toml", ".npz", ".json", ".cff", ".png", ".pdf", ".sh")
+
+
+def _named_files(row: str) -> list[str]:
+    """Paths a table row names: backticked tokens that look like a file or folder, and link targets."""
+    names = []
+    for token in re.findall(r"`([^`]+)`", row):
+        token = token.strip()
+        if not _FILE.match(token) or token.startswith((".venv", "build/")):  # generated, not in the repository
+            continue
+        if "/" in token or token.endswith(_EXT):
+            names.append(token)
+    names += [t for t in re.findall(r"\]\(([^)#]+)\)", row) if "://" not in t]
+    return names
+
+
+def test_every_file_a_readme_table_names_exists():
+    rows = [line for line in README.splitlines() if line.startswith("|") and not set(line) <= set("|-: ")]
+    assert len(rows) > 20  # the claims, commands and benchmark tables
+    named = [(row, name) for row in rows for name in _named_files(row)]
+    assert any(name == "environment.txt" for _, name in named)  # the check sees the commands table
+    missing = [name for _, name in named if not (REPO / name).exists()]
+    assert not missing, f"README tables name files that do not exist: {missing}"
+
+
+def test_every_relative_link_of_the_readme_exists():
+    links = [t for t in re.findall(r"\]\(([^)#\s]+)\)", README) if "://" not in t]
+    links += re.findall(r'<img src="([^"]+)"', README)
+    assert links
+    assert [t for t in links if not (REPO / t).exists()] == []
+
+
+def test_no_internal_wording():
+    for word in (r"\bissue", r"REFERENCE\.md", r"\bRe23\b", r"\bthe lead\b", r"\bsession\b", "reference machine"):
+        assert not re.search(word, README, flags=re.IGNORECASE), word
+
+
+def test_the_machine_of_the_timings_is_named():
+    assert "Intel(R) Xeon(R) Processor" in README and "Debian GNU/Linux 12" in README and "Python 3.11.7" in README
