@@ -45,6 +45,7 @@ def test_bbn_root_wins(tmp_path):
     assert io.find_root(repo, environ={"BBN_ROOT": "  "}) == repo.resolve()  # blank: not set
 
 
+@pytest.mark.skipif(bool(os.environ.get("BBN_ROOT", "").strip()), reason="BBN_ROOT names another root")
 def test_this_checkout_resolves_to_itself():
     """The test suite runs from the repository, so the module-level paths point into it."""
     assert io.ROOT == REPO
