@@ -12,7 +12,8 @@
 #
 # Environment file: env/environment-X.Y.txt for Python X.Y if that file exists, else environment.txt.
 # Installer (INSTALLER=uv, the default): uv, pinned at UV_VERSION and installed with pip into UV_HOME
-# (build/uv) the first time; when uv cannot be installed or fails, plain pip.  INSTALLER=pip uses
+# (build/uv) the first time unless that version is on PATH; when uv cannot be installed or fails,
+# plain pip.  INSTALLER=pip uses
 # pip only.
 set -euo pipefail
 
@@ -74,6 +75,10 @@ trap 'rm -rf "$venv"; echo "interrupted: $venv removed" >&2; exit 130' INT TERM
 start=$SECONDS
 uv_bin=$uv_home/bin/uv
 get_uv() {
+    if [[ $("$uv_bin" --version 2>/dev/null) != "uv $uv_version"* ]] &&
+        [[ $(uv --version 2>/dev/null) == "uv $uv_version"* ]]; then
+        uv_bin=$(command -v uv)  # the pinned version is already on PATH
+    fi
     [[ -x $uv_bin ]] && [[ $("$uv_bin" --version 2>/dev/null) == "uv $uv_version"* ]] && return 0
     rm -rf "$uv_home"
     "$python" -m venv "$uv_home" &&
