@@ -66,9 +66,12 @@ def test_paths_are_computed_at_import_from_the_rule(tmp_path):
     assert lines[:2] == [str(tmp_path / "chosen"), str(tmp_path / "chosen" / "data")]
 
 
-def test_git_commit_reads_the_resolved_repository():
+def test_git_commit_reads_the_resolved_repository(tmp_path):
     commit = io.git_commit(REPO)
     assert commit == "unknown" or len(commit.split("-")[0]) == 40
+    if commit != "unknown":  # a folder inside the repository is not a repository of its own
+        assert io.git_commit(REPO / "src") == "unknown"
+    assert io.git_commit(tmp_path) == "unknown"
 
 
 def test_cli_root_flag_writes_under_root(tmp_path, monkeypatch):

@@ -132,9 +132,15 @@ def source_hash() -> str:
 
 def git_commit(root: str | Path | None = None) -> str:
     """HEAD commit of the repository at `root` (default `ROOT`, the project root resolved
-    above), with ``-dirty`` when its tree has changes; ``unknown`` outside a git repository."""
-    root = str(ROOT if root is None else root)
+    above), with ``-dirty`` when its tree has changes; ``unknown`` when `root` is not the top
+    folder of a git repository (a folder inside someone else's repository is not this one)."""
+    root = str(Path(ROOT if root is None else root).resolve())
     try:
+        top = subprocess.run(
+            ["git", "-C", root, "rev-parse", "--show-toplevel"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        if Path(top).resolve() != Path(root):
+            return "unknown"
         head = subprocess.run(
             ["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
         ).stdout.strip()
