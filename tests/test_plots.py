@@ -293,7 +293,8 @@ def test_heatmap_labels_are_print_sized_with_stated_colour_direction():
     wanted = [s for s in sweeps.default_sweeps() if s.agent == "bbn"]
     if not all(sweeps.sweep_paths(s.name)[0].is_file() for s in wanted):
         pytest.skip("the committed sweeps are not in data/sweeps")
-    fig = sweeps.heatmap_figure([sweeps.load_sweep(s) for s in wanted], "bbn", title="BBN")
+    fig = sweeps.heatmap_figure([sweeps.load_sweep(s) for s in wanted], "bbn", title="BBN: C x gamma, zeta-eb")
+    assert fig._suptitle.get_text() == "BBN: C x γ, zeta-eb"
     assert fig.get_figwidth() <= 7.5  # a page's text width: the sizes below are the printed sizes
     texts = [t for t in fig.findobj(matplotlib.text.Text) if t.get_text().strip()]
     assert texts and min(t.get_fontsize() for t in texts) >= 8

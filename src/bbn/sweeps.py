@@ -642,6 +642,8 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
     the right, as the highest reward is.  Parameters are written as symbols (γ, δ, β).
     Returns a `matplotlib.figure.Figure` (save with `bbn.plots.save_figure`).
     """
+    import re
+
     from matplotlib.figure import Figure
 
     from .plots import style
@@ -682,6 +684,8 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
             if not reward:
                 bar.ax.invert_xaxis()  # the best values on the right in every colour bar
         if title:
+            for name, symbol in symbols.items():  # "C x gamma" -> "C x γ" (agent names such as zeta-eb kept)
+                title = re.sub(rf"(?<![\w-]){name}(?![\w-])", symbol, title)
             fig.suptitle(title, x=0.01, ha="left", fontsize=label_size + 2)
     return fig
 
