@@ -779,7 +779,7 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    from .plots import style
+    from .plots import agent_style, style
 
     items = [(r, pr) for r in results if r.role in roles for pr in r.parts]
     with style():
@@ -801,7 +801,8 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
                 ax.axvline(v, color="0.5", ls="--", lw=0.8)
         ax.axvline(0, color="black", lw=0.8)
         ax.set_yticks(range(len(items)))
-        ax.set_yticklabels([f"{r.claim.id} {pr.variant} vs {pr.part.baseline} · {pr.part.metric}"
+        ax.set_yticklabels([f"{r.claim.id} {agent_style(pr.variant).label} vs {agent_style(pr.part.baseline).label}"
+                            f" · {pr.part.metric}"
                             for r, pr in items], fontsize=7)
         ax.set_ylim(len(items) - 0.5, -0.5)
         ax.grid(axis="y", visible=False)
