@@ -290,15 +290,20 @@ class PlanningAgent(CountModel):
         active = self._runs  # runs whose policy may still improve
         while active.size:
             self.vi_sweeps += 1
+            # every run still active: views of the whole batch instead of gathered copies (same numbers)
+            every = active.size == R
             rows, p_a = active[:, None], pi[active]
             P_pi = self.p_plan[rows, states, p_a]  # (r, S, S)
-            r_pi = self.r_plan[rows, states, p_a]  # (r, S)
+            r_all = self.r_plan if every else self.r_plan[active]
+            r_pi = r_all[self._runs[: active.size, None], states, p_a]  # (r, S)
             V = np.linalg.solve(self._eye - g * P_pi, r_pi[:, :, None])  # (I - g P_pi) V = r_pi
-            Q_a = self.r_plan[active] + g * (Pf[active] @ V).reshape(-1, S, A)
+            Q_a = r_all + g * ((Pf if every else Pf[active]) @ V).reshape(-1, S, A)
             Q[active] = Q_a
-            q_pi = np.take_along_axis(Q_a, p_a[:, :, None], axis=2)[:, :, 0]
-            better = Q_a.max(axis=2) > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
-            pi[active] = np.where(better, Q_a.argmax(axis=2), p_a)
+            q_pi = Q_a[self._runs[: active.size, None], states, p_a]
+            best = Q_a.argmax(axis=2)
+            q_best = Q_a[self._runs[: active.size, None], states, best]  # = Q_a.max(axis=2)
+            better = q_best > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
+            pi[active] = np.where(better, best, p_a)
             active = active[better.any(axis=1)]
         self.policy = pi
         self.Q = Q
