@@ -443,10 +443,10 @@ def test_a_too_large_request_is_refused_before_allocating(tmp_path, capsys, monk
     monkeypatch.setattr(io, "available_memory", lambda: 8 * 10**9)  # the same verdict on any machine
     monkeypatch.setattr(experiments, "run_experiment", lambda *a, **k: pytest.fail("allocated anyway"))
     t0 = time.perf_counter()
-    rc, _, err = bbn(capsys, "run", "stationary", *argv, "--out", tmp_path)
+    rc, _, err = bbn(capsys, "run", "stationary", *argv, "--out", tmp_path / "new")
     line = one_line(err)
     assert rc == 2 and "needs about" in line and "of memory but 8.0 GB are available" in line
-    assert time.perf_counter() - t0 < 5 and files(tmp_path) == []
+    assert time.perf_counter() - t0 < 5 and not (tmp_path / "new").exists()  # not even the folder
 
 
 def test_the_memory_estimate_grows_with_runs_states_and_actions():

@@ -142,8 +142,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         load_world(resolve_world_file(cfg.world_file))  # fail before any work on a malformed world
     if args.root is not None:
         io.set_root(args.root)  # also what the sidecar's git commit is read from
-    out = io.check_writable(Path(args.out) if args.out is not None else io.DATA_DIR,
-                            "--out" if args.out is not None else "--root")
+    target = Path(args.out) if args.out is not None else io.DATA_DIR
+    from .experiments import estimate_memory
+
+    io.check_memory(estimate_memory(cfg), f"{cfg.n_runs} runs x {cfg.n_steps} steps of {len(cfg.agents)} agent(s)",
+                    "use fewer --runs, --steps or --agents")  # a too-large request fails before any folder is made
+    out = io.check_writable(target, "--out" if args.out is not None else "--root")
     path, computed = run(cfg, out, force=args.force, progress=None if not args.quiet else False)
     if not args.quiet:
         print(f"{'wrote' if computed else 'up to date (same config hash):'} {path}")
