@@ -107,19 +107,24 @@ def bench_figures(python: str = sys.executable, jobs: int = 2) -> int:
         repo = scratch_copy(Path(tmp) / "repo")
         print(f"# make figures from an empty data/ in a scratch copy ({repo}); {_machine()}", flush=True)
         t0 = time.perf_counter()
-        proc = subprocess.run(["make", "--no-print-directory", "-C", str(repo), "figures", "NO_VENV=1",
-                               f"PY={python}", f"JOBS={jobs}"], capture_output=True, text=True)
+        proc = subprocess.Popen(["make", "--no-print-directory", "-C", str(repo), "figures", "NO_VENV=1",
+                                 f"PY={python}", f"JOBS={jobs}"], stdout=subprocess.PIPE, text=True)
+        lines = []
+        for line in proc.stdout:  # shown as it comes (the data steps' bars go to stderr as usual)
+            print(f"  | {line}", end="", flush=True)
+            lines.append(line)
+        proc.wait()
         total = time.perf_counter() - t0
+    out = "".join(lines)
     if proc.returncode != 0:
-        print(proc.stdout[-3000:], proc.stderr[-3000:], sep="\n")
         print(f"bbn.bench: error: make figures failed with status {proc.returncode}", file=sys.stderr)
         return 1
     print(f"{'phase':<36}{'seconds':>9}")
-    for m in re.finditer(r"^\[([\w-]+)\]\s+([\d.]+) s", proc.stdout, flags=re.M):
+    for m in re.finditer(r"^\[([\w-]+)\]\s+([\d.]+) s", out, flags=re.M):
         print(f"{'data: ' + m.group(1):<36}{float(m.group(2)):>9.1f}")
-    for m in re.finditer(r"^(notebooks/\S+):\s+([\d.]+) s", proc.stdout, flags=re.M):
+    for m in re.finditer(r"^(notebooks/\S+):\s+([\d.]+) s", out, flags=re.M):
         print(f"{m.group(1):<36}{float(m.group(2)):>9.1f}")
-    for m in re.finditer(r"^(data|total): ([\d.]+) s", proc.stdout, flags=re.M):
+    for m in re.finditer(r"^(data|total): ([\d.]+) s", out, flags=re.M):
         print(f"{m.group(1) + (' (all data steps)' if m.group(1) == 'data' else ' (notebooks, ' + str(jobs) + ' at once)'):<36}"
               f"{float(m.group(2)):>9.1f}")
     verdict = "met" if total <= FIGURES_TARGET_S else "missed"
