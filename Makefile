@@ -63,9 +63,9 @@ notebooks: $(EXECUTED)
 
 # Only the notebooks that changed run again; all of them when src/, the environment, the data (the manifest
 # that `bbn data` rewrites when a data file changed) or the figures changed (a deleted figure changes its
-# directory).  bbn.notebooks prints each wall time and the total.
+# directory).  bbn.report.notebooks prints each wall time and the total.
 $(EXECUTED): $(ENV) $(NOTEBOOKS) $(wildcard src/bbn/*.py src/bbn/*/*.py) $(DATA_DIR)/.manifest $(wildcard $(FIG_DIR)/)
-	$(PY) -m bbn.notebooks $(FLAGS) --jobs $(JOBS) $(if $(filter-out $(NOTEBOOKS),$?),$(NOTEBOOKS),$(filter $(NOTEBOOKS),$?))
+	$(PY) -m bbn.report.notebooks $(FLAGS) --jobs $(JOBS) $(if $(filter-out $(NOTEBOOKS),$?),$(NOTEBOOKS),$(filter $(NOTEBOOKS),$?))
 	@mkdir -p $(@D) && touch $@
 
 $(DATA_DIR)/.manifest: $(ENV)
@@ -75,10 +75,10 @@ test: $(ENV) ## run the test suite (unit, property, CLI, doctests, quick noteboo
 	$(PY) -m pytest
 
 bench: $(ENV) ## print agent-steps per second of every agent and the experiments' wall time
-	$(PY) -m bbn.bench
+	$(PY) -m bbn.report.bench
 
 bench-figures: $(ENV) ## time `make figures` from an empty data/ in a scratch copy of the repository
-	$(PY) -m bbn.bench --figures
+	$(PY) -m bbn.report.bench --figures
 
 test-matrix: ## the quick tests under every supported Python on PATH (3.11, 3.12, 3.13), each in build/venv-X.Y
 	@env/test-matrix.sh $(QUICK_TESTS)

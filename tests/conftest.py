@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bbn.gridworld import make_gridworld
+from bbn.world.gridworld import make_gridworld
 
 
 @pytest.fixture(scope="session")

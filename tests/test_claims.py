@@ -1,13 +1,13 @@
-"""bbn.claims: the verdict rule on hand-made fixtures, the metrics, and paper/claims.md vs data/."""
+"""bbn.analysis.claims: the verdict rule on hand-made fixtures, the metrics, and paper/claims.md vs data/."""
 
 import json
 
 import numpy as np
 import pytest
 
-from bbn import claims as cl
+from bbn.analysis import claims as cl
 from bbn import io
-from bbn.experiments import EXPERIMENTS
+from bbn.engine.experiments import EXPERIMENTS
 
 AGENTS = ("bbn", "bbn-ns", "zeta-rmax", "zeta-eb", "epsilon-greedy")
 FAST = 999  # resamples in these tests (the permutation p is still far below 0.05 for separated samples)
@@ -220,7 +220,7 @@ def test_metric_needing_a_change_refuses_stationary():
 def test_robustness_pending_and_hook(tmp_path):
     assert cl.decide_robustness(tmp_path)[0] == cl.PENDING
     # an incomplete set of sweeps (one small sweep of one agent in one setting) is still pending
-    from bbn.sweeps import Sweep, run_sweeps
+    from bbn.analysis.sweeps import Sweep, run_sweeps
 
     run_sweeps([Sweep("stationary", "bbn", (("C", (1.0, 5.0)),), n_runs=2, n_steps=60)], tmp_path, progress=False)
     verdict, why = cl.decide_robustness(tmp_path)

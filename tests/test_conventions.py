@@ -8,8 +8,8 @@ import pytest
 
 from bbn.agents import CONVENTIONS, convention_overrides, make_agent, make_config
 from bbn.cli import main
-from bbn.experiments import ExperimentConfig, parse_override
-from bbn.runner import run_experiment
+from bbn.engine.experiments import ExperimentConfig, parse_override
+from bbn.engine.runner import run_experiment
 
 
 def _step(agent, s, a, r, s_next, t=0):

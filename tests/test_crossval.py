@@ -1,7 +1,7 @@
 """Cross-validation against the independent replication's code (Re23) on its world Stationary_-1_1.
 
 Re23's worlds must load with the meaning they have in Re23's code, and our baselines under the re23
-convention profile must agree with Re23's own runs by the rule `bbn.crossval.VERDICT_RULE` (stated
+convention profile must agree with Re23's own runs by the rule `bbn.analysis.crossval.VERDICT_RULE` (stated
 before any number was computed), while BEB under the default conventions must differ: the rule can
 fail.  The 20 x 3000 runs of notebook 09 are reused from ``data/crossval/`` when their config and
 engine hashes match (a few seconds); otherwise they are computed in a temporary folder (about a
@@ -13,11 +13,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bbn import crossval, io
-from bbn.claims import summarise
-from bbn.experiments import _cached, load, run
-from bbn.gridworld import follows_path, intended_cell, reachable_cells
-from bbn.mdp import load_world, policy_iteration
+from bbn.analysis import crossval
+from bbn import io
+from bbn.analysis.claims import summarise
+from bbn.engine.experiments import _cached, load, run
+from bbn.world.gridworld import follows_path, intended_cell, reachable_cells
+from bbn.world.mdp import load_world, policy_iteration
 
 FIGURE_PATH = (0, 5, 10, 15, 16, 17, 18, 19, 14)  # the optimal path of Lopes et al.'s figure
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bbn.agents import make_agent, make_config
-from bbn.equations import (
+from bbn.agents.equations import (
     argmax_random,
     beb_reward,
     decay,

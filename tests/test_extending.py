@@ -10,8 +10,8 @@ import pytest
 from bbn.agents import INDICES, REGISTRY, AgentConfig, AgentSpec, CountModel, register, register_index
 from bbn.agents.bbn import BBNAgent, BBNConfig
 from bbn.cli import main
-from bbn.equations import argmax_random
-from bbn.experiments import QUICK, ExperimentConfig, load, run
+from bbn.agents.equations import argmax_random
+from bbn.engine.experiments import QUICK, ExperimentConfig, load, run
 
 TOY_NAMES = ("bbn-greedy-toy", "uniform-toy")
 

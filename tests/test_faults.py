@@ -34,10 +34,13 @@ import nbformat
 import numpy as np
 import pytest
 
-from bbn import cli, experiments, io, notebooks, sweeps
+from bbn import cli, io
+from bbn.engine import experiments
+from bbn.report import notebooks
+from bbn.analysis import sweeps
 from bbn.agents import REGISTRY, make_config
 from bbn.agents.base import field_ranges, parse_range
-from bbn.experiments import ExperimentConfig
+from bbn.engine.experiments import ExperimentConfig
 
 TINY = ("--runs", "2", "--steps", "20", "--agents", "bbn")
 SRC = Path(io.__file__).resolve().parents[1]
@@ -170,18 +173,23 @@ def test_every_engine_module_is_hashed_and_report_modules_are_not(tmp_path):
     base = io.source_hash(pkg)
     assert base == io.source_hash()  # the copy hashes like the original
     engine = {p.relative_to(pkg).as_posix() for p in io.engine_files(pkg)}
-    for must in ("experiments.py", "sweeps.py", "sensitivity.py", "runner.py", "stats.py", "io.py",
-                 "agents/bbn.py", "agents/planning.py", "mdp.py", "gridworld.py", "schedules.py"):
+    for must in ("engine/experiments.py", "analysis/sweeps.py", "analysis/sensitivity.py", "analysis/claims.py",
+                 "engine/runner.py", "engine/scaling.py", "analysis/stats.py", "io.py", "pipeline.py",
+                 "agents/bbn.py", "agents/planning.py", "agents/slots.py", "world/mdp.py", "world/gridworld.py",
+                 "world/schedules.py", "world/slots.py"):
         assert must in engine
     for p in sorted(pkg.rglob("*.py")):
         rel = p.relative_to(pkg).as_posix()
         text = p.read_text()
         p.write_text(text + "\nCHANGED = 1\n")
-        assert (io.source_hash(pkg) != base) == (rel not in io.REPORT_ONLY_MODULES), rel
+        assert (io.source_hash(pkg) != base) == (not io.is_report_only(rel)), rel
         p.write_text(text)
     assert io.source_hash(pkg) == base
     (pkg / "new_module.py").write_text("X = 1\n")  # a module added later is hashed without a list to edit
     assert io.source_hash(pkg) != base
+    (pkg / "new_module.py").unlink()
+    (pkg / "report" / "new_figure.py").write_text("X = 1\n")  # a new report module is not
+    assert io.source_hash(pkg) == base
 
 
 def test_an_engine_edit_invalidates_the_cache(good_result, capsys, monkeypatch):
@@ -387,7 +395,7 @@ def test_cli_rejects_bad_options(tmp_path, capsys, monkeypatch, argv, needle):
 
 
 def _world(tmp_path, **change):
-    from bbn.gridworld import make_gridworld
+    from bbn.world.gridworld import make_gridworld
 
     mdp, _ = make_gridworld(0)
     arrays = {"P": mdp.P, "R": mdp.R, "start": np.int64(0), "horizon": np.int64(30), **change}
@@ -404,7 +412,7 @@ def _world(tmp_path, **change):
 ])
 def test_malformed_worlds_are_rejected_in_one_line(tmp_path, capsys, change, needle):
     if change == "complex":
-        from bbn.gridworld import make_gridworld
+        from bbn.world.gridworld import make_gridworld
 
         change = {"P": make_gridworld(0)[0].P.astype(complex)}
     world = _world(tmp_path, **change)
@@ -478,7 +486,7 @@ def test_bad_notebooks_are_refused_before_running(tmp_path, capsys, monkeypatch,
     good = _good_notebook(tmp_path / "good.ipynb")
     monkeypatch.setattr(notebooks, "execute", lambda *a, **k: pytest.fail("a notebook ran"))
     rc = notebooks.main([str(good), str(bad), "--out", str(tmp_path / "out")])
-    line = one_line(capsys.readouterr().err, "bbn.notebooks: error:")
+    line = one_line(capsys.readouterr().err, "bbn.report.notebooks: error:")
     assert rc == 2 and needle in line and str(bad) in line and not (tmp_path / "out").exists()
 
 
@@ -490,7 +498,7 @@ def test_unwritable_notebook_output_is_refused_before_running(tmp_path, capsys, 
         out = str(tmp_path / "taken")
     monkeypatch.setattr(notebooks, "execute", lambda *a, **k: pytest.fail("a notebook ran"))
     rc = notebooks.main([str(good), "--out", out])
-    line = one_line(capsys.readouterr().err, "bbn.notebooks: error:")
+    line = one_line(capsys.readouterr().err, "bbn.report.notebooks: error:")
     assert rc == 2 and "`--out`" in line
 
 
@@ -502,7 +510,7 @@ def test_ctrl_c_in_the_notebook_runner_exits_130(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(notebooks, "execute", interrupted)
     rc = notebooks.main([str(good), "--out", str(tmp_path / "out")])
-    assert rc == 130 and one_line(capsys.readouterr().err, "bbn.notebooks: interrupted")
+    assert rc == 130 and one_line(capsys.readouterr().err, "bbn.report.notebooks: interrupted")
     assert files(tmp_path / "out") == []
 
 
@@ -510,8 +518,8 @@ def test_ctrl_c_in_the_notebook_runner_exits_130(tmp_path, capsys, monkeypatch):
 @pytest.mark.parametrize("module,argv,delay", [
     ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 0.3),  # loading
     ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 1.5),  # computing
-    ("bbn.sweeps", ["--jobs", "2", "--quiet"], 2.5),  # the full sweeps: joblib workers are busy
-], ids=["bbn-loading", "bbn-computing", "bbn.sweeps-joblib"])
+    ("bbn.analysis.sweeps", ["--jobs", "2", "--quiet"], 2.5),  # the full sweeps: joblib workers are busy
+], ids=["bbn-loading", "bbn-computing", "bbn.analysis.sweeps-joblib"])
 def test_sigint_exits_130_with_one_line_and_no_partial_file(tmp_path, module, argv, delay):
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", module, *argv, "--out", str(out)], env=subprocess_env(),

@@ -1,17 +1,11 @@
-"""Tests for bbn.klucb (vectorised Bernoulli KL-UCB index)."""
+"""Tests for bbn.agents.klucb (vectorised Bernoulli KL-UCB index)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from bbn.klucb import (
-    EPS,
-    bernoulli_kl,
-    check_inputs,
-    klucb_index,
-    scalar_klucb_reference,
-)
+from bbn.agents.klucb import EPS, bernoulli_kl, check_inputs, klucb_index, scalar_klucb_reference
 
 PREC = 1e-6
 

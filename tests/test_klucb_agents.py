@@ -16,10 +16,10 @@ from bbn.agents.klucb_agents import (
     klucb_q_index,
     q_interval,
 )
-from bbn.equations import argmax_random, ucb_index
-from bbn.klucb import scalar_klucb_reference
-from bbn.runner import run_experiment
-from bbn.schedules import PeriodicChange, SingleChange, Stationary
+from bbn.agents.equations import argmax_random, ucb_index
+from bbn.agents.klucb import scalar_klucb_reference
+from bbn.engine.runner import run_experiment
+from bbn.world.schedules import PeriodicChange, SingleChange, Stationary
 
 LO, HI = DEFAULT_Q_BOUNDS
 W = HI - LO

@@ -9,7 +9,8 @@ import sys
 import nbformat
 import pytest
 
-from bbn import io, notebooks
+from bbn import io
+from bbn.report import notebooks
 
 NOTEBOOKS = sorted((io.ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 
@@ -67,14 +68,14 @@ def test_make_figures_runs_data_steps_first_and_then_does_nothing_when_up_to_dat
     if error:
         pytest.fail(error, pytrace=False)
     out = proc.stdout
-    assert out.index("-m bbn data") < out.index("-m bbn.notebooks")  # the data steps run before any notebook
+    assert out.index("-m bbn data") < out.index("-m bbn.report.notebooks")  # the data steps run before any notebook
     for step in ("census", "experiments", "kl-ucb", "sweeps", "scaling", "sensitivity"):
         assert f"[{step}]" in out, step
     again = _make_figures(root)
     assert again.returncode == 0, again.stderr
     computed_now = re.findall(r"\((\d+) computed now\)", again.stdout)
     assert computed_now and set(computed_now) == {"0"} and "wrote" not in again.stdout  # every step: cached
-    assert "bbn.notebooks" not in again.stdout  # and no notebook ran again
+    assert "bbn.report.notebooks" not in again.stdout  # and no notebook ran again
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
@@ -128,7 +129,7 @@ def test_inject_parameters_goes_after_the_parameters_cell():
     assert once.cells[2].id == notebooks.INJECTED_TAG and len(nb.cells) == 3  # the input is not changed
     twice = notebooks.inject_parameters(once, False, None)  # an earlier injection is replaced
     injected = [c.source for c in twice.cells if notebooks.INJECTED_TAG in c.metadata.get("tags", [])]
-    assert injected == ["# Parameters injected by bbn.notebooks\nQUICK = False\nOUT = None"] and len(twice.cells) == 4
+    assert injected == ["# Parameters injected by bbn.report.notebooks\nQUICK = False\nOUT = None"] and len(twice.cells) == 4
     with pytest.raises(ValueError, match="`parameters`"):
         notebooks.inject_parameters(_notebook("x = 1", tagged=None), False, None)
 

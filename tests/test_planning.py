@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bbn.mdp import expected_reward, policy_evaluation, policy_iteration, value_iteration
+from bbn.world.mdp import expected_reward, policy_evaluation, policy_iteration, value_iteration
 
 from .conftest import random_mdp
 

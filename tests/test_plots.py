@@ -11,9 +11,9 @@ from matplotlib.figure import Figure
 from matplotlib.colors import to_rgb
 from matplotlib.layout_engine import PlaceHolderLayoutEngine
 
-from bbn import plots
+from bbn.report import plots
 from bbn.agents import ALL_AGENTS, PAPER_AGENTS
-from bbn.mdp import TabularMDP, policy_iteration
+from bbn.world.mdp import TabularMDP, policy_iteration
 
 
 def _arrays(n_agents=2, runs=3, steps=40, changes=(20,)):
@@ -174,9 +174,9 @@ def test_world_figure_draws_every_cell(grid_world):
 
 _RENDER = """
 import numpy as np
-from bbn import plots
-from bbn.gridworld import make_gridworld
-from bbn.mdp import policy_iteration
+from bbn.report import plots
+from bbn.world.gridworld import make_gridworld
+from bbn.world.mdp import policy_iteration
 mdp, _ = make_gridworld(0)
 policy, V = policy_iteration(mdp.r_sa, mdp.P, 0.95)
 plots.save_figure(plots.world_figure(mdp, policy, V, title="world"), OUT, "world")
@@ -288,12 +288,13 @@ def test_main_curves_figure_legend_keys_differ_in_grayscale():
 
 
 def test_heatmap_labels_are_print_sized_with_stated_colour_direction():
-    from bbn import sweeps
+    from bbn.analysis import sweeps
+    from bbn.report import figures
 
     wanted = [s for s in sweeps.default_sweeps() if s.agent == "bbn"]
     if not all(sweeps.sweep_paths(s.name)[0].is_file() for s in wanted):
         pytest.skip("the committed sweeps are not in data/sweeps")
-    fig = sweeps.heatmap_figure([sweeps.load_sweep(s) for s in wanted], "bbn", title="BBN: C x gamma, zeta-eb")
+    fig = figures.heatmap_figure([sweeps.load_sweep(s) for s in wanted], "bbn", title="BBN: C x gamma, zeta-eb")
     assert fig._suptitle.get_text() == "BBN: C x γ, zeta-eb"
     assert fig.get_figwidth() <= 7.5  # a page's text width: the sizes below are the printed sizes
     texts = [t for t in fig.findobj(matplotlib.text.Text) if t.get_text().strip()]

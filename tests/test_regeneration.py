@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from bbn import io
-from bbn.experiments import EXPERIMENTS, ExperimentConfig, run
+from bbn.engine.experiments import EXPERIMENTS, ExperimentConfig, run
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from bbn.agents import ALL_AGENTS, make_config
-from bbn.runner import run_experiment
-from bbn.schedules import PeriodicChange, SingleChange, Stationary
+from bbn.engine.runner import run_experiment
+from bbn.world.schedules import PeriodicChange, SingleChange, Stationary
 
 QUICK = dict(n_steps=120, eval_every=10, progress=False)
 SCHEDULES = [Stationary(), SingleChange(step=50), PeriodicChange(period=40)]

@@ -1,13 +1,14 @@
-"""bbn.sensitivity: the alternatives as data, their configs, and a tiny end-to-end run."""
+"""bbn.analysis.sensitivity: the alternatives as data, their configs, and a tiny end-to-end run."""
 
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from bbn import claims as cl
-from bbn import sensitivity as se
-from bbn.experiments import EXPERIMENTS, ExperimentConfig, load, run
+from bbn.analysis import claims as cl
+from bbn.analysis import sensitivity as se
+from bbn.report import figures
+from bbn.engine.experiments import EXPERIMENTS, ExperimentConfig, load, run
 
 
 def test_alternatives_are_valid_plain_data():
@@ -69,7 +70,7 @@ def test_tiny_end_to_end(tmp_path):
     # bit-identical to the default's
     a0, _ = load("single-change", tmp_path)
     a1, m1 = load("single-change", se.alternative_dir(tmp_path, alts[0]))
-    assert "reward_ext" not in a1 and m1["summary"].startswith("bbn.claims.summarise:")
+    assert "reward_ext" not in a1 and m1["summary"].startswith("bbn.analysis.claims.summarise:")
     s0 = cl.summarise(a0)
     assert sorted(s0) == sorted(a1)
     for k, agent in enumerate(a1["agents"]):
@@ -81,7 +82,7 @@ def test_tiny_end_to_end(tmp_path):
     wide = se.verdict_table(long)
     assert list(wide.columns) == ["default", "zeta-rmax-m2", "swap-states"]
     assert set(np.unique(wide.to_numpy())) <= set(cl.VERDICTS)
-    # the default column is exactly bbn.claims on the default data
+    # the default column is exactly bbn.analysis.claims on the default data
     data = {n: load(n, tmp_path)[0] for n in EXPERIMENTS}
     ref = cl.decide_claims(data, secondary_metrics=False, n_resamples=99)
     assert [r.verdict for r in ref] == list(wide["default"])
@@ -94,7 +95,7 @@ def test_tiny_end_to_end(tmp_path):
     text = se.sensitivity_markdown(long, alts, cl.decide_robustness(tmp_path))
     assert text == se.sensitivity_markdown(long, alts, cl.decide_robustness(tmp_path))
     assert "| C8 | - | pending (sweeps) |" in text and str(tmp_path) not in text
-    fig = se.verdict_grid_figure(long)
+    fig = figures.verdict_grid_figure(long)
     assert len(fig.axes) == 1
 
 
@@ -111,8 +112,8 @@ def test_alternatives_need_current_default_data(tmp_path):
 # --- Re23's worlds, cr sums, Re23's conventions -------------------------------------------------
 def test_re23_worlds_are_in_the_repository_and_fit_the_schedules():
     from bbn import io
-    from bbn.gridworld import GridConfig, follows_path, intended_cell, reachable_cells
-    from bbn.mdp import load_world, value_iteration
+    from bbn.world.gridworld import GridConfig, follows_path, intended_cell, reachable_cells
+    from bbn.world.mdp import load_world, value_iteration
 
     grid = GridConfig()
     for f in se.RE23_WORLD_FILES:
@@ -129,8 +130,8 @@ def test_re23_worlds_are_in_the_repository_and_fit_the_schedules():
 
 def test_world_files_run_i_on_file_i_mod_n(tmp_path):
     from bbn import io
-    from bbn.mdp import load_world
-    from bbn.runner import run_experiment
+    from bbn.world.mdp import load_world
+    from bbn.engine.runner import run_experiment
 
     files = se.RE23_WORLD_FILES[:2]
     cfg = ExperimentConfig("periodic-change", agents=("bbn", "zeta-rmax"), n_runs=3, n_steps=120, period=40,
@@ -142,7 +143,7 @@ def test_world_files_run_i_on_file_i_mod_n(tmp_path):
     # run 2 is on the first file: the same numbers as run 2 computed alone on that world
     w0 = load_world(io.ROOT / files[0])
     from dataclasses import replace as dc_replace
-    from bbn.gridworld import GridConfig
+    from bbn.world.gridworld import GridConfig
     alone = run_experiment(cfg.agent_configs(), n_runs=3, n_steps=120, schedule=cfg.schedule(), eval_every=40,
                            world=dc_replace(w0, layout=GridConfig().layout), runs=[2])
     assert np.array_equal(alone.reward_ext[:, 0], a["reward_ext"][:, 2])
@@ -207,7 +208,7 @@ def test_c_map_tiny_end_to_end(tmp_path):
     assert answer.startswith(("Yes", "No"))
     text = se.c_map_markdown(long)
     assert text == se.c_map_markdown(long) and answer in text and str(tmp_path) not in text
-    assert len(se.c_map_figure(long).axes) == 1
+    assert len(figures.c_map_figure(long).axes) == 1
 
 
 def test_c_map_detects_data_from_other_defaults(tmp_path):

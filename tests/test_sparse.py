@@ -1,4 +1,4 @@
-"""Slot worlds and slot agents (bbn.sparse): the generator's rules, equivalence with the dense
+"""Slot worlds and slot agents (bbn.world.slots): the generator's rules, equivalence with the dense
 code on small worlds, the run loop on slot worlds, memory O(S), the timing helpers."""
 
 from dataclasses import replace
@@ -7,21 +7,14 @@ import numpy as np
 import pytest
 
 from bbn.agents import make_agent, make_config
-from bbn.equations import zeta_from_counts
-from bbn.gridworld import GridConfig, intended_cell, make_gridworld, reachable_cells
-from bbn.mdp import value_iteration
-from bbn.runner import run_experiment
-from bbn.schedules import PeriodicChange
-from bbn.sparse import (
-    SlotWorld,
-    SparseBBNAgent,
-    SparseZetaRMaxAgent,
-    grid_successors,
-    loglog_slope,
-    make_large_gridworld,
-    make_slot_agent,
-    time_per_agent_step,
-)
+from bbn.agents.equations import zeta_from_counts
+from bbn.world.gridworld import GridConfig, intended_cell, make_gridworld, reachable_cells
+from bbn.world.mdp import value_iteration
+from bbn.engine.runner import run_experiment
+from bbn.world.schedules import PeriodicChange
+from bbn.world.slots import SlotWorld, grid_successors, make_large_gridworld
+from bbn.agents.slots import SparseBBNAgent, SparseZetaRMaxAgent, make_slot_agent
+from bbn.engine.scaling import loglog_slope, time_per_agent_step
 
 QUICK = dict(progress=False, measure=False, keep_agents=True)
 

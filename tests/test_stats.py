@@ -1,4 +1,4 @@
-"""Tests for :mod:`bbn.stats` (hand-checkable fixtures + scipy cross-checks)."""
+"""Tests for :mod:`bbn.analysis.stats` (hand-checkable fixtures + scipy cross-checks)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from bbn import stats
+from bbn.analysis import stats
 
 A = np.array([1.0, 2.0, 3.0])
 B = np.array([0.0, 0.0, 0.0])

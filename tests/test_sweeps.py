@@ -6,11 +6,12 @@ import joblib
 import numpy as np
 import pytest
 
-from bbn import sweeps
+from bbn.analysis import sweeps
+from bbn.report import figures
 from bbn.agents import make_config
-from bbn.runner import run_experiment
-from bbn.schedules import SingleChange
-from bbn.sweeps import (
+from bbn.engine.runner import run_experiment
+from bbn.world.schedules import SingleChange
+from bbn.analysis.sweeps import (
     GRIDS,
     METRICS,
     Sweep,
@@ -229,8 +230,8 @@ def test_plot_heatmap_draws_every_cell(tmp_path):
     fig, axes = plt.subplots(1, 2)
     r2 = _fake("stationary", "bbn", {"C": (2.5, 5.0), "gamma": (0.9, 0.95, 0.975)}, [[1, 2, 3], [4, 5, 6]])
     r1 = _fake("stationary", "zeta-rmax", {"m": (0.45, 0.9)}, [1, 2])
-    im = sweeps.plot_heatmap(axes[0], r2)
-    sweeps.plot_heatmap(axes[1], r1, fmt="{:.1f}")
+    im = figures.plot_heatmap(axes[0], r2)
+    figures.plot_heatmap(axes[1], r1, fmt="{:.1f}")
     assert im.get_array().shape == (2, 3) and len(axes[0].texts) == 6 and len(axes[1].texts) == 2
     assert len(axes[0].patches) == 1  # the default cell (C = 5, gamma = 0.95) is outlined
     plt.close(fig)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bbn.gridworld import (
+from bbn.world.gridworld import (
     ACTIONS,
     MOVES,
     GridConfig,
@@ -13,8 +13,8 @@ from bbn.gridworld import (
     reachable_cells,
     to_relative,
 )
-from bbn.mdp import TabularMDP, load_world, policy_iteration, save_world
-from bbn.schedules import PeriodicChange, SingleChange, random_derangement
+from bbn.world.mdp import TabularMDP, load_world, policy_iteration, save_world
+from bbn.world.schedules import PeriodicChange, SingleChange, random_derangement
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

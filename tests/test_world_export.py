@@ -3,10 +3,10 @@
 import numpy as np
 
 from bbn.cli import main
-from bbn.experiments import ExperimentConfig, run, world_path
-from bbn.gridworld import GridConfig
-from bbn.mdp import load_world
-from bbn.runner import run_experiment, worlds_for_runs
+from bbn.engine.experiments import ExperimentConfig, run, world_path
+from bbn.world.gridworld import GridConfig
+from bbn.world.mdp import load_world
+from bbn.engine.runner import run_experiment, worlds_for_runs
 
 
 def _arrays(path):

@@ -1,8 +1,11 @@
 """Bellmanian Bandit Network (Bureau & Sebag, 2014): a reproduction artifact.
 
-The modules, from the bottom up: `mdp` (arrays, planning), `gridworld` (the world),
-`schedules` (changes), `equations` (the paper's equations), `agents`, `runner`
-(the one run loop), `io` (data files), `cli`.
+The layers, from the bottom up (each imports only the layers below it):
+`io` (data files, hashes, paths) <- `world` (MDP arrays and planners, the grid world, the
+change schedules, the successor-slot worlds) <- `agents` (the agent registry, BBN and the
+baselines, the paper's equations) <- `engine` (the one run loop, the experiments, the scaling
+timings) <- `analysis` (statistics, claims, sweeps, sensitivity, cross-validation) <- `report`
+(figures, notebook executor, benchmark).  On top: `pipeline` (the data steps), `cli`, `__main__`.
 """
 
 __version__ = "0.1.0"

@@ -75,7 +75,7 @@ def _cells(text: str) -> tuple[int, ...]:
 
 def _build_parser() -> _Parser:
     from .agents import CONVENTIONS
-    from .experiments import EXPERIMENTS
+    from .engine.experiments import EXPERIMENTS
 
     p = _Parser(prog="python -m bbn", description="Bellmanian Bandit Network reproduction.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -125,7 +125,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from .agents import ALL_AGENTS
-    from .experiments import QUICK, ExperimentConfig, parse_override, run
+    from .engine.experiments import QUICK, ExperimentConfig, parse_override, run
 
     agents = tuple(args.agents) if args.agents else ALL_AGENTS
     overrides = tuple(parse_override(o, agents) for o in args.overrides)
@@ -136,8 +136,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     changes = {"n_runs": args.runs, "n_steps": args.steps, "red": args.red, "change_mode": args.change_mode}
     cfg = replace(cfg, **{k: v for k, v in changes.items() if v is not None})
     if cfg.world_file:
-        from .experiments import resolve_world_file
-        from .mdp import load_world
+        from .engine.experiments import resolve_world_file
+        from .world.mdp import load_world
 
         load_world(resolve_world_file(cfg.world_file))  # fail before any work on a malformed world
     if args.root is not None:
@@ -153,9 +153,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_world(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .gridworld import GridConfig
-    from .mdp import policy_iteration, save_world
-    from .runner import worlds_for_runs
+    from .world.gridworld import GridConfig
+    from .world.mdp import policy_iteration, save_world
+    from .engine.runner import worlds_for_runs
 
     if args.run is not None and args.run < 0:
         raise ValueError(f"`--run` must be a run index >= 0; got {args.run}")

@@ -48,6 +48,9 @@ __all__ = [
     "source_hash",
     "engine_files",
     "REPORT_ONLY_MODULES",
+    "REPORT_ONLY_PACKAGES",
+    "is_report_only",
+    "QUICK_ROOT",
     "file_sha256",
     "arrays_hash",
     "ARRAYS_HASH_KEY",
@@ -112,11 +115,24 @@ DATA_DIR = ROOT / "data"
 FIGURES_DIR = ROOT / "figures"
 PAPER_DIR = ROOT / "paper"
 
-#: Modules of the package that cannot change a number in a result file: they draw figures,
-#: time the code, render the claims from loaded data, execute notebooks or parse the command
-#: line into a config (which is hashed itself).  Every *other* module of the package, present
-#: or future, is part of the engine hash (`source_hash`): the rule cannot drift.
-REPORT_ONLY_MODULES = ("__main__.py", "bench.py", "claims.py", "cli.py", "notebooks.py", "plots.py")
+#: The folder of the quick preset's data, figures and notebooks (`python -m bbn data --quick`).
+QUICK_ROOT = ROOT / "build" / "quick"
+
+#: What cannot change a number in a result file: the subpackage `bbn.report` (figures, tables,
+#: benchmarks, the notebook executor) and the top modules that parse the command line into a
+#: config (which is hashed itself).  Every *other* module of the package, present or future,
+#: is part of the engine hash (`source_hash`): the rule is on layers, so it cannot drift.
+REPORT_ONLY_PACKAGES = ("report",)
+REPORT_ONLY_MODULES = ("__main__.py", "cli.py")
+
+
+def is_report_only(rel: str) -> bool:
+    """Whether the package file at relative POSIX path `rel` is outside the engine hash.
+
+    >>> [is_report_only(r) for r in ("report/plots.py", "cli.py", "analysis/claims.py")]
+    [True, True, False]
+    """
+    return rel in REPORT_ONLY_MODULES or rel.split("/", 1)[0] in REPORT_ONLY_PACKAGES
 
 
 def _atomic(path: Path, write) -> None:
@@ -154,12 +170,12 @@ def canonical_json(obj: Any) -> str:
 
 def engine_files(pkg: str | Path | None = None) -> list[Path]:
     """The package's modules that can change a number: every ``*.py`` below `pkg` (default:
-    this package) except `REPORT_ONLY_MODULES`, in path order."""
+    this package) except the report-only ones (`is_report_only`), in path order."""
     pkg = Path(__file__).resolve().parent if pkg is None else Path(pkg)
     out = []
     for p in sorted(pkg.rglob("*.py")):
         rel = p.relative_to(pkg).as_posix()
-        if "__pycache__" in p.parts or rel in REPORT_ONLY_MODULES:
+        if "__pycache__" in p.parts or is_report_only(rel):
             continue
         out.append(p)
     return out

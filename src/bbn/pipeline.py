@@ -47,7 +47,7 @@ __all__ = ["STEPS", "Step", "QUICK_ROOT", "default_data_dir", "ensure", "require
            "KLUCB_AGENTS", "main"]
 
 #: Where quick runs go when no folder is given (``build/`` is not committed).
-QUICK_ROOT = io.ROOT / "build" / "quick"
+QUICK_ROOT = io.QUICK_ROOT
 
 
 def default_data_dir(quick: bool) -> Path:
@@ -119,8 +119,8 @@ def world_census(cfg: CensusConfig) -> dict[str, Any]:
     """
     from scipy import stats
 
-    from .gridworld import GridConfig, follows_path, make_gridworld
-    from .mdp import expected_reward, value_iteration
+    from .world.gridworld import GridConfig, follows_path, make_gridworld
+    from .world.mdp import expected_reward, value_iteration
 
     raw = GridConfig(require_path=False)
     rng = np.random.default_rng(cfg.seed)
@@ -153,7 +153,7 @@ KLUCB_AGENTS = ("bbn", "bbn-klucb", "bbn-ns", "bbn-ns-klucb")
 
 def _experiments(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None,
                  agents: tuple[str, ...] | None = None, names: Sequence[str] | None = None) -> str:
-    from .experiments import EXPERIMENTS, ExperimentConfig, run
+    from .engine.experiments import EXPERIMENTS, ExperimentConfig, run
 
     done = []
     for name in names or EXPERIMENTS:
@@ -180,7 +180,7 @@ class SpeedConfig:
 
 
 def _klucb_speed(out: Path, quick: bool, force: bool) -> str:
-    from .bench import agent_steps_per_second
+    from .report.bench import agent_steps_per_second
 
     cfg = SpeedConfig(n_steps=100, repeat=1) if quick else SpeedConfig()
     path = out / "speed.json"
@@ -195,7 +195,7 @@ def _klucb_speed(out: Path, quick: bool, force: bool) -> str:
 
 # --- sweeps and sensitivity ------------------------------------------------------------------------
 def _sweeps(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
-    from .sweeps import default_sweeps, run_sweeps
+    from .analysis.sweeps import default_sweeps, run_sweeps
 
     results = run_sweeps(default_sweeps(quick), data_dir, jobs=1 if quick else jobs, force=force,
                          progress=progress)
@@ -204,7 +204,7 @@ def _sweeps(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool 
 
 
 def _sensitivity(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
-    from .sensitivity import run_alternatives
+    from .analysis.sensitivity import run_alternatives
 
     require("experiments", data_dir, quick=quick)
     table = run_alternatives(data_dir, n_jobs=1 if quick else max(jobs, 1), force=force, progress=progress)
@@ -212,7 +212,7 @@ def _sensitivity(data_dir: Path, quick: bool, force: bool, jobs: int, progress: 
 
 
 def _c_map(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
-    from .sensitivity import compute_c_map
+    from .analysis.sensitivity import compute_c_map
 
     require("experiments", data_dir, quick=quick)
     table = compute_c_map(data_dir, quick=quick, n_jobs=1 if quick else max(jobs, 1), force=force, progress=progress)
@@ -220,7 +220,7 @@ def _c_map(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool |
 
 
 def _crossval(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
-    from .crossval import compute
+    from .analysis.crossval import compute
 
     table = compute(data_dir / "crossval", quick=quick)
     verdicts = table.loc["re23", "verdict"]
@@ -248,7 +248,7 @@ class ScalingConfig:
     dense_max: tuple[tuple[int, int], ...] = ((1, 400), (20, 400))
     """(runs, largest S) of the dense BBN agent (its cost grows as S**2)."""
     bbn_steps: tuple[int, int, float, float] = (100, 1000, 4e6, 1.0)
-    """`bbn.sparse.StepRule` (min, max, work, power) of slot BBN."""
+    """`bbn.engine.scaling.StepRule` (min, max, work, power) of slot BBN."""
     zeta_steps: tuple[int, int, float, float] = (200, 200, float("inf"), 1.0)
     """StepRule of slot zeta-R-Max (its cost depends on how far it has learned: fixed steps)."""
     dense_steps: tuple[int, int, float, float] = (100, 1000, 4e7, 2.0)
@@ -263,7 +263,7 @@ class ScalingConfig:
                    zeta_steps=(50, 50, float("inf"), 1.0), dense_steps=(50, 50, float("inf"), 2.0))
 
     def series(self):
-        from .sparse import Series, StepRule
+        from .engine.scaling import Series, StepRule
 
         return [
             Series("bbn (slot)", "bbn", dense=False, max_states=self.slot_max, steps=StepRule(*self.bbn_steps)),
@@ -283,7 +283,7 @@ def run_scaling(cfg: ScalingConfig, out: Path, *, force: bool = False, progress:
 
     Returns the path of the ``.npz`` and whether it was measured now.
     """
-    from .sparse import loglog_slope, scaling_sweep
+    from .engine.scaling import loglog_slope, scaling_sweep
 
     npz, side = Path(out) / "scaling.npz", Path(out) / "scaling.json"
     if not force:
@@ -402,13 +402,13 @@ def ensure(name: str, data_dir: Path | None = None, *, quick: bool = False, forc
 
 def _is_fresh(name: str, data_dir: Path, quick: bool) -> bool:
     """Whether step `name`'s data exist in `data_dir` and match the current config and engine."""
-    from .experiments import EXPERIMENTS, ExperimentConfig, _cached
+    from .engine.experiments import EXPERIMENTS, ExperimentConfig, _cached
 
     if name == "experiments":
         return all(_cached(ExperimentConfig(n).quick() if quick else ExperimentConfig(n), data_dir)
                    for n in EXPERIMENTS)
     if name == "sweeps":
-        from .sweeps import _cached_meta, default_sweeps
+        from .analysis.sweeps import _cached_meta, default_sweeps
 
         return all(_cached_meta(sw, data_dir) is not None for sw in default_sweeps(quick))
     raise ValueError(f"`require` does not know how to check step {name!r}")

@@ -18,7 +18,7 @@ from typing import Callable, ClassVar, Literal
 
 import numpy as np
 
-from ..equations import argmax_random, entropy_from_counts, ucb_index
+from .equations import argmax_random, entropy_from_counts, ucb_index
 from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit
 
 __all__ = ["BBNConfig", "BBNNSConfig", "BBNAgent", "BBNNSAgent", "INDICES", "register_index"]

@@ -1,7 +1,7 @@
 r"""BBN with KL-UCB in lieu of UCB (the paper's section 6; Garivier & Cappé 2011).
 
 Eq. (5) selects ``argmax_a Q(s,a) + C sqrt(log n(s) / n(s,a))``.  KL-UCB replaces
-the Hoeffding bonus by the Bernoulli KL confidence bound of `bbn.klucb.klucb_index`,
+the Hoeffding bonus by the Bernoulli KL confidence bound of `bbn.agents.klucb.klucb_index`,
 which needs means in [0, 1].  Q is not in [0, 1], so the index is computed in
 three beats (`klucb_q_index`):
 
@@ -44,7 +44,7 @@ bounds, so ``--set bbn.index=kl-ucb`` works too); agents ``bbn-klucb`` and
 Cost: 20 bisection steps of `klucb_index` on the (R, A) array every step, about
 115 us per call for (20, 5) on the reference machine against 7 us for `ucb_index`:
 with 20 runs BBN goes from about 180k to 80k agent-steps per second
-(``python -m bbn.bench --no-experiments --agents bbn bbn-klucb``).
+(``python -m bbn.report.bench --no-experiments --agents bbn bbn-klucb``).
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ from typing import Callable, ClassVar, Literal
 
 import numpy as np
 
-from ..klucb import klucb_index
+from .klucb import klucb_index
 from .base import AgentConfig, _check_choice, _check_nonneg
 from .bbn import INDICES, BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, register_index
 

@@ -1,7 +1,7 @@
 """Benchmark: agent-steps per second of every agent, and the wall time of the experiments.
 
-``python -m bbn.bench [--steps N] [--repeat K] [--agents NAME ...] [--no-experiments]``
-``python -m bbn.bench --figures`` (``make bench-figures``): ``make figures`` from an empty data
+``python -m bbn.report.bench [--steps N] [--repeat K] [--agents NAME ...] [--no-experiments]``
+``python -m bbn.report.bench --figures`` (``make bench-figures``): ``make figures`` from an empty data
 folder in a scratch copy of the repository, timed step by step.
 
 An *agent-step* is one run advancing one time step: the world step, the agent's
@@ -32,10 +32,10 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from . import io  # noqa: E402
-from .agents import ALL_AGENTS, REGISTRY  # noqa: E402
-from .experiments import EXPERIMENTS, ExperimentConfig  # noqa: E402
-from .runner import run_experiment  # noqa: E402
+from .. import io  # noqa: E402
+from ..agents import ALL_AGENTS, REGISTRY  # noqa: E402
+from ..engine.experiments import EXPERIMENTS, ExperimentConfig  # noqa: E402
+from ..engine.runner import run_experiment  # noqa: E402
 
 __all__ = ["agent_steps_per_second", "experiment_wall_time", "scratch_copy", "bench_figures", "main"]
 
@@ -71,8 +71,8 @@ FIGURES_TARGET_S = 180.0
 
 def sweep_wall_time(agent: str = "bbn", experiment: str = "stationary") -> tuple[int, float]:
     """(cells, wall seconds) of the default 7 x 5 sweep of `agent` in `experiment`, computed
-    from scratch in one process (no cache), as `bbn.sweeps.run_sweeps` with one job would."""
-    from .sweeps import GRIDS, Sweep, run_cell
+    from scratch in one process (no cache), as `bbn.analysis.sweeps.run_sweeps` with one job would."""
+    from ..analysis.sweeps import GRIDS, Sweep, run_cell
 
     sweep = Sweep(experiment, agent, GRIDS[agent])
     cells = sweep.cells()
@@ -112,7 +112,7 @@ def bench_figures(python: str = sys.executable, jobs: int = 2) -> int:
         total = time.perf_counter() - t0
     if proc.returncode != 0:
         print(proc.stdout[-3000:], proc.stderr[-3000:], sep="\n")
-        print(f"bbn.bench: error: make figures failed with status {proc.returncode}", file=sys.stderr)
+        print(f"bbn.report.bench: error: make figures failed with status {proc.returncode}", file=sys.stderr)
         return 1
     print(f"{'phase':<36}{'seconds':>9}")
     for m in re.finditer(r"^\[([\w-]+)\]\s+([\d.]+) s", proc.stdout, flags=re.M):
@@ -133,7 +133,7 @@ def _machine() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m bbn.bench", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m bbn.report.bench", description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=3000, help="steps per run for the agent rows (default 3000)")
     p.add_argument("--repeat", type=int, default=3, help="take the best of this many runs (default 3)")
     p.add_argument("--agents", nargs="+", default=list(ALL_AGENTS), help="agents to time (default: all)")
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         return bench_figures()
     for a in args.agents:
         if a not in REGISTRY:
-            print(f"bbn.bench: error: `--agents`: unknown agent {a!r}")
+            print(f"bbn.report.bench: error: `--agents`: unknown agent {a!r}")
             return 2
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
           f"numpy {np.__version__}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}")

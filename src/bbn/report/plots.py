@@ -6,7 +6,7 @@ line style and marker, so the curves stay apart in a grayscale print.  An agent 
 module does not know (an extension such as ``bbn-toy``) gets a deterministic fallback.
 
 The panels draw on a given `~matplotlib.axes.Axes` from the arrays of an experiment
-file (`bbn.experiments.load`): ``reward_ext``, ``transition_error_l1`` shaped
+file (`bbn.engine.experiments.load`): ``reward_ext``, ``transition_error_l1`` shaped
 (agent, run, step), ``policy_value_error`` shaped (agent, run, eval) with
 ``eval_steps``, and ``change_steps``.  A curve is the mean over runs with a 95%
 Student-t confidence band of that mean (`mean_band`).  The figure builders
@@ -48,7 +48,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from scipy import stats
 
-from .gridworld import MOVES, intended_cell
+from ..world.gridworld import MOVES, intended_cell
 
 __all__ = [
     "OKABE_ITO",
@@ -359,7 +359,7 @@ def curves_figure(
 
     Parameters
     ----------
-    arrays : the arrays of one experiment file (`bbn.experiments.load`).
+    arrays : the arrays of one experiment file (`bbn.engine.experiments.load`).
     measures : panel names, left to right (a name may repeat, with other agents).
     agents : agent names for every panel, or one sequence of names per panel.
     titles : one title per panel (None: no titles).
@@ -458,8 +458,8 @@ def world_panel(
     Parameters
     ----------
     ax : the axes to draw on.
-    mdp : a `bbn.mdp.TabularMDP` with a ``layout``.
-    policy : (S,) integer actions in `bbn.gridworld.ACTIONS` order, or None.
+    mdp : a `bbn.world.mdp.TabularMDP` with a ``layout``.
+    policy : (S,) integer actions in `bbn.world.gridworld.ACTIONS` order, or None.
     V : (S,) state values, or None.
     numbers : write the cell index in each cell's corner.
 
@@ -554,8 +554,8 @@ def world_figure(
 
     Parameters
     ----------
-    mdp : a `bbn.mdp.TabularMDP` with a layout.
-    policy, V : (S,) optimal policy and its values (`bbn.mdp.policy_iteration`).
+    mdp : a `bbn.world.mdp.TabularMDP` with a layout.
+    policy, V : (S,) optimal policy and its values (`bbn.world.mdp.policy_iteration`).
     gamma : the discount of `V` (for the colour-bar label).
     penalty : reward of the gray cells (legend; default: read from ``mdp.R``).
     alpha_low, alpha_noisy : the Dirichlet concentrations of the world (legend; defaults: `GridConfig`'s).

@@ -1,4 +1,4 @@
-"""Execute the notebooks: ``python -m bbn.notebooks [--quick] [--out DIR] [--jobs N] NOTEBOOK...``.
+"""Execute the notebooks: ``python -m bbn.report.notebooks [--quick] [--out DIR] [--jobs N] NOTEBOOK...``.
 
 A notebook has one code cell tagged ``parameters`` holding ``QUICK = False`` and
 ``OUT = None``.  `execute` runs it top to bottom in a kernel of *this* interpreter
@@ -22,10 +22,10 @@ rewrites identical files.
 
 from __future__ import annotations
 
-if __name__ == "__main__":  # python -m bbn.notebooks: Ctrl-C while the imports below load
-    from . import _exit_on_interrupt
+if __name__ == "__main__":  # python -m bbn.report.notebooks: Ctrl-C while the imports below load
+    from .. import _exit_on_interrupt
 
-    _exit_on_interrupt("bbn.notebooks")
+    _exit_on_interrupt("bbn.report.notebooks")
 
 import argparse
 import sys
@@ -34,8 +34,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-from . import io
-from .pipeline import QUICK_ROOT
+from .. import io
+from ..io import QUICK_ROOT
 
 __all__ = [
     "execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "QUICK_OUT", "main", "read_notebook",
@@ -102,7 +102,7 @@ def inject_parameters(nb, quick: bool, out: str | Path | None):
         raise ValueError(f"the notebook has no cell tagged `{PARAMETERS_TAG}` (QUICK = False, OUT = None)")
     out_value = None if out is None else str(out)
     cell = nbformat.v4.new_code_cell(
-        f"# Parameters injected by bbn.notebooks\nQUICK = {bool(quick)!r}\nOUT = {out_value!r}",
+        f"# Parameters injected by bbn.report.notebooks\nQUICK = {bool(quick)!r}\nOUT = {out_value!r}",
         metadata={"tags": [INJECTED_TAG]},
     )
     cell["id"] = INJECTED_TAG  # a fixed id: no random ids in written files
@@ -325,16 +325,16 @@ def _write(nb, target: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (see the module docstring); returns the exit status."""
-    from . import _default_interrupt
+    from .. import _default_interrupt
 
     _default_interrupt()
 
     class Parser(argparse.ArgumentParser):
         def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
-            print(f"bbn.notebooks: error: {message}", file=sys.stderr)
+            print(f"bbn.report.notebooks: error: {message}", file=sys.stderr)
             raise SystemExit(2)
 
-    p = Parser(prog="python -m bbn.notebooks", description="Execute notebooks top to bottom.")
+    p = Parser(prog="python -m bbn.report.notebooks", description="Execute notebooks top to bottom.")
     p.add_argument("notebooks", nargs="+", metavar="NOTEBOOK", help="notebooks to execute, in order")
     p.add_argument("--quick", action="store_true", help="the quick preset (few runs and steps)")
     p.add_argument("--out", metavar="DIR", help="write data, figures and executed notebooks under DIR "
@@ -351,10 +351,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             read_notebook(nb)
         check_outputs(args.notebooks, args.quick, args.out)
     except ValueError as exc:
-        print(f"bbn.notebooks: error: {exc}", file=sys.stderr)
+        print(f"bbn.report.notebooks: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("bbn.notebooks: interrupted (no partial file was written)", file=sys.stderr)
+        print("bbn.report.notebooks: interrupted (no partial file was written)", file=sys.stderr)
         return 130
     t_all = time.perf_counter()
 
@@ -363,13 +363,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             execute(nb, quick=args.quick, out=args.out, timeout=args.timeout)
         except NotebookError as exc:
-            print(f"bbn.notebooks: error: {exc}", file=sys.stderr)
+            print(f"bbn.report.notebooks: error: {exc}", file=sys.stderr)
             return 1
         except (ValueError, OSError) as exc:  # e.g. the executed notebook cannot be written (full disk)
-            print(f"bbn.notebooks: error: {nb}: {exc}", file=sys.stderr)
+            print(f"bbn.report.notebooks: error: {nb}: {exc}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:
-            print(f"bbn.notebooks: interrupted in {nb} (it was not rewritten; a rerun starts it again)",
+            print(f"bbn.report.notebooks: interrupted in {nb} (it was not rewritten; a rerun starts it again)",
                   file=sys.stderr)
             return 130
         print(f"{nb}: {time.perf_counter() - t0:6.1f} s", flush=True)
@@ -389,7 +389,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if any(codes):
                 return 130 if 130 in codes else max(codes)
     except KeyboardInterrupt:
-        print("bbn.notebooks: interrupted (a notebook written in place is left as it was)", file=sys.stderr)
+        print("bbn.report.notebooks: interrupted (a notebook written in place is left as it was)", file=sys.stderr)
         return 130
     n = len(args.notebooks)
     print(f"total: {time.perf_counter() - t_all:.1f} s for {n} notebook{'s' if n > 1 else ''}", flush=True)

@@ -271,14 +271,14 @@ def worlds_arrays(mdps: list[TabularMDP], runs: np.ndarray) -> dict[str, np.ndar
 
 def save_world(mdp: TabularMDP, path: str | Path, **extra: np.ndarray) -> None:
     """Write `mdp` as ``.npz`` (`world_arrays`) atomically."""
-    from .io import atomic_write_npz
+    from ..io import atomic_write_npz
 
     atomic_write_npz(Path(path), **world_arrays(mdp, **extra))
 
 
 def save_worlds(mdps: list[TabularMDP], runs: np.ndarray, path: str | Path) -> None:
     """Write the worlds of several runs as one ``.npz`` (`worlds_arrays`) atomically."""
-    from .io import atomic_write_npz
+    from ..io import atomic_write_npz
 
     atomic_write_npz(Path(path), **worlds_arrays(mdps, runs))
 
@@ -308,7 +308,7 @@ def load_world(path: str | Path, run: int | None = None) -> TabularMDP:
         runs = [int(r) for r in arrays["runs"]]
         if run is None or run not in runs:
             raise ValueError(f"`--world` {path} holds one world per run (runs {runs[0]}..{runs[-1]}); pick one with "
-                             f"bbn.mdp.load_world(path, run=i) or write it with `python -m bbn world --seed N --run i`")
+                             f"bbn.world.mdp.load_world(path, run=i) or write it with `python -m bbn world --seed N --run i`")
         i = runs.index(run)
         P, arrays["R"] = P[i], arrays["R"][i]
     elif run is not None:

@@ -13,7 +13,7 @@ results are bit-identical for any number of jobs and any joblib backend (tested)
 One ``.npz`` plus a JSON sidecar per sweep go to ``<data_dir>/sweeps/<name>.*``,
 written as one verified unit (`bbn.io.write_result`); a sweep whose sidecar carries
 the same config hash and engine hash, and whose arrays reproduce the sidecar's array
-hash, is reused, not recomputed (as `bbn.experiments.run` does); a damaged one is
+hash, is reused, not recomputed (as `bbn.engine.experiments.run` does); a damaged one is
 recomputed with a one-line warning naming the file.
 
 Layout of a sweep file (grid shape ``(n_1[, n_2])``, ``R`` runs):
@@ -23,7 +23,7 @@ Layout of a sweep file (grid shape ``(n_1[, n_2])``, ``R`` runs):
 
 Command line::
 
-    python -m bbn.sweeps [--jobs N] [--quick] [--out DIR] [--backend NAME] [--force]
+    python -m bbn.analysis.sweeps [--jobs N] [--quick] [--out DIR] [--backend NAME] [--force]
 
 Default sweeps (`default_sweeps`), each in the three settings, centred on the
 paper's values (factor-2 steps; gamma and delta by factor-2 steps of the horizon
@@ -39,7 +39,7 @@ the switch itself is tested with joblib's built-in backends)::
     # Dask: pip install "dask[distributed]"
     from distributed import Client
     import joblib
-    from bbn.sweeps import default_sweeps, run_sweeps
+    from bbn.analysis.sweeps import default_sweeps, run_sweeps
     client = Client("tcp://scheduler:8786")      # or Client() for a local cluster
     with joblib.parallel_config(backend="dask"):
         run_sweeps(default_sweeps(), jobs=-1)
@@ -60,10 +60,10 @@ process (loky, threading, multiprocessing; dask once a `Client` exists).
 
 from __future__ import annotations
 
-if __name__ == "__main__":  # python -m bbn.sweeps: Ctrl-C while the imports below load
-    from . import _exit_on_interrupt
+if __name__ == "__main__":  # python -m bbn.analysis.sweeps: Ctrl-C while the imports below load
+    from .. import _exit_on_interrupt
 
-    _exit_on_interrupt("bbn.sweeps")
+    _exit_on_interrupt("bbn.analysis.sweeps")
 
 import argparse
 import hashlib
@@ -78,9 +78,9 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from . import io
-from .agents import REGISTRY, make_config
-from .experiments import EXPERIMENTS, QUICK, ExperimentConfig
+from .. import io
+from ..agents import REGISTRY, make_config
+from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig
 
 __all__ = [
     "METRICS",
@@ -98,8 +98,6 @@ __all__ = [
     "VERDICT_METRICS",
     "robustness_verdict",
     "robustness_from_files",
-    "plot_heatmap",
-    "heatmap_figure",
     "main",
 ]
 
@@ -143,7 +141,7 @@ class Sweep:
     """One setting, one agent and a grid of its parameters (plain data; hashable)."""
 
     experiment: str
-    """Setting: one of `bbn.experiments.EXPERIMENTS`."""
+    """Setting: one of `bbn.engine.experiments.EXPERIMENTS`."""
     agent: str
     """A registered agent name."""
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
@@ -222,7 +220,7 @@ class Sweep:
         return tuple(out)
 
     def quick(self) -> "Sweep":
-        """The same sweep in the quick preset of the experiments (`bbn.experiments.QUICK`)."""
+        """The same sweep in the quick preset of the experiments (`bbn.engine.experiments.QUICK`)."""
         return replace(self, **{k: v for k, v in QUICK.items() if k in {f.name for f in fields(self)}})
 
     def to_dict(self) -> dict[str, Any]:
@@ -284,12 +282,12 @@ class SweepResult:
 def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
     """Compute one cell: one `run_experiment` call, reduced to `METRICS` (each ``(R,)``).
 
-    Mirrors the call of `bbn.experiments.run` (same world, schedule and measures);
+    Mirrors the call of `bbn.engine.experiments.run` (same world, schedule and measures);
     returns the metrics and the cell's wall time in seconds.
     """
-    from .gridworld import GridConfig
-    from .mdp import load_world
-    from .runner import run_experiment
+    from ..world.gridworld import GridConfig
+    from ..world.mdp import load_world
+    from ..engine.runner import run_experiment
     from .stats import area_under_curve, cumulative_at, final_value
 
     t0 = time.perf_counter()
@@ -320,7 +318,7 @@ def sweep_paths(name: str, data_dir: Path = io.DATA_DIR) -> tuple[Path, Path]:
 
 
 def _source_hash() -> str:
-    """The engine hash (`bbn.io.source_hash`: this module, `run_cell` and `bbn.stats` included)."""
+    """The engine hash (`bbn.io.source_hash`: this module, `run_cell` and `bbn.analysis.stats` included)."""
     return io.source_hash()
 
 
@@ -369,10 +367,10 @@ def _save(result: SweepResult, data_dir: Path) -> Path:
 
 
 def _world_arrays(sw: Sweep) -> dict[str, np.ndarray]:
-    """The world(s) every cell of `sw` ran on, stored beside its data (as `bbn.experiments.run` does)."""
-    from .gridworld import GridConfig
-    from .mdp import world_arrays, worlds_arrays
-    from .runner import worlds_for_runs
+    """The world(s) every cell of `sw` ran on, stored beside its data (as `bbn.engine.experiments.run` does)."""
+    from ..world.gridworld import GridConfig
+    from ..world.mdp import world_arrays, worlds_arrays
+    from ..engine.runner import worlds_for_runs
 
     runs = list(range(sw.n_runs))
     worlds, _ = worlds_for_runs(runs, sw.seed, world=None, world_per_run=sw.world_per_run, grid=GridConfig())
@@ -386,7 +384,7 @@ def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:
     try:
         arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash()})
     except io.UnverifiedResult as exc:
-        raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.sweeps"
+        raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.analysis.sweeps"
                          f"{'' if Path(data_dir).resolve() == io.DATA_DIR.resolve() else f' --out {data_dir}'}`") from None
     return _from_arrays(arrays, sweep, meta)
 
@@ -408,7 +406,7 @@ def load_sweep_file(npz: str | Path) -> SweepResult:
     except io.MissingResult:
         raise ValueError(f"`npz`: {npz} and its sidecar {side.name} must both exist") from None
     except io.DamagedResult as exc:
-        raise ValueError(f"{exc}; recompute it with `python -m bbn.sweeps --force`") from None
+        raise ValueError(f"{exc}; recompute it with `python -m bbn.analysis.sweeps --force`") from None
     d = meta["sweep"]
     sweep = Sweep(**{**d, "grid": [(p, tuple(v)) for p, v in d["grid"]], "fixed": [tuple(kv) for kv in d["fixed"]]})
     return _from_arrays(arrays, sweep, meta)
@@ -494,7 +492,7 @@ def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int, n_tasks
     in ``data_dir/sweeps`` for the files (ValueError, one line with the estimate)."""
     import os
 
-    from .experiments import _shape, estimate_memory
+    from ..engine.experiments import _shape, estimate_memory
 
     workers = min(n_tasks, (os.cpu_count() or 1) if jobs < 0 else jobs)
     cfgs = [cfg for sw in sweeps for _, cfg in sw.cells()]
@@ -644,103 +642,6 @@ def robustness_from_files(files: Sequence[str | Path], variant: str = "bbn") -> 
     return robustness_verdict(results, variant)
 
 
-def plot_heatmap(ax, result: SweepResult, metric: str = "final_cumulative_reward", *, cmap: str = "viridis",
-                 fmt: str = "{:.0f}", vmin: float | None = None, vmax: float | None = None):
-    """Heatmap of the cell means of `metric` on `ax` (rows: first parameter), each cell
-    annotated, the default cell outlined; returns the image (for a colorbar)."""
-    from matplotlib.patches import Rectangle
-
-    sw = result.sweep
-    m = result.mean(metric)
-    m2 = m if m.ndim == 2 else m[:, None]
-    im = ax.imshow(m2, origin="lower", aspect="auto", cmap=cmap, vmin=vmin, vmax=vmax)
-    for (i, j), v in np.ndenumerate(m2):
-        r, g, b, _ = im.cmap(im.norm(v))
-        dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5  # white text on dark cells
-        ax.text(j, i, fmt.format(v), ha="center", va="center", fontsize=7, color="white" if dark else "black")
-    ax.set_yticks(range(m2.shape[0]), [f"{v:g}" for v in sw.values[0]])
-    ax.set_ylabel(sw.params[0])
-    if m.ndim == 2:
-        ax.set_xticks(range(m2.shape[1]), [f"{v:g}" for v in sw.values[1]])
-        ax.set_xlabel(sw.params[1])
-    else:
-        ax.set_xticks([])
-    d = [0 if i is None else i for i in sw.default_index()] + [0]
-    if None not in sw.default_index():
-        ax.add_patch(Rectangle((d[1] - 0.5, d[0] - 0.5), 1, 1, fill=False, edgecolor="red", linewidth=1.5))
-    return im
-
-
-_METRIC_LABELS = {
-    "final_cumulative_reward": "final cumulative reward",
-    "final_transition_error_l1": "final L1 transition error",
-    "auc_cumulative_reward": "AUC of the cumulative reward",
-    "auc_transition_error_l1": "AUC of the L1 transition error",
-    "final_policy_value_error": "final policy value error",
-}
-
-
-def heatmap_figure(results: Sequence[SweepResult], agent: str,
-                   metrics: Sequence[str] = VERDICT_METRICS, *, title: str | None = None,
-                   label_size: float = 8.0):
-    """One column per metric, one row per setting: the heatmaps of `agent`'s sweeps.
-
-    Colour scales are shared down a column (the settings are comparable); the red box
-    is the paper's values.  The figure is 3.4 in wide per metric (7.2 in for two, a
-    page's text width), so its cell and tick labels (`label_size` pt, at least 8) keep
-    their size in print.  Bright is better in every panel, and the colour bar under each
-    column says so: the error columns use a reversed scale, drawn with the lowest error on
-    the right, as the highest reward is.  Parameters are written as symbols (γ, δ, β).
-    Returns a `matplotlib.figure.Figure` (save with `bbn.plots.save_figure`).
-    """
-    import re
-
-    from matplotlib.figure import Figure
-
-    from .plots import style
-
-    if not label_size >= 8:
-        raise ValueError(f"`label_size` must be at least 8 (pt, for print); got {label_size}")
-    symbols = {"gamma": "γ", "delta": "δ", "beta": "β", "epsilon": "ε", "zeta": "ζ"}
-    by_setting = {r.sweep.experiment: r for r in results if r.sweep.agent == agent}
-    settings = [e for e in EXPERIMENTS if e in by_setting]
-    if not settings:
-        raise ValueError(f"`agent`: no sweep of {agent!r} among the results")
-    rc = {"xtick.labelsize": label_size, "ytick.labelsize": label_size, "axes.labelsize": label_size + 1,
-          "axes.titlesize": label_size + 1, "font.size": label_size + 1}
-    with style(**rc):
-        fig = Figure(figsize=(3.4 * len(metrics) + 0.4, 2.05 * len(settings) + 1.1 + (0.3 if title else 0.0)),
-                     layout="constrained")
-        axes = fig.subplots(len(settings), len(metrics), squeeze=False)
-        for column, metric in zip(axes.T, metrics):
-            means = [by_setting[e].mean(metric) for e in settings]
-            vmin, vmax = min(float(m.min()) for m in means), max(float(m.max()) for m in means)
-            reward = "reward" in metric
-            fmt = "{:.0f}" if reward else "{:.2f}"
-            cmap = "viridis" if reward else "viridis_r"  # bright = good in every column
-            for ax, e in zip(column, settings):
-                im = plot_heatmap(ax, by_setting[e], metric, cmap=cmap, fmt=fmt, vmin=vmin, vmax=vmax)
-                for text in ax.texts:
-                    text.set_fontsize(label_size)
-                ax.set_xlabel(symbols.get(ax.get_xlabel(), ax.get_xlabel()))
-                ax.set_ylabel(symbols.get(ax.get_ylabel(), ax.get_ylabel()))
-                ax.set_title(e, loc="left")
-                ax.grid(False)
-            name = _METRIC_LABELS.get(metric, metric)
-            direction = ("higher is better (bright, right)" if reward else
-                         "lower is better (bright, right; reversed scale)")
-            bar = fig.colorbar(im, ax=list(column), location="bottom", shrink=0.9, aspect=30,
-                               label=f"{name}\n{direction}")
-            bar.ax.tick_params(labelsize=label_size)
-            if not reward:
-                bar.ax.invert_xaxis()  # the best values on the right in every colour bar
-        if title:
-            for name, symbol in symbols.items():  # "C x gamma" -> "C x γ" (agent names such as zeta-eb kept)
-                title = re.sub(rf"(?<![\w-]){name}(?![\w-])", symbol, title)
-            fig.suptitle(title, x=0.01, ha="left", fontsize=label_size + 2)
-    return fig
-
-
 # -- command line -----------------------------------------------------------------------------
 def _nonempty(text: str) -> str:
     if not text.strip():
@@ -749,19 +650,19 @@ def _nonempty(text: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m bbn.sweeps``: run the default sweeps; prints the wall time.
+    """``python -m bbn.analysis.sweeps``: run the default sweeps; prints the wall time.
 
     Bad input or a failed write: one line, exit 2; Ctrl-C: one line, exit 130."""
-    from . import _default_interrupt
+    from .. import _default_interrupt
 
     _default_interrupt()
 
     class Parser(argparse.ArgumentParser):
         def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
-            print(f"bbn.sweeps: error: {message}", file=sys.stderr)
+            print(f"bbn.analysis.sweeps: error: {message}", file=sys.stderr)
             raise SystemExit(2)
 
-    p = Parser(prog="python -m bbn.sweeps", description=__doc__.splitlines()[0])
+    p = Parser(prog="python -m bbn.analysis.sweeps", description=__doc__.splitlines()[0])
     p.add_argument("--jobs", type=int, default=1, help="parallel jobs (joblib n_jobs; -1: all cores; default 1)")
     p.add_argument("--quick", action="store_true", help="2 x 2 grids, few runs and steps (smoke test)")
     p.add_argument("--out", type=_nonempty, default=str(io.DATA_DIR), metavar="DIR",
@@ -783,13 +684,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  progress=False if args.quiet else None)
         wall = time.perf_counter() - t0
     except ValueError as exc:
-        print(f"bbn.sweeps: error: {exc}", file=sys.stderr)
+        print(f"bbn.analysis.sweeps: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"bbn.sweeps: error: {exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
+        print(f"bbn.analysis.sweeps: error: {exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("bbn.sweeps: interrupted (no partial file was written; a rerun reuses the finished sweeps)",
+        print("bbn.analysis.sweeps: interrupted (no partial file was written; a rerun reuses the finished sweeps)",
               file=sys.stderr)
         return 130
     n_cells = sum(int(np.prod(r.sweep.shape)) for r in results if r.computed)

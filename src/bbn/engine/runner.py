@@ -20,11 +20,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .agents import AgentConfig, make_agent
-from .gridworld import GridConfig, make_gridworld
-from .mdp import TabularMDP, expected_reward, policy_evaluation, policy_iteration
-from .schedules import Schedule, Stationary
-from .sparse import SlotWorld, check_slot_run, make_slot_agent
+from ..agents import AgentConfig, make_agent
+from ..world.gridworld import GridConfig, make_gridworld
+from ..world.mdp import TabularMDP, expected_reward, policy_evaluation, policy_iteration
+from ..world.schedules import Schedule, Stationary
+from ..world.slots import SlotWorld
+from ..agents.slots import check_slot_run, make_slot_agent
 
 __all__ = ["seed_sequence", "run_experiment", "RunResult", "STREAMS", "worlds_for_runs"]
 
@@ -142,9 +143,9 @@ def run_experiment(
     seed : the root seed of the experiment.
     schedule : when and how the true world changes.
     world : a given world for every run; by default one grid world is generated from
-        `seed` (or one per run with `world_per_run`).  A `bbn.sparse.SlotWorld` (successor
+        `seed` (or one per run with `world_per_run`).  A `bbn.world.slots.SlotWorld` (successor
         slots, for large worlds) runs the slot implementations of the agents
-        (`bbn.sparse.SLOT_AGENTS`, same names and random streams as their dense twins);
+        (`bbn.agents.slots.SLOT_AGENTS`, same names and random streams as their dense twins);
         it must be stationary and run with ``measure=False``.
     worlds : a list of given worlds instead: run ``r`` uses ``worlds[r % len(worlds)]``.
     eval_every : the policy value error is measured after every `eval_every` steps.
@@ -173,7 +174,7 @@ def run_experiment(
         raise ValueError(f"`eval_every` must be a positive integer; got {eval_every}")
     run_ids = np.arange(n_runs) if runs is None else np.asarray(runs, dtype=int)
     R, T = len(run_ids), int(n_steps)
-    slot = isinstance(world, SlotWorld)  # bbn.sparse: next-state axes are the K successor slots
+    slot = isinstance(world, SlotWorld)  # bbn.world.slots: next-state axes are the K successor slots
     if slot:
         check_slot_run(world, n_changes=len(schedule.change_steps(T)), world_per_run=world_per_run, measure=measure)
     worlds, n_draws = worlds_for_runs(list(run_ids), seed, world=world, world_per_run=world_per_run, grid=grid,

@@ -19,12 +19,12 @@ from typing import Any, Callable, Literal
 
 import numpy as np
 
-from . import io
-from .agents import ALL_AGENTS, CONVENTIONS, REGISTRY, convention_overrides, make_config
-from .gridworld import GridConfig
-from .mdp import load_world, world_arrays, worlds_arrays
+from .. import io
+from ..agents import ALL_AGENTS, CONVENTIONS, REGISTRY, convention_overrides, make_config
+from ..world.gridworld import GridConfig
+from ..world.mdp import load_world, world_arrays, worlds_arrays
 from .runner import RunResult, run_experiment
-from .schedules import PeriodicChange, Schedule, SingleChange, Stationary
+from ..world.schedules import PeriodicChange, Schedule, SingleChange, Stationary
 
 __all__ = [
     "EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths", "world_path",
@@ -62,7 +62,7 @@ class ExperimentConfig:
     change_step: int = 900
     """Single change: the step before which the world changes."""
     change_mode: Literal["derange-actions", "swap-states"] = "derange-actions"
-    """Single change: how the red cells change (see `bbn.schedules.SingleChange`)."""
+    """Single change: how the red cells change (see `bbn.world.schedules.SingleChange`)."""
     period: int = 200
     """Periodic change: steps between two swaps."""
     red: tuple[int, ...] | None = None
@@ -182,7 +182,7 @@ def data_paths(name: str, out: Path) -> tuple[Path, Path]:
 
 def world_path(name: str, out: Path) -> Path:
     """``<out>/<name>.world.npz``: the world(s) the data of `name` were computed on, written beside
-    them (`bbn.mdp.save_world`, or `save_worlds` with one world per run), so any result can be
+    them (`bbn.world.mdp.save_world`, or `save_worlds` with one world per run), so any result can be
     rerun from its own files: ``--world <name>.world.npz``, or ``load_world(path, run=i)``."""
     return Path(out) / f"{name}.world.npz"
 
@@ -227,7 +227,7 @@ def _shape(cfg: ExperimentConfig) -> tuple[int, int]:
     if cfg.world_file:
         w = load_world(cfg.world_file)
         return w.n_states, w.n_actions
-    from .gridworld import MOVES
+    from ..world.gridworld import MOVES
 
     g = GridConfig()
     return g.shape[0] * g.shape[1], len(MOVES)
@@ -272,7 +272,7 @@ def run(
     """Compute `cfg` (unless cached) and write its data file and sidecar.
 
     `summarise`: keep ``summarise(arrays)`` instead of the per-step arrays (a derived study that
-    needs only per-run metrics, e.g. `bbn.claims.summarise`); the sidecar records it (`summary_id`)
+    needs only per-run metrics, e.g. `bbn.analysis.claims.summarise`); the sidecar records it (`summary_id`)
     and a cached file is reused only by a call with the same function and source.
     Returns the path of the ``.npz`` and whether it was computed (False: reused).
     """

@@ -1,0 +1,356 @@
+"""Agents for successor-slot worlds (`bbn.world.slots.SlotWorld`): BBN's cost under bounded branching.
+
+Agents keep ``n_sak (R, S, A, K)``, ``p_hat (R, S, A, K)`` and ``Q (R, S, A)``: memory
+O(R S A K), and one Bellman sweep costs O(R S A K).
+
+Agents for slot worlds (`SLOT_AGENTS`) carry the names of their dense twins, so that in
+the one run loop (`bbn.engine.runner.run_experiment` with ``world=`` a `SlotWorld`) an agent
+draws exactly the random numbers its dense twin draws on ``world.to_dense()``:
+
+- ``"bbn"`` -> `SparseBBNAgent`: the equations of `bbn.agents.bbn.BBNAgent` (eq. 5 index,
+  eq. 7 entropy on slot counts, Q = cr_i + cr_e + gamma sum_k p_hat V[succ]), one
+  synchronous backup per step.  Same actions as the dense agent up to float rounding.
+- ``"zeta-rmax"`` -> `SparseZetaRMaxAgent`: eq. 4 with zeta of `bbn.agents.equations.zeta_from_counts`
+  on slot counts, planning by warm-started value iteration to `vi_tol` (the planner of the
+  replication Re23).  One deliberate difference from the dense agent: the leave-one-out
+  prior of zeta (`prior` per outcome) is spread over the K slots of the pair, not over all
+  S states (the dense agent's prior mass S * prior = 100 pseudo-counts at S = 10,000 would
+  swamp the data; over the slots it is K * prior = 0.05 at every size).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..world.slots import SlotWorld, _first_occurrence
+from . import AgentSpec
+from .bbn import INDICES, BBNConfig
+from .equations import argmax_random, entropy_from_counts, zeta_from_counts, zeta_rmax_reward
+from .planning import ZetaRMaxConfig
+
+__all__ = ["SparseBBNAgent", "SparseZetaRMaxAgent", "SLOT_AGENTS", "make_slot_agent", "array_bytes", "check_slot_run"]
+
+
+# --- agents ------------------------------------------------------------------------------------
+
+
+def _max_actions(Q: np.ndarray) -> np.ndarray:
+    """``Q.max(axis=-1)`` for a short action axis (an elementwise maximum per action is
+    ~10x faster than numpy's reduction over 5 entries; max is exact, so the values are equal)."""
+    out = Q[..., 0].copy()
+    for a in range(1, Q.shape[-1]):
+        np.maximum(out, Q[..., a], out=out)
+    return out
+
+
+class _SlotModel:
+    """Batched empirical model in slot layout (the slot form of `bbn.agents.base.CountModel`).
+
+    ``n_sak (R, S, A, K)`` counts arrivals in each slot, ``n_sa (R, S, A)``, ``r_hat (R, S, A)``
+    the mean arrival reward (0 before), ``p_hat (R, S, A, K)`` = ``n_sak / n_sa`` once tried and,
+    before, uniform over the pair's real (non-padding) slots.  Rows are addressed by the flat
+    pair index ``f = (run * S + s) * A + a``.
+    """
+
+    n_uniforms: ClassVar[int | None] = None
+    has_internal_reward: ClassVar[bool] = False
+
+    def __init__(self, n_runs: int, succ: np.ndarray, n_actions: int) -> None:
+        if np.ndim(succ) != 2:
+            raise TypeError("`succ` must be the (S, K) successor table of a bbn.world.slots.SlotWorld "
+                            "(slot agents run on slot worlds; dense worlds use bbn.agents)")
+        succ = np.asarray(succ, dtype=np.intp)
+        R, (S, K), A = int(n_runs), succ.shape, int(n_actions)
+        self.n_runs, self.n_states, self.n_actions, self.n_slots = R, S, A, K
+        self.succ = succ
+        first = _first_occurrence(succ)
+        self.n_sak = np.zeros((R, S, A, K))
+        self.n_sa = np.zeros((R, S, A))
+        self.sum_r = np.zeros((R, S, A))
+        uniform = first / first.sum(axis=1, keepdims=True)  # (S, K)
+        self.p_hat = np.broadcast_to(uniform[None, :, None, :], (R, S, A, K)).copy()
+        self.r_hat = np.zeros((R, S, A))
+        self.internal_reward = np.zeros(R)
+        self._row0 = np.arange(R) * S
+        self._runs = np.arange(R)
+        self._n_sak_f = self.n_sak.reshape(R * S * A, K)
+        self._n_sa_f = self.n_sa.reshape(-1)
+        self._sum_r_f = self.sum_r.reshape(-1)
+        self._p_hat_f = self.p_hat.reshape(R * S * A, K)
+        self._r_hat_f = self.r_hat.reshape(-1)
+        self.changed_rows = np.zeros(R, dtype=np.intp)
+        # the Bellman expectation sum_k p[r,s,a,k] V[r, succ[s,k]] as one sparse (R*S*A, R*S)
+        # matrix-vector product; the column indices are fixed, the data are the model's slots
+        idx = np.int32 if R * S < 2**31 else np.int64
+        cols = (self._row0[:, None, None, None] + succ[None, :, None, :]).astype(idx)
+        self._cols = np.broadcast_to(cols, (R, S, A, K)).reshape(-1).copy()
+        self._indptr = np.arange(0, R * S * A * K + 1, K, dtype=idx)
+        self._matrices: dict[int, Any] = {}  # data address of a model array -> its sparse matrix
+
+    def slot_of(self, s: np.ndarray, s_next: np.ndarray) -> np.ndarray:
+        """The canonical (first) slot of ``s_next`` in ``succ[s]``, per run (R,)."""
+        return np.argmax(self.succ[s] == s_next[:, None], axis=1)
+
+    def pair_index(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
+        return (self._row0 + s) * self.n_actions + a
+
+    def observe(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Count one transition per run; returns the flat pair index ``f`` and the slot (R,)."""
+        f = self.pair_index(s, a)
+        slot = self.slot_of(s, s_next)
+        self._n_sak_f[f, slot] += 1.0
+        n = self._n_sa_f[f] + 1.0
+        self._n_sa_f[f] = n
+        self._sum_r_f[f] += r
+        self._p_hat_f[f] = self._n_sak_f[f] / n[:, None]
+        self._r_hat_f[f] = self._sum_r_f[f] / n
+        self.changed_rows = f
+        return f, slot
+
+    def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(p_hat (R, S, A, K), r_hat (R, S, A))`` in slot layout (views)."""
+        return self.p_hat, self.r_hat
+
+    def expectation(self, model: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """``sum_k model[r, s, a, k] * V[r, succ[s, k]]`` -> (R, S, A), in O(R S A K).
+
+        One sparse (R*S*A, R*S) matrix-vector product whose data are `model`'s slots (shared,
+        not copied: `model` must be one of the agent's own (R, S, A, K) arrays, updated in
+        place).  Each output entry sums its own K products in slot order, so a run's numbers
+        do not depend on the other runs of the batch."""
+        key = model.__array_interface__["data"][0]
+        M = self._matrices.get(key)
+        if M is None:
+            import scipy.sparse  # here, not at import: the dense run loop imports this module too
+
+            R, S, A = self.n_runs, self.n_states, self.n_actions
+            M = scipy.sparse.csr_array((model.reshape(-1), self._cols, self._indptr), shape=(R * S * A, R * S),
+                                       copy=False)
+            if not np.shares_memory(M.data, model):  # scipy copied: the cache would go stale
+                raise RuntimeError("scipy.sparse copied the model; bbn.world.slots needs a shared view")
+            self._matrices[key] = M
+        return (M @ V.reshape(-1)).reshape(self.n_runs, self.n_states, self.n_actions)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the agent's arrays (O(R S A K))."""
+        return array_bytes(self)
+
+
+def array_bytes(obj: Any) -> int:
+    """Bytes of the numpy arrays `obj` holds as attributes (owners only, views not counted twice)."""
+    return sum(v.nbytes for v in vars(obj).values() if isinstance(v, np.ndarray) and v.base is None)
+
+
+class SparseBBNAgent(_SlotModel):
+    """BBN (eq. 5, 7) in slot layout; the equations of `bbn.agents.bbn.BBNAgent`.
+
+    ``Q(s,a) = cr_i(s,a) + cr_e(s,a) + gamma * sum_k p_hat(s,a,k) V(succ[s,k])`` with
+    ``V = max_a' Q_{t-1}``; UCB index of eq. 5; internal reward the change of the entropy
+    (eq. 7) of the slot counts (the entropy of a distribution does not depend on how its
+    support is indexed).  `config.backup`: 'sync' (one sweep over all pairs per step,
+    O(R S A K)), 'converge', 'visited'.
+
+    Built as ``SparseBBNAgent(config, n_runs, succ, n_actions)`` with ``succ`` the world's
+    successor table.
+    """
+
+    has_internal_reward: ClassVar[bool] = True
+
+    def __init__(self, config: BBNConfig, n_runs: int, succ: np.ndarray, n_actions: int) -> None:
+        if type(config) is not BBNConfig:
+            raise TypeError(f"`config` must be a BBNConfig (the slot BBN implements eq. 5 and 7 only); "
+                            f"got {type(config).__name__}")
+        super().__init__(n_runs, succ, n_actions)
+        self.config = config
+        R, S, A = self.n_runs, self.n_states, self.n_actions
+        self.entropy = np.zeros((R, S, A))  # Entropy_t(s, a) of eq. 7
+        self.sum_ri = np.zeros((R, S, A))  # sum of the internal rewards
+        self.base = np.full((R, S, A), float(config.q_untried))  # cr_i + cr_e (q_untried if untried)
+        self.tried = np.zeros((R, S, A))  # 1.0 once tried: masks the Bellman term
+        self.Q = np.full((R, S, A), float(config.q_untried))
+        self._index = INDICES[config.index]
+        self._entropy_f = self.entropy.reshape(-1)
+        self._sum_ri_f = self.sum_ri.reshape(-1)
+        self._base_f = self.base.reshape(-1)
+        self._tried_f = self.tried.reshape(-1)
+
+    def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
+        i = self._runs
+        n_sa = self.n_sa[i, s]
+        index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self.config.C)  # eq. 5
+        return argmax_random(index, u)
+
+    def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
+        f, _ = self.observe(s, a, r, s_next)
+        h_new = entropy_from_counts(self._n_sak_f[f])  # eq. 7 on the slot counts
+        r_i = h_new - self._entropy_f[f]  # r^(i) = Entropy_t - Entropy_{t-1}
+        self._entropy_f[f] = h_new
+        self.internal_reward = r_i
+        self._sum_ri_f[f] += r_i
+        cr_i = self._sum_ri_f[f] / self._n_sa_f[f] if self.config.internal == "mean" else self._sum_ri_f[f]
+        cr_e = self._r_hat_f[f] if self.config.external == "mean" else self._sum_r_f[f]
+        self._base_f[f] = cr_i + cr_e  # eq. 5: cr_i + cr_e
+        self._tried_f[f] = 1.0
+        self._backup(f, s)
+
+    def _backup(self, f: np.ndarray, s: np.ndarray) -> None:
+        g = self.config.gamma
+        if self.config.backup == "visited":
+            V = _max_actions(self.Q)  # V_t(s') = max_a' Q_{t-1}(s', a')
+            pv = np.einsum("rk,rk->r", self._p_hat_f[f], V[self._runs[:, None], self.succ[s]])
+            self.Q.reshape(-1)[f] = self._base_f[f] + g * pv
+            return
+        active = np.ones(self.n_runs, dtype=bool)
+        for _ in range(1 if self.config.backup == "sync" else 100_000):
+            V = _max_actions(self.Q)  # V_t(s') = max_a' Q_{t-1}(s', a')
+            Q_new = self.base + g * self.expectation(self.p_hat, V) * self.tried
+            if self.config.backup == "sync":
+                self.Q = Q_new
+                return
+            residual = np.abs(Q_new - self.Q).reshape(self.n_runs, -1).max(axis=1)  # per run
+            self.Q = np.where(active[:, None, None], Q_new, self.Q)
+            active &= residual >= self.config.converge_tol
+            if not active.any():
+                return
+
+
+class SparseZetaRMaxAgent(_SlotModel):
+    """zeta-R-Max (eq. 4) in slot layout, planning by warm-started value iteration.
+
+    After every step: zeta of the visited pair (`bbn.agents.equations.zeta_from_counts` on its slot
+    counts and on the slot counts of its last k samples), the planning reward of eq. 4
+    (R_max while zeta >= m), then value iteration ``Q <- r_plan + gamma sum_k p_plan V[succ]``
+    from the previous Q until the sup-norm change of the run is below `vi_tol` (Re23's
+    planner).  An untried pair is a self-loop (value r_plan / (1 - gamma)), as in
+    `bbn.agents.planning`.  A sweep is O(R S A K); the number of sweeps per step is not
+    bounded by a constant (it depends on how far a change of the model propagates), so the
+    cost per step may grow faster than S.  Exact planning (policy iteration) would need a
+    sparse linear solve per run and step, superlinear in S, and is not offered
+    (``planner='policy-iteration'`` raises ValueError).
+    """
+
+    has_internal_reward: ClassVar[bool] = True  # internal_reward records zeta of the visited pair
+
+    def __init__(self, config: ZetaRMaxConfig, n_runs: int, succ: np.ndarray, n_actions: int) -> None:
+        if type(config) is not ZetaRMaxConfig:
+            raise TypeError(f"`config` must be a ZetaRMaxConfig; got {type(config).__name__}")
+        if config.planner != "value-iteration":
+            raise ValueError("`planner`: the slot zeta-R-Max plans by value iteration only; "
+                             "use make_config('zeta-rmax', planner='value-iteration')")
+        super().__init__(n_runs, succ, n_actions)
+        self.config = config
+        R, S, A, K = self.n_runs, self.n_states, self.n_actions, self.n_slots
+        is_self = self.succ == np.arange(S)[:, None]
+        if not is_self.any(axis=1).all():
+            raise ValueError("`succ`: every state must be one of its own successors (untried pairs are self-loops)")
+        self.zeta = np.full((R, S, A), float(config.zeta_initial))
+        self.recent = np.zeros((R * S * A, config.k), dtype=np.int8 if K < 128 else np.intp)  # last k slots
+        self.p_plan = np.zeros((R, S, A, K))
+        self.p_plan[:, np.arange(S), :, np.argmax(is_self, axis=1)] = 1.0  # self-loop until tried
+        self._p_plan_f = self.p_plan.reshape(R * S * A, K)
+        self._slots = np.arange(K)
+        self.r_plan = self.planning_reward()
+        self.Q = self.r_plan / (1.0 - config.gamma)  # optimistic start: the self-loop value
+        self.vi_sweeps = 0  # sweeps of the batch (as bbn.agents.planning counts them)
+        self.run_sweeps = 0  # sweeps summed over runs (the work done)
+        self._run_matrices: list[Any] | None = None
+
+    def planning_reward(self) -> np.ndarray:
+        return zeta_rmax_reward(self.r_hat, self.zeta, self.config.m, self.config.r_max)  # eq. 4
+
+    def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
+        return argmax_random(self.Q[self._runs, s], u)
+
+    def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
+        cfg = self.config
+        f, slot = self.observe(s, a, r, s_next)
+        self._p_plan_f[f] = self._p_hat_f[f]
+        n = self._n_sa_f[f]
+        self.recent[f, (n.astype(np.intp) - 1) % cfg.k] = slot
+        window = self.recent[f]  # (R, k): exactly the last k slots once n >= k
+        recent_counts = (window[:, :, None] == self._slots).sum(axis=1)
+        z = zeta_from_counts(self._n_sak_f[f], recent_counts, k=cfg.k, alpha=cfg.alpha, prior=cfg.prior,
+                             initial=cfg.zeta_initial, floor=cfg.zeta_floor)
+        self.zeta.reshape(-1)[f] = z
+        self.internal_reward = z
+        self.r_plan = self.planning_reward()
+        self._plan_vi()
+
+    def _plan_vi(self) -> None:
+        """Value iteration warm-started from Q; each run stops on its own residual.
+
+        The first sweep updates every run in one batched product; the runs still above
+        tolerance then iterate one at a time, so a converged run costs nothing more (the
+        batched loop of `bbn.agents.planning` sweeps every run until the slowest converges).
+        A row's sum is the same whichever way it is computed: the numbers are identical."""
+        g, tol = self.config.gamma, self.config.vi_tol
+        S, A = self.n_states, self.n_actions
+        Q = self.r_plan + g * self.expectation(self.p_plan, _max_actions(self.Q))
+        residual = np.abs(Q - self.Q).reshape(self.n_runs, -1).max(axis=1)
+        self.run_sweeps += self.n_runs
+        most = 0
+        for r in np.flatnonzero(residual >= tol):
+            M, q, extra = self._run_matrix(r), Q[r], 0
+            while True:
+                q_new = self.r_plan[r] + g * (M @ _max_actions(q)).reshape(S, A)
+                extra += 1
+                done = np.abs(q_new - q).max() < tol
+                q = q_new
+                if done:
+                    break
+            Q[r] = q
+            self.run_sweeps += extra
+            most = max(most, extra)
+        self.vi_sweeps += 1 + most
+        self.Q = Q
+
+    def _run_matrix(self, r: int):
+        """The (S*A, S) sparse matrix of run `r`'s planning model (shares `p_plan[r]`)."""
+        if self._run_matrices is None:
+            import scipy.sparse
+
+            S, A, K = self.n_states, self.n_actions, self.n_slots
+            cols = np.broadcast_to(self.succ[:, None, :], (S, A, K)).reshape(-1).astype(np.int32)
+            indptr = np.arange(0, S * A * K + 1, K, dtype=np.int32)
+            self._run_matrices = []
+            for i in range(self.n_runs):
+                M = scipy.sparse.csr_array((self.p_plan[i].reshape(-1), cols, indptr), shape=(S * A, S))
+                M.data = self.p_plan[i].reshape(-1)  # the constructor copies a small view of a big array
+                if not np.shares_memory(M.data, self.p_plan):
+                    raise RuntimeError("scipy.sparse copied the model; bbn.world.slots needs a shared view")
+                self._run_matrices.append(M)
+        return self._run_matrices[r]
+
+
+#: Slot-world implementations, under the names of their dense twins (same configs, same random
+#: streams in the run loop).  The defaults are those of `bbn.agents.REGISTRY`, except the
+#: planner of zeta-R-Max (value iteration: see `SparseZetaRMaxAgent`).
+SLOT_AGENTS: dict[str, AgentSpec] = {
+    "bbn": AgentSpec(BBNConfig, SparseBBNAgent, "BBN, eq. 5 and 7, slot layout"),
+    "zeta-rmax": AgentSpec(ZetaRMaxConfig, SparseZetaRMaxAgent, "zeta-R-Max, eq. 4, slot layout, value iteration",
+                           defaults=(("planner", "value-iteration"),)),
+}
+
+
+def make_slot_agent(name: str, config: Any, n_runs: int, world: SlotWorld):
+    """Build the slot implementation of agent `name` for `world` (its slot defaults when `config` is None)."""
+    if name not in SLOT_AGENTS:
+        raise ValueError(f"`agent` {name!r} has no slot-world implementation (bbn.agents.slots.SLOT_AGENTS: "
+                         f"{', '.join(SLOT_AGENTS)}); run it on a dense world")
+    spec = SLOT_AGENTS[name]
+    cfg = spec.config() if config is None else config
+    return spec.agent_cls(cfg, n_runs, world.succ, world.n_actions)
+
+
+def check_slot_run(world: SlotWorld, *, n_changes: int, world_per_run: bool, measure: bool) -> None:
+    """What `bbn.engine.runner.run_experiment` does not support on a slot world: ValueError naming the option."""
+    if measure:
+        raise ValueError("`measure`: the transition and policy value errors are computed on dense worlds only; "
+                         "pass measure=False for a bbn.world.slots.SlotWorld")
+    if n_changes:
+        raise ValueError("`schedule`: a bbn.world.slots.SlotWorld is stationary; use schedules.Stationary()")
+    if world_per_run:
+        raise ValueError("`world_per_run` cannot be combined with a given slot world")
