@@ -7,6 +7,10 @@ baselines, the paper's equations) <- `engine` (the one run loop, the experiments
 timings) <- `analysis` (statistics, claims, sweeps, sensitivity, cross-validation) <- `report`
 (figures, notebook executor, benchmark).  On top: `pipeline` (the data steps), `cli`, `__main__`.
 """
+import os
+import signal
+import sys
+import threading
 
 __version__ = "0.1.0"
 
@@ -14,10 +18,6 @@ __version__ = "0.1.0"
 def _exit_on_interrupt(prog: str) -> None:
     """Until the command's `main` restores the default handler: Ctrl-C (while the heavy
     modules load) prints one line and exits 130 (nothing has been written yet)."""
-    import os
-    import signal
-    import sys
-
     def handler(signum, frame):  # noqa: ARG001
         sys.stderr.write(f"{prog}: interrupted (no partial file was written)\n")
         sys.stderr.flush()
@@ -28,8 +28,5 @@ def _exit_on_interrupt(prog: str) -> None:
 
 def _default_interrupt() -> None:
     """Ctrl-C raises KeyboardInterrupt again (for the commands' own handling)."""
-    import signal
-    import threading
-
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
@@ -122,8 +123,6 @@ def _build_parser() -> _Parser:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     from .agents import ALL_AGENTS
     from .engine.experiments import QUICK, ExperimentConfig, parse_override, run
 

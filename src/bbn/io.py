@@ -34,6 +34,7 @@ except ImportError:  # pragma: no cover
     fcntl = None  # type: ignore[assignment]
 
 import numpy as np
+from . import __version__
 
 __all__ = [
     "ROOT",
@@ -460,8 +461,6 @@ def git_commit(root: str | Path | None = None) -> str:
 def package_versions() -> dict[str, str]:
     """Versions of Python and the numerical packages the results depend on."""
     import scipy
-
-    from . import __version__
 
     return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__, "bbn": __version__}
 

@@ -41,6 +41,9 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from . import io
+from scipy import stats
+import hashlib
+import pandas as pd
 
 __all__ = ["STEPS", "Step", "QUICK_ROOT", "default_data_dir", "ensure", "require", "run_steps",
            "CensusConfig", "world_census", "ScalingConfig", "run_scaling", "load_scaling", "scaling_tables",
@@ -58,14 +61,10 @@ def default_data_dir(quick: bool) -> Path:
 
 # --- small cached results (JSON sidecar + arrays) --------------------------------------------------
 def _config_hash(cfg: Any) -> str:
-    import hashlib
-
     return hashlib.sha256(io.canonical_json(asdict(cfg)).encode()).hexdigest()[:16]
 
 
 def _content_hash(obj: dict[str, Any]) -> str:
-    import hashlib
-
     body = {k: v for k, v in obj.items() if k != "content_sha256"}
     return hashlib.sha256(io.canonical_json(body).encode()).hexdigest()
 
@@ -117,8 +116,6 @@ def world_census(cfg: CensusConfig) -> dict[str, Any]:
 
     Returns the census as a dict (counts, fraction, 95% Wilson interval, settings).
     """
-    from scipy import stats
-
     from .world.gridworld import GridConfig, follows_path, make_gridworld
     from .world.mdp import expected_reward, value_iteration
 
@@ -326,8 +323,6 @@ def load_scaling(data_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]
 def scaling_tables(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
     """The scaling study as tables: median microseconds per agent-step, the same per 1,000 states,
     the log-log slopes, MB of agent arrays per run, and zeta-R-Max's diagnostics."""
-    import pandas as pd
-
     series, runs = [str(s) for s in arrays["series"]], [int(n) for n in arrays["runs"]]
     index = pd.Index(arrays["n_states"], name="states")
     cols = [(label, n) for label in series for n in runs]

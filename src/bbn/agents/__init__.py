@@ -13,7 +13,7 @@ A new agent is one module plus one line in `REGISTRY`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from typing import Any
 
 from .base import AgentConfig, CountModel, describe_config

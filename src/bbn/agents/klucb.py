@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import timeit
 
 __all__ = [
     "EPS",
@@ -320,8 +321,6 @@ def scalar_klucb_reference(mean, count, log_budget, precision=1e-12):
 
 def _bench(shape=(20, 5), number=2000, repeat=5, seed=0):
     """Micro-benchmark: print the time per :func:`klucb_index` call."""
-    import timeit
-
     rng = np.random.default_rng(seed)
     mean = rng.random(shape)
     count = rng.integers(0, 1000, size=shape).astype(np.float64)

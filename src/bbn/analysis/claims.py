@@ -36,6 +36,7 @@ import pandas as pd
 from .. import io
 from . import stats
 from ..engine.experiments import EXPERIMENTS, load
+from .sweeps import robustness_from_files
 
 __all__ = [
     "ALPHA", "POWER", "N_RESAMPLES", "N_RESAMPLES_QUICK", "T_EARLY", "WINDOW_AFTER_CHANGE",
@@ -623,8 +624,6 @@ def robustness_from_sweeps(files: Sequence[Path]) -> tuple[str, str] | None:
     or more whose spread exceeds the cells' noise contradicts it; a claim holds only if every
     (setting, metric) supports it.
     """
-    from .sweeps import robustness_from_files
-
     return robustness_from_files(files)
 
 

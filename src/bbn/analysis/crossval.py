@@ -33,6 +33,7 @@ from ..agents import CONVENTIONS
 from .claims import SUMMARY_PREFIX, summarise
 from ..engine.experiments import ExperimentConfig, load, run
 from .stats import bootstrap_ci_mean_diff, permutation_test_mean_diff
+from ..agents import make_config
 
 __all__ = [
     "RE23_DIR",
@@ -289,8 +290,6 @@ def re23_summary(results: dict[str, Any] | None = None) -> pd.DataFrame:
 
 def profile_table(profile: str = "re23") -> pd.DataFrame:
     """The fields a convention profile sets, one row per (agent, field), with the default it replaces."""
-    from ..agents import make_config
-
     rows = []
     for agent, kw in CONVENTIONS[profile].items():
         default = make_config(agent)

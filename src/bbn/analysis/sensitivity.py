@@ -33,6 +33,8 @@ from .. import io
 from ..engine.experiments import EXPERIMENTS, ExperimentConfig, data_paths, load, run
 from ..world.gridworld import MOVES, intended_cell
 from .sweeps import GRIDS
+from joblib import Parallel, delayed
+from tqdm.auto import tqdm
 
 __all__ = [
     "Alternative", "DEFAULT", "ALTERNATIVES", "AGENTS", "GRID_SHAPE", "VERDICT_CODES",
@@ -231,9 +233,6 @@ def run_alternatives(
 def _run_jobs(todo: Sequence[tuple[ExperimentConfig, Path]], *, n_jobs: int, force: bool, progress: bool | None,
               desc: str) -> pd.DataFrame:
     """`_run_one` over `todo` (in `n_jobs` processes), with a progress bar; one row per job."""
-    from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
-
     if n_jobs == 1:
         results = (_run_one(cfg, out, force) for cfg, out in todo)
     else:
@@ -283,8 +282,6 @@ def decide_alternatives(
     if n_jobs == 1:
         frames = [decide_alternative(data_dir, a, n_resamples=n_resamples) for a in alts]
     else:
-        from joblib import Parallel, delayed
-
         frames = Parallel(n_jobs=n_jobs)(delayed(decide_alternative)(data_dir, a, n_resamples=n_resamples)
                                          for a in alts)
     return pd.concat(frames, ignore_index=True)
@@ -486,8 +483,6 @@ def decide_c_map(data_dir: Path, *, c_values: Sequence[float] = C_VALUES, n_resa
     if n_jobs == 1:
         frames = [_decide_c(data_dir, C, n_resamples) for C in c_values]
     else:
-        from joblib import Parallel, delayed
-
         frames = Parallel(n_jobs=n_jobs)(delayed(_decide_c)(data_dir, C, n_resamples) for C in c_values)
     return pd.concat(frames, ignore_index=True)
 

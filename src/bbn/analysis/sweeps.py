@@ -81,6 +81,18 @@ import numpy as np
 from .. import io
 from ..agents import REGISTRY, make_config
 from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig
+from .. import _default_interrupt
+from ..engine.experiments import _shape, estimate_memory
+from ..engine.runner import run_experiment
+from ..engine.runner import worlds_for_runs
+from ..world.gridworld import GridConfig
+from ..world.mdp import load_world
+from ..world.mdp import world_arrays, worlds_arrays
+from .stats import area_under_curve, cumulative_at, final_value
+from joblib import Parallel, delayed
+from tqdm.auto import tqdm
+import os
+import pandas as pd
 
 __all__ = [
     "METRICS",
@@ -285,11 +297,6 @@ def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
     Mirrors the call of `bbn.engine.experiments.run` (same world, schedule and measures);
     returns the metrics and the cell's wall time in seconds.
     """
-    from ..world.gridworld import GridConfig
-    from ..world.mdp import load_world
-    from ..engine.runner import run_experiment
-    from .stats import area_under_curve, cumulative_at, final_value
-
     t0 = time.perf_counter()
     res = run_experiment(
         cfg.agent_configs(), n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed, schedule=cfg.schedule(),
@@ -368,10 +375,6 @@ def _save(result: SweepResult, data_dir: Path) -> Path:
 
 def _world_arrays(sw: Sweep) -> dict[str, np.ndarray]:
     """The world(s) every cell of `sw` ran on, stored beside its data (as `bbn.engine.experiments.run` does)."""
-    from ..world.gridworld import GridConfig
-    from ..world.mdp import world_arrays, worlds_arrays
-    from ..engine.runner import worlds_for_runs
-
     runs = list(range(sw.n_runs))
     worlds, _ = worlds_for_runs(runs, sw.seed, world=None, world_per_run=sw.world_per_run, grid=GridConfig())
     return worlds_arrays(worlds, np.array(runs)) if sw.world_per_run else world_arrays(worlds[0])
@@ -418,7 +421,6 @@ def _progress(total: int, enabled: bool | None):
         enabled = sys.stderr.isatty()
     if not enabled or total == 0:
         return None
-    from tqdm.auto import tqdm
 
     return tqdm(total=total, desc="sweep cells", unit="cell")
 
@@ -438,8 +440,6 @@ def run_sweeps(
     default; see the module docstring for Dask and Ray); a sweep is written as soon
     as its last cell is back.  `jobs` follows joblib (``-1``: all cores).
     """
-    from joblib import Parallel, delayed
-
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs == 0:
         raise ValueError(f"`jobs` must be a non-zero integer (-1: all cores); got {jobs!r}")
     sweeps = list(sweeps)
@@ -490,10 +490,6 @@ def run_sweeps(
 def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int, n_tasks: int) -> None:
     """Before any cell runs: the memory of the largest cell times the parallel workers, and room
     in ``data_dir/sweeps`` for the files (ValueError, one line with the estimate)."""
-    import os
-
-    from ..engine.experiments import _shape, estimate_memory
-
     workers = min(n_tasks, (os.cpu_count() or 1) if jobs < 0 else jobs)
     cfgs = [cfg for sw in sweeps for _, cfg in sw.cells()]
     S, A = _shape(cfgs[0])  # sweeps run on the generated grid world
@@ -541,8 +537,6 @@ def robustness_table(results: Sequence[SweepResult], metric: str = "final_cumula
     median standard error of a cell mean: the noise floor) and ``robust``
     (``local_ratio < 1``).
     """
-    import pandas as pd
-
     rows = []
     for r in results:
         m = r.mean(metric)
@@ -653,8 +647,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m bbn.analysis.sweeps``: run the default sweeps; prints the wall time.
 
     Bad input or a failed write: one line, exit 2; Ctrl-C: one line, exit 130."""
-    from .. import _default_interrupt
-
     _default_interrupt()
 
     class Parser(argparse.ArgumentParser):
@@ -673,7 +665,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     try:
         args = p.parse_args(argv)
-        import joblib
 
         if args.jobs == 0:
             raise ValueError("`--jobs` must be a non-zero integer (-1: all cores); got 0")

@@ -25,6 +25,9 @@ from ..world.gridworld import GridConfig
 from ..world.mdp import load_world, world_arrays, worlds_arrays
 from .runner import RunResult, run_experiment
 from ..world.schedules import PeriodicChange, Schedule, SingleChange, Stationary
+from ..world.gridworld import MOVES
+import hashlib
+import inspect
 
 __all__ = [
     "EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths", "world_path",
@@ -133,8 +136,6 @@ class ExperimentConfig:
     def hash(self) -> str:
         """Cache key: SHA-256 of the canonical JSON of `to_dict` (agent defaults included) and,
         with a `world_file` or `world_files`, of the SHA-256 of each file's bytes (its content, not its path)."""
-        import hashlib
-
         d = self.to_dict()
         if self.world_file is not None:
             d["world_sha256"] = io.file_sha256(resolve_world_file(self.world_file))
@@ -201,8 +202,6 @@ def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray
     SHA-256 of its module's source (so an edit of the metrics invalidates the stored summaries)."""
     if summarise is None:
         return None
-    import hashlib
-    import inspect
 
     source = Path(inspect.getsourcefile(summarise)).read_bytes()
     return f"{summarise.__module__}.{summarise.__qualname__}:{hashlib.sha256(source).hexdigest()[:16]}"
@@ -227,7 +226,6 @@ def _shape(cfg: ExperimentConfig) -> tuple[int, int]:
     if cfg.world_file:
         w = load_world(cfg.world_file)
         return w.n_states, w.n_actions
-    from ..world.gridworld import MOVES
 
     g = GridConfig()
     return g.shape[0] * g.shape[1], len(MOVES)

@@ -36,6 +36,7 @@ from .. import io  # noqa: E402
 from ..agents import ALL_AGENTS, REGISTRY  # noqa: E402
 from ..engine.experiments import EXPERIMENTS, ExperimentConfig  # noqa: E402
 from ..engine.runner import run_experiment  # noqa: E402
+from ..analysis.sweeps import GRIDS, Sweep, run_cell
 
 __all__ = ["agent_steps_per_second", "experiment_wall_time", "scratch_copy", "bench_figures", "main"]
 
@@ -72,8 +73,6 @@ FIGURES_TARGET_S = 180.0
 def sweep_wall_time(agent: str = "bbn", experiment: str = "stationary") -> tuple[int, float]:
     """(cells, wall seconds) of the default 7 x 5 sweep of `agent` in `experiment`, computed
     from scratch in one process (no cache), as `bbn.analysis.sweeps.run_sweeps` with one job would."""
-    from ..analysis.sweeps import GRIDS, Sweep, run_cell
-
     sweep = Sweep(experiment, agent, GRIDS[agent])
     cells = sweep.cells()
     t0 = time.perf_counter()

@@ -36,6 +36,11 @@ from typing import Any, Sequence
 
 from .. import io
 from ..io import QUICK_ROOT
+from .. import _default_interrupt
+from concurrent.futures import ThreadPoolExecutor
+import copy
+import signal
+import threading
 
 __all__ = [
     "execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "QUICK_OUT", "main", "read_notebook",
@@ -91,8 +96,6 @@ def inject_parameters(nb, quick: bool, out: str | Path | None):
     Cells injected by an earlier run are dropped first.  Raises ValueError when no
     cell is tagged ``parameters``.
     """
-    import copy
-
     import nbformat
 
     nb = copy.deepcopy(nb)
@@ -278,9 +281,6 @@ class _Interrupts:
     so that whatever the event loop or the kernel turn it into is reported as an interrupt."""
 
     def __init__(self) -> None:
-        import signal
-        import threading
-
         self.seen = False
         self.previous = None
         if threading.current_thread() is threading.main_thread():
@@ -295,8 +295,6 @@ class _Interrupts:
         return self.seen
 
     def restore(self) -> None:
-        import signal
-
         if self.previous is not None:
             signal.signal(signal.SIGINT, self.previous)
             self.previous = None
@@ -325,8 +323,6 @@ def _write(nb, target: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (see the module docstring); returns the exit status."""
-    from .. import _default_interrupt
-
     _default_interrupt()
 
     class Parser(argparse.ArgumentParser):
@@ -382,7 +378,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if rc:
                     return rc
         else:  # independent notebooks (they only read the data), each in its own kernel
-            from concurrent.futures import ThreadPoolExecutor
 
             with ThreadPoolExecutor(max_workers=args.jobs) as pool:
                 codes = list(pool.map(one, args.notebooks))

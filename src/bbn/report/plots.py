@@ -49,6 +49,8 @@ from matplotlib.patches import Patch, Rectangle
 from scipy import stats
 
 from ..world.gridworld import MOVES, intended_cell
+from matplotlib.ticker import NullFormatter
+import pandas as pd
 
 __all__ = [
     "OKABE_ITO",
@@ -599,8 +601,6 @@ def final_summary(arrays: Mapping[str, np.ndarray], agents: Sequence[str], level
     Columns: cumulative reward, transition error, policy value error, each as
     ``mean``, ``low``, ``high``.  Returns a `pandas.DataFrame` indexed by display name.
     """
-    import pandas as pd
-
     rows = {}
     for agent in agents:
         k = _agent_row(arrays, agent)
@@ -683,8 +683,6 @@ def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
     """Wall time per agent-step against S, one panel per batch size (`bbn.pipeline.run_scaling`'s
     arrays): every repeat as a dot, the medians joined, the fitted slopes in the legend, and
     slope-1 (slot BBN) and slope-2 (dense BBN) references through the largest medians."""
-    from matplotlib.ticker import NullFormatter
-
     series, runs, n_states = [str(s) for s in arrays["series"]], arrays["runs"], arrays["n_states"]
     fits = {str(k): (s, lo, hi) for k, s, lo, hi in zip(arrays["fit_keys"], arrays["fit_slope"],
                                                          arrays["fit_low"], arrays["fit_high"])}

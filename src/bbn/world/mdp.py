@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io import atomic_write_npz
+
 __all__ = [
     "ROW_SUM_TOL",
     "GridLayout",
@@ -271,15 +273,11 @@ def worlds_arrays(mdps: list[TabularMDP], runs: np.ndarray) -> dict[str, np.ndar
 
 def save_world(mdp: TabularMDP, path: str | Path, **extra: np.ndarray) -> None:
     """Write `mdp` as ``.npz`` (`world_arrays`) atomically."""
-    from ..io import atomic_write_npz
-
     atomic_write_npz(Path(path), **world_arrays(mdp, **extra))
 
 
 def save_worlds(mdps: list[TabularMDP], runs: np.ndarray, path: str | Path) -> None:
     """Write the worlds of several runs as one ``.npz`` (`worlds_arrays`) atomically."""
-    from ..io import atomic_write_npz
-
     atomic_write_npz(Path(path), **worlds_arrays(mdps, runs))
 
 
