@@ -1,0 +1,133 @@
+"""Conformance of every registered agent, dense (`bbn.agents.REGISTRY`) and slot
+(`bbn.agents.slots.SLOT_AGENTS`), in the style of dm_env's `EnvironmentTestMixin`: a new
+agent gets these tests by registering.
+
+act/update shapes and dtypes; run i alone equals run i of a batch; no NaN after 1,000 steps
+on a random world; every documented field range and every choice field is validated (an
+error naming the field); the learned model's rows sum to 1.
+"""
+
+from __future__ import annotations
+
+import math
+import typing
+from dataclasses import fields
+
+import numpy as np
+import pytest
+
+from bbn.agents import REGISTRY, make_agent
+from bbn.agents.base import field_ranges, parse_range
+from bbn.agents.slots import SLOT_AGENTS
+from bbn.engine.runner import run_experiment
+from bbn.world.mdp import TabularMDP
+from bbn.world.slots import make_large_gridworld
+
+DENSE = sorted(REGISTRY)
+SLOT = sorted(SLOT_AGENTS)
+R, S, A = 3, 7, 5
+
+
+def random_world(seed: int = 0, n_states: int = S, n_actions: int = A) -> TabularMDP:
+    rng = np.random.default_rng(seed)
+    P = rng.dirichlet(np.full(n_states, 0.3), size=(n_states, n_actions))
+    return TabularMDP(P=P, R=rng.random(n_states), start=0)
+
+
+def _run(name, world, **kw):
+    return run_experiment([(name, None)], world=world, progress=False, measure=False, **kw)
+
+
+def _agent(res):
+    return res.meta["final"][0][0]
+
+
+@pytest.mark.parametrize("name", DENSE)
+def test_act_and_update_shapes_and_dtypes(name):
+    agent = make_agent(name, None, R, S, A)
+    rng = np.random.default_rng(0)
+    s = rng.integers(0, S, R)
+    for t in range(20):
+        u = rng.random((R, getattr(agent, "n_uniforms", None) or A))
+        a = agent.act(s, u, t)
+        assert a.shape == (R,) and np.issubdtype(a.dtype, np.integer) and ((0 <= a) & (a < A)).all()
+        s_next = rng.integers(0, S, R)
+        assert agent.update(s, a, rng.random(R), s_next, t) is None
+        s = s_next
+
+
+@pytest.mark.parametrize("name", DENSE)
+def test_run_i_alone_equals_run_i_of_a_batch(name):
+    w = random_world(1)
+    batch = _run(name, w, n_runs=3, n_steps=80, seed=5)
+    alone = _run(name, w, n_runs=3, runs=[1], n_steps=80, seed=5)
+    assert np.array_equal(batch.reward_ext[:, 1], alone.reward_ext[:, 0])
+
+
+@pytest.mark.parametrize("name", SLOT)
+def test_slot_run_i_alone_equals_run_i_of_a_batch(name):
+    w = make_large_gridworld(5, 5, seed=2)
+    batch = _run(name, w, n_runs=3, n_steps=80, seed=5)
+    alone = _run(name, w, n_runs=3, runs=[2], n_steps=80, seed=5)
+    assert np.array_equal(batch.reward_ext[:, 2], alone.reward_ext[:, 0])
+
+
+def _finite_state(agent) -> None:
+    for key, value in vars(agent).items():
+        if isinstance(value, np.ndarray) and value.dtype.kind == "f":
+            assert not np.isnan(value).any(), key
+
+
+@pytest.mark.parametrize("name", DENSE)
+def test_no_nan_after_1000_steps_and_model_rows_sum_to_one(name):
+    res = _run(name, random_world(3), n_runs=2, n_steps=1000, seed=0, keep_agents=True)
+    assert np.isfinite(res.reward_ext).all() and np.isfinite(res.reward_int).all()
+    agent = _agent(res)
+    _finite_state(agent)
+    p_hat, r_hat = agent.learned_model()
+    assert p_hat.shape == (2, S, A, S) and r_hat.shape == (2, S, A)
+    np.testing.assert_allclose(p_hat.sum(-1), 1.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", SLOT)
+def test_slot_no_nan_after_1000_steps_and_model_rows_sum_to_one(name):
+    w = make_large_gridworld(6, 6, seed=1)
+    res = _run(name, w, n_runs=2, n_steps=1000, seed=0, keep_agents=True)
+    assert np.isfinite(res.reward_ext).all()
+    agent = _agent(res)
+    _finite_state(agent)
+    p_hat, _ = agent.learned_model()
+    assert p_hat.shape == (2, w.n_states, w.n_actions, w.n_slots)
+    np.testing.assert_allclose(p_hat.sum(-1), 1.0, atol=1e-9)
+
+
+def _bad_values(cls):
+    """(field, a value outside its documented range or choices) for every field that has one."""
+    hints = typing.get_type_hints(cls)
+    for f in fields(cls):
+        if f.name in field_ranges(cls):
+            lo, hi, lo_in, hi_in = parse_range(field_ranges(cls)[f.name])
+            if math.isfinite(lo):
+                yield f.name, (lo - 1 if lo_in else lo)
+            if math.isfinite(hi):
+                yield f.name, (hi + 1 if hi_in else hi)
+        elif typing.get_origin(hints[f.name]) is typing.Literal:
+            yield f.name, "no-such-choice"
+
+
+@pytest.mark.parametrize("name", sorted({*DENSE, *(f"slot:{n}" for n in SLOT)}))
+def test_every_field_with_a_range_or_choices_is_validated(name):
+    spec = SLOT_AGENTS[name[5:]] if name.startswith("slot:") else REGISTRY[name]
+    bad = list(_bad_values(spec.config_cls))
+    assert bad, "no validated field"
+    for field_name, value in bad:
+        with pytest.raises((ValueError, TypeError), match=f"`{field_name}`"):
+            spec.config_cls(**{field_name: value})
+
+
+@pytest.mark.parametrize("name", DENSE)
+def test_every_numeric_field_documents_its_range(name):
+    cls = REGISTRY[name].config_cls
+    hints = typing.get_type_hints(cls)
+    numeric = {f.name for f in fields(cls) if hints[f.name] in (int, float)}
+    assert numeric <= set(field_ranges(cls)), sorted(numeric - set(field_ranges(cls)))
