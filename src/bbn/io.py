@@ -45,6 +45,7 @@ __all__ = [
     "find_root",
     "set_root",
     "atomic_write_npz",
+    "atomic_write_bytes",
     "atomic_write_text",
     "source_hash",
     "engine_files",
@@ -136,9 +137,9 @@ def is_report_only(rel: str) -> bool:
     return rel in REPORT_ONLY_MODULES or rel.split("/", 1)[0] in REPORT_ONLY_PACKAGES
 
 
-def _atomic(path: Path, write) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+def _tmp_write(path: Path, write) -> Path:
+    """`write(fh)` into a new temporary file beside `path` (flushed to disk, the umask's
+    permissions): the first half of every atomic write here; the caller renames it."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -148,15 +149,31 @@ def _atomic(path: Path, write) -> None:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would surprise other readers
-        os.replace(tmp, path)  # atomic on POSIX: readers see the old file or the new one
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
+        raise
+    return Path(tmp)
+
+
+def _atomic(path: Path, write) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_write(path, write)
+    try:
+        os.replace(tmp, path)  # atomic on POSIX: readers see the old file or the new one
+    except BaseException:
+        tmp.unlink(missing_ok=True)
         raise
 
 
 def atomic_write_npz(path: Path, **arrays: np.ndarray) -> None:
     """``np.savez_compressed`` to a temporary file, then rename: never a partial file."""
     _atomic(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write `data` atomically (temporary file, fsync, rename): never a partial file."""
+    _atomic(Path(path), lambda fh: fh.write(data))
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -318,22 +335,6 @@ def read_result(
         if got != want:
             raise DamagedResult(other, f"does not match its hash in {side.name} (damaged or replaced)")
     return arrays, meta
-
-
-def _tmp_write(path: Path, write) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would surprise other readers
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return Path(tmp)
 
 
 def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any],

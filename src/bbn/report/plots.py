@@ -31,7 +31,6 @@ from __future__ import annotations
 import contextlib
 import io as _stdio
 import os
-import tempfile
 import textwrap
 import zlib
 from dataclasses import dataclass
@@ -41,16 +40,17 @@ from typing import Iterator, Mapping, Sequence
 import matplotlib
 import matplotlib.style
 import numpy as np
+import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.layout_engine import PlaceHolderLayoutEngine
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
+from matplotlib.ticker import NullFormatter
 from scipy import stats
 
+from .. import io
 from ..world.gridworld import MOVES, intended_cell
-from matplotlib.ticker import NullFormatter
-import pandas as pd
 
 __all__ = [
     "OKABE_ITO",
@@ -620,21 +620,10 @@ def final_summary(arrays: Mapping[str, np.ndarray], agents: Sequence[str], level
 
 
 def _write_if_changed(path: Path, data: bytes) -> None:
-    """Write `data` atomically (temporary file, then rename); leave an identical file alone."""
+    """Write `data` atomically (`bbn.io.atomic_write_bytes`); leave an identical file alone."""
     if path.is_file() and path.read_bytes() == data:
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    io.atomic_write_bytes(path, data)
 
 
 def save_figure(
