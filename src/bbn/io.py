@@ -61,6 +61,7 @@ __all__ = [
     "StaleResult",
     "DamagedResult",
     "read_result",
+    "verified",
     "write_result",
     "result_lock",
     "warn",
@@ -335,6 +336,21 @@ def read_result(
         if got != want:
             raise DamagedResult(other, f"does not match its hash in {side.name} (damaged or replaced)")
     return arrays, meta
+
+
+def verified(npz: str | Path, side: str | Path, expect: Mapping[str, Any], *,
+             warn_damaged: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+    """The one cache check: `read_result`'s arrays and sidecar when they are a verified result
+    matching `expect`; None when missing or stale, and when damaged (then a one-line warning
+    naming the file, unless `warn_damaged` is false): the caller recomputes it."""
+    try:
+        return read_result(npz, side, expect=expect)
+    except (MissingResult, StaleResult):
+        return None
+    except DamagedResult as exc:
+        if warn_damaged:
+            warn(f"{exc}: recomputing it")
+        return None
 
 
 def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any],

@@ -403,9 +403,9 @@ def _is_fresh(name: str, data_dir: Path, quick: bool) -> bool:
         return all(_cached(ExperimentConfig(n).quick() if quick else ExperimentConfig(n), data_dir)
                    for n in EXPERIMENTS)
     if name == "sweeps":
-        from .analysis.sweeps import _cached_meta, default_sweeps
+        from .analysis.sweeps import _verified, default_sweeps
 
-        return all(_cached_meta(sw, data_dir) is not None for sw in default_sweeps(quick))
+        return all(_verified(sw, data_dir, warn=False) is not None for sw in default_sweeps(quick))
     raise ValueError(f"`require` does not know how to check step {name!r}")
 
 

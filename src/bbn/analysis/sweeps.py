@@ -68,6 +68,7 @@ if __name__ == "__main__":  # python -m bbn.analysis.sweeps: Ctrl-C while the im
 import argparse
 import hashlib
 import itertools
+import os
 import sys
 import time
 import warnings
@@ -76,23 +77,19 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+import joblib
 import numpy as np
-
-from .. import io
-from ..agents import REGISTRY, make_config
-from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig
-from .. import _default_interrupt
-from ..engine.experiments import _shape, estimate_memory
-from ..engine.runner import run_experiment
-from ..engine.runner import worlds_for_runs
-from ..world.gridworld import GridConfig
-from ..world.mdp import load_world
-from ..world.mdp import world_arrays, worlds_arrays
-from .stats import area_under_curve, cumulative_at, final_value
+import pandas as pd
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
-import os
-import pandas as pd
+
+from .. import _default_interrupt, io
+from ..agents import REGISTRY, make_config
+from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig, _shape, compute, estimate_memory
+from ..engine.runner import worlds_for_runs
+from ..world.gridworld import GridConfig
+from ..world.mdp import world_arrays, worlds_arrays
+from .stats import area_under_curve, cumulative_at, final_value
 
 __all__ = [
     "METRICS",
@@ -294,16 +291,10 @@ class SweepResult:
 def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
     """Compute one cell: one `run_experiment` call, reduced to `METRICS` (each ``(R,)``).
 
-    Mirrors the call of `bbn.engine.experiments.run` (same world, schedule and measures);
-    returns the metrics and the cell's wall time in seconds.
+    The run is `bbn.engine.experiments.compute`, the path of every experiment; returns the
+    metrics and the cell's wall time in seconds.
     """
-    t0 = time.perf_counter()
-    res = run_experiment(
-        cfg.agent_configs(), n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed, schedule=cfg.schedule(),
-        world=load_world(cfg.world_file) if cfg.world_file else None, world_per_run=cfg.world_per_run,
-        grid=GridConfig(red=None if cfg.red is None else tuple(cfg.red)), eval_every=cfg.eval_every,
-        progress=False,
-    )
+    res, wall = compute(cfg, progress=False)
     reward, l1 = res.reward_ext[0], res.transition_error_l1[0]
     metrics = {
         "final_cumulative_reward": cumulative_at(reward, reward.shape[1]),
@@ -314,7 +305,7 @@ def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
             res.policy_value_error[0, :, -1] if res.policy_value_error.shape[-1] else np.full(cfg.n_runs, np.nan)
         ),
     }
-    return metrics, time.perf_counter() - t0
+    return metrics, wall
 
 
 # -- files ------------------------------------------------------------------------------------
@@ -331,21 +322,9 @@ def _source_hash() -> str:
 
 def _verified(sweep: Sweep, data_dir: Path, *, warn: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
     """Arrays and sidecar of `sweep` in `data_dir` when they are a verified, up-to-date result;
-    None otherwise (a damaged result also prints a one-line warning naming the file)."""
-    npz, side = sweep_paths(sweep.name, data_dir)
-    try:
-        return io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash()})
-    except (io.MissingResult, io.StaleResult):
-        return None
-    except io.DamagedResult as exc:
-        if warn:
-            io.warn(f"{exc}: recomputing it")
-        return None
-
-
-def _cached_meta(sweep: Sweep, data_dir: Path) -> dict[str, Any] | None:
-    got = _verified(sweep, data_dir, warn=False)
-    return None if got is None else got[1]
+    None otherwise (`bbn.io.verified`: a damaged result also prints a one-line warning)."""
+    expect = {"config_hash": sweep.hash(), "source_hash": _source_hash()}
+    return io.verified(*sweep_paths(sweep.name, data_dir), expect, warn_damaged=warn)
 
 
 def _save(result: SweepResult, data_dir: Path) -> Path:

@@ -30,6 +30,7 @@ import hashlib
 import inspect
 
 __all__ = [
+    "compute",
     "EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths", "world_path",
     "resolve_world_file", "summary_id", "estimate_memory", "estimate_output_size", "check_resources",
 ]
@@ -209,16 +210,8 @@ def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray
 
 def _cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None) -> bool:
     """Whether `out` holds a verified result of `cfg` (a damaged one: warning, False)."""
-    npz, side = data_paths(cfg.name, out)
-    try:
-        io.read_result(npz, side, expect={"config_hash": cfg.hash(), "source_hash": io.source_hash(),
-                                          "summary": summary_id(summarise)})
-    except (io.MissingResult, io.StaleResult):
-        return False
-    except io.DamagedResult as exc:
-        io.warn(f"{exc}: recomputing it")
-        return False
-    return True
+    expect = {"config_hash": cfg.hash(), "source_hash": io.source_hash(), "summary": summary_id(summarise)}
+    return io.verified(*data_paths(cfg.name, out), expect) is not None
 
 
 def _shape(cfg: ExperimentConfig) -> tuple[int, int]:
@@ -263,23 +256,10 @@ def check_resources(cfg: ExperimentConfig, out: Path) -> None:
     io.check_room(Path(out), estimate_output_size(cfg))
 
 
-def run(
-    cfg: ExperimentConfig, out: Path = io.DATA_DIR, *, force: bool = False, progress: bool | None = None,
-    summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
-) -> tuple[Path, bool]:
-    """Compute `cfg` (unless cached) and write its data file and sidecar.
-
-    `summarise`: keep ``summarise(arrays)`` instead of the per-step arrays (a derived study that
-    needs only per-run metrics, e.g. `bbn.analysis.claims.summarise`); the sidecar records it (`summary_id`)
-    and a cached file is reused only by a call with the same function and source.
-    Returns the path of the ``.npz`` and whether it was computed (False: reused).
-    """
-    out = io.check_writable(Path(out))
-    npz, side = data_paths(cfg.name, out)
-    if not force and _cached(cfg, out, summarise):
-        return npz, False
-    check_resources(cfg, out)
-    config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below
+def compute(cfg: ExperimentConfig, *, progress: bool | None = None) -> tuple[RunResult, float]:
+    """The one way to compute a configuration: its world(s), schedule and agents through
+    `bbn.engine.runner.run_experiment`.  Returns the result and its wall time in seconds
+    (`run` writes it with its cache, `bbn.analysis.sweeps.run_cell` reduces it to metrics)."""
     world = load_world(resolve_world_file(cfg.world_file)) if cfg.world_file else None
     grid = GridConfig(red=None if cfg.red is None else tuple(cfg.red))
     worlds = None
@@ -302,6 +282,27 @@ def run(
         worlds=worlds,
     )
     wall = time.perf_counter() - t0
+    return res, wall
+
+
+def run(
+    cfg: ExperimentConfig, out: Path = io.DATA_DIR, *, force: bool = False, progress: bool | None = None,
+    summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
+) -> tuple[Path, bool]:
+    """Compute `cfg` (unless cached) and write its data file and sidecar.
+
+    `summarise`: keep ``summarise(arrays)`` instead of the per-step arrays (a derived study that
+    needs only per-run metrics, e.g. `bbn.analysis.claims.summarise`); the sidecar records it (`summary_id`)
+    and a cached file is reused only by a call with the same function and source.
+    Returns the path of the ``.npz`` and whether it was computed (False: reused).
+    """
+    out = io.check_writable(Path(out))
+    npz, side = data_paths(cfg.name, out)
+    if not force and _cached(cfg, out, summarise):
+        return npz, False
+    check_resources(cfg, out)
+    config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below
+    res, wall = compute(cfg, progress=progress)
     if cfg.world_file and cfg.hash() != config_hash:
         raise ValueError(f"`--world` {cfg.world_file} changed while the experiment ran: nothing was written")
     arrays = res.arrays() if summarise is None else summarise(res.arrays())
