@@ -16,7 +16,7 @@ INSTALLER ?= uv
 UV_VERSION := 0.13.15
 export INSTALLER UV_VERSION
 # The quick test selection of `make test-matrix`: all but the notebooks and the full regeneration.
-QUICK_TESTS := --ignore=tests/test_notebooks.py --ignore=tests/test_regeneration.py
+QUICK_TESTS := --ignore=tests/report/test_notebooks.py --ignore=tests/test_regeneration.py
 
 .DEFAULT_GOAL := help
 .PHONY: help venv figures data test test-matrix bench bench-figures lab kernel clean clean-data FORCE

@@ -5,7 +5,7 @@ import pytest
 
 from bbn.world.mdp import expected_reward, policy_evaluation, policy_iteration, value_iteration
 
-from .conftest import random_mdp
+from ..conftest import random_mdp
 
 
 @pytest.mark.parametrize("seed", range(6))
