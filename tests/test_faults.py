@@ -147,7 +147,7 @@ def test_a_damaged_sweep_file_is_recomputed_and_not_loaded(tmp_path, capsys):
     capsys.readouterr()
     again = sweeps.run_sweeps([sw], tmp_path, progress=False)[0]
     assert again.computed and str(npz) in one_line(capsys.readouterr().err, "bbn: warning:")
-    assert np.array_equal(again.mean("final_cumulative_reward"), first.mean("final_cumulative_reward"))
+    assert np.array_equal(again.mean("cum_reward_final"), first.mean("cum_reward_final"))
     assert not sweeps.run_sweeps([sw], tmp_path, progress=False)[0].computed
 
 

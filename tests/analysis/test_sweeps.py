@@ -98,11 +98,11 @@ def test_a_cell_is_one_run_experiment_call_reduced_to_summary_metrics():
     res = run_experiment([("bbn", make_config("bbn", C=2.5, gamma=0.95))], n_runs=2, n_steps=60,
                          schedule=SingleChange(step=30), progress=False)
     r, l1 = res.reward_ext[0], res.transition_error_l1[0]
-    np.testing.assert_array_equal(metrics["final_cumulative_reward"], r.sum(axis=1))
-    np.testing.assert_array_equal(metrics["final_transition_error_l1"], l1[:, -1])
-    np.testing.assert_allclose(metrics["auc_cumulative_reward"], np.cumsum(r, axis=1).mean(axis=1))
-    np.testing.assert_allclose(metrics["auc_transition_error_l1"], l1.mean(axis=1))
-    np.testing.assert_array_equal(metrics["final_policy_value_error"], res.policy_value_error[0, :, -1])
+    np.testing.assert_array_equal(metrics["cum_reward_final"], r.sum(axis=1))
+    np.testing.assert_array_equal(metrics["l1_final"], l1[:, -1])
+    np.testing.assert_allclose(metrics["cum_reward_auc"], np.cumsum(r, axis=1).mean(axis=1))
+    np.testing.assert_allclose(metrics["l1_auc"], l1.mean(axis=1))
+    np.testing.assert_array_equal(metrics["policy_value_error_final"], res.policy_value_error[0, :, -1])
 
 
 # -- files, cache, parallel bit-identity ----------------------------------------------------------
@@ -117,10 +117,10 @@ def test_files_cache_and_bit_identity_for_any_jobs_and_backend(tmp_path):
         assert npz.parent.name == "sweeps" and npz.is_file() and side.is_file()
         meta = json.loads(side.read_text())
         assert meta["config_hash"] == sw.hash() and meta["root_seed"] == 0 and len(meta["cells"]) == res.mean(
-            "final_cumulative_reward").size
+            "cum_reward_final").size
         with np.load(npz) as f:
-            assert f["final_cumulative_reward"].shape == sw.shape + (2,)
-            assert f["final_cumulative_reward_mean"].shape == sw.shape
+            assert f["cum_reward_final"].shape == sw.shape + (2,)
+            assert f["cum_reward_final_mean"].shape == sw.shape
             assert list(f["param_names"]) == list(sw.params)
     runs = {"loky x2": dict(backend="loky"), "threading x2": dict(backend="threading")}
     for label, cfg in runs.items():
@@ -214,8 +214,8 @@ def test_sweep_files_read_by_path(tmp_path):
     res = run_sweeps(tiny_sweeps()[1:], tmp_path, progress=False)[0]
     npz, _ = sweep_paths(res.sweep.name, tmp_path)
     back = sweeps.load_sweep_file(npz)
-    assert back.sweep == res.sweep and np.array_equal(back.mean("final_cumulative_reward"),
-                                                      res.mean("final_cumulative_reward"))
+    assert back.sweep == res.sweep and np.array_equal(back.mean("cum_reward_final"),
+                                                      res.mean("cum_reward_final"))
     assert sweeps.robustness_from_files([npz]) is None  # not a full set of sweeps
     with pytest.raises(ValueError, match="`npz`"):
         sweeps.load_sweep_file(tmp_path / "nope.npz")

@@ -35,6 +35,9 @@ import pandas as pd
 
 from .. import io
 from . import stats
+from .metrics import METRICS as ALL_METRICS
+from .metrics import (RECOVERY_BASELINE, RECOVERY_MARGIN, T_EARLY, WINDOW_AFTER_CHANGE, Metric,
+                      change_windows)
 from ..engine.experiments import EXPERIMENTS, load
 from .sweeps import robustness_from_files
 
@@ -57,14 +60,6 @@ N_RESAMPLES = 10_000
 """Resamples of the permutation test and of the BCa bootstrap."""
 N_RESAMPLES_QUICK = 999
 """Resamples in quick (smoke-test) mode."""
-T_EARLY = 1000
-"""The paper's "after 1,000 steps": cumulative reward over steps 0..999 (cut at the run's end)."""
-WINDOW_AFTER_CHANGE = 300
-"""Width W of the window after a change: [c, c + W), cut at the next change and at the end."""
-RECOVERY_MARGIN = 0.05
-"""Recovered = L1 error back within (1 + margin) x its pre-change level, for good."""
-RECOVERY_BASELINE = 50
-"""Steps before a change that define the pre-change level of the L1 error."""
 BASELINES = ("zeta-rmax", "zeta-eb", "epsilon-greedy")
 """The paper's baselines (its figures' agents besides BBN)."""
 VARIANTS = ("bbn", "bbn-ns")
@@ -110,103 +105,14 @@ per-run metric: d = mean(BBN) - mean(baseline) over the runs.
 
 
 # --- metrics ------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Metric:
-    """A per-run summary metric (one value per run of one agent)."""
-
-    name: str
-    label: str
-    higher_is_better: bool
-    fmt: str
-    """Format spec of its values, differences and CI bounds."""
-    definition: str
-    settings: tuple[str, ...]
-    """Experiments where it is defined."""
-    spread_of: str | None = None
-    """For a variance metric: the metric whose spread (|x - median|) it is."""
-
-
-_CHANGING = ("single-change", "periodic-change")
-METRICS: dict[str, Metric] = {m.name: m for m in (
-    Metric("cum_reward_1000", "cumulative reward at t = 1000", True, ".1f",
-           f"sum of the rewards of steps 0..{T_EARLY - 1} (cut at the end of shorter runs)", EXPERIMENTS),
-    Metric("cum_reward_final", "cumulative reward at the final step", True, ".1f",
-           "sum of the rewards of every step", EXPERIMENTS),
-    Metric("cum_reward_auc", "AUC of the cumulative-reward curve", True, ".1f",
-           "mean over steps of the running cumulative reward (the area under the curve of the "
-           "paper's left panels, divided by the number of steps)", EXPERIMENTS),
-    Metric("reward_after_change", "reward in the window after a change", True, ".1f",
-           f"sum of the rewards in [c, c + W), W = {WINDOW_AFTER_CHANGE}, cut at the next change and at "
-           "the end; the mean over the changes c (single change: [900, 1200))", _CHANGING),
-    Metric("l1_final", "final L1 transition error", False, ".4f",
-           "average L1 transition error at the last step", EXPERIMENTS),
-    Metric("l1_auc", "AUC of the L1 transition error", False, ".4f",
-           "mean over steps of the average L1 transition error", EXPERIMENTS),
-    Metric("l1_excess_after_change", "excess L1 error after a change", False, ".4f",
-           f"mean L1 error in the window after a change minus its mean over the {RECOVERY_BASELINE} "
-           "steps before it (cut at the previous change); the mean over the changes", _CHANGING),
-    Metric("recovery_time", "time to recover (L1 error)", False, ".1f",
-           f"steps after the change until the L1 error is back within (1 + {RECOVERY_MARGIN}) x its mean "
-           f"over the {RECOVERY_BASELINE} steps before the change and stays there "
-           "(`bbn.analysis.stats.time_to_recover`); runs that never recover count as the remaining run length",
-           ("single-change",)),
-    Metric("spread_cum_reward_final", "spread of the final cumulative reward", False, ".1f",
-           "|x - median(x)| of the final cumulative reward (Brown-Forsythe deviations)", EXPERIMENTS,
-           spread_of="cum_reward_final"),
-    Metric("spread_l1_final", "spread of the final L1 error", False, ".4f",
-           "|x - median(x)| of the final L1 error (Brown-Forsythe deviations)", EXPERIMENTS,
-           spread_of="l1_final"),
-)}
+#: The metrics of the claims: those of the registry `bbn.analysis.metrics.METRICS` that claims keep.
+METRICS: dict[str, Metric] = {name: m for name, m in ALL_METRICS.items() if m.in_claims}
 
 
 def _metric(name: str) -> Metric:
     if name not in METRICS:
         raise ValueError(f"`metric` must be one of {', '.join(METRICS)}; got {name!r}")
     return METRICS[name]
-
-
-def change_windows(change_steps: Sequence[int], n_steps: int, width: int = WINDOW_AFTER_CHANGE) -> list[tuple[int, int]]:
-    """``[(start, stop), ...]``: the window after each change, cut at the next change and at the end.
-
-    >>> change_windows([900], 3000)
-    [(900, 1200)]
-    >>> change_windows([200, 400], 500)
-    [(200, 400), (400, 500)]
-    """
-    if int(width) != width or width < 1:
-        raise ValueError(f"`width` must be a positive integer; got {width}")
-    cs = [int(c) for c in change_steps]
-    ends = cs[1:] + [int(n_steps)]
-    return [(c, min(c + width, e)) for c, e in zip(cs, ends)]
-
-
-def _metric_runs(name: str, reward: np.ndarray, l1: np.ndarray, changes: np.ndarray) -> np.ndarray:
-    """Metric `name` of one agent: reward, l1 (runs, steps) -> (runs,)."""
-    n_steps = reward.shape[1]
-    if name == "cum_reward_1000":
-        return stats.cumulative_at(reward, min(T_EARLY, n_steps))
-    if name == "cum_reward_final":
-        return stats.cumulative_at(reward, n_steps)
-    if name == "cum_reward_auc":
-        return stats.area_under_curve(np.cumsum(reward, axis=1))
-    if name == "l1_final":
-        return stats.final_value(l1)
-    if name == "l1_auc":
-        return stats.area_under_curve(l1)
-    if len(changes) == 0:
-        raise ValueError(f"`metric` {name!r} needs a change in the run; this experiment has none")
-    windows = change_windows(changes, n_steps)
-    if name == "reward_after_change":
-        return np.mean([stats.window_sum(reward, a, b) for a, b in windows], axis=0)
-    if name == "l1_excess_after_change":
-        # pre-change level: the RECOVERY_BASELINE steps before the change, cut at the previous change
-        starts = [max(a - RECOVERY_BASELINE, prev) for (a, _), prev in zip(windows, [0, *changes[:-1]])]
-        return np.mean([stats.area_under_curve(l1, a, b) - stats.area_under_curve(l1, int(s0), a)
-                        for (a, b), s0 in zip(windows, starts)], axis=0)
-    if name == "recovery_time":
-        res = stats.time_to_recover(l1, int(changes[0]), RECOVERY_MARGIN, RECOVERY_BASELINE)
-        return res.steps.astype(float)
-    raise ValueError(f"`metric` must be one of {', '.join(METRICS)}; got {name!r}")
 
 
 def metric_values(arrays: Mapping[str, np.ndarray], metric: str) -> dict[str, np.ndarray]:
@@ -221,7 +127,7 @@ def metric_values(arrays: Mapping[str, np.ndarray], metric: str) -> dict[str, np
         if stored is not None:  # a summary file (`summarise`): the per-run values themselves
             x = np.asarray(stored[k], dtype=float)
         else:
-            x = _metric_runs(base, arrays["reward_ext"][k], arrays["transition_error_l1"][k], changes)
+            x = METRICS[base].fn(arrays["reward_ext"][k], arrays["transition_error_l1"][k], changes)
         out[a] = np.abs(x - np.median(x)) if m.spread_of else x
     return out
 

@@ -89,7 +89,7 @@ from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig, _shape, c
 from ..engine.runner import worlds_for_runs
 from ..world.gridworld import GridConfig
 from ..world.mdp import world_arrays, worlds_arrays
-from .stats import area_under_curve, cumulative_at, final_value
+from .metrics import METRICS as REGISTRY_METRICS
 
 __all__ = [
     "METRICS",
@@ -110,17 +110,9 @@ __all__ = [
     "main",
 ]
 
-#: Summary metrics kept per cell and run: name -> meaning.
-METRICS: dict[str, str] = {
-    "final_cumulative_reward": "sum of the external reward over all steps",
-    "final_transition_error_l1": "L1 transition error after the last step",
-    "auc_cumulative_reward": "mean over steps of the cumulative reward curve",
-    "auc_transition_error_l1": "mean over steps of the L1 transition error (normalised area)",
-    "final_policy_value_error": "V*(s0) - V^pi(s0) at the last evaluation",
-}
+#: Summary metrics kept per cell and run (names, meanings and functions: `bbn.analysis.metrics.METRICS`).
+METRICS: tuple[str, ...] = ("cum_reward_final", "l1_final", "cum_reward_auc", "l1_auc", "policy_value_error_final")
 
-#: The default grids: agent -> ((parameter, values), (parameter, values)); the paper's
-#: value (C = 5, gamma = .95, delta = .98, k = 10, m = 0.9; beta = 3 from Re23) is central.
 GRIDS: dict[str, tuple[tuple[str, tuple[Any, ...]], ...]] = {
     "bbn": (("C", (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0)), ("gamma", (0.8, 0.9, 0.95, 0.975, 0.9875))),
     "bbn-ns": (("C", (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0)), ("delta", (0.92, 0.96, 0.98, 0.99, 0.995))),
@@ -295,16 +287,9 @@ def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
     metrics and the cell's wall time in seconds.
     """
     res, wall = compute(cfg, progress=False)
-    reward, l1 = res.reward_ext[0], res.transition_error_l1[0]
-    metrics = {
-        "final_cumulative_reward": cumulative_at(reward, reward.shape[1]),
-        "final_transition_error_l1": final_value(l1),
-        "auc_cumulative_reward": area_under_curve(np.cumsum(reward, axis=1)),
-        "auc_transition_error_l1": area_under_curve(l1),
-        "final_policy_value_error": (
-            res.policy_value_error[0, :, -1] if res.policy_value_error.shape[-1] else np.full(cfg.n_runs, np.nan)
-        ),
-    }
+    curves = (res.reward_ext[0], res.transition_error_l1[0], res.change_steps,
+              res.policy_value_error[0])
+    metrics = {name: REGISTRY_METRICS[name].fn(*curves) for name in METRICS}
     return metrics, wall
 
 
@@ -503,7 +488,7 @@ def _local_block(sweep: Sweep, arr: np.ndarray) -> np.ndarray:
     return arr[tuple(sl)]
 
 
-def robustness_table(results: Sequence[SweepResult], metric: str = "final_cumulative_reward"):
+def robustness_table(results: Sequence[SweepResult], metric: str = "cum_reward_final"):
     """One row per (setting, agent): how much the grid moves `metric`, against the gap between agents.
 
     Columns: ``default`` (cell mean at the agent's default values), ``local_spread``
@@ -545,7 +530,7 @@ def robustness_table(results: Sequence[SweepResult], metric: str = "final_cumula
 
 
 #: The metrics the robustness verdict uses.
-VERDICT_METRICS = ("final_cumulative_reward", "final_transition_error_l1")
+VERDICT_METRICS = ("cum_reward_final", "l1_final")
 #: A local spread below this many median standard errors of a cell mean may be noise.
 NOISE_SEMS = 3.0
 
@@ -576,7 +561,7 @@ def robustness_verdict(results: Sequence[SweepResult], variant: str = "bbn",
     """``(verdict, statistic)`` of `ROBUSTNESS_RULE` for agent `variant`.
 
     ``statistic`` lists the local ratio per metric and setting, e.g.
-    ``"final_cumulative_reward: stationary 0.31, ...; final_transition_error_l1: ..."``.
+    ``"cum_reward_final: stationary 0.31, ...; l1_final: ..."``.
     """
     parts, verdicts = [], []
     for metric in metrics:

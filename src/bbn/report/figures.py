@@ -15,8 +15,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from scipy import stats as st
 
-from ..analysis import claims, crossval
+from ..analysis import crossval
 from ..analysis.claims import PENDING, VERDICTS, ClaimResult
+from ..analysis.metrics import METRICS
 from ..analysis.sensitivity import _cell
 from ..analysis.sweeps import VERDICT_METRICS, SweepResult
 from ..engine.experiments import EXPERIMENTS
@@ -45,7 +46,7 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
         fig = Figure(figsize=(8.0, 0.26 * len(items) + 1.4))
         ax = fig.add_subplot()
         for y, (r, pr) in enumerate(items):
-            m, row = claims.METRICS[pr.part.metric], pr.row
+            m, row = METRICS[pr.part.metric], pr.row
             good = 1.0 if m.higher_is_better else -1.0
             sd = row["sd_pooled"] if row["sd_pooled"] > 0 else np.nan
             lo, hi = sorted((good * row["ci_low"] / sd, good * row["ci_high"] / sd))
@@ -116,7 +117,7 @@ def c_map_figure(long: pd.DataFrame):
     return verdict_grid_figure(long, title="Verdicts of the claims at each C of eq. 5 "
                                            "(cell text: part verdicts S/N/C/I)")
 
-def plot_heatmap(ax, result: SweepResult, metric: str = "final_cumulative_reward", *, cmap: str = "viridis",
+def plot_heatmap(ax, result: SweepResult, metric: str = "cum_reward_final", *, cmap: str = "viridis",
                  fmt: str = "{:.0f}", vmin: float | None = None, vmax: float | None = None):
     """Heatmap of the cell means of `metric` on `ax` (rows: first parameter), each cell
     annotated, the default cell outlined; returns the image (for a colorbar)."""
@@ -139,15 +140,6 @@ def plot_heatmap(ax, result: SweepResult, metric: str = "final_cumulative_reward
     if None not in sw.default_index():
         ax.add_patch(Rectangle((d[1] - 0.5, d[0] - 0.5), 1, 1, fill=False, edgecolor="red", linewidth=1.5))
     return im
-
-
-_METRIC_LABELS = {
-    "final_cumulative_reward": "final cumulative reward",
-    "final_transition_error_l1": "final L1 transition error",
-    "auc_cumulative_reward": "AUC of the cumulative reward",
-    "auc_transition_error_l1": "AUC of the L1 transition error",
-    "final_policy_value_error": "final policy value error",
-}
 
 
 def heatmap_figure(results: Sequence[SweepResult], agent: str,
@@ -179,9 +171,10 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
         for column, metric in zip(axes.T, metrics):
             means = [by_setting[e].mean(metric) for e in settings]
             vmin, vmax = min(float(m.min()) for m in means), max(float(m.max()) for m in means)
-            reward = "reward" in metric
-            fmt = "{:.0f}" if reward else "{:.2f}"
-            cmap = "viridis" if reward else "viridis_r"  # bright = good in every column
+            m = METRICS[metric]
+            higher = m.higher_is_better
+            fmt = "{:" + m.cell_fmt + "}"
+            cmap = "viridis" if higher else "viridis_r"  # bright = good in every column
             for ax, e in zip(column, settings):
                 im = plot_heatmap(ax, by_setting[e], metric, cmap=cmap, fmt=fmt, vmin=vmin, vmax=vmax)
                 for text in ax.texts:
@@ -190,13 +183,13 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
                 ax.set_ylabel(symbols.get(ax.get_ylabel(), ax.get_ylabel()))
                 ax.set_title(e, loc="left")
                 ax.grid(False)
-            name = _METRIC_LABELS.get(metric, metric)
-            direction = ("higher is better (bright, right)" if reward else
+            name = m.label
+            direction = ("higher is better (bright, right)" if higher else
                          "lower is better (bright, right; reversed scale)")
             bar = fig.colorbar(im, ax=list(column), location="bottom", shrink=0.9, aspect=30,
                                label=f"{name}\n{direction}")
             bar.ax.tick_params(labelsize=label_size)
-            if not reward:
+            if not higher:
                 bar.ax.invert_xaxis()  # the best values on the right in every colour bar
         if title:
             for name, symbol in symbols.items():  # "C x gamma" -> "C x γ" (agent names such as zeta-eb kept)
