@@ -8,6 +8,7 @@ import pytest
 from bbn.analysis import claims as cl
 from bbn import io
 from bbn.engine.experiments import EXPERIMENTS
+from bbn.report import markdown
 
 AGENTS = ("bbn", "bbn-ns", "zeta-rmax", "zeta-eb", "epsilon-greedy")
 FAST = 999  # resamples in these tests (the permutation p is still far below 0.05 for separated samples)
@@ -249,7 +250,7 @@ def test_markdown_is_deterministic_and_states_the_rule_first(tmp_path):
     texts = []
     for _ in range(2):
         res = cl.decide_claims(data, n_resamples=99)
-        texts.append(cl.claims_markdown(data, metas, res, cl.decide_robustness(tmp_path)))
+        texts.append(markdown.claims_markdown(data, metas, res, cl.decide_robustness(tmp_path)))
     assert texts[0] == texts[1]
     t = texts[0]
     assert t.index("## Verdict rule") < t.index("## Verdicts") < t.index("## Every part")
@@ -266,7 +267,7 @@ def test_committed_claims_match_committed_data(tmp_path):
     assert committed.is_file(), "paper/claims.md is missing: execute notebooks/04_statistics.ipynb"
     for e in EXPERIMENTS:  # the sidecar exists and names its config: the markdown quotes it
         assert json.loads((io.DATA_DIR / f"{e}.json").read_text())["config_hash"]
-    text = cl.write_claims_markdown(io.DATA_DIR, tmp_path / "claims.md")
+    text = markdown.write_claims_markdown(io.DATA_DIR, tmp_path / "claims.md")
     assert (tmp_path / "claims.md").read_text() == text
     assert text == committed.read_text(), (
         "paper/claims.md does not match data/: re-execute notebooks/04_statistics.ipynb")

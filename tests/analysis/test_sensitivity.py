@@ -7,7 +7,7 @@ import pytest
 
 from bbn.analysis import claims as cl
 from bbn.analysis import sensitivity as se
-from bbn.report import figures
+from bbn.report import figures, markdown
 from bbn.engine.experiments import EXPERIMENTS, ExperimentConfig, load, run
 
 
@@ -92,8 +92,8 @@ def test_tiny_end_to_end(tmp_path):
     for (claim, variant), v in un.groupby(["claim", "variant"])["claim_verdict"].first().items():
         assert v == wide.loc[(claim, variant), "default"]
 
-    text = se.sensitivity_markdown(long, alts, cl.decide_robustness(tmp_path))
-    assert text == se.sensitivity_markdown(long, alts, cl.decide_robustness(tmp_path))
+    text = markdown.sensitivity_markdown(long, alts, cl.decide_robustness(tmp_path))
+    assert text == markdown.sensitivity_markdown(long, alts, cl.decide_robustness(tmp_path))
     assert "| C8 | - | pending (sweeps) |" in text and str(tmp_path) not in text
     fig = figures.verdict_grid_figure(long)
     assert len(fig.axes) == 1
@@ -206,8 +206,8 @@ def test_c_map_tiny_end_to_end(tmp_path):
     assert list(jt["C"]) == [2.5, 5.0] and set(jt.columns) >= set(se.JOINT_CLAIMS)
     answer = se.joint_answer(long)
     assert answer.startswith(("Yes", "No"))
-    text = se.c_map_markdown(long)
-    assert text == se.c_map_markdown(long) and answer in text and str(tmp_path) not in text
+    text = markdown.c_map_markdown(long)
+    assert text == markdown.c_map_markdown(long) and answer in text and str(tmp_path) not in text
     assert len(figures.c_map_figure(long).axes) == 1
 
 
