@@ -139,6 +139,31 @@ def write_claims_markdown(data_dir: Path, path: Path, *, n_resamples: int = N_RE
 # --- sensitivity ---------------------------------------------------------------------------------
 
 
+def _part_tables(long: pd.DataFrame, keys, labels: Sequence[str], first_label: str, *,
+                 dash_unaffected: bool) -> list[str]:
+    """One table per (claim, BBN): each part's d, Holm p and verdict under each label (column)
+    of `labels`; the parts are those of the column `first_label`; '-' where the label does not
+    touch the part, when `dash_unaffected`."""
+    L: list[str] = []
+    for claim, variant in keys:
+        sub = long[(long["claim"] == claim) & (long["variant"] == variant)]
+        first = sub[sub["alternative"] == first_label]
+        rows = []
+        for _, part in first.iterrows():
+            m = METRICS[part["metric"]]
+            row = [f"`{part['metric']}`", part["baseline"], part["expects"]]
+            for lab in labels:
+                q = sub[(sub["alternative"] == lab) & (sub["metric"] == part["metric"])
+                        & (sub["baseline"] == part["baseline"])].iloc[0]
+                row.append(f"{_f(q['diff'], m.fmt)} (p {_fp(q['p_holm'])}) {VERDICT_CODES[q['verdict']]}"
+                           if q["affected"] or not dash_unaffected else "-")
+            rows.append(row)
+        L += [f"### {claim} ({variant})", ""]
+        L += _md_table(["metric", "baseline", "BBN expected", *labels], rows)
+        L += [""]
+    return L
+
+
 def sensitivity_markdown(long: pd.DataFrame, alternatives: Sequence[Alternative] = ALTERNATIVES,
                          robustness: tuple[str, str] | None = None) -> str:
     """The text of ``paper/sensitivity.md`` (deterministic; no timings, dates or paths)."""
@@ -186,22 +211,7 @@ def sensitivity_markdown(long: pd.DataFrame, alternatives: Sequence[Alternative]
     L += ["", "## Key statistics per part", "",
           "d = mean(BBN) - mean(baseline) and the Holm-adjusted deciding p-value, then the part verdict. "
           "Variance parts use the absolute deviations from the median and the Brown-Forsythe p.", ""]
-    for claim, variant in keys:
-        sub = long[(long["claim"] == claim) & (long["variant"] == variant)]
-        first = sub[sub["alternative"] == DEFAULT.label]
-        rows = []
-        for _, part in first.iterrows():
-            m = METRICS[part["metric"]]
-            row = [f"`{part['metric']}`", part["baseline"], part["expects"]]
-            for lab in labels:
-                q = sub[(sub["alternative"] == lab) & (sub["metric"] == part["metric"])
-                        & (sub["baseline"] == part["baseline"])].iloc[0]
-                row.append(f"{_f(q['diff'], m.fmt)} (p {_fp(q['p_holm'])}) {VERDICT_CODES[q['verdict']]}"
-                           if q["affected"] else "-")
-            rows.append(row)
-        L += [f"### {claim} ({variant})", ""]
-        L += _md_table(["metric", "baseline", "BBN expected", *labels], rows)
-        L += [""]
+    L += _part_tables(long, keys, labels, DEFAULT.label, dash_unaffected=True)
     return "\n".join(L)
 
 
@@ -239,21 +249,7 @@ def c_map_markdown(long: pd.DataFrame) -> str:
                       [[c, v, *[_cell(long, lab, c, v)[0] for lab in labels]] for c, v in keys])
     L += ["", "## Key statistics per part", "",
           "d = mean(BBN) - mean(baseline), the Holm-adjusted deciding p-value and the part verdict.", ""]
-    for claim, variant in keys:
-        sub = long[(long["claim"] == claim) & (long["variant"] == variant)]
-        first = sub[sub["alternative"] == labels[0]]
-        rows = []
-        for _, part in first.iterrows():
-            m = METRICS[part["metric"]]
-            row = [f"`{part['metric']}`", part["baseline"], part["expects"]]
-            for lab in labels:
-                q = sub[(sub["alternative"] == lab) & (sub["metric"] == part["metric"])
-                        & (sub["baseline"] == part["baseline"])].iloc[0]
-                row.append(f"{_f(q['diff'], m.fmt)} (p {_fp(q['p_holm'])}) {VERDICT_CODES[q['verdict']]}")
-            rows.append(row)
-        L += [f"### {claim} ({variant})", ""]
-        L += _md_table(["metric", "baseline", "BBN expected", *labels], rows)
-        L += [""]
+    L += _part_tables(long, keys, labels, labels[0], dash_unaffected=False)
     return "\n".join(L)
 
 
