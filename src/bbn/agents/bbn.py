@@ -95,15 +95,13 @@ class BBNNSConfig(BBNConfig):
         _check_choice("reading", self.reading, ("as-written", "recursive", "discounted-ucb"))
 
 
-class BBNAgent(CountModel):
-    """Batched BBN (eq. 5, 7).  See the module docstring."""
+class BBNArrays:
+    """What BBN keeps in either layout (dense `BBNAgent`, slot `bbn.agents.slots.SparseBBNAgent`):
+    the per-pair arrays of eq. 5 and 7 and the action choice of eq. 5.  Mixed in before the
+    count model, which provides ``n_sa`` and ``_runs``."""
 
-    has_internal_reward: ClassVar[bool] = True
-
-    def __init__(self, config: BBNConfig, n_runs: int, n_states: int, n_actions: int) -> None:
-        super().__init__(n_runs, n_states, n_actions)
+    def _init_bbn(self, config: BBNConfig, R: int, S: int, A: int) -> None:
         self.config = config
-        R, S, A = n_runs, n_states, n_actions
         self.entropy = np.zeros((R, S, A))  # Entropy_t(s, a) of eq. 7
         self.sum_ri = np.zeros((R, S, A))  # sum of internal rewards (telescopes to the entropy)
         self.base = np.full((R, S, A), float(config.q_untried))  # cr_i + cr_e (q_untried if untried)
@@ -121,6 +119,16 @@ class BBNAgent(CountModel):
         n_sa = self.n_sa[i, s]
         index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self.config.C)  # eq. 5
         return argmax_random(index, u)
+
+
+class BBNAgent(BBNArrays, CountModel):
+    """Batched BBN (eq. 5, 7).  See the module docstring."""
+
+    has_internal_reward: ClassVar[bool] = True
+
+    def __init__(self, config: BBNConfig, n_runs: int, n_states: int, n_actions: int) -> None:
+        super().__init__(n_runs, n_states, n_actions)
+        self._init_bbn(config, n_runs, n_states, n_actions)
 
     # -- update: eq. 7 and the Bellman term ---------------------------------------------------
     def _internal_reward(self, f: np.ndarray) -> np.ndarray:

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..world.slots import SlotWorld, _first_occurrence
 from . import AgentSpec
-from .bbn import INDICES, BBNConfig
+from .bbn import BBNArrays, BBNConfig
 from .equations import argmax_random, entropy_from_counts, zeta_from_counts, zeta_rmax_reward
 from .planning import ZetaRMaxConfig
 
@@ -144,7 +144,7 @@ def array_bytes(obj: Any) -> int:
     return sum(v.nbytes for v in vars(obj).values() if isinstance(v, np.ndarray) and v.base is None)
 
 
-class SparseBBNAgent(_SlotModel):
+class SparseBBNAgent(BBNArrays, _SlotModel):
     """BBN (eq. 5, 7) in slot layout; the equations of `bbn.agents.bbn.BBNAgent`.
 
     ``Q(s,a) = cr_i(s,a) + cr_e(s,a) + gamma * sum_k p_hat(s,a,k) V(succ[s,k])`` with
@@ -164,24 +164,7 @@ class SparseBBNAgent(_SlotModel):
             raise TypeError(f"`config` must be a BBNConfig (the slot BBN implements eq. 5 and 7 only); "
                             f"got {type(config).__name__}")
         super().__init__(n_runs, succ, n_actions)
-        self.config = config
-        R, S, A = self.n_runs, self.n_states, self.n_actions
-        self.entropy = np.zeros((R, S, A))  # Entropy_t(s, a) of eq. 7
-        self.sum_ri = np.zeros((R, S, A))  # sum of the internal rewards
-        self.base = np.full((R, S, A), float(config.q_untried))  # cr_i + cr_e (q_untried if untried)
-        self.tried = np.zeros((R, S, A))  # 1.0 once tried: masks the Bellman term
-        self.Q = np.full((R, S, A), float(config.q_untried))
-        self._index = INDICES[config.index]
-        self._entropy_f = self.entropy.reshape(-1)
-        self._sum_ri_f = self.sum_ri.reshape(-1)
-        self._base_f = self.base.reshape(-1)
-        self._tried_f = self.tried.reshape(-1)
-
-    def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
-        i = self._runs
-        n_sa = self.n_sa[i, s]
-        index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self.config.C)  # eq. 5
-        return argmax_random(index, u)
+        self._init_bbn(config, self.n_runs, self.n_states, self.n_actions)
 
     def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
         f, _ = self.observe(s, a, r, s_next)
