@@ -6,7 +6,7 @@ import joblib
 import numpy as np
 import pytest
 
-from bbn.analysis import sweeps
+from bbn.analysis import robustness, sweeps
 from bbn.report import figures
 from bbn.agents import make_config
 from bbn.engine.runner import run_experiment
@@ -18,7 +18,6 @@ from bbn.analysis.sweeps import (
     SweepResult,
     default_sweeps,
     load_sweep,
-    robustness_table,
     run_cell,
     run_sweeps,
     sweep_paths,
@@ -177,7 +176,7 @@ def test_robustness_table_by_hand():
     a = _fake("stationary", "bbn", {"C": C, "gamma": gamma}, means)
     b = _fake("stationary", "zeta-rmax", {"m": (0.45, 0.9, 1.8)}, [40, 30, 35])
     c = _fake("single-change", "bbn", {"C": C}, [0, 1, 2, 3, 4])
-    df = robustness_table([a, b, c]).set_index(["setting", "agent"])
+    df = robustness.robustness_table([a, b, c]).set_index(["setting", "agent"])
     bbn, zeta = df.loc[("stationary", "bbn")], df.loc[("stationary", "zeta-rmax")]
     assert bbn["default"] == 8 and zeta["default"] == 30 and bbn["between_agents"] == 22
     assert bbn["local_spread"] == 14 - 7 and bbn["grid_spread"] == 80
@@ -199,15 +198,15 @@ def test_robustness_verdict_follows_the_rule():
         for e in ("stationary", "single-change", "periodic-change"):
             results.append(_fake(e, "bbn", grid, [0.0, 0.0, spread]))
             results.append(_fake(e, "zeta-rmax", {"m": (0.45, 0.9)}, [20.0, 20.0]))  # gap 20
-        verdict, statistic = sweeps.robustness_verdict(results)
+        verdict, statistic = robustness.robustness_verdict(results)
         assert verdict == expected and "stationary" in statistic, statistic
     # a large ratio within the noise (sem 1 per cell here: 3 sem = 3 > spread 2.5 > gap 2) is inconclusive
     results = []
     for e in ("stationary", "single-change", "periodic-change"):
         results.append(_fake(e, "bbn", grid, [0.0, 0.0, 2.5]))
         results.append(_fake(e, "zeta-rmax", {"m": (0.45, 0.9)}, [2.0, 2.0]))
-    assert sweeps.robustness_verdict(results)[0] == "inconclusive"
-    assert sweeps.robustness_verdict(results[:2])[0] == "inconclusive"  # settings missing
+    assert robustness.robustness_verdict(results)[0] == "inconclusive"
+    assert robustness.robustness_verdict(results[:2])[0] == "inconclusive"  # settings missing
 
 
 def test_sweep_files_read_by_path(tmp_path):
@@ -216,7 +215,7 @@ def test_sweep_files_read_by_path(tmp_path):
     back = sweeps.load_sweep_file(npz)
     assert back.sweep == res.sweep and np.array_equal(back.mean("cum_reward_final"),
                                                       res.mean("cum_reward_final"))
-    assert sweeps.robustness_from_files([npz]) is None  # not a full set of sweeps
+    assert robustness.robustness_from_files([npz]) is None  # not a full set of sweeps
     with pytest.raises(ValueError, match="`npz`"):
         sweeps.load_sweep_file(tmp_path / "nope.npz")
 
@@ -251,6 +250,6 @@ def test_notebook_contract(name):
     assert not any(line.lstrip().startswith(("def ", "class ")) for c in code for line in c.source.splitlines())
     if name.startswith("06"):
         sources = [c.source for c in nb.cells]
-        rule = next(i for i, s in enumerate(sources) if sweeps.ROBUSTNESS_RULE.strip() in s)
+        rule = next(i for i, s in enumerate(sources) if robustness.ROBUSTNESS_RULE.strip() in s)
         assert nb.cells[rule].cell_type == "markdown"
         assert rule < next(i for i, s in enumerate(sources) if "robustness_verdict" in s)

@@ -38,7 +38,7 @@ from .metrics import METRICS as ALL_METRICS
 from .metrics import (RECOVERY_BASELINE, RECOVERY_MARGIN, T_EARLY, WINDOW_AFTER_CHANGE, Metric,
                       change_windows)
 from ..engine.experiments import EXPERIMENTS, load
-from .sweeps import robustness_from_files
+from .robustness import robustness_from_files
 
 __all__ = [
     "ALPHA", "POWER", "N_RESAMPLES", "N_RESAMPLES_QUICK", "T_EARLY", "WINDOW_AFTER_CHANGE",
@@ -521,7 +521,7 @@ def decide_robustness(data_dir: Path) -> tuple[str, str]:
 def robustness_from_sweeps(files: Sequence[Path]) -> tuple[str, str] | None:
     """Decide C8 from the sweep files; ``(verdict, statistic)``, or None until all sweeps exist.
 
-    The rule (`bbn.analysis.sweeps.ROBUSTNESS_RULE`, stated in notebook 06 before the numbers): for
+    The rule (`bbn.analysis.robustness.ROBUSTNESS_RULE`, stated in notebook 06 before the numbers): for
     each setting and metric (final cumulative reward, final L1 error), the *local spread* of
     BBN is the max - min of the cell means over the 3x3 block of the grid around the paper's
     values (C = 5, gamma = 0.95); the *local ratio* divides it by the spread between the four

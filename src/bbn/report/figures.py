@@ -19,7 +19,8 @@ from ..analysis import crossval
 from ..analysis.claims import PENDING, VERDICTS, ClaimResult
 from ..analysis.metrics import METRICS
 from ..analysis.sensitivity import _cell
-from ..analysis.sweeps import VERDICT_METRICS, SweepResult
+from ..analysis.robustness import VERDICT_METRICS
+from ..analysis.sweeps import SweepResult
 from ..engine.experiments import EXPERIMENTS
 from .plots import agent_style, style
 

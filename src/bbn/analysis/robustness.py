@@ -1,0 +1,136 @@
+"""Robustness to the hyper-parameters (claim C8), decided from the sweeps of `bbn.analysis.sweeps`
+by the rule `ROBUSTNESS_RULE`, stated in notebook 06 before the numbers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from ..engine.experiments import EXPERIMENTS
+from .sweeps import GRIDS, Sweep, SweepResult, load_sweep_file
+
+__all__ = ["robustness_table", "ROBUSTNESS_RULE", "VERDICT_METRICS", "NOISE_SEMS", "robustness_verdict",
+           "robustness_from_files"]
+
+
+def _local_block(sweep: Sweep, arr: np.ndarray) -> np.ndarray:
+    """Cells within one grid step of the default in every swept parameter (all if no default)."""
+    sl = []
+    for d, n in zip(sweep.default_index(), sweep.shape):
+        sl.append(slice(None) if d is None else slice(max(d - 1, 0), min(d + 2, n)))
+    return arr[tuple(sl)]
+
+
+def robustness_table(results: Sequence[SweepResult], metric: str = "cum_reward_final"):
+    """One row per (setting, agent): how much the grid moves `metric`, against the gap between agents.
+
+    Columns: ``default`` (cell mean at the agent's default values), ``local_spread``
+    (max - min of the cell means within one grid step of the default: factor 2 in
+    each parameter for the default grids), ``grid_spread`` (max - min over the whole
+    grid), ``spread_p1``, ``spread_p2`` (the local spread along the first / second
+    parameter alone, the other at its default), ``between_agents`` (max - min over the
+    agents' defaults in the same setting),
+    ``local_ratio`` and ``grid_ratio`` (spread / between_agents), ``sem_median`` (the
+    median standard error of a cell mean: the noise floor) and ``robust``
+    (``local_ratio < 1``).
+    """
+    rows = []
+    for r in results:
+        m = r.mean(metric)
+        d = r.sweep.default_index()
+        default = float(m[d]) if None not in d else np.nan
+        local = _local_block(r.sweep, m)
+        axis_spreads = {}
+        for k in range(2):  # along one parameter, the other at its default, within the block
+            if k < m.ndim and None not in d:
+                line = _local_block(r.sweep, m)[tuple(slice(None) if j == k else min(d[j], 1) for j in range(m.ndim))]
+                axis_spreads[f"spread_p{k + 1}"] = float(np.ptp(line))
+            else:
+                axis_spreads[f"spread_p{k + 1}"] = np.nan
+        rows.append({
+            "setting": r.sweep.experiment, "agent": r.sweep.agent, "params": " x ".join(r.sweep.params),
+            "default": default, "local_spread": float(np.ptp(local)), **axis_spreads, "grid_spread": float(np.ptp(m)),
+            "grid_min": float(m.min()), "grid_max": float(m.max()), "sem_median": float(np.median(r.sem(metric))),
+        })
+    df = pd.DataFrame(rows)
+    gap = df.groupby("setting")["default"].agg(lambda x: float(np.ptp(x.dropna())) if x.notna().any() else np.nan)
+    df["between_agents"] = df["setting"].map(gap)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        df["local_ratio"] = df["local_spread"] / df["between_agents"]
+        df["grid_ratio"] = df["grid_spread"] / df["between_agents"]
+    df["robust"] = df["local_ratio"] < 1.0
+    return df
+
+
+#: The metrics the robustness verdict uses.
+VERDICT_METRICS = ("cum_reward_final", "l1_final")
+#: A local spread below this many median standard errors of a cell mean may be noise.
+NOISE_SEMS = 3.0
+
+#: The rule of `robustness_verdict`, stated before any number (notebook 06 shows it verbatim).
+ROBUSTNESS_RULE = """\
+**Rule (robustness to hyper-parameters).** For each setting, each agent and each of two metrics
+(final cumulative reward, final L1 transition error), take the cells of the agent's sweep within
+one grid step of its paper values: each of the two parameters halved, kept or doubled (gamma and
+delta through their horizon 1/(1 - gamma)), a 3 x 3 block. Its *local spread* is max - min of the
+cell means (20 runs per cell). The yardstick is the *between-agent gap*: max - min, over the four
+swept agents (BBN, BBN-ns, zeta-R-Max, zeta-EB), of their means at their paper values in the same
+setting. The *local ratio* is local spread / gap: below 1, halving or doubling the agent's
+parameters moves its result less than the choice of algorithm does.
+
+- The paper's claim (BBN, eq. 5) is **supported** if BBN's local ratio is below 1 on both metrics
+  in all three settings;
+- **contradicted** if in some setting, on some metric, the ratio is at least 1 and the local spread
+  is more than 3 median standard errors of a cell mean (so it is not noise);
+- **inconclusive** otherwise.
+
+BBN-ns and the two baselines get the same numbers for context (is BBN more or less robust than
+them?), and so does the whole grid (factor 8 each way for C, 4 for the others).
+"""
+
+
+def robustness_verdict(results: Sequence[SweepResult], variant: str = "bbn",
+                       metrics: Sequence[str] = VERDICT_METRICS) -> tuple[str, str]:
+    """``(verdict, statistic)`` of `ROBUSTNESS_RULE` for agent `variant`.
+
+    ``statistic`` lists the local ratio per metric and setting, e.g.
+    ``"cum_reward_final: stationary 0.31, ...; l1_final: ..."``.
+    """
+    parts, verdicts = [], []
+    for metric in metrics:
+        df = robustness_table(results, metric)
+        rows = df[df["agent"] == variant].set_index("setting")
+        missing = [e for e in EXPERIMENTS if e not in rows.index]
+        if missing:
+            return "inconclusive", f"no {variant} sweep for {', '.join(missing)}"
+        cells = []
+        for e in EXPERIMENTS:
+            r = rows.loc[e]
+            cells.append(f"{e} {r['local_ratio']:.2f}")
+            if r["local_ratio"] < 1.0:
+                verdicts.append("supported")
+            elif r["local_spread"] > NOISE_SEMS * r["sem_median"]:
+                verdicts.append("contradicted")
+            else:
+                verdicts.append("inconclusive")
+        parts.append(f"{metric}: " + ", ".join(cells))
+    if "contradicted" in verdicts:
+        verdict = "contradicted"
+    elif all(v == "supported" for v in verdicts):
+        verdict = "supported"
+    else:
+        verdict = "inconclusive"
+    return verdict, f"local ratio of {variant} (local spread / between-agent gap); " + "; ".join(parts)
+
+
+def robustness_from_files(files: Sequence[str | Path], variant: str = "bbn") -> tuple[str, str] | None:
+    """`robustness_verdict` from sweep files (e.g. ``sorted(data_dir.glob("sweeps/*.npz"))``);
+    None when they do not hold a full set (four agents x three settings)."""
+    results = [load_sweep_file(f) for f in files]
+    have = {(r.sweep.experiment, r.sweep.agent) for r in results}
+    if not {(e, a) for e in EXPERIMENTS for a in GRIDS} <= have:
+        return None
+    return robustness_verdict(results, variant)
