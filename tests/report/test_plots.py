@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 from matplotlib.colors import to_rgb
 from matplotlib.layout_engine import PlaceHolderLayoutEngine
 
-from bbn.report import plots
+from bbn.report import plots, world_plots
 from bbn.agents import ALL_AGENTS, PAPER_AGENTS
 from bbn.world.mdp import TabularMDP, policy_iteration
 
@@ -158,15 +158,15 @@ def test_style_leaves_rcparams_alone():
 
 def test_world_figure_draws_every_cell(grid_world):
     policy, V = policy_iteration(grid_world.r_sa, grid_world.P, 0.95)
-    fig = plots.world_figure(grid_world, policy, V, title="t")
+    fig = world_plots.world_figure(grid_world, policy, V, title="t")
     left, right = fig.axes[:2]
     texts = {t.get_text() for t in right.texts}
     assert {"I", "G"} <= texts and f"{V[0]:.2f}" in texts
-    assert plots._greedy_path(policy, 0, (5, 5), [14]) == [0, 5, 10, 15, 16, 17, 18, 19, 14]
+    assert world_plots._greedy_path(policy, 0, (5, 5), [14]) == [0, 5, 10, 15, 16, 17, 18, 19, 14]
     with pytest.raises(ValueError, match="layout"):
-        plots.world_panel(left, TabularMDP(P=grid_world.P, R=grid_world.R))
+        world_plots.world_panel(left, TabularMDP(P=grid_world.P, R=grid_world.R))
     with pytest.raises(ValueError, match="`policy`"):
-        plots.world_panel(left, grid_world, policy[:3])
+        world_plots.world_panel(left, grid_world, policy[:3])
 
 
 # --- files -----------------------------------------------------------------------------------
@@ -174,12 +174,12 @@ def test_world_figure_draws_every_cell(grid_world):
 
 _RENDER = """
 import numpy as np
-from bbn.report import plots
+from bbn.report import plots, world_plots
 from bbn.world.gridworld import make_gridworld
 from bbn.world.mdp import policy_iteration
 mdp, _ = make_gridworld(0)
 policy, V = policy_iteration(mdp.r_sa, mdp.P, 0.95)
-plots.save_figure(plots.world_figure(mdp, policy, V, title="world"), OUT, "world")
+plots.save_figure(world_plots.world_figure(mdp, policy, V, title="world"), OUT, "world")
 steps = np.arange(1.0, 41.0)
 arrays = {"agents": np.array(["bbn", "bbn-ns"]), "change_steps": np.array([20]),
           "reward_ext": np.sin(steps)[None, None] * np.ones((2, 3, 1)) + np.arange(3.0)[None, :, None],

@@ -5,14 +5,16 @@ sensitivity analysis and the C map, the sweep heatmaps.  Each returns a
 from __future__ import annotations
 
 import re
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
+from matplotlib.axes import Axes
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
+from matplotlib.ticker import NullFormatter
 from scipy import stats as st
 
 from ..analysis import crossval
@@ -25,7 +27,7 @@ from ..engine.experiments import EXPERIMENTS
 from .plots import agent_style, style
 
 __all__ = ["VERDICT_COLORS", "forest_figure", "verdict_grid_figure", "c_map_figure", "plot_heatmap", "heatmap_figure",
-           "crossval_figure"]
+           "crossval_figure", "scaling_figure"]
 
 
 # --- figures --------------------------------------------------------------------------------------
@@ -220,3 +222,51 @@ def crossval_figure(table: pd.DataFrame, variants: Sequence[str] = ("re23", "def
     axes[0].set_ylabel("cumulative reward at step 3000")
     axes[0].legend(fontsize=7, loc="upper left")
     return fig
+
+
+#: Line style and marker of each series of the scaling figure (the dense agent dashed).
+_SCALING_STYLE = {"bbn (slot)": ("bbn", "-", "o"), "zeta-rmax (slot)": ("zeta-rmax", "-", "s"),
+                  "bbn (dense)": ("bbn", "--", "^")}
+
+
+def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
+    """Wall time per agent-step against S, one panel per batch size (`bbn.pipeline.run_scaling`'s
+    arrays): every repeat as a dot, the medians joined, the fitted slopes in the legend, and
+    slope-1 (slot BBN) and slope-2 (dense BBN) references through the largest medians."""
+    series, runs, n_states = [str(s) for s in arrays["series"]], arrays["runs"], arrays["n_states"]
+    fits = {str(k): (s, lo, hi) for k, s, lo, hi in zip(arrays["fit_keys"], arrays["fit_slope"],
+                                                         arrays["fit_low"], arrays["fit_high"])}
+    with style():
+        fig = Figure(figsize=(11, 5.6), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(1, len(runs), sharey=True))
+        for r, (ax, n) in enumerate(zip(axes, runs)):
+            for i, label in enumerate(series):
+                _scaling_series(ax, label, n_states, arrays["times"][i, r], fits, int(n))
+            for label, power, linestyle in (("bbn (slot)", 1, "-."), ("bbn (dense)", 2, ":")):
+                t = arrays["times"][series.index(label), r]
+                measured = np.isfinite(t).all(axis=1)
+                S_end, t_end = n_states[measured][-1], 1e6 * np.median(t[measured][-1])
+                S_ref = np.array([n_states[0], S_end], dtype=float)
+                ax.plot(S_ref, t_end * (S_ref / S_end) ** power, color="0.5", linewidth=1.1, linestyle=linestyle,
+                        zorder=0, label=f"slope {power} reference")
+            sizes = n_states[np.isfinite(arrays["times"][:, r]).all(axis=2).any(axis=0)]
+            ax.set(xscale="log", yscale="log", xlabel="number of states S (grid side squared)",
+                   title=f"{n} run{'s' if n > 1 else ''} (agent-steps = {n} x steps)")
+            ax.set_xticks(sizes, [f"{s:,}" for s in sizes], fontsize=8)
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1,
+                      title="log-log slope [95% CI]: all sizes; 3 largest sizes", title_fontsize=8.5)
+        axes[0].set_ylabel("wall time per agent-step (µs)")
+        fig.suptitle(title, fontsize=11.5)
+    return fig
+
+
+def _scaling_series(ax: Axes, label: str, n_states: np.ndarray, times: np.ndarray, fits: Mapping, n: int) -> None:
+    agent, linestyle, marker = _SCALING_STYLE[label]
+    color = agent_style(agent).color
+    measured = np.isfinite(times).all(axis=1)
+    S, us = n_states[measured], 1e6 * times[measured]
+    ax.plot(np.repeat(S, us.shape[1]), us.ravel(), marker, color=color, alpha=0.35, markersize=4, linestyle="none")
+    a, b = fits[f"{label}|{n}|all sizes"], fits[f"{label}|{n}|3 largest"]
+    ax.plot(S, np.median(us, axis=1), color=color, linestyle=linestyle, marker=marker, markersize=5,
+            label=f"{label}: {a[0]:.2f} [{a[1]:.2f}, {a[2]:.2f}]; top 3: {b[0]:.2f} [{b[1]:.2f}, {b[2]:.2f}]")

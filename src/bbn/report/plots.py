@@ -10,7 +10,7 @@ file (`bbn.engine.experiments.load`): ``reward_ext``, ``transition_error_l1`` sh
 (agent, run, step), ``policy_value_error`` shaped (agent, run, eval) with
 ``eval_steps``, and ``change_steps``.  A curve is the mean over runs with a 95%
 Student-t confidence band of that mean (`mean_band`).  The figure builders
-(`curves_figure`, `world_figure`) return a `~matplotlib.figure.Figure` that is not
+(`curves_figure`; `bbn.report.world_plots.world_figure`) return a `~matplotlib.figure.Figure` that is not
 registered with pyplot (no backend, no ``plt.show``, nothing to close);
 `save_figure` writes it as PNG and PDF without dates or version strings, so the
 same data give byte-identical files.
@@ -45,12 +45,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.layout_engine import PlaceHolderLayoutEngine
 from matplotlib.lines import Line2D
-from matplotlib.patches import Patch, Rectangle
-from matplotlib.ticker import NullFormatter
 from scipy import stats
 
 from .. import io
-from ..world.gridworld import MOVES, intended_cell
 
 __all__ = [
     "OKABE_ITO",
@@ -65,9 +62,7 @@ __all__ = [
     "transition_error_panel",
     "policy_value_error_panel",
     "PANELS",
-    "world_panel",
     "curves_figure",
-    "world_figure",
     "final_summary",
     "save_figure",
     "LABELS",
@@ -421,177 +416,6 @@ def _wrap(text: str, width_inches: float, chars_per_inch: float = 11.5) -> str:
     return "\n".join(textwrap.fill(line, width) for line in text.split("\n"))
 
 
-# --- the world -------------------------------------------------------------------------------
-
-_CELL_COLORS = {"low": "#FFFFFF", "noisy": "#000000", "gray": "#A6A6A6"}
-_RED_DOT = "#E8000B"
-
-
-def _greedy_path(policy: np.ndarray, start: int, shape: tuple[int, int], goal: Sequence[int]) -> list[int]:
-    """Cells visited from `start` when every action has its intended outcome (stops at a goal or a loop)."""
-    path, s = [start], start
-    while s not in goal:
-        nxt = intended_cell(s, int(policy[s]), shape)
-        if nxt in path:
-            break
-        path.append(nxt)
-        s = nxt
-    return path
-
-
-def world_panel(
-    ax: Axes,
-    mdp,
-    policy: np.ndarray | None = None,
-    V: np.ndarray | None = None,
-    *,
-    cmap: str = "cividis",
-    numbers: bool = True,
-):
-    """Draw a grid world (Fig. 1a).
-
-    Without `V`: the cell types as in the paper (white low-noise cells, black noisy
-    cells, gray penalty cells), start I, goal G, a red dot on every cell the change
-    schedules touch.  With `V` (S,): a heatmap of `V` with its value in each cell
-    (the cell types are then shown by the other panel).  With `policy` (S,): an arrow
-    per cell for its action (a ring for *stay*); the path the policy takes from the
-    start when every move succeeds is drawn bold.
-
-    Parameters
-    ----------
-    ax : the axes to draw on.
-    mdp : a `bbn.world.mdp.TabularMDP` with a ``layout``.
-    policy : (S,) integer actions in `bbn.world.gridworld.ACTIONS` order, or None.
-    V : (S,) state values, or None.
-    numbers : write the cell index in each cell's corner.
-
-    Returns
-    -------
-    The heatmap's image (for a colour bar) when `V` is given, else None.
-    """
-    layout = getattr(mdp, "layout", None)
-    if layout is None:
-        raise ValueError("`mdp` has no grid layout to draw (mdp.layout is None)")
-    rows, cols = layout.shape
-    S = rows * cols
-    gray, noisy, goal, red = set(layout.gray), set(layout.noisy), set(layout.goal), set(layout.red)
-    if policy is not None and np.shape(policy) != (S,):
-        raise ValueError(f"`policy` must have shape ({S},); got {np.shape(policy)}")
-    if V is not None and np.shape(V) != (S,):
-        raise ValueError(f"`V` must have shape ({S},); got {np.shape(V)}")
-
-    image = None
-    dark = np.zeros(S, dtype=bool)  # cells drawn dark: their marks are white
-    if V is None:
-        for s in range(S):
-            kind = "gray" if s in gray else "noisy" if s in noisy else "low"
-            r, c = divmod(s, cols)
-            ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, facecolor=_CELL_COLORS[kind], edgecolor="none"))
-            dark[s] = kind == "noisy"
-    else:
-        V = np.asarray(V, dtype=float)
-        image = ax.imshow(V.reshape(rows, cols), cmap=cmap, origin="upper", interpolation="nearest", zorder=0)
-        rgba = image.cmap(image.norm(V))
-        dark = (0.299 * rgba[:, 0] + 0.587 * rgba[:, 1] + 0.114 * rgba[:, 2]) < 0.5
-    ink = np.where(dark, "white", "black")
-
-    for k in range(rows + 1):  # cell borders
-        ax.plot([-0.5, cols - 0.5], [k - 0.5, k - 0.5], color="#555555", linewidth=0.8, zorder=1)
-    for k in range(cols + 1):
-        ax.plot([k - 0.5, k - 0.5], [-0.5, rows - 0.5], color="#555555", linewidth=0.8, zorder=1)
-
-    for s in range(S):
-        r, c = divmod(s, cols)
-        if s == mdp.start or s in goal:
-            ax.text(c - 0.42, r - 0.40, "I" if s == mdp.start else "G", ha="left", va="top", fontsize=11,
-                    fontweight="bold", color=ink[s], zorder=5)
-        if numbers:
-            ax.text(c + 0.44, r + 0.44, str(s), ha="right", va="bottom", fontsize=6.5, color=ink[s], alpha=0.7,
-                    zorder=5)
-        if V is not None:
-            ax.text(c - 0.44, r + 0.44, f"{V[s]:.2f}", ha="left", va="bottom", fontsize=7, color=ink[s], zorder=5)
-        elif s in red:
-            ax.plot(c + 0.32, r - 0.32, marker="o", markersize=6.5, color=_RED_DOT, markeredgecolor="white",
-                    markeredgewidth=0.6, zorder=5)
-
-    if policy is not None:
-        on_path = set(_greedy_path(np.asarray(policy), mdp.start, layout.shape, sorted(goal))[:-1])
-        half = 0.3 if V is None else 0.2  # shorter beside the value labels
-        for s in range(S):
-            r, c = divmod(s, cols)
-            dr, dc = MOVES[int(policy[s])]
-            bold = s in on_path
-            if (dr, dc) == (0, 0):
-                ax.plot(c, r, marker="o", markersize=7 if bold else 5, markerfacecolor="none",
-                        markeredgecolor=ink[s], markeredgewidth=2.0 if bold else 1.2, zorder=4)
-                continue
-            ax.annotate("", xy=(c + half * dc, r + half * dr), xytext=(c - half * dc, r - half * dr),
-                        arrowprops=dict(arrowstyle="-|>", color=ink[s], linewidth=2.4 if bold else 1.1,
-                                        mutation_scale=14 if bold else 9, shrinkA=0, shrinkB=0),
-                        zorder=4)
-
-    ax.set_xlim(-0.5, cols - 0.5)
-    ax.set_ylim(rows - 0.5, -0.5)
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.grid(False)
-    for spine in ax.spines.values():
-        spine.set_visible(False)
-    return image
-
-
-def world_figure(
-    mdp,
-    policy: np.ndarray,
-    V: np.ndarray,
-    *,
-    gamma: float = 0.95,
-    penalty: float | None = None,
-    alpha_low: float = 0.1,
-    alpha_noisy: float = 1.0,
-    title: str | None = None,
-) -> Figure:
-    """Fig. 1a: the cell types with the optimal policy (left) and ``V*`` with the policy (right).
-
-    Parameters
-    ----------
-    mdp : a `bbn.world.mdp.TabularMDP` with a layout.
-    policy, V : (S,) optimal policy and its values (`bbn.world.mdp.policy_iteration`).
-    gamma : the discount of `V` (for the colour-bar label).
-    penalty : reward of the gray cells (legend; default: read from ``mdp.R``).
-    alpha_low, alpha_noisy : the Dirichlet concentrations of the world (legend; defaults: `GridConfig`'s).
-    title : a title above the panels (e.g. which world this is and how common its optimal path is).
-    """
-    layout = mdp.layout
-    if penalty is None:
-        penalty = float(mdp.R[layout.gray[0]]) if layout.gray else 0.0
-    with style():
-        fig = Figure(figsize=(8.0, 4.55 if title else 4.3), layout="constrained")
-        left, right = fig.subplots(1, 2)
-        world_panel(left, mdp, policy)
-        image = world_panel(right, mdp, policy, V)
-        left.set_title("cells and optimal policy", loc="left")
-        right.set_title(f"optimal values $V^*(s)$, γ = {gamma:g}", loc="left")
-        fig.colorbar(image, ax=right, shrink=0.85, label=r"$V^*(s)$ (discounted reward)")
-        handles = [
-            Patch(facecolor=_CELL_COLORS["low"], edgecolor="#555555", label=f"low noise (α = {alpha_low:g})"),
-            Patch(facecolor=_CELL_COLORS["noisy"], edgecolor="#555555", label=f"noisy (α = {alpha_noisy:g})"),
-            Patch(facecolor=_CELL_COLORS["gray"], edgecolor="#555555",
-                  label=f"penalty ({penalty:g} on arrival)".replace("-", "\u2212")),  # a true minus sign
-            Line2D([], [], linestyle="none", marker="o", markersize=6.5, color=_RED_DOT, label="cells that change"),
-            Line2D([], [], linestyle="none", marker=r"$\rightarrow$", markersize=11, color="black",
-                   label="optimal action (bold: path from I)"),
-        ]
-        if np.any(np.asarray(policy) == MOVES.index((0, 0))):
-            handles.append(Line2D([], [], linestyle="none", marker="o", markerfacecolor="none",
-                                  markeredgecolor="black", markersize=6, label="optimal action: stay"))
-        fig.legend(handles=handles, loc="outside lower center", ncols=3, handlelength=1.6, columnspacing=1.2)
-        if title:
-            fig.suptitle(_wrap(title, fig.get_figwidth()), x=0.01, ha="left", fontsize=10.5)
-    return fig
-
-
 # --- numbers and files -----------------------------------------------------------------------
 
 
@@ -661,51 +485,3 @@ def save_figure(
             paths[fmt] = figures_dir / f"{stem}.{fmt}"
             _write_if_changed(paths[fmt], buf.getvalue())
     return paths
-
-
-#: Line style and marker of each series of the scaling figure (the dense agent dashed).
-_SCALING_STYLE = {"bbn (slot)": ("bbn", "-", "o"), "zeta-rmax (slot)": ("zeta-rmax", "-", "s"),
-                  "bbn (dense)": ("bbn", "--", "^")}
-
-
-def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
-    """Wall time per agent-step against S, one panel per batch size (`bbn.pipeline.run_scaling`'s
-    arrays): every repeat as a dot, the medians joined, the fitted slopes in the legend, and
-    slope-1 (slot BBN) and slope-2 (dense BBN) references through the largest medians."""
-    series, runs, n_states = [str(s) for s in arrays["series"]], arrays["runs"], arrays["n_states"]
-    fits = {str(k): (s, lo, hi) for k, s, lo, hi in zip(arrays["fit_keys"], arrays["fit_slope"],
-                                                         arrays["fit_low"], arrays["fit_high"])}
-    with style():
-        fig = Figure(figsize=(11, 5.6), layout="constrained")
-        axes = np.atleast_1d(fig.subplots(1, len(runs), sharey=True))
-        for r, (ax, n) in enumerate(zip(axes, runs)):
-            for i, label in enumerate(series):
-                _scaling_series(ax, label, n_states, arrays["times"][i, r], fits, int(n))
-            for label, power, linestyle in (("bbn (slot)", 1, "-."), ("bbn (dense)", 2, ":")):
-                t = arrays["times"][series.index(label), r]
-                measured = np.isfinite(t).all(axis=1)
-                S_end, t_end = n_states[measured][-1], 1e6 * np.median(t[measured][-1])
-                S_ref = np.array([n_states[0], S_end], dtype=float)
-                ax.plot(S_ref, t_end * (S_ref / S_end) ** power, color="0.5", linewidth=1.1, linestyle=linestyle,
-                        zorder=0, label=f"slope {power} reference")
-            sizes = n_states[np.isfinite(arrays["times"][:, r]).all(axis=2).any(axis=0)]
-            ax.set(xscale="log", yscale="log", xlabel="number of states S (grid side squared)",
-                   title=f"{n} run{'s' if n > 1 else ''} (agent-steps = {n} x steps)")
-            ax.set_xticks(sizes, [f"{s:,}" for s in sizes], fontsize=8)
-            ax.xaxis.set_minor_formatter(NullFormatter())
-            ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1,
-                      title="log-log slope [95% CI]: all sizes; 3 largest sizes", title_fontsize=8.5)
-        axes[0].set_ylabel("wall time per agent-step (µs)")
-        fig.suptitle(title, fontsize=11.5)
-    return fig
-
-
-def _scaling_series(ax: Axes, label: str, n_states: np.ndarray, times: np.ndarray, fits: Mapping, n: int) -> None:
-    agent, linestyle, marker = _SCALING_STYLE[label]
-    color = agent_style(agent).color
-    measured = np.isfinite(times).all(axis=1)
-    S, us = n_states[measured], 1e6 * times[measured]
-    ax.plot(np.repeat(S, us.shape[1]), us.ravel(), marker, color=color, alpha=0.35, markersize=4, linestyle="none")
-    a, b = fits[f"{label}|{n}|all sizes"], fits[f"{label}|{n}|3 largest"]
-    ax.plot(S, np.median(us, axis=1), color=color, linestyle=linestyle, marker=marker, markersize=5,
-            label=f"{label}: {a[0]:.2f} [{a[1]:.2f}, {a[2]:.2f}]; top 3: {b[0]:.2f} [{b[1]:.2f}, {b[2]:.2f}]")
