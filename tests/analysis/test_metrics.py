@@ -1,0 +1,38 @@
+"""The one metric registry: every metric that claims, sweeps and figures use is registered
+once, with its label, unit, formats, direction and function."""
+
+import numpy as np
+import pytest
+
+from bbn.analysis import claims, metrics, sweeps
+from bbn.analysis.metrics import METRICS
+from bbn.analysis.robustness import VERDICT_METRICS
+
+
+def test_every_metric_used_anywhere_is_registered_once():
+    used = set(claims.METRICS) | set(sweeps.METRICS) | set(VERDICT_METRICS)
+    assert used <= set(METRICS)
+    assert all(claims.METRICS[n] is METRICS[n] for n in claims.METRICS)  # the same objects, not copies
+
+
+@pytest.mark.parametrize("name", sorted(METRICS))
+def test_each_metric_is_complete(name):
+    m = METRICS[name]
+    assert m.name == name and m.label and m.definition and m.better in ("higher", "lower")
+    assert format(1.5, m.fmt) and format(1.5, m.cell_fmt)
+    assert (m.fn is None) == (m.spread_of is not None)
+    assert m.spread_of is None or m.spread_of in METRICS
+
+
+def test_functions_on_hand_made_curves():
+    reward = np.array([[1.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    l1 = np.array([[3.0, 2.0, 1.0], [1.0, 1.0, 1.0]])
+    none = np.array([], dtype=int)
+    assert METRICS["cum_reward_final"].fn(reward, l1, none).tolist() == [2.0, 1.0]
+    assert METRICS["l1_final"].fn(reward, l1, none).tolist() == [1.0, 1.0]
+    assert METRICS["l1_auc"].fn(reward, l1, none).tolist() == [2.0, 1.0]
+    assert np.isnan(METRICS["policy_value_error_final"].fn(reward, l1, none, np.zeros((2, 0)))).all()
+    with pytest.raises(ValueError, match="`metric`"):
+        METRICS["reward_after_change"].fn(reward, l1, none)
+    with pytest.raises(ValueError, match="`metric`"):
+        metrics.metric("final_cumulative_reward")
