@@ -29,30 +29,25 @@ class _UsageError(Exception):
     pass
 
 
-def _positive_int(flag: str):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"`{flag}` must be a positive integer; got {text!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"`{flag}` must be a positive integer; got {text!r}")
-        return v
+def _int_at_least(low: int, what: str):
+    """An argparse type: an integer >= `low`, else an error naming the flag (`what`: its description)."""
+    def for_flag(flag: str):
+        def parse(text: str) -> int:
+            try:
+                v = int(text)
+            except ValueError:
+                v = None
+            if v is None or v < low:
+                raise argparse.ArgumentTypeError(f"`{flag}` must be a {what}; got {text!r}")
+            return v
 
-    return parse
+        return parse
+
+    return for_flag
 
 
-def _seed(flag: str):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"`{flag}` must be a non-negative integer; got {text!r}") from None
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"`{flag}` must be a non-negative integer; got {text!r}")
-        return v
-
-    return parse
+_positive_int = _int_at_least(1, "positive integer")
+_seed = _int_at_least(0, "non-negative integer")
 
 
 def _path(flag: str):
