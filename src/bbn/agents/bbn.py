@@ -120,6 +120,16 @@ class BBNArrays:
         index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self.config.C)  # eq. 5
         return argmax_random(index, u)
 
+    def _set_base(self, f: np.ndarray, r_i: np.ndarray) -> None:
+        """Record the internal reward `r_i` of the visited pairs `f` (flat indices) and set their
+        cr_i + cr_e of eq. 5 (means or sums, as configured); the pairs are tried from now on."""
+        self.internal_reward = r_i
+        self._sum_ri_f[f] += r_i
+        cr_i = self._sum_ri_f[f] / self._n_sa_f[f] if self.config.internal == "mean" else self._sum_ri_f[f]
+        cr_e = self._r_hat_f[f] if self.config.external == "mean" else self._sum_r_f[f]
+        self._base_f[f] = cr_i + cr_e  # eq. 5: cr_i + cr_e
+        self._tried_f[f] = 1.0
+
 
 class BBNAgent(BBNArrays, CountModel):
     """Batched BBN (eq. 5, 7).  See the module docstring."""
@@ -140,12 +150,7 @@ class BBNAgent(BBNArrays, CountModel):
     def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
         f = self.observe(s, a, r, s_next)
         r_i = self._internal_reward(f)
-        self.internal_reward = r_i
-        self._sum_ri_f[f] += r_i
-        cr_i = self._sum_ri_f[f] / self._n_sa_f[f] if self.config.internal == "mean" else self._sum_ri_f[f]
-        cr_e = self._r_hat_f[f] if self.config.external == "mean" else self._sum_r_f[f]
-        self._base_f[f] = cr_i + cr_e  # eq. 5: cr_i + cr_e
-        self._tried_f[f] = 1.0
+        self._set_base(f, r_i)
         self._backup(f, self.p_hat)
 
     def _backup(self, f: np.ndarray, model: np.ndarray) -> None:

@@ -171,12 +171,7 @@ class SparseBBNAgent(BBNArrays, _SlotModel):
         h_new = entropy_from_counts(self._n_sak_f[f])  # eq. 7 on the slot counts
         r_i = h_new - self._entropy_f[f]  # r^(i) = Entropy_t - Entropy_{t-1}
         self._entropy_f[f] = h_new
-        self.internal_reward = r_i
-        self._sum_ri_f[f] += r_i
-        cr_i = self._sum_ri_f[f] / self._n_sa_f[f] if self.config.internal == "mean" else self._sum_ri_f[f]
-        cr_e = self._r_hat_f[f] if self.config.external == "mean" else self._sum_r_f[f]
-        self._base_f[f] = cr_i + cr_e  # eq. 5: cr_i + cr_e
-        self._tried_f[f] = 1.0
+        self._set_base(f, r_i)
         self._backup(f, s)
 
     def _backup(self, f: np.ndarray, s: np.ndarray) -> None:
