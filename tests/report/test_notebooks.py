@@ -101,6 +101,10 @@ def test_notebook_runs_in_quick_mode(path, executed):
     assert not [c for c in executed.cells if "execution" in c.metadata]
 
 
+#: Lines per code cell at most: a notebook is parameters + calls + display; logic lives in bbn.
+MAX_CELL_LINES = 12
+
+
 def test_notebooks_are_thin_and_have_a_parameters_cell():
     for path in NOTEBOOKS:
         nb = nbformat.read(path, as_version=4)
@@ -112,6 +116,7 @@ def test_notebooks_are_thin_and_have_a_parameters_cell():
         for cell in nb.cells:
             if cell.cell_type == "code":
                 assert "\ndef " not in "\n" + cell.source and "\nclass " not in "\n" + cell.source, path.name
+                assert len(cell.source.splitlines()) <= MAX_CELL_LINES, (path.name, cell.source[:60])
 
 
 def _notebook(*sources, tagged=0):
