@@ -22,7 +22,14 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from .equations import argmax_random, beb_reward, rmax_reward, zeta_eb_reward, zeta_from_counts, zeta_rmax_reward
+from .equations import (
+    argmax_random,
+    beb_reward,
+    rmax_reward,
+    zeta_eb_reward,
+    zeta_from_counts,
+    zeta_rmax_reward,
+)
 from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit
 
 __all__ = [

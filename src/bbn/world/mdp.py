@@ -306,7 +306,7 @@ def load_world(path: str | Path, run: int | None = None) -> TabularMDP:
         runs = [int(r) for r in arrays["runs"]]
         if run is None or run not in runs:
             raise ValueError(f"`--world` {path} holds one world per run (runs {runs[0]}..{runs[-1]}); pick one with "
-                             f"bbn.world.mdp.load_world(path, run=i) or write it with `python -m bbn world --seed N --run i`")
+                             f"bbn.mdp.load_world(path, run=i) or write it with `python -m bbn world --seed N --run i`")
         i = runs.index(run)
         P, arrays["R"] = P[i], arrays["R"][i]
     elif run is not None:
