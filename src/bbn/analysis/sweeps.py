@@ -275,7 +275,7 @@ class SweepResult:
 
 
 def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
-    """Compute one cell: one `run_experiment` call, reduced to `METRICS` (each ``(R,)``).
+    """Compute one cell: one `compute(cfg)` call, reduced to `METRICS` (each ``(R,)``).
 
     The run is `bbn.engine.experiments.compute`, the path of every experiment; returns the
     metrics and the cell's wall time in seconds.
