@@ -34,6 +34,7 @@ except ImportError:  # pragma: no cover
     fcntl = None  # type: ignore[assignment]
 
 import numpy as np
+from . import __version__
 
 __all__ = [
     "ROOT",
@@ -44,10 +45,14 @@ __all__ = [
     "find_root",
     "set_root",
     "atomic_write_npz",
+    "atomic_write_bytes",
     "atomic_write_text",
     "source_hash",
     "engine_files",
     "REPORT_ONLY_MODULES",
+    "REPORT_ONLY_PACKAGES",
+    "is_report_only",
+    "QUICK_ROOT",
     "file_sha256",
     "arrays_hash",
     "ARRAYS_HASH_KEY",
@@ -56,6 +61,7 @@ __all__ = [
     "StaleResult",
     "DamagedResult",
     "read_result",
+    "verified",
     "write_result",
     "result_lock",
     "warn",
@@ -112,16 +118,29 @@ DATA_DIR = ROOT / "data"
 FIGURES_DIR = ROOT / "figures"
 PAPER_DIR = ROOT / "paper"
 
-#: Modules of the package that cannot change a number in a result file: they draw figures,
-#: time the code, render the claims from loaded data, execute notebooks or parse the command
-#: line into a config (which is hashed itself).  Every *other* module of the package, present
-#: or future, is part of the engine hash (`source_hash`): the rule cannot drift.
-REPORT_ONLY_MODULES = ("__main__.py", "bench.py", "claims.py", "cli.py", "notebooks.py", "plots.py")
+#: The folder of the quick preset's data, figures and notebooks (`python -m bbn data --quick`).
+QUICK_ROOT = ROOT / "build" / "quick"
+
+#: What cannot change a number in a result file: the subpackage `bbn.report` (figures, tables,
+#: benchmarks, the notebook executor) and the top modules that parse the command line into a
+#: config (which is hashed itself).  Every *other* module of the package, present or future,
+#: is part of the engine hash (`source_hash`): the rule is on layers, so it cannot drift.
+REPORT_ONLY_PACKAGES = ("report",)
+REPORT_ONLY_MODULES = ("__main__.py", "cli.py")
 
 
-def _atomic(path: Path, write) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+def is_report_only(rel: str) -> bool:
+    """Whether the package file at relative POSIX path `rel` is outside the engine hash.
+
+    >>> [is_report_only(r) for r in ("report/plots.py", "cli.py", "analysis/claims.py")]
+    [True, True, False]
+    """
+    return rel in REPORT_ONLY_MODULES or rel.split("/", 1)[0] in REPORT_ONLY_PACKAGES
+
+
+def _tmp_write(path: Path, write) -> Path:
+    """`write(fh)` into a new temporary file beside `path` (flushed to disk, the umask's
+    permissions): the first half of every atomic write here; the caller renames it."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -131,15 +150,31 @@ def _atomic(path: Path, write) -> None:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would surprise other readers
-        os.replace(tmp, path)  # atomic on POSIX: readers see the old file or the new one
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
+        raise
+    return Path(tmp)
+
+
+def _atomic(path: Path, write) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_write(path, write)
+    try:
+        os.replace(tmp, path)  # atomic on POSIX: readers see the old file or the new one
+    except BaseException:
+        tmp.unlink(missing_ok=True)
         raise
 
 
 def atomic_write_npz(path: Path, **arrays: np.ndarray) -> None:
     """``np.savez_compressed`` to a temporary file, then rename: never a partial file."""
     _atomic(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write `data` atomically (temporary file, fsync, rename): never a partial file."""
+    _atomic(Path(path), lambda fh: fh.write(data))
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -154,12 +189,12 @@ def canonical_json(obj: Any) -> str:
 
 def engine_files(pkg: str | Path | None = None) -> list[Path]:
     """The package's modules that can change a number: every ``*.py`` below `pkg` (default:
-    this package) except `REPORT_ONLY_MODULES`, in path order."""
+    this package) except the report-only ones (`is_report_only`), in path order."""
     pkg = Path(__file__).resolve().parent if pkg is None else Path(pkg)
     out = []
     for p in sorted(pkg.rglob("*.py")):
         rel = p.relative_to(pkg).as_posix()
-        if "__pycache__" in p.parts or rel in REPORT_ONLY_MODULES:
+        if "__pycache__" in p.parts or is_report_only(rel):
             continue
         out.append(p)
     return out
@@ -303,20 +338,19 @@ def read_result(
     return arrays, meta
 
 
-def _tmp_write(path: Path, write) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+def verified(npz: str | Path, side: str | Path, expect: Mapping[str, Any], *,
+             warn_damaged: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+    """The one cache check: `read_result`'s arrays and sidecar when they are a verified result
+    matching `expect`; None when missing or stale, and when damaged (then a one-line warning
+    naming the file, unless `warn_damaged` is false): the caller recomputes it."""
     try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would surprise other readers
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return Path(tmp)
+        return read_result(npz, side, expect=expect)
+    except (MissingResult, StaleResult):
+        return None
+    except DamagedResult as exc:
+        if warn_damaged:
+            warn(f"{exc}: recomputing it")
+        return None
 
 
 def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any],
@@ -444,8 +478,6 @@ def git_commit(root: str | Path | None = None) -> str:
 def package_versions() -> dict[str, str]:
     """Versions of Python and the numerical packages the results depend on."""
     import scipy
-
-    from . import __version__
 
     return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__, "bbn": __version__}
 

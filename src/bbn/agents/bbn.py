@@ -18,7 +18,7 @@ from typing import Callable, ClassVar, Literal
 
 import numpy as np
 
-from ..equations import argmax_random, entropy_from_counts, ucb_index
+from .equations import argmax_random, entropy_from_counts, ucb_index
 from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit
 
 __all__ = ["BBNConfig", "BBNNSConfig", "BBNAgent", "BBNNSAgent", "INDICES", "register_index"]
@@ -95,15 +95,13 @@ class BBNNSConfig(BBNConfig):
         _check_choice("reading", self.reading, ("as-written", "recursive", "discounted-ucb"))
 
 
-class BBNAgent(CountModel):
-    """Batched BBN (eq. 5, 7).  See the module docstring."""
+class BBNArrays:
+    """What BBN keeps in either layout (dense `BBNAgent`, slot `bbn.agents.slots.SparseBBNAgent`):
+    the per-pair arrays of eq. 5 and 7 and the action choice of eq. 5.  Mixed in before the
+    count model, which provides ``n_sa`` and ``_runs``."""
 
-    has_internal_reward: ClassVar[bool] = True
-
-    def __init__(self, config: BBNConfig, n_runs: int, n_states: int, n_actions: int) -> None:
-        super().__init__(n_runs, n_states, n_actions)
+    def _init_bbn(self, config: BBNConfig, R: int, S: int, A: int) -> None:
         self.config = config
-        R, S, A = n_runs, n_states, n_actions
         self.entropy = np.zeros((R, S, A))  # Entropy_t(s, a) of eq. 7
         self.sum_ri = np.zeros((R, S, A))  # sum of internal rewards (telescopes to the entropy)
         self.base = np.full((R, S, A), float(config.q_untried))  # cr_i + cr_e (q_untried if untried)
@@ -122,6 +120,26 @@ class BBNAgent(CountModel):
         index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self.config.C)  # eq. 5
         return argmax_random(index, u)
 
+    def _set_base(self, f: np.ndarray, r_i: np.ndarray) -> None:
+        """Record the internal reward `r_i` of the visited pairs `f` (flat indices) and set their
+        cr_i + cr_e of eq. 5 (means or sums, as configured); the pairs are tried from now on."""
+        self.internal_reward = r_i
+        self._sum_ri_f[f] += r_i
+        cr_i = self._sum_ri_f[f] / self._n_sa_f[f] if self.config.internal == "mean" else self._sum_ri_f[f]
+        cr_e = self._r_hat_f[f] if self.config.external == "mean" else self._sum_r_f[f]
+        self._base_f[f] = cr_i + cr_e  # eq. 5: cr_i + cr_e
+        self._tried_f[f] = 1.0
+
+
+class BBNAgent(BBNArrays, CountModel):
+    """Batched BBN (eq. 5, 7).  See the module docstring."""
+
+    has_internal_reward: ClassVar[bool] = True
+
+    def __init__(self, config: BBNConfig, n_runs: int, n_states: int, n_actions: int) -> None:
+        super().__init__(n_runs, n_states, n_actions)
+        self._init_bbn(config, n_runs, n_states, n_actions)
+
     # -- update: eq. 7 and the Bellman term ---------------------------------------------------
     def _internal_reward(self, f: np.ndarray) -> np.ndarray:
         h_new = entropy_from_counts(self._n_sas_f[f])  # eq. 7, Entropy_t(s, a)
@@ -132,12 +150,7 @@ class BBNAgent(CountModel):
     def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
         f = self.observe(s, a, r, s_next)
         r_i = self._internal_reward(f)
-        self.internal_reward = r_i
-        self._sum_ri_f[f] += r_i
-        cr_i = self._sum_ri_f[f] / self._n_sa_f[f] if self.config.internal == "mean" else self._sum_ri_f[f]
-        cr_e = self._r_hat_f[f] if self.config.external == "mean" else self._sum_r_f[f]
-        self._base_f[f] = cr_i + cr_e  # eq. 5: cr_i + cr_e
-        self._tried_f[f] = 1.0
+        self._set_base(f, r_i)
         self._backup(f, self.p_hat)
 
     def _backup(self, f: np.ndarray, model: np.ndarray) -> None:

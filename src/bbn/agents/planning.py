@@ -22,7 +22,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from ..equations import (
+from .equations import (
     argmax_random,
     beb_reward,
     rmax_reward,

@@ -1,0 +1,454 @@
+"""How the verdicts of `bbn.analysis.claims` depend on the main interpretation choices: computed, not argued.
+
+An alternative is plain data (`Alternative`): a change of the experiment config
+(`ExperimentConfig` fields) and/or agent overrides, and the experiments it affects.  Each
+affected experiment is re-run with the change through `bbn.engine.experiments.run` (cached in
+``data_dir/sensitivity/<label>/``).  The configs are derived from the sidecars of the
+default data in `data_dir`, so the alternative data have the default's runs, steps and
+seed (quick default data give quick alternatives).  Only the agents the claims use are
+run; a run depends only on (root seed, agent, run index), so these agents' numbers are
+exactly what a full run would give.  The claims are then decided again by
+`bbn.analysis.claims.decide_claims` (primary metrics, both BBN variants) and collected in a table
+claim x alternative -> verdict.
+
+The C verdict map (`compute_c_map`, `decide_c_map`) decides every claim again at each C of
+the sweep grid (`C_VALUES`).  Only the BBN variants are re-run (``data_dir/c-map/C-<value>/``);
+the baselines' rows are the default data's, which is sound because an agent's draws depend
+only on (root seed, agent, run index), and checked at the default's C.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from . import claims as cl
+from .. import io
+from ..engine.experiments import EXPERIMENTS, ExperimentConfig, data_paths, load, run
+from ..world.gridworld import MOVES, intended_cell
+from .sweeps import GRIDS
+from joblib import Parallel, delayed
+from tqdm.auto import tqdm
+
+__all__ = [
+    "Alternative", "DEFAULT", "ALTERNATIVES", "AGENTS", "GRID_SHAPE", "VERDICT_CODES",
+    "config_from_meta", "alternative_config", "alternative_dir", "jobs", "run_alternatives",
+    "decide_alternative", "decide_alternatives", "verdict_table", "check_interior",
+    "RE23_WORLD_FILES", "PENDING_ALTERNATIVES", "C_VALUES", "JOINT_CLAIMS", "c_map_variants", "c_map_config",
+    "c_map_dir", "compute_c_map", "c_map_data", "decide_c_map", "c_map_table", "joint_table", "joint_answer",
+]
+
+#: The agents the claims use (the paper's baselines and both BBN variants).
+AGENTS = ("bbn", "bbn-ns", "zeta-rmax", "zeta-eb", "epsilon-greedy")
+#: The grid the red cells live on (`bbn.world.gridworld.GridConfig` default).
+GRID_SHAPE = (5, 5)
+VERDICT_CODES = {"supported": "S", "not supported": "N", "contradicted": "C", "inconclusive": "I"}
+_NON_STATIONARY = ("single-change", "periodic-change")
+
+
+def check_interior(cells: Sequence[int], shape: tuple[int, int] = GRID_SHAPE) -> tuple[int, ...]:
+    """`cells` if every one is an interior cell (all five moves lead to distinct cells), else ValueError.
+
+    >>> check_interior((6, 7, 8, 12))
+    (6, 7, 8, 12)
+    """
+    cells = tuple(int(c) for c in cells)
+    for c in cells:
+        if len({intended_cell(c, a, shape) for a in range(len(MOVES))}) != len(MOVES):
+            raise ValueError(f"`red` cell {c} is not an interior cell of the {shape[0]}x{shape[1]} grid")
+    if len(set(cells)) < 2:
+        raise ValueError("`red` must hold at least two distinct cells")
+    return cells
+
+
+@dataclass(frozen=True)
+class Alternative:
+    """One interpretation alternative: what changes, and which experiments it touches."""
+
+    label: str
+    """Short name; also the folder ``data_dir/sensitivity/<label>``."""
+    axis: str
+    """The interpretation question (see paper/interpretation.md)."""
+    description: str
+    experiments: tuple[str, ...]
+    """Experiments whose data change (the others are the default data)."""
+    config: tuple[tuple[str, Any], ...] = ()
+    """`ExperimentConfig` field replacements."""
+    overrides: tuple[tuple[str, str, Any], ...] = ()
+    """(agent, parameter, value) agent overrides."""
+
+    def __post_init__(self) -> None:
+        names = {f.name for f in fields(ExperimentConfig)}
+        for key, value in self.config:
+            if key not in names or key in ("name", "agents", "overrides"):
+                raise ValueError(f"`config`: {key!r} is not a replaceable ExperimentConfig field")
+            if key == "red":
+                check_interior(value)
+        for agent, _, _ in self.overrides:
+            if agent not in AGENTS:
+                raise ValueError(f"`overrides`: agent {agent!r} is not among {', '.join(AGENTS)}")
+        bad = [e for e in self.experiments if e not in EXPERIMENTS]
+        if bad:
+            raise ValueError(f"`experiments`: unknown experiment {bad[0]!r}")
+
+    @property
+    def agents_changed(self) -> tuple[str, ...] | None:
+        """Agents whose numbers change (None: every agent, i.e. the world or the schedule changes)."""
+        if self.config:
+            return None
+        return tuple(dict.fromkeys(a for a, _, _ in self.overrides))
+
+
+#: Re23's ten worlds with the -1 penalty (repository-relative; see data/external/re23/README.md).
+RE23_WORLD_FILES = tuple(f"data/external/re23/Stationary_-1_{i}.npz" for i in range(1, 11))
+
+DEFAULT = Alternative(
+    "default", "-",
+    "one world shared by the 20 runs; bbn backup 'sync'; eq. 6 'as-written'; zeta-R-Max m = 0.9; "
+    "red cells = the gray cells 6, 7, 8, 12; single change 'derange-actions'",
+    (),
+)
+
+ALTERNATIVES: tuple[Alternative, ...] = (
+    Alternative("world-per-run", "W5 one world or one per run",
+                "each run on its own generated world (`world_per_run=True`)", EXPERIMENTS,
+                config=(("world_per_run", True),)),
+    Alternative("bbn-converge", "B3 BBN backup",
+                "bbn: Bellman backup iterated to convergence each step (`backup='converge'`)", EXPERIMENTS,
+                overrides=(("bbn", "backup", "converge"),)),
+    Alternative("bbn-visited", "B3 BBN backup",
+                "bbn: only the visited pair is backed up (`backup='visited'`)", EXPERIMENTS,
+                overrides=(("bbn", "backup", "visited"),)),
+    Alternative("eq6-discounted-ucb", "S1 reading of eq. 6",
+                "bbn-ns: discounted UCB of Garivier & Moulines lifted to the network (`reading='discounted-ucb'`)",
+                _NON_STATIONARY, overrides=(("bbn-ns", "reading", "discounted-ucb"),)),
+    Alternative("eq6-recursive", "S1 reading of eq. 6",
+                "bbn-ns: Q_{t-dt} is Q_ns itself, no Bellman term (`reading='recursive'`)",
+                _NON_STATIONARY, overrides=(("bbn-ns", "reading", "recursive"),)),
+    Alternative("zeta-rmax-m2", "Z4 m of zeta-R-Max",
+                "zeta-R-Max with m = 2 (Re23's fitted value) instead of 0.9", EXPERIMENTS,
+                overrides=(("zeta-rmax", "m", 2.0),)),
+    Alternative("red-7-11-13-17", "N1 the red cells",
+                "red cells 7, 11, 13, 17: the two noisy interior cells (11, 13) and the interior cells above and "
+                "below the centre (7, 17); all interior, so swaps in the frame of relative moves are defined",
+                _NON_STATIONARY, config=(("red", (7, 11, 13, 17)),)),
+    Alternative("swap-states", "N2 the single change",
+                "at t = 900 the red cells' distributions are permuted among the cells (`change_mode='swap-states'`)",
+                ("single-change",), config=(("change_mode", "swap-states"),)),
+    Alternative("re23-worlds", "W9 our worlds or Re23's",
+                "the ten worlds of Re23 (the ReScience replication of Lopes12) with the -1 penalty, "
+                "`data/external/re23/Stationary_-1_{1..10}.npz`: run i on world (i mod 10) + 1 (`world_files`)",
+                EXPERIMENTS, config=(("world_files", RE23_WORLD_FILES),)),
+    Alternative("cr-sums", "B1 cumulative rewards",
+                "bbn and bbn-ns: cr_i and cr_e are both sums over the pair's visits, not means "
+                "(`internal='sum'`, `external='sum'`)", EXPERIMENTS,
+                overrides=tuple((a, p, "sum") for a in ("bbn", "bbn-ns") for p in ("internal", "external"))),
+)
+
+#: Every baseline under Re23's conventions (the profile ``ExperimentConfig.conventions = "re23"``).
+RE23_BASELINES = dict(
+    label="re23-baselines", axis="Z the baselines' conventions",
+    description="zeta-R-Max, zeta-EB and epsilon-greedy under the convention profile of Re23's code "
+    "(`conventions='re23'`, see paper/interpretation.md)",
+    experiments=EXPERIMENTS, config=(("conventions", "re23"),))
+#: Alternatives that this version of the engine cannot run yet: label -> what is missing.
+PENDING_ALTERNATIVES: dict[str, str] = {}
+if "conventions" in {f.name for f in fields(ExperimentConfig)}:
+    ALTERNATIVES += (Alternative(**RE23_BASELINES),)
+else:  # pending: needs the convention profiles (`ExperimentConfig.conventions`)
+    PENDING_ALTERNATIVES[RE23_BASELINES["label"]] = "needs the field `ExperimentConfig.conventions` ('re23')"
+
+
+# --- configs and runs -----------------------------------------------------------------------------
+def config_from_meta(meta: Mapping[str, Any]) -> ExperimentConfig:
+    """The `ExperimentConfig` recorded in a sidecar (checked against its config hash)."""
+    d = dict(meta.get("config") or {})
+    if not d:
+        raise ValueError("`meta` has no 'config': the default data have no sidecar")
+    d.pop("agent_configs", None)
+    d["agents"] = tuple(d["agents"])
+    d["red"] = None if d.get("red") is None else tuple(d["red"])
+    d["overrides"] = tuple(tuple(o) for o in d.get("overrides", ()))
+    cfg = ExperimentConfig(**d)
+    if meta.get("config_hash") not in (None, cfg.hash()):
+        raise ValueError(f"sidecar of {cfg.name}: its config does not reproduce its config hash")
+    return cfg
+
+
+def alternative_config(base: ExperimentConfig, alt: Alternative) -> ExperimentConfig:
+    """`base` with the alternative applied, restricted to the claims' `AGENTS`."""
+    agents = tuple(a for a in base.agents if a in AGENTS)
+    missing = [a for a in AGENTS if a not in agents]
+    if missing:
+        raise ValueError(f"the default data of {base.name} lack agent(s) {', '.join(missing)}")
+    overrides = tuple(o for o in base.overrides if o[0] in agents) + alt.overrides
+    return replace(base, agents=agents, overrides=overrides, **dict(alt.config))
+
+
+def alternative_dir(data_dir: Path, alt: Alternative) -> Path:
+    return Path(data_dir) / "sensitivity" / alt.label
+
+
+def jobs(data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES) -> list[tuple[Alternative, ExperimentConfig, Path]]:
+    """(alternative, config, output folder) of every experiment to run, slowest first."""
+    out = []
+    for alt in alternatives:
+        for name in alt.experiments:
+            _, meta = load(name, Path(data_dir))
+            if meta.get("source_hash") != io.source_hash():
+                raise ValueError(f"the default data of {name} in {data_dir} were made by another version of the "
+                                 "engine: rerun the experiments (bbn.engine.experiments.run) before the alternatives")
+            out.append((alt, alternative_config(config_from_meta(meta), alt), alternative_dir(data_dir, alt)))
+    # 'converge' sweeps to a tolerance every step (~20 s per experiment, the others ~7 s): start them first
+    return sorted(out, key=lambda j: ("converge" not in str(j[1].overrides), j[0].label, j[1].name))
+
+
+def _run_one(cfg: ExperimentConfig, out: Path, force: bool = False) -> tuple[str, str, bool, float]:
+    """Run one derived experiment, keeping only its per-run metrics (`bbn.analysis.claims.summarise`):
+    the claims decided from them are the claims decided from the per-step arrays."""
+    t0 = time.perf_counter()
+    _, computed = run(cfg, out, force=force, progress=False, summarise=cl.summarise)
+    return out.name, cfg.name, computed, time.perf_counter() - t0
+
+
+def run_alternatives(
+    data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES, *, n_jobs: int = 2, force: bool = False,
+    progress: bool | None = False,
+) -> pd.DataFrame:
+    """Run (or reuse from the cache) every alternative experiment; one row per experiment
+    with ``computed`` and ``wall_s`` (the wall time of that job, in its worker).
+    `progress`: a bar over the experiments (None: when stderr is a terminal)."""
+    todo = [(cfg, out) for _, cfg, out in jobs(data_dir, alternatives)]
+    return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="sensitivity")
+
+
+def _run_jobs(todo: Sequence[tuple[ExperimentConfig, Path]], *, n_jobs: int, force: bool, progress: bool | None,
+              desc: str) -> pd.DataFrame:
+    """`_run_one` over `todo` (in `n_jobs` processes), with a progress bar; one row per job."""
+    if n_jobs == 1:
+        results = (_run_one(cfg, out, force) for cfg, out in todo)
+    else:
+        results = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(_run_one)(cfg, out, force)
+                                                                 for cfg, out in todo)
+    enabled = sys.stderr.isatty() if progress is None else progress
+    rows = list(tqdm(results, total=len(todo), desc=desc, unit="experiment", disable=not enabled))
+    return pd.DataFrame(rows, columns=["alternative", "experiment", "computed", "wall_s"])
+
+
+# --- verdicts -------------------------------------------------------------------------------------
+def _affected(alt: Alternative, claim: cl.ClaimSpec, variant: str) -> bool:
+    """Whether `alt` changes any number that the row (claim, variant) uses."""
+    if alt.label == DEFAULT.label:
+        return True
+    if claim.setting not in alt.experiments:
+        return False
+    changed = alt.agents_changed
+    return changed is None or any(a in changed for a in (variant, *(p.baseline for p in claim.parts)))
+
+
+def decide_alternative(
+    data_dir: Path, alt: Alternative, *, n_resamples: int = cl.N_RESAMPLES
+) -> pd.DataFrame:
+    """The claims decided under `alt` (default data for the experiments it does not touch):
+    one row per part, with the claim's verdict and whether `alt` changes the row's data."""
+    data = {}
+    for name in EXPERIMENTS:
+        src = alternative_dir(data_dir, alt) if name in alt.experiments else Path(data_dir)
+        data[name], _ = load(name, src)
+    results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
+    df = cl.parts_table(results)
+    df.insert(0, "alternative", alt.label)
+    df["affected"] = [_affected(alt, r.claim, r.variant) for r in results for _ in r.parts]
+    return df
+
+
+def decide_alternatives(
+    data_dir: Path,
+    alternatives: Sequence[Alternative] = ALTERNATIVES,
+    *,
+    n_resamples: int = cl.N_RESAMPLES,
+    n_jobs: int = 2,
+) -> pd.DataFrame:
+    """`decide_alternative` for the default and every alternative, concatenated (long table)."""
+    alts = [DEFAULT, *alternatives]
+    if n_jobs == 1:
+        frames = [decide_alternative(data_dir, a, n_resamples=n_resamples) for a in alts]
+    else:
+        frames = Parallel(n_jobs=n_jobs)(delayed(decide_alternative)(data_dir, a, n_resamples=n_resamples)
+                                         for a in alts)
+    return pd.concat(frames, ignore_index=True)
+
+
+def verdict_table(long: pd.DataFrame) -> pd.DataFrame:
+    """Wide table: rows (claim, variant), columns the alternatives in order, cells the claim's verdict."""
+    rows = long.drop_duplicates(["alternative", "claim", "variant"])
+    order = list(dict.fromkeys(long["alternative"]))
+    wide = rows.pivot(index=["claim", "variant"], columns="alternative", values="claim_verdict")
+    keys = list(dict.fromkeys(zip(rows["claim"], rows["variant"])))
+    return wide.loc[keys, order]
+
+
+def _cell(long: pd.DataFrame, alt: str, claim: str, variant: str) -> tuple[str, bool]:
+    sub = long[(long["alternative"] == alt) & (long["claim"] == claim) & (long["variant"] == variant)]
+    codes = "".join(VERDICT_CODES[v] for v in sub["verdict"])
+    return f"{sub['claim_verdict'].iloc[0]} ({codes})", bool(sub["affected"].iloc[0])
+
+
+# --- the C verdict map ----------------------------------------------------------------------------
+#: The C values of the map: the sweep grid of `bbn.analysis.sweeps.GRIDS` (factor-2 steps around the paper's 5).
+C_VALUES: tuple[float, ...] = tuple(float(c) for c in dict(GRIDS["bbn"])["C"])
+#: The claims asked about together: can one C make the reward claims hold with the model claims?
+JOINT_CLAIMS = ("C1", "C3", "C5", "C2", "C6")
+
+
+def c_map_variants(name: str) -> tuple[str, ...]:
+    """The BBN variants the claims decide in setting `name` (bbn; and bbn-ns when non-stationary)."""
+    return tuple(dict.fromkeys(v for c in cl.CLAIMS if c.setting == name for v in c.variants))
+
+
+def c_map_config(base: ExperimentConfig, C: float) -> ExperimentConfig:
+    """`base` restricted to its BBN variants, each with ``C``: the baselines are not re-run."""
+    agents = c_map_variants(base.name)
+    if not float(C) >= 0:
+        raise ValueError(f"`C` must be >= 0; got {C}")
+    missing = [a for a in (*agents, *cl.BASELINES) if a not in base.agents]
+    if missing:
+        raise ValueError(f"the default data of {base.name} lack agent(s) {', '.join(missing)}")
+    overrides = tuple(o for o in base.overrides if o[0] in agents and o[1] != "C")
+    return replace(base, agents=agents, overrides=overrides + tuple((a, "C", float(C)) for a in agents))
+
+
+def c_map_dir(data_dir: Path, C: float) -> Path:
+    return Path(data_dir) / "c-map" / f"C-{float(C):g}"
+
+
+def _main_config(data_dir: Path, name: str) -> ExperimentConfig:
+    _, meta = load(name, Path(data_dir))
+    if meta.get("source_hash") != io.source_hash():
+        raise ValueError(f"the default data of {name} in {data_dir} were made by another version of the "
+                         "engine: rerun the experiments (bbn.engine.experiments.run) before the C map")
+    return config_from_meta(meta)
+
+
+def compute_c_map(data_dir: Path, quick: bool = False, n_jobs: int = 2,
+                  c_values: Sequence[float] = C_VALUES, *, force: bool = False,
+                  progress: bool | None = False) -> pd.DataFrame:
+    """Run (or reuse from the cache) the BBN variants at every C of `c_values` in the three settings.
+
+    The configs derive from the default data in `data_dir` (their runs, steps, seed and world),
+    which must exist (``python -m bbn data experiments``).  Only ``bbn`` (and ``bbn-ns`` in the
+    non-stationary settings) run, with ``--set AGENT.C=...``, into ``data_dir/c-map/C-<value>/``:
+    an agent's draws depend only on (root seed, agent, run), so the baselines of the default data
+    are exactly the baselines of these runs (`decide_c_map` checks this at the default's C).
+    One row per job (`run_alternatives`' columns).
+    """
+    for name in EXPERIMENTS:
+        if not data_paths(name, Path(data_dir))[0].is_file():
+            raise ValueError(f"no default data of {name} in {data_dir}: run `python -m bbn data experiments"
+                             f"{' --quick' if quick else ''} --out {data_dir}` first")
+    todo = [(c_map_config(_main_config(data_dir, name), C), c_map_dir(data_dir, C))
+            for C in c_values for name in EXPERIMENTS]
+    return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="C map")
+
+
+def c_map_data(data_dir: Path, C: float) -> dict[str, dict[str, np.ndarray]]:
+    """``{experiment: per-run metrics}`` at `C` (`bbn.analysis.claims.summarise`): the default data's, with the
+    rows of the BBN variants replaced by the C-map runs (ValueError when those were not made from
+    these default data)."""
+    out = {}
+    for name in EXPERIMENTS:
+        a0, m0 = load(name, Path(data_dir))
+        a1, m1 = load(name, c_map_dir(data_dir, C))
+        if (m1.get("source_hash") != m0.get("source_hash")
+                or config_from_meta(m1) != c_map_config(config_from_meta(m0), C)):
+            raise ValueError(f"the C-map data of {name} at C = {C:g} were not made from the default data in "
+                             f"{data_dir}: rerun compute_c_map")
+        merged = cl.summarise(a0)
+        agents0 = [str(a) for a in a0["agents"]]
+        for k1, agent in enumerate(str(a) for a in a1["agents"]):
+            for key in merged:
+                if key.startswith(cl.SUMMARY_PREFIX):
+                    merged[key][agents0.index(agent)] = a1[key][k1]
+        out[name] = merged
+    return out
+
+
+def _decide_c(data_dir: Path, C: float, n_resamples: int) -> pd.DataFrame:
+    data = c_map_data(data_dir, C)
+    for name in EXPERIMENTS:  # the reuse of the baselines is sound only if this holds
+        a0, m0 = load(name, Path(data_dir))
+        s0 = cl.summarise(a0)
+        default_c = {a: getattr(c, "C", None) for a, c in config_from_meta(m0).agent_configs()}
+        agents0 = [str(a) for a in a0["agents"]]
+        for agent in c_map_variants(name):
+            if default_c[agent] == float(C):
+                k = agents0.index(agent)
+                if not all(np.array_equal(s0[key][k], data[name][key][k]) for key in s0
+                           if key.startswith(cl.SUMMARY_PREFIX)):
+                    raise ValueError(f"{agent} alone at C = {C:g} differs from {agent} in the default data of "
+                                     f"{name}: its runs depend on the other agents, so baselines cannot be reused")
+    results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
+    df = cl.parts_table(results)
+    df.insert(0, "alternative", f"C = {float(C):g}")
+    df.insert(1, "C", float(C))
+    df["affected"] = True
+    return df
+
+
+def decide_c_map(data_dir: Path, *, c_values: Sequence[float] = C_VALUES, n_resamples: int = cl.N_RESAMPLES,
+                 n_jobs: int = 2) -> pd.DataFrame:
+    """Every claim of `bbn.analysis.claims.CLAIMS` decided again at each C (long table, one row per part, as
+    `decide_alternatives`; column ``C``).  Needs `compute_c_map` first."""
+    if n_jobs == 1:
+        frames = [_decide_c(data_dir, C, n_resamples) for C in c_values]
+    else:
+        frames = Parallel(n_jobs=n_jobs)(delayed(_decide_c)(data_dir, C, n_resamples) for C in c_values)
+    return pd.concat(frames, ignore_index=True)
+
+
+def c_map_table(long: pd.DataFrame) -> pd.DataFrame:
+    """Wide table: rows (claim, variant), columns the C values, cells the claim's verdict."""
+    return verdict_table(long)
+
+
+def joint_table(long: pd.DataFrame, claims: Sequence[str] = JOINT_CLAIMS) -> pd.DataFrame:
+    """Per C: the verdict of each claim of `claims` (bbn, the primary row; and, for the non-stationary
+    claims, the better of bbn and bbn-ns) and whether all hold (are supported) together."""
+    rows = long.drop_duplicates(["alternative", "claim", "variant"])
+    out = []
+    for C, sub in rows.groupby("C", sort=True):
+        v = {(r.claim, r.variant): r.claim_verdict for r in sub.itertuples()}
+        row: dict[str, Any] = {"C": C}
+        for c in claims:
+            row[c] = v[(c, "bbn")]
+        row["all hold (bbn)"] = all(row[c] == "supported" for c in claims)
+        either = [any(v.get((c, var)) == "supported" for var in cl.VARIANTS) for c in claims]
+        row["all hold (bbn or bbn-ns per claim)"] = all(either)
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def joint_answer(long: pd.DataFrame, claims: Sequence[str] = JOINT_CLAIMS) -> str:
+    """One plain sentence: does any C of the map make every claim of `claims` hold together?"""
+    jt = joint_table(long, claims)
+    names = ", ".join(claims[:-1]) + " and " + claims[-1]
+    both = [f"{c:g}" for c in jt.loc[jt["all hold (bbn)"], "C"]]
+    either = [f"{c:g}" for c in jt.loc[jt["all hold (bbn or bbn-ns per claim)"], "C"]]
+    grid = ", ".join(f"{c:g}" for c in jt["C"])
+    if both:
+        s = f"Yes: with bbn, {names} are all supported at C = {', '.join(both)}."
+    else:
+        s = f"No: no C of the grid ({grid}) makes {names} all supported with bbn."
+    if either and not both:
+        s += f" Allowing bbn-ns for the non-stationary claims, they are at C = {', '.join(either)}."
+    elif not either:
+        s += " Nor does any C when the non-stationary claims may use bbn-ns instead."
+    best = {c: [f"{C:g}" for C, v in zip(jt["C"], jt[c]) if v == "supported"] for c in claims}
+    s += " Supported (bbn) at: " + "; ".join(f"{c} C = {', '.join(b)}" if b else f"{c} none" for c, b in best.items())
+    return s + "."

@@ -1,0 +1,534 @@
+"""Hyper-parameter sweeps as plain data, run in parallel through joblib.
+
+A `Sweep` is one experiment setting, one agent and a grid of one or two of its
+parameters (two give a heatmap).  It expands into independent *cells*, one
+`ExperimentConfig` per grid point; a cell is one `run_experiment` call (20 runs x
+3000 steps by default) of which only summary metrics are kept (`METRICS`, per run
+and their mean).  Every cell of a sweep shares the root seed, hence the world, the
+environment draws and the agent's tie-breaking draws (common random numbers):
+two cells differ only by the parameter values.  A cell's numbers depend only on
+its config (the seeds are keyed by root seed, agent name and run index), so the
+results are bit-identical for any number of jobs and any joblib backend (tested).
+
+One ``.npz`` plus a JSON sidecar per sweep go to ``<data_dir>/sweeps/<name>.*``,
+written as one verified unit (`bbn.io.write_result`); a sweep whose sidecar carries
+the same config hash and engine hash, and whose arrays reproduce the sidecar's array
+hash, is reused, not recomputed (as `bbn.engine.experiments.run` does); a damaged one is
+recomputed with a one-line warning naming the file.
+
+Layout of a sweep file (grid shape ``(n_1[, n_2])``, ``R`` runs):
+``<metric>`` is ``(n_1[, n_2], R)``, ``<metric>_mean`` is ``(n_1[, n_2])``,
+``values_0[, values_1]`` the grid values, ``param_names``, ``runs`` and
+``cell_wall_time_s``.
+
+Command line::
+
+    python -m bbn.analysis.sweeps [--jobs N] [--quick] [--out DIR] [--backend NAME] [--force]
+
+Default sweeps (`default_sweeps`), each in the three settings, centred on the
+paper's values (factor-2 steps; gamma and delta by factor-2 steps of the horizon
+``1 / (1 - gamma)``): C x gamma for ``bbn``, C x delta for ``bbn-ns``, k x m for
+``zeta-rmax``, k x beta for ``zeta-eb``.
+
+Sweeps on a cluster
+-------------------
+Cells are dispatched by ``joblib.Parallel(n_jobs=jobs)`` under whatever backend is
+active, so the same code runs on a Dask or Ray cluster (neither is installed here;
+the switch itself is tested with joblib's built-in backends)::
+
+    # Dask: pip install "dask[distributed]"
+    from distributed import Client
+    import joblib
+    from bbn.analysis.sweeps import default_sweeps, run_sweeps
+    client = Client("tcp://scheduler:8786")      # or Client() for a local cluster
+    with joblib.parallel_config(backend="dask"):
+        run_sweeps(default_sweeps(), jobs=-1)
+
+    # Ray: pip install "ray[default]"
+    import ray
+    from ray.util.joblib import register_ray
+    ray.init(address="auto")
+    register_ray()
+    with joblib.parallel_config(backend="ray"):
+        run_sweeps(default_sweeps(), jobs=-1)
+
+The workers need the `bbn` package (``pip install -e .`` in the same environment
+on every node); results come back to the calling process, which writes the files.
+From the command line, ``--backend NAME`` selects any backend registered in that
+process (loky, threading, multiprocessing; dask once a `Client` exists).
+"""
+
+from __future__ import annotations
+
+if __name__ == "__main__":  # python -m bbn.analysis.sweeps: Ctrl-C while the imports below load
+    from .. import _exit_on_interrupt
+
+    _exit_on_interrupt("bbn.analysis.sweeps")
+
+import argparse
+import hashlib
+import itertools
+import os
+import sys
+import time
+import warnings
+from contextlib import nullcontext
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import joblib
+import numpy as np
+from joblib import Parallel, delayed
+from tqdm.auto import tqdm
+
+from .. import _default_interrupt, io
+from ..agents import REGISTRY, make_config
+from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig, _shape, compute, estimate_memory
+from ..engine.runner import worlds_for_runs
+from ..world.gridworld import GridConfig
+from ..world.mdp import world_arrays, worlds_arrays
+from .metrics import METRICS as REGISTRY_METRICS
+
+__all__ = [
+    "METRICS",
+    "GRIDS",
+    "Sweep",
+    "SweepResult",
+    "run_cell",
+    "run_sweeps",
+    "default_sweeps",
+    "sweep_paths",
+    "load_sweep",
+    "load_sweep_file",
+    "main",
+]
+
+#: Summary metrics kept per cell and run (names, meanings and functions: `bbn.analysis.metrics.METRICS`).
+METRICS: tuple[str, ...] = ("cum_reward_final", "l1_final", "cum_reward_auc", "l1_auc", "policy_value_error_final")
+
+GRIDS: dict[str, tuple[tuple[str, tuple[Any, ...]], ...]] = {
+    "bbn": (("C", (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0)), ("gamma", (0.8, 0.9, 0.95, 0.975, 0.9875))),
+    "bbn-ns": (("C", (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0)), ("delta", (0.92, 0.96, 0.98, 0.99, 0.995))),
+    "zeta-rmax": (("k", (3, 5, 10, 20, 40)), ("m", (0.225, 0.45, 0.9, 1.8, 3.6))),
+    "zeta-eb": (("k", (3, 5, 10, 20, 40)), ("beta", (0.75, 1.5, 3.0, 6.0, 12.0))),
+}
+
+
+def _normalise_grid(grid: Mapping[str, Sequence[Any]] | Sequence[tuple[str, Sequence[Any]]]) -> tuple:
+    items = list(grid.items()) if isinstance(grid, Mapping) else list(grid)
+    out = []
+    for item in items:
+        if not (isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], str)):
+            raise ValueError(f"`grid` must map parameter names to sequences of values; got {item!r}")
+        name, values = item
+        values = tuple(values.tolist() if isinstance(values, np.ndarray) else values)
+        if not values:
+            raise ValueError(f"`grid`: parameter {name!r} has no values")
+        if len(set(values)) != len(values):
+            raise ValueError(f"`grid`: parameter {name!r} lists a value twice")
+        out.append((name, values))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One setting, one agent and a grid of its parameters (plain data; hashable)."""
+
+    experiment: str
+    """Setting: one of `bbn.engine.experiments.EXPERIMENTS`."""
+    agent: str
+    """A registered agent name."""
+    grid: tuple[tuple[str, tuple[Any, ...]], ...]
+    """(parameter, values) pairs, one or two (a dict is accepted and converted)."""
+    n_runs: int = 20
+    """Runs per cell."""
+    n_steps: int = 3000
+    """Steps per run."""
+    seed: int = 0
+    """Root seed, shared by every cell (common random numbers)."""
+    change_step: int = 900
+    """Single change: the step before which the world changes."""
+    period: int = 200
+    """Periodic change: steps between two swaps."""
+    fixed: tuple[tuple[str, Any], ...] = ()
+    """Other (parameter, value) settings of the agent, the same in every cell."""
+    world_per_run: bool = False
+    """Each run on its own generated world."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "grid", _normalise_grid(self.grid))
+        object.__setattr__(self, "fixed", tuple((str(k), v) for k, v in dict(self.fixed).items()))
+        if self.experiment not in EXPERIMENTS:
+            raise ValueError(f"`experiment` must be one of {', '.join(EXPERIMENTS)}; got {self.experiment!r}")
+        if self.agent not in REGISTRY:
+            raise ValueError(f"`agent` must be one of {', '.join(REGISTRY)}; got {self.agent!r}")
+        if not 1 <= len(self.grid) <= 2:
+            raise ValueError(f"`grid` must have one or two parameters; got {len(self.grid)}")
+        names = [p for p, _ in self.grid] + [p for p, _ in self.fixed]
+        if len(set(names)) != len(names):
+            raise ValueError(f"`grid`/`fixed`: a parameter appears twice in {names}")
+        self.cells()  # validates every parameter value through the agent's config
+
+    @property
+    def params(self) -> tuple[str, ...]:
+        """The swept parameters, in axis order."""
+        return tuple(p for p, _ in self.grid)
+
+    @property
+    def values(self) -> tuple[tuple[Any, ...], ...]:
+        """The values of each swept parameter."""
+        return tuple(v for _, v in self.grid)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(v) for v in self.values)
+
+    @property
+    def name(self) -> str:
+        """File stem: ``<agent>_<p1>-x-<p2>_<experiment>``."""
+        return f"{self.agent}_{'-x-'.join(self.params)}_{self.experiment}"
+
+    def cell_config(self, values: Sequence[Any]) -> ExperimentConfig:
+        """The experiment of the cell with parameter `values` (one per swept parameter)."""
+        settings = [*self.fixed, *zip(self.params, values)]
+        return ExperimentConfig(
+            name=self.experiment, agents=(self.agent,), n_runs=self.n_runs, n_steps=self.n_steps,
+            seed=self.seed, change_step=self.change_step, period=self.period, world_per_run=self.world_per_run,
+            overrides=tuple((self.agent, p, v) for p, v in settings),
+        )
+
+    def cells(self) -> list[tuple[tuple[int, ...], ExperimentConfig]]:
+        """(grid index, experiment config) of every cell, in C order."""
+        out = []
+        for idx in itertools.product(*(range(n) for n in self.shape)):
+            out.append((idx, self.cell_config([vals[i] for vals, i in zip(self.values, idx)])))
+        return out
+
+    def default_index(self) -> tuple[int | None, ...]:
+        """Grid position of the agent's default value of each swept parameter (None if absent)."""
+        cfg = make_config(self.agent, **dict(self.fixed))
+        out = []
+        for p, vals in self.grid:
+            d = getattr(cfg, p)
+            out.append(next((i for i, v in enumerate(vals) if v == d), None))
+        return tuple(out)
+
+    def quick(self) -> "Sweep":
+        """The same sweep in the quick preset of the experiments (`bbn.engine.experiments.QUICK`)."""
+        return replace(self, **{k: v for k, v in QUICK.items() if k in {f.name for f in fields(self)}})
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "experiment": self.experiment, "agent": self.agent,
+            "grid": [[p, list(v)] for p, v in self.grid], "n_runs": self.n_runs, "n_steps": self.n_steps,
+            "seed": self.seed, "change_step": self.change_step, "period": self.period,
+            "fixed": [list(kv) for kv in self.fixed], "world_per_run": self.world_per_run,
+        }
+
+    def hash(self) -> str:
+        """Cache key: the sweep's fields and the config hash of every cell (agent defaults included)."""
+        key = {"sweep": self.to_dict(), "cells": [cfg.hash() for _, cfg in self.cells()]}
+        return hashlib.sha256(io.canonical_json(key).encode()).hexdigest()[:16]
+
+
+@dataclass
+class SweepResult:
+    """The summary metrics of a computed (or loaded) sweep.
+
+    ``per_run[metric]`` is ``shape + (R,)``; `mean` reduces the run axis.
+    """
+
+    sweep: Sweep
+    per_run: dict[str, np.ndarray]
+    cell_wall_time_s: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+    computed: bool = True
+
+    def mean(self, metric: str) -> np.ndarray:
+        """Cell means of `metric`, shaped like the grid."""
+        return self._metric(metric).mean(axis=-1)
+
+    def sem(self, metric: str) -> np.ndarray:
+        """Standard error of each cell mean (ddof=1; 0 with one run)."""
+        x = self._metric(metric)
+        if x.shape[-1] < 2:
+            return np.zeros(x.shape[:-1])
+        return x.std(axis=-1, ddof=1) / np.sqrt(x.shape[-1])
+
+    def _metric(self, metric: str) -> np.ndarray:
+        if metric not in self.per_run:
+            raise ValueError(f"`metric` must be one of {', '.join(self.per_run)}; got {metric!r}")
+        return self.per_run[metric]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        sw = self.sweep
+        out: dict[str, np.ndarray] = {"param_names": np.array(sw.params)}
+        for i, vals in enumerate(sw.values):
+            out[f"values_{i}"] = np.asarray(vals, dtype=float)
+        for m, x in self.per_run.items():
+            out[m] = x
+            out[f"{m}_mean"] = x.mean(axis=-1)
+        out["runs"] = np.arange(sw.n_runs)
+        out["cell_wall_time_s"] = self.cell_wall_time_s
+        return out
+
+
+def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
+    """Compute one cell: one `compute(cfg)` call, reduced to `METRICS` (each ``(R,)``).
+
+    The run is `bbn.engine.experiments.compute`, the path of every experiment; returns the
+    metrics and the cell's wall time in seconds.
+    """
+    res, wall = compute(cfg, progress=False)
+    curves = (res.reward_ext[0], res.transition_error_l1[0], res.change_steps,
+              res.policy_value_error[0])
+    metrics = {name: REGISTRY_METRICS[name].fn(*curves) for name in METRICS}
+    return metrics, wall
+
+
+# -- files ------------------------------------------------------------------------------------
+def sweep_paths(name: str, data_dir: Path = io.DATA_DIR) -> tuple[Path, Path]:
+    """``(<data_dir>/sweeps/<name>.npz, .json)``."""
+    d = Path(data_dir) / "sweeps"
+    return d / f"{name}.npz", d / f"{name}.json"
+
+
+def _source_hash() -> str:
+    """The engine hash (`bbn.io.source_hash`: this module, `run_cell` and `bbn.analysis.stats` included)."""
+    return io.source_hash()
+
+
+def _verified(sweep: Sweep, data_dir: Path, *, warn: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+    """Arrays and sidecar of `sweep` in `data_dir` when they are a verified, up-to-date result;
+    None otherwise (`bbn.io.verified`: a damaged result also prints a one-line warning)."""
+    expect = {"config_hash": sweep.hash(), "source_hash": _source_hash()}
+    return io.verified(*sweep_paths(sweep.name, data_dir), expect, warn_damaged=warn)
+
+
+def _save(result: SweepResult, data_dir: Path) -> Path:
+    sw = result.sweep
+    npz, side = sweep_paths(sw.name, data_dir)
+    meta = {
+        **result.meta,
+        "sweep": sw.to_dict(),
+        "name": sw.name,
+        "config_hash": sw.hash(),
+        "source_hash": _source_hash(),
+        "root_seed": sw.seed,
+        "agent_config": asdict(make_config(sw.agent, **dict(sw.fixed))),
+        "default_index": list(sw.default_index()),
+        "cells": [{"index": list(idx), "config_hash": cfg.hash(),
+                   "values": {p: vals[i] for p, vals, i in zip(sw.params, sw.values, idx)}}
+                  for idx, cfg in sw.cells()],
+        "metrics": METRICS,
+        "array_layout": "<metric>: grid shape + (run,); <metric>_mean: grid shape; values_i: grid axis i",
+        "versions": io.package_versions(),
+        "git_commit": io.git_commit(),
+    }
+    meta["world_saved"] = npz.with_suffix(".world.npz").name
+    io.write_result(npz, side, result.arrays(), meta, extra={meta["world_saved"]: _world_arrays(sw)})
+    return npz
+
+
+def _world_arrays(sw: Sweep) -> dict[str, np.ndarray]:
+    """The world(s) every cell of `sw` ran on, stored beside its data (as `bbn.engine.experiments.run` does)."""
+    runs = list(range(sw.n_runs))
+    worlds, _ = worlds_for_runs(runs, sw.seed, world=None, world_per_run=sw.world_per_run, grid=GridConfig())
+    return worlds_arrays(worlds, np.array(runs)) if sw.world_per_run else world_arrays(worlds[0])
+
+
+def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:
+    """The stored result of `sweep` in `data_dir` (ValueError naming the file if missing, stale
+    or damaged)."""
+    npz, side = sweep_paths(sweep.name, data_dir)
+    try:
+        arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash()})
+    except io.UnverifiedResult as exc:
+        raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.analysis.sweeps"
+                         f"{'' if Path(data_dir).resolve() == io.DATA_DIR.resolve() else f' --out {data_dir}'}`") from None
+    return _from_arrays(arrays, sweep, meta)
+
+
+def _from_arrays(arrays: dict[str, np.ndarray], sweep: Sweep, meta: dict[str, Any]) -> SweepResult:
+    missing = [m for m in (*METRICS, "cell_wall_time_s") if m not in arrays]
+    if missing:
+        raise ValueError(f"sweep `{sweep.name}`: its data file lacks the array {missing[0]!r}")
+    return SweepResult(sweep, {m: arrays[m] for m in METRICS}, arrays["cell_wall_time_s"], meta=meta, computed=False)
+
+
+def load_sweep_file(npz: str | Path) -> SweepResult:
+    """A sweep file read by path (its `Sweep` rebuilt from the sidecar; the arrays are verified
+    against the sidecar's array hash, but not checked for staleness)."""
+    npz = Path(npz)
+    side = npz.with_suffix(".json")
+    try:
+        arrays, meta = io.read_result(npz, side)
+    except io.MissingResult:
+        raise ValueError(f"`npz`: {npz} and its sidecar {side.name} must both exist") from None
+    except io.DamagedResult as exc:
+        raise ValueError(f"{exc}; recompute it with `python -m bbn.analysis.sweeps --force`") from None
+    d = meta["sweep"]
+    sweep = Sweep(**{**d, "grid": [(p, tuple(v)) for p, v in d["grid"]], "fixed": [tuple(kv) for kv in d["fixed"]]})
+    return _from_arrays(arrays, sweep, meta)
+
+
+# -- running ----------------------------------------------------------------------------------
+def _progress(total: int, enabled: bool | None):
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled or total == 0:
+        return None
+
+    return tqdm(total=total, desc="sweep cells", unit="cell")
+
+
+def run_sweeps(
+    sweeps: Iterable[Sweep],
+    data_dir: Path = io.DATA_DIR,
+    *,
+    jobs: int = 1,
+    force: bool = False,
+    progress: bool | None = None,
+) -> list[SweepResult]:
+    """Compute every sweep (unless cached) and write its files; results in input order.
+
+    All cells of all sweeps that need computing go through one
+    ``joblib.Parallel(n_jobs=jobs)`` under the active backend (loky processes by
+    default; see the module docstring for Dask and Ray); a sweep is written as soon
+    as its last cell is back.  `jobs` follows joblib (``-1``: all cores).
+    """
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs == 0:
+        raise ValueError(f"`jobs` must be a non-zero integer (-1: all cores); got {jobs!r}")
+    sweeps = list(sweeps)
+    data_dir = io.check_writable(Path(data_dir))
+    results: list[SweepResult | None] = [None] * len(sweeps)
+    todo: list[int] = []
+    for k, sw in enumerate(sweeps):
+        got = None if force else _verified(sw, data_dir)
+        if got is not None:
+            results[k] = _from_arrays(got[0], sw, got[1])
+        else:
+            todo.append(k)
+    tasks = [(k, idx, cfg) for k in todo for idx, cfg in sweeps[k].cells()]
+    if not tasks:
+        return results  # type: ignore[return-value]
+    _check_resources([sweeps[k] for k in todo], data_dir, jobs, len(tasks))
+    bar = _progress(len(tasks), progress)
+    pending = {k: len(sweeps[k].cells()) for k in todo}
+    partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}
+    parallel = Parallel(n_jobs=int(jobs), return_as="generator")
+    outputs = parallel(delayed(run_cell)(cfg) for _, _, cfg in tasks)
+    try:
+        for (k, idx, cfg), (metrics, wall) in zip(tasks, outputs):
+            sw = sweeps[k]
+            if k not in partial:
+                partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in METRICS}, np.zeros(sw.shape))
+            per_run, walls = partial[k]
+            for m in METRICS:
+                per_run[m][idx] = metrics[m]
+            walls[idx] = wall
+            pending[k] -= 1
+            if pending[k] == 0:
+                res = SweepResult(sw, per_run, walls, meta={"cells_wall_time_s": round(float(walls.sum()), 3)})
+                _save(res, data_dir)
+                results[k] = res
+                del partial[k]
+            if bar is not None:
+                bar.update(1)
+    finally:
+        with warnings.catch_warnings():  # after Ctrl-C or an error: joblib's note on cancelled tasks
+            warnings.filterwarnings("ignore", message=".*tasks which were still being processed", category=UserWarning)
+            outputs.close()  # stops the workers now
+        if bar is not None:
+            bar.close()
+    return results  # type: ignore[return-value]
+
+
+def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int, n_tasks: int) -> None:
+    """Before any cell runs: the memory of the largest cell times the parallel workers, and room
+    in ``data_dir/sweeps`` for the files (ValueError, one line with the estimate)."""
+    workers = min(n_tasks, (os.cpu_count() or 1) if jobs < 0 else jobs)
+    cfgs = [cfg for sw in sweeps for _, cfg in sw.cells()]
+    S, A = _shape(cfgs[0])  # sweeps run on the generated grid world
+    cell = max(estimate_memory(cfg, S, A) for cfg in cfgs)
+    io.check_memory(cell * max(workers, 1), f"{n_tasks} sweep cells on {workers} worker(s)",
+                    "use fewer --jobs")
+    size = sum(8 * int(np.prod(sw.shape)) * (sw.n_runs + 2) * len(METRICS) + 4096 for sw in sweeps)
+    io.check_room(data_dir, size)
+
+
+def default_sweeps(quick: bool = False, *, seed: int = 0) -> list[Sweep]:
+    """The default sweeps (`GRIDS`) in every setting; `quick`: a 2 x 2 grid around the
+    paper's values and the quick preset of runs and steps (smoke tests)."""
+    out = []
+    for experiment in EXPERIMENTS:
+        for agent in ("zeta-eb", "zeta-rmax", "bbn", "bbn-ns"):  # slowest first: better load balance
+            grid = GRIDS[agent]
+            if quick:
+                d = Sweep(experiment, agent, grid).default_index()
+                grid = tuple((p, vals[di:di + 2]) for (p, vals), di in zip(grid, d))
+            sw = Sweep(experiment, agent, grid, seed=seed)
+            out.append(sw.quick() if quick else sw)
+    return out
+
+
+# -- command line -----------------------------------------------------------------------------
+def _nonempty(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("`--out` must not be empty")
+    return text
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m bbn.analysis.sweeps``: run the default sweeps; prints the wall time.
+
+    Bad input or a failed write: one line, exit 2; Ctrl-C: one line, exit 130."""
+    _default_interrupt()
+
+    class Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+            print(f"bbn.analysis.sweeps: error: {message}", file=sys.stderr)
+            raise SystemExit(2)
+
+    p = Parser(prog="python -m bbn.analysis.sweeps", description=__doc__.splitlines()[0])
+    p.add_argument("--jobs", type=int, default=1, help="parallel jobs (joblib n_jobs; -1: all cores; default 1)")
+    p.add_argument("--quick", action="store_true", help="2 x 2 grids, few runs and steps (smoke test)")
+    p.add_argument("--out", type=_nonempty, default=str(io.DATA_DIR), metavar="DIR",
+                   help="data directory; files go to DIR/sweeps/ (default data/)")
+    p.add_argument("--backend", default=None, metavar="NAME",
+                   help="joblib backend: loky (default), threading, multiprocessing, or a registered one")
+    p.add_argument("--force", action="store_true", help="recompute even if cached sweeps match")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    try:
+        args = p.parse_args(argv)
+
+        if args.jobs == 0:
+            raise ValueError("`--jobs` must be a non-zero integer (-1: all cores); got 0")
+        sweeps = default_sweeps(args.quick)
+        t0 = time.perf_counter()
+        with joblib.parallel_config(backend=args.backend) if args.backend else nullcontext():
+            results = run_sweeps(sweeps, Path(args.out), jobs=args.jobs, force=args.force,
+                                 progress=False if args.quiet else None)
+        wall = time.perf_counter() - t0
+    except ValueError as exc:
+        print(f"bbn.analysis.sweeps: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"bbn.analysis.sweeps: error: {exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("bbn.analysis.sweeps: interrupted (no partial file was written; a rerun reuses the finished sweeps)",
+              file=sys.stderr)
+        return 130
+    n_cells = sum(int(np.prod(r.sweep.shape)) for r in results if r.computed)
+    cpu = sum(float(r.cell_wall_time_s.sum()) for r in results if r.computed)
+    reused = sum(not r.computed for r in results)
+    print(f"{len(results)} sweeps in {Path(args.out) / 'sweeps'}: {n_cells} cells computed "
+          f"({cpu:.1f} s of cell time), {reused} sweeps reused; wall time {wall:.1f} s "
+          f"(jobs={args.jobs}, backend={args.backend or 'loky'})")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

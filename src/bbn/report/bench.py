@@ -1,0 +1,180 @@
+"""Benchmark: agent-steps per second of every agent, and the wall time of the experiments.
+
+``python -m bbn.report.bench [--steps N] [--repeat K] [--agents NAME ...] [--no-experiments]``
+``python -m bbn.report.bench --figures`` (``make bench-figures``): ``make figures`` from an empty data
+folder in a scratch copy of the repository, timed step by step.
+
+An *agent-step* is one run advancing one time step: the world step, the agent's
+update (counts, internal reward, planning) and its action choice.  The agent rows
+run the one run loop with ``measure=False`` (no error measurements); the experiment
+rows run the three full experiments as ``make figures`` does (all agents, 20 runs,
+3000 steps, with every measurement), without the cache.  BLAS is limited to one
+thread so the numbers are one-core numbers.  Each figure is the best of `--repeat`
+runs (the least disturbed by other load on a shared machine).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import re  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from .. import io  # noqa: E402
+from ..agents import ALL_AGENTS, REGISTRY  # noqa: E402
+from ..engine.experiments import EXPERIMENTS, ExperimentConfig  # noqa: E402
+from ..engine.runner import run_experiment  # noqa: E402
+from ..analysis.sweeps import GRIDS, Sweep, run_cell
+
+__all__ = ["agent_steps_per_second", "experiment_wall_time", "scratch_copy", "bench_figures", "main"]
+
+
+def agent_steps_per_second(name: str, n_runs: int, n_steps: int, repeat: int = 3) -> float:
+    """Best-of-`repeat` agent-steps per second of agent `name` (stationary world, no measurements)."""
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        run_experiment([(name, None)], n_runs=n_runs, n_steps=n_steps, seed=0, progress=False, measure=False)
+        best = min(best, time.perf_counter() - t0)
+    return n_runs * n_steps / best
+
+
+def experiment_wall_time(name: str, repeat: int = 1) -> float:
+    """Best-of-`repeat` wall time of experiment `name` with its default config (no cache)."""
+    cfg = ExperimentConfig(name)
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        run_experiment(cfg.agent_configs(), n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed,
+                       schedule=cfg.schedule(), eval_every=cfg.eval_every, progress=False)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+#: Targets: agent-steps/s of every agent with 20 runs; one 35-cell sweep (20 runs x 3000 steps per
+#: cell) and ``make figures`` from an empty data folder, in seconds on the 2-core reference machine.
+AGENT_TARGET = 100_000
+SWEEP_TARGET_S = 10.0
+FIGURES_TARGET_S = 180.0
+
+
+def sweep_wall_time(agent: str = "bbn", experiment: str = "stationary") -> tuple[int, float]:
+    """(cells, wall seconds) of the default 7 x 5 sweep of `agent` in `experiment`, computed
+    from scratch in one process (no cache), as `bbn.analysis.sweeps.run_sweeps` with one job would."""
+    sweep = Sweep(experiment, agent, GRIDS[agent])
+    cells = sweep.cells()
+    t0 = time.perf_counter()
+    for _, cfg in cells:
+        run_cell(cfg)
+    return len(cells), time.perf_counter() - t0
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "missed"
+
+
+def scratch_copy(dest: Path) -> Path:
+    """Copy the repository's tracked files into `dest`, without the generated data (data/external stays)."""
+    root = io.ROOT
+    listed = subprocess.run(["git", "-C", str(root), "ls-files", "-z"], capture_output=True, check=True).stdout
+    for rel in filter(None, listed.decode().split("\0")):
+        if rel.startswith("data/") and not rel.startswith("data/external/"):
+            continue
+        src, dst = root / rel, dest / rel
+        if src.is_file():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst)
+    (dest / "data").mkdir(exist_ok=True)
+    return dest
+
+
+def bench_figures(python: str = sys.executable, jobs: int = 2) -> int:
+    """``make figures`` from an empty data folder in a scratch copy; prints each step's time and the total."""
+    with tempfile.TemporaryDirectory(prefix="bbn-bench-figures-") as tmp:
+        repo = scratch_copy(Path(tmp) / "repo")
+        print(f"# make figures from an empty data/ in a scratch copy ({repo}); {_machine()}", flush=True)
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(["make", "--no-print-directory", "-C", str(repo), "figures", "NO_VENV=1",
+                                 f"PY={python}", f"JOBS={jobs}"], stdout=subprocess.PIPE, text=True)
+        lines = []
+        for line in proc.stdout:  # shown as it comes (the data steps' bars go to stderr as usual)
+            print(f"  | {line}", end="", flush=True)
+            lines.append(line)
+        proc.wait()
+        total = time.perf_counter() - t0
+    out = "".join(lines)
+    if proc.returncode != 0:
+        print(f"bbn.report.bench: error: make figures failed with status {proc.returncode}", file=sys.stderr)
+        return 1
+    print(f"{'phase':<36}{'seconds':>9}")
+    for m in re.finditer(r"^\[([\w-]+)\]\s+([\d.]+) s", out, flags=re.M):
+        print(f"{'data: ' + m.group(1):<36}{float(m.group(2)):>9.1f}")
+    for m in re.finditer(r"^(notebooks/\S+):\s+([\d.]+) s", out, flags=re.M):
+        print(f"{m.group(1):<36}{float(m.group(2)):>9.1f}")
+    for m in re.finditer(r"^(data|total): ([\d.]+) s", out, flags=re.M):
+        print(f"{m.group(1) + (' (all data steps)' if m.group(1) == 'data' else ' (notebooks, ' + str(jobs) + ' at once)'):<36}"
+              f"{float(m.group(2)):>9.1f}")
+    verdict = "met" if total <= FIGURES_TARGET_S else "missed"
+    print(f"{'make figures (wall)':<36}{total:>9.1f}   target <= {FIGURES_TARGET_S:.0f} s: {verdict}")
+    return 0
+
+
+def _machine() -> str:
+    return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"numpy {np.__version__}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bbn.report.bench", description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=3000, help="steps per run for the agent rows (default 3000)")
+    p.add_argument("--repeat", type=int, default=3, help="take the best of this many runs (default 3)")
+    p.add_argument("--agents", nargs="+", default=list(ALL_AGENTS), help="agents to time (default: all)")
+    p.add_argument("--no-experiments", action="store_true", help="skip the three full experiments")
+    p.add_argument("--no-sweep", action="store_true", help="skip the 35-cell sweep")
+    p.add_argument("--figures", action="store_true", help="time `make figures` from an empty data/ instead")
+    args = p.parse_args(argv)
+    if args.figures:
+        return bench_figures()
+    for a in args.agents:
+        if a not in REGISTRY:
+            print(f"bbn.report.bench: error: `--agents`: unknown agent {a!r}")
+            return 2
+    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+          f"numpy {np.__version__}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}")
+    print(f"# agent-steps per second (best of {args.repeat}; {args.steps} steps; world step + update + "
+          "planning + action choice)")
+    print(f"{'agent':<16}{'20 runs':>12}{'1 run':>12}   target (20 runs) >= {AGENT_TARGET:,}")
+    for a in args.agents:
+        many = agent_steps_per_second(a, 20, args.steps, args.repeat)
+        one = agent_steps_per_second(a, 1, args.steps, args.repeat)
+        print(f"{a:<16}{many:>12,.0f}{one:>12,.0f}   {_met(many >= AGENT_TARGET)}", flush=True)
+    if not args.no_sweep:
+        n, wall = sweep_wall_time()
+        print(f"# one sweep: bbn, C x gamma, stationary, {n} cells of 20 runs x 3000 steps, one process, no cache")
+        print(f"{'sweep':<16}{wall:>11.1f}s   target <= {SWEEP_TARGET_S:.0f} s: {_met(wall <= SWEEP_TARGET_S)}",
+              flush=True)
+    if not args.no_experiments:
+        print("# full experiments: all agents, 20 runs x 3000 steps, with measurements (best of 1)")
+        total = 0.0
+        for e in EXPERIMENTS:
+            wall = experiment_wall_time(e)
+            total += wall
+            print(f"{e:<16}{wall:>11.1f}s", flush=True)
+        print(f"{'total':<16}{total:>11.1f}s")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

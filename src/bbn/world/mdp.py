@@ -1,0 +1,336 @@
+"""Tabular MDPs as arrays, exact planning and evaluation.
+
+A world is ``P[s, a, s']`` (shape ``(S, A, S)``), a reward ``R[s']`` collected on
+*arrival* in ``s'`` (the convention of the Lopes et al. replication; the expected
+reward of a pair is therefore ``r_sa = P @ R``), a start state and an episode
+horizon.  Everything here is a pure function of arrays; planners accept any
+number of leading batch axes (for example a run axis).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..io import atomic_write_npz
+
+__all__ = [
+    "ROW_SUM_TOL",
+    "GridLayout",
+    "TabularMDP",
+    "expected_reward",
+    "value_iteration",
+    "policy_evaluation",
+    "policy_iteration",
+    "greedy_policy",
+    "save_world",
+    "save_worlds",
+    "load_world",
+]
+
+#: Tolerance on ``|sum_s' P[s, a, s'] - 1|`` accepted at construction.
+ROW_SUM_TOL = 1e-8
+
+
+@dataclass(frozen=True)
+class GridLayout:
+    """Plotting and schedule metadata of a grid world (row-major cells).
+
+    Attributes
+    ----------
+    shape : (rows, cols) of the grid.
+    goal, gray, noisy, red : cell indices (``red`` are the cells a change schedule
+        may modify; the BBN paper marks them with red dots in its lost Fig. 1a).
+    """
+
+    shape: tuple[int, int]
+    goal: tuple[int, ...] = ()
+    gray: tuple[int, ...] = ()
+    noisy: tuple[int, ...] = ()
+    red: tuple[int, ...] = ()
+
+    @property
+    def n_states(self) -> int:
+        return self.shape[0] * self.shape[1]
+
+
+@dataclass(frozen=True, eq=False)
+class TabularMDP:
+    """A finite MDP with state rewards collected on arrival.
+
+    Parameters
+    ----------
+    P : (S, A, S) array, ``P[s, a, s']`` = probability of reaching ``s'`` from ``s``
+        under ``a``; non-negative, finite, rows summing to 1 within `ROW_SUM_TOL`.
+    R : (S,) array, reward received on arrival in a state.
+    start : initial state of every episode.
+    horizon : episode length in steps; after it the agent is put back on `start`.
+    layout : optional grid metadata for plots and change schedules.
+    """
+
+    P: np.ndarray
+    R: np.ndarray
+    start: int = 0
+    horizon: int = 30
+    layout: GridLayout | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        for name in ("P", "R"):
+            kind = np.asarray(getattr(self, name)).dtype.kind
+            if kind not in "biuf":  # complex (its imaginary part would be dropped), strings, objects
+                raise ValueError(f"`{name}` must be a real array; got dtype {np.asarray(getattr(self, name)).dtype}")
+        for name in ("start", "horizon"):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"`{name}` must be an integer; got {v!r}")
+        P = np.asarray(self.P, dtype=float)
+        R = np.asarray(self.R, dtype=float)
+        if P.ndim != 3 or P.shape[0] != P.shape[2] or P.shape[1] < 1:
+            raise ValueError(f"`P` must have shape (S, A, S); got {P.shape}")
+        if not np.all(np.isfinite(P)):
+            raise ValueError("`P` must be finite (found NaN or inf)")
+        if np.any(P < 0):
+            raise ValueError("`P` must be non-negative")
+        worst = float(np.max(np.abs(P.sum(axis=2) - 1.0)))
+        if worst > ROW_SUM_TOL:
+            raise ValueError(f"`P` rows must sum to 1 (worst deviation {worst:.3g} > {ROW_SUM_TOL})")
+        S = P.shape[0]
+        if R.shape != (S,):
+            raise ValueError(f"`R` must have shape ({S},) (one reward per state); got {R.shape}")
+        if not np.all(np.isfinite(R)):
+            raise ValueError("`R` must be finite")
+        if not (0 <= int(self.start) < S) or int(self.start) != self.start:
+            raise ValueError(f"`start` must be a state index in [0, {S}); got {self.start}")
+        if int(self.horizon) != self.horizon or self.horizon < 1:
+            raise ValueError(f"`horizon` must be a positive integer; got {self.horizon}")
+        if self.layout is not None and self.layout.n_states != S:
+            raise ValueError(f"`layout` has {self.layout.n_states} cells but `P` has {S} states")
+        P = P.copy()  # rows are kept exactly as given (the sampler never reads past the last cell)
+        P.setflags(write=False)
+        R.setflags(write=False)
+        object.__setattr__(self, "P", P)
+        object.__setattr__(self, "R", R)
+        object.__setattr__(self, "start", int(self.start))
+        object.__setattr__(self, "horizon", int(self.horizon))
+
+    @property
+    def n_states(self) -> int:
+        return self.P.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.P.shape[1]
+
+    @property
+    def r_sa(self) -> np.ndarray:
+        """(S, A) expected reward of each pair, ``sum_s' P[s, a, s'] R[s']``."""
+        return expected_reward(self.P, self.R)
+
+
+def expected_reward(P: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Expected arrival reward ``r[..., s, a] = sum_s' P[..., s, a, s'] R[..., s']``.
+
+    >>> P = np.array([[[0.5, 0.5]], [[0.0, 1.0]]]); R = np.array([0.0, 1.0])
+    >>> expected_reward(P, R)
+    array([[0.5],
+           [1. ]])
+    """
+    R = np.asarray(R, dtype=float)
+    return np.einsum("...sat,...t->...sa", P, R)
+
+
+def value_iteration(
+    r_sa: np.ndarray,
+    P: np.ndarray,
+    gamma: float,
+    *,
+    tol: float = 1e-10,
+    max_iter: int = 100_000,
+    Q0: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal action values by value iteration, batched over leading axes.
+
+    Iterates ``Q <- r_sa + gamma * P @ max_a Q`` until the sup-norm change of every
+    batch element is below `tol`.  Each batch element stops on its own residual,
+    so its result does not depend on what it is batched with.
+
+    Parameters
+    ----------
+    r_sa : (..., S, A) rewards.
+    P : (..., S, A, S) transition probabilities.
+    gamma : discount in [0, 1).
+    tol : sup-norm change at which an element is converged.
+    Q0 : optional warm start of shape (..., S, A).
+
+    Returns
+    -------
+    Q : (..., S, A) and V : (..., S) with ``V = Q.max(-1)``.
+    """
+    if not 0.0 <= gamma < 1.0:
+        raise ValueError(f"`gamma` must be in [0, 1); got {gamma}")
+    r_sa = np.asarray(r_sa, dtype=float)
+    batch = r_sa.shape[:-2]
+    S, A = r_sa.shape[-2:]
+    Pf = np.broadcast_to(P, batch + (S, A, S)).reshape(batch + (S * A, S))
+    Q = np.zeros_like(r_sa) if Q0 is None else np.array(Q0, dtype=float)
+    active = np.ones(batch, dtype=bool)
+    for _ in range(max_iter):
+        V = Q.max(axis=-1)
+        Q_new = r_sa + gamma * (Pf @ V[..., None]).reshape(batch + (S, A))
+        delta = np.abs(Q_new - Q).reshape(batch + (-1,)).max(axis=-1)
+        Q = np.where(active[..., None, None], Q_new, Q)
+        active &= delta >= tol
+        if not active.any():
+            break
+    return Q, Q.max(axis=-1)
+
+
+def policy_evaluation(
+    r_sa: np.ndarray, P: np.ndarray, policy: np.ndarray, gamma: float
+) -> np.ndarray:
+    """Exact value of a deterministic policy: solve ``(I - gamma P_pi) V = r_pi``.
+
+    Parameters
+    ----------
+    r_sa : (..., S, A); P : (..., S, A, S); policy : (..., S) integer actions.
+
+    Returns
+    -------
+    V : (..., S).
+    """
+    policy = np.asarray(policy)
+    batch = np.broadcast_shapes(r_sa.shape[:-2], P.shape[:-3], policy.shape[:-1])
+    S = r_sa.shape[-2]
+    r_sa = np.broadcast_to(r_sa, batch + r_sa.shape[-2:])
+    P = np.broadcast_to(P, batch + P.shape[-3:])
+    policy = np.broadcast_to(policy, batch + (S,))
+    idx = policy[..., None]
+    r_pi = np.take_along_axis(r_sa, idx, axis=-1)[..., 0]
+    P_pi = np.take_along_axis(P, idx[..., None], axis=-2)[..., 0, :]
+    system = np.eye(S) - gamma * P_pi
+    return np.linalg.solve(system, r_pi[..., None])[..., 0]
+
+
+def policy_iteration(
+    r_sa: np.ndarray, P: np.ndarray, gamma: float, *, policy0: np.ndarray | None = None, max_iter: int = 1000
+) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal deterministic policy and its exact value by Howard's policy iteration.
+
+    Each improvement keeps the current action unless another is better by more
+    than ``1e-12 * (1 + |Q|)`` (no cycling between tied actions).  A batch element
+    whose policy is stable is re-evaluated identically, so the result of each
+    element does not depend on its batch.  Warm-started from `policy0`, it usually
+    stops after one or two evaluations.
+
+    Returns
+    -------
+    policy : (..., S) and V : (..., S).
+    """
+    S = r_sa.shape[-2]
+    batch = np.broadcast_shapes(r_sa.shape[:-2], P.shape[:-3])
+    pi = np.zeros(batch + (S,), dtype=np.intp) if policy0 is None else np.array(policy0, dtype=np.intp)
+    for _ in range(max_iter):
+        V = policy_evaluation(r_sa, P, pi, gamma)
+        Q = r_sa + gamma * np.einsum("...sat,...t->...sa", P, V)
+        q_pi = np.take_along_axis(Q, pi[..., None], axis=-1)[..., 0]
+        best = Q.argmax(axis=-1)
+        better = Q.max(axis=-1) > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
+        if not better.any():
+            return pi, V
+        pi = np.where(better, best, pi)
+    raise RuntimeError(f"policy iteration did not stabilise in {max_iter} iterations (`max_iter`)")
+
+
+def greedy_policy(Q: np.ndarray) -> np.ndarray:
+    """Deterministic greedy policy, lowest action index on ties (for evaluation only)."""
+    return np.argmax(Q, axis=-1)
+
+
+def _layout_arrays(mdp: TabularMDP) -> dict[str, np.ndarray]:
+    if mdp.layout is None:
+        return {}
+    L = mdp.layout
+    return {"grid_shape": np.array(L.shape), "goal": np.array(L.goal, dtype=int), "gray": np.array(L.gray, dtype=int),
+            "noisy": np.array(L.noisy, dtype=int), "red": np.array(L.red, dtype=int)}
+
+
+def world_arrays(mdp: TabularMDP, **extra: np.ndarray) -> dict[str, np.ndarray]:
+    """The arrays of a world file (``P``, ``R``, ``start``, ``horizon``, the layout, `extra`)."""
+    return {"P": mdp.P, "R": mdp.R, "start": np.int64(mdp.start), "horizon": np.int64(mdp.horizon),
+            **_layout_arrays(mdp), **extra}
+
+
+def worlds_arrays(mdps: list[TabularMDP], runs: np.ndarray) -> dict[str, np.ndarray]:
+    """The arrays of a file of several runs' worlds: ``P`` (n, S, A, S), ``R`` (n, S), ``runs`` (n,)
+    and the shared ``start``, ``horizon`` and layout (read one back with ``load_world(path, run=i)``)."""
+    first = mdps[0]
+    return {"P": np.stack([m.P for m in mdps]), "R": np.stack([m.R for m in mdps]),
+            "runs": np.asarray(runs, dtype=np.int64), "start": np.int64(first.start),
+            "horizon": np.int64(first.horizon), **_layout_arrays(first)}
+
+
+def save_world(mdp: TabularMDP, path: str | Path, **extra: np.ndarray) -> None:
+    """Write `mdp` as ``.npz`` (`world_arrays`) atomically."""
+    atomic_write_npz(Path(path), **world_arrays(mdp, **extra))
+
+
+def save_worlds(mdps: list[TabularMDP], runs: np.ndarray, path: str | Path) -> None:
+    """Write the worlds of several runs as one ``.npz`` (`worlds_arrays`) atomically."""
+    atomic_write_npz(Path(path), **worlds_arrays(mdps, runs))
+
+
+def load_world(path: str | Path, run: int | None = None) -> TabularMDP:
+    """Read a world written by `save_world` (or by hand: ``P`` required, ``R`` (S,) state rewards,
+    optional ``start`` (default 0), ``horizon`` (default 30) and the layout arrays
+    ``grid_shape``, ``goal``, ``gray``, ``noisy``, ``red`` written by `save_world`).
+
+    A file of `save_worlds` (one world per run, ``P`` of shape (n, S, A, S)) needs `run`: the
+    world of that run index is returned.
+
+    Raises ``ValueError`` naming the file and the problem for anything malformed.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"`--world` file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except Exception as exc:  # zipfile.BadZipFile, OSError, ValueError ...
+        raise ValueError(f"`--world` {path} is not a readable .npz file ({type(exc).__name__})") from None
+    if "P" not in arrays:
+        raise ValueError(f"`--world` {path} lacks the array `P`")
+    P = arrays["P"]
+    if P.ndim == 4 and "runs" in arrays:  # one world per run (save_worlds)
+        runs = [int(r) for r in arrays["runs"]]
+        if run is None or run not in runs:
+            raise ValueError(f"`--world` {path} holds one world per run (runs {runs[0]}..{runs[-1]}); pick one with "
+                             f"bbn.world.mdp.load_world(path, run=i) or write it with `python -m bbn world --seed N --run i`")
+        i = runs.index(run)
+        P, arrays["R"] = P[i], arrays["R"][i]
+    elif run is not None:
+        raise ValueError(f"`run`: {path} holds a single world (no per-run worlds)")
+    if P.ndim != 3 or P.shape[0] != P.shape[2]:
+        raise ValueError(f"`--world` {path}: `P` must have shape (S, A, S); got {P.shape}")
+    R = arrays.get("R", np.zeros(P.shape[0]))
+    scalars = {}
+    for name, default in (("start", 0), ("horizon", 30)):
+        v = np.asarray(arrays.get(name, default))
+        if v.ndim != 0 or v.dtype.kind not in "iu":  # 1.5 would be truncated, an array is not a state
+            raise ValueError(f"`--world` {path}: `{name}` must be an integer scalar; got "
+                             f"{v.tolist() if v.size <= 4 else f'an array of shape {v.shape}'} ({v.dtype})")
+        scalars[name] = int(v)
+    start, horizon = scalars["start"], scalars["horizon"]
+    layout = None
+    if "grid_shape" in arrays:
+        for k in ("grid_shape", "goal", "gray", "noisy", "red"):
+            v = np.asarray(arrays.get(k, np.zeros(0, dtype=int)))
+            if v.ndim != 1 or (v.size and v.dtype.kind not in "iu"):
+                raise ValueError(f"`--world` {path}: `{k}` must be a 1-d array of integers; got {v.dtype} {v.shape}")
+        cells = {k: tuple(int(c) for c in arrays.get(k, ())) for k in ("goal", "gray", "noisy", "red")}
+        layout = GridLayout(tuple(int(x) for x in arrays["grid_shape"]), **cells)
+    try:
+        return TabularMDP(P=P, R=R, start=start, horizon=horizon, layout=layout)
+    except ValueError as exc:
+        raise ValueError(f"`--world` {path}: {exc}") from None
