@@ -137,7 +137,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.root is not None:
         io.set_root(args.root)  # also what the sidecar's git commit is read from
     target = Path(args.out) if args.out is not None else io.DATA_DIR
-    from .experiments import estimate_memory
+    from .engine.experiments import estimate_memory
 
     io.check_memory(estimate_memory(cfg), f"{cfg.n_runs} runs x {cfg.n_steps} steps of {len(cfg.agents)} agent(s)",
                     "use fewer --runs, --steps or --agents")  # a too-large request fails before any folder is made
