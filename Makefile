@@ -90,7 +90,7 @@ kernel: $(STAMP) ## register .venv as the Jupyter kernel "bbn" (for VS Code or a
 	$(PY) -m ipykernel install --user --name bbn --display-name "Python (bbn .venv)"
 
 clean-data: ## delete every generated data file (make figures computes them again; data/external stays)
-	find data -mindepth 1 -maxdepth 1 ! -name external -exec rm -rf {} +
+	find data -mindepth 1 -maxdepth 1 ! -name external ! -name .gitkeep -exec rm -rf {} +
 
 clean: ## delete the virtual environments and the bootstrapped uv
 	rm -rf $(VENV) build/uv build/venv-3.*
