@@ -40,8 +40,25 @@ def test_every_relative_link_of_the_readme_exists():
 
 
 def test_no_internal_wording():
-    for word in (r"\bissue", r"REFERENCE\.md", r"\bRe23\b", r"\bthe lead\b", r"\bsession\b", "reference machine"):
+    for word in (r"\bissue", r"REFERENCE\.md", r"\bthe lead\b", r"\bsession\b", "reference machine"):
         assert not re.search(word, README, flags=re.IGNORECASE), word
+    # the report's short name of the replication is defined ("Re23") before any other use (paths
+    # and the `--conventions re23` flag, in lower case, name files and values, not the work)
+    first = re.search(r"\bRe23\b", README)
+    assert first is None or README[first.start() - 1] == '"', README[first.start() - 80:first.end()]
+
+
+def test_the_crossval_tables_are_those_of_the_generated_report():
+    generated = (REPO / "paper" / "crossval.md").read_text()
+    rows = [line for line in generated.splitlines() if line.startswith("| ") and "agrees" in line or
+            line.startswith("| ") and "differs" in line]
+    head = generated.index("## Under the default conventions")
+    tail = generated.find("\n## ", head + 5)
+    wanted = [r for r in rows if generated.index(r) < (tail if tail > 0 else len(generated))]
+    assert wanted
+    for text in (README, (REPO / "paper" / "reproduction.md").read_text()):
+        for row in wanted:  # the re23 and default tables, row for row
+            assert row in text, row
 
 
 def test_the_machine_of_the_timings_is_named():
