@@ -137,10 +137,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.root is not None:
         io.set_root(args.root)  # also what the sidecar's git commit is read from
     target = Path(args.out) if args.out is not None else io.DATA_DIR
-    from .engine.experiments import estimate_memory
+    from .engine.experiments import check_memory
 
-    io.check_memory(estimate_memory(cfg), f"{cfg.n_runs} runs x {cfg.n_steps} steps of {len(cfg.agents)} agent(s)",
-                    "use fewer --runs, --steps or --agents")  # a too-large request fails before any folder is made
+    check_memory(cfg)  # a too-large request fails before any folder is made
     out = io.check_writable(target, "--out" if args.out is not None else "--root")
     path, computed = run(cfg, out, force=args.force, progress=None if not args.quiet else False)
     if not args.quiet:

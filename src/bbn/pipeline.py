@@ -283,14 +283,8 @@ def run_scaling(cfg: ScalingConfig, out: Path, *, force: bool = False, progress:
     from .engine.scaling import loglog_slope, scaling_sweep
 
     npz, side = Path(out) / "scaling.npz", Path(out) / "scaling.json"
-    if not force:
-        try:
-            io.read_result(npz, side, expect={"config_hash": _config_hash(cfg), "source_hash": io.source_hash()})
-            return npz, False
-        except (io.MissingResult, io.StaleResult):
-            pass
-        except io.DamagedResult as exc:
-            io.warn(f"{exc}: measuring it again")
+    if not force and io.verified(npz, side, {"config_hash": _config_hash(cfg), "source_hash": io.source_hash()}):
+        return npz, False
     load_before = os.getloadavg()[0]
     t = scaling_sweep(cfg.sides, cfg.series(), cfg.runs, cfg.repeats, world_seed=cfg.world_seed, seed=cfg.seed,
                       progress=bool(progress))

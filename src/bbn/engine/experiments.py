@@ -32,7 +32,7 @@ import inspect
 __all__ = [
     "compute",
     "EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths", "world_path",
-    "resolve_world_file", "summary_id", "estimate_memory", "estimate_output_size", "check_resources",
+    "resolve_world_file", "summary_id", "estimate_memory", "estimate_output_size", "check_memory", "check_resources",
 ]
 
 EXPERIMENTS = ("stationary", "single-change", "periodic-change")
@@ -248,11 +248,15 @@ def estimate_memory(cfg: ExperimentConfig, n_states: int | None = None, n_action
     return estimate_output_size(cfg) + max(per_agent)
 
 
-def check_resources(cfg: ExperimentConfig, out: Path) -> None:
-    """Before any work: memory (`estimate_memory` against `bbn.io.available_memory`) and room
-    in `out` for the data file (ValueError, one line with the estimate)."""
+def check_memory(cfg: ExperimentConfig) -> None:
+    """`estimate_memory` against `bbn.io.available_memory` (ValueError, one line with the estimate)."""
     io.check_memory(estimate_memory(cfg), f"{cfg.n_runs} runs x {cfg.n_steps} steps of {len(cfg.agents)} agent(s)",
                     "use fewer --runs, --steps or --agents")
+
+
+def check_resources(cfg: ExperimentConfig, out: Path) -> None:
+    """Before any work: `check_memory`, and room in `out` for the data file (ValueError, one line)."""
+    check_memory(cfg)
     io.check_room(Path(out), estimate_output_size(cfg))
 
 

@@ -20,6 +20,8 @@ __all__ = [
     "ROW_SUM_TOL",
     "GridLayout",
     "TabularMDP",
+    "check_rows",
+    "check_states",
     "expected_reward",
     "value_iteration",
     "policy_evaluation",
@@ -89,24 +91,9 @@ class TabularMDP:
         R = np.asarray(self.R, dtype=float)
         if P.ndim != 3 or P.shape[0] != P.shape[2] or P.shape[1] < 1:
             raise ValueError(f"`P` must have shape (S, A, S); got {P.shape}")
-        if not np.all(np.isfinite(P)):
-            raise ValueError("`P` must be finite (found NaN or inf)")
-        if np.any(P < 0):
-            raise ValueError("`P` must be non-negative")
-        worst = float(np.max(np.abs(P.sum(axis=2) - 1.0)))
-        if worst > ROW_SUM_TOL:
-            raise ValueError(f"`P` rows must sum to 1 (worst deviation {worst:.3g} > {ROW_SUM_TOL})")
+        check_rows(P)
         S = P.shape[0]
-        if R.shape != (S,):
-            raise ValueError(f"`R` must have shape ({S},) (one reward per state); got {R.shape}")
-        if not np.all(np.isfinite(R)):
-            raise ValueError("`R` must be finite")
-        if not (0 <= int(self.start) < S) or int(self.start) != self.start:
-            raise ValueError(f"`start` must be a state index in [0, {S}); got {self.start}")
-        if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ValueError(f"`horizon` must be a positive integer; got {self.horizon}")
-        if self.layout is not None and self.layout.n_states != S:
-            raise ValueError(f"`layout` has {self.layout.n_states} cells but `P` has {S} states")
+        check_states(R, self.start, self.horizon, self.layout, S, "P")
         P = P.copy()  # rows are kept exactly as given (the sampler never reads past the last cell)
         P.setflags(write=False)
         R.setflags(write=False)
@@ -128,6 +115,33 @@ class TabularMDP:
         """(S, A) expected reward of each pair, ``sum_s' P[s, a, s'] R[s']``."""
         return expected_reward(self.P, self.R)
 
+
+
+def check_rows(P: np.ndarray) -> None:
+    """`P` (..., n) holds distributions over its last axis: finite, non-negative, rows summing
+    to 1 within `ROW_SUM_TOL` (ValueError naming `P`)."""
+    if not np.all(np.isfinite(P)):
+        raise ValueError("`P` must be finite (found NaN or inf)")
+    if np.any(P < 0):
+        raise ValueError("`P` must be non-negative")
+    worst = float(np.max(np.abs(P.sum(axis=-1) - 1.0)))
+    if worst > ROW_SUM_TOL:
+        raise ValueError(f"`P` rows must sum to 1 (worst deviation {worst:.3g} > {ROW_SUM_TOL})")
+
+
+def check_states(R: np.ndarray, start: int, horizon: int, layout: "GridLayout | None", S: int, by: str) -> None:
+    """One reward per state, a start state, a positive horizon and a layout of S cells
+    (ValueError naming the field; `by` names the array that fixed S)."""
+    if R.shape != (S,):
+        raise ValueError(f"`R` must have shape ({S},) (one reward per state); got {R.shape}")
+    if not np.all(np.isfinite(R)):
+        raise ValueError("`R` must be finite")
+    if not (0 <= int(start) < S) or int(start) != start:
+        raise ValueError(f"`start` must be a state index in [0, {S}); got {start}")
+    if int(horizon) != horizon or horizon < 1:
+        raise ValueError(f"`horizon` must be a positive integer; got {horizon}")
+    if layout is not None and layout.n_states != S:
+        raise ValueError(f"`layout` has {layout.n_states} cells but `{by}` has {S} states")
 
 def expected_reward(P: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Expected arrival reward ``r[..., s, a] = sum_s' P[..., s, a, s'] R[..., s']``.

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .gridworld import ACTIONS, GridConfig, intended_cell, reachable_cells
-from .mdp import ROW_SUM_TOL, GridLayout, TabularMDP
+from .mdp import ROW_SUM_TOL, GridLayout, TabularMDP, check_rows, check_states
 
 __all__ = ["SlotWorld", "grid_successors", "scaled_layout", "make_large_gridworld", "DENSE_MAX_STATES"]
 
@@ -77,27 +77,12 @@ class SlotWorld:
         P = np.asarray(self.P, dtype=float)
         if P.ndim != 3 or P.shape[0] != S or P.shape[2] != K or P.shape[1] < 1:
             raise ValueError(f"`P` must have shape (S, A, K) = ({S}, A, {K}); got {P.shape}")
-        if not np.all(np.isfinite(P)):
-            raise ValueError("`P` must be finite (found NaN or inf)")
-        if np.any(P < 0):
-            raise ValueError("`P` must be non-negative")
-        worst = float(np.max(np.abs(P.sum(axis=2) - 1.0)))
-        if worst > ROW_SUM_TOL:
-            raise ValueError(f"`P` rows must sum to 1 (worst deviation {worst:.3g} > {ROW_SUM_TOL})")
+        check_rows(P)
         padding = ~np.broadcast_to(_first_occurrence(succ)[:, None, :], P.shape)
         if np.any(P[padding] != 0):
             raise ValueError("`P` must be 0 on padding slots (a state repeated in a row of `succ`)")
         R = np.asarray(self.R, dtype=float)
-        if R.shape != (S,):
-            raise ValueError(f"`R` must have shape ({S},) (one reward per state); got {R.shape}")
-        if not np.all(np.isfinite(R)):
-            raise ValueError("`R` must be finite")
-        if not (0 <= int(self.start) < S) or int(self.start) != self.start:
-            raise ValueError(f"`start` must be a state index in [0, {S}); got {self.start}")
-        if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ValueError(f"`horizon` must be a positive integer; got {self.horizon}")
-        if self.layout is not None and self.layout.n_states != S:
-            raise ValueError(f"`layout` has {self.layout.n_states} cells but `succ` has {S} states")
+        check_states(R, self.start, self.horizon, self.layout, S, "succ")
         succ = succ.astype(np.intp)
         P = P.copy()
         for a in (succ, P, R):
