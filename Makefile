@@ -71,8 +71,11 @@ $(EXECUTED): $(ENV) $(NOTEBOOKS) $(wildcard src/bbn/*.py src/bbn/*/*.py) $(DATA_
 $(DATA_DIR)/.manifest: $(ENV)
 	$(PY) -m bbn data $(if $(QUICK),--quick) --out $(DATA_DIR) --jobs $(JOBS)
 
+# The suite runs on TEST_JOBS pytest-xdist workers (auto: one per core), a test module per worker
+# (its module-scoped fixtures, such as the quick `make figures`, are built once).  TEST_JOBS=0: serial.
+TEST_JOBS ?= auto
 test: $(ENV) ## run the test suite (unit, property, CLI, doctests, quick notebooks)
-	$(PY) -m pytest
+	$(PY) -m pytest $(if $(filter 0,$(TEST_JOBS)),-p no:xdist,-n $(TEST_JOBS) --dist loadscope)
 
 bench: $(ENV) ## print agent-steps per second of every agent and the experiments' wall time
 	$(PY) -m bbn.report.bench
