@@ -20,6 +20,8 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from ..world.slots import first_occurrence
+
 __all__ = ["AgentConfig", "CountModel", "ConfigTypeError", "describe_config", "field_ranges", "parse_range"]
 
 
@@ -146,11 +148,19 @@ def describe_config(cls: type[AgentConfig]) -> list[tuple[str, str, Any, str]]:
 
 
 class CountModel:
-    """Batched empirical model of transitions and rewards (shared by all agents).
+    """Batched empirical model of transitions and rewards, in either layout (shared by all agents).
 
-    ``p_hat[r, s, a]`` is ``n(s,a,.)/n(s,a)`` once the pair was tried and the uniform
-    distribution over the S states before (the convention the L1 transition error
-    uses for unvisited pairs).  ``r_hat`` is the mean arrival reward (0 before).
+    The next-state axis of the model has K entries, the *slots* of the pair's state.  Slot
+    layout (``succ`` the (S, K) successor table of a `bbn.world.slots.SlotWorld`): slot ``k``
+    of state ``s`` is the state ``succ[s, k]``, and a state repeated in a row is padding (its
+    first occurrence is its slot).  Dense layout (``succ=None``), the special case: K = S and
+    slot ``k`` is state ``k`` (every row of ``succ`` would be ``0..S-1``, so it is not stored).
+
+    ``n_sas (R, S, A, K)`` counts the arrivals in each slot (``n_sak`` is the same array),
+    ``n_sa (R, S, A)``, ``sum_r (R, S, A)``.  ``p_hat[r, s, a]`` is ``n_sas[r, s, a] / n_sa``
+    once the pair was tried and, before, uniform over the pair's real slots (dense: over the S
+    states, the convention the L1 transition error uses for unvisited pairs).  ``r_hat`` is
+    the mean arrival reward (0 before).
     """
 
     #: Uniform draws the run loop supplies per run and step (tie-breaking).
@@ -158,43 +168,82 @@ class CountModel:
     #: Whether ``internal_reward`` means something for this agent.
     has_internal_reward: ClassVar[bool] = False
 
-    def __init__(self, n_runs: int, n_states: int, n_actions: int) -> None:
-        R, S, A = n_runs, n_states, n_actions
+    def __init__(self, n_runs: int, n_states: int, n_actions: int, succ: np.ndarray | None = None) -> None:
+        R, S, A = int(n_runs), int(n_states), int(n_actions)
         self.n_runs, self.n_states, self.n_actions = R, S, A
-        self.n_sas = np.zeros((R, S, A, S))
+        self.succ = None if succ is None else _successor_table(succ, S)
+        K = S if succ is None else self.succ.shape[1]
+        self.n_slots = K
+        self.n_sas = np.zeros((R, S, A, K))
         self.n_sa = np.zeros((R, S, A))
         self.sum_r = np.zeros((R, S, A))
-        self.p_hat = np.full((R, S, A, S), 1.0 / S)
+        self.p_hat = np.full((R, S, A, S), 1.0 / S) if succ is None else _uniform_over_slots(self.succ, R, A)
         self.r_hat = np.zeros((R, S, A))
         self.internal_reward = np.zeros(R)
+        self.last_slot = np.zeros(R, dtype=np.intp)  # the slot of each run's last arrival
         self._row0 = np.arange(R) * S  # flat (run, s) offset / S
         self._runs = np.arange(R)
         # flat views (no copies)
-        self._n_sas_f = self.n_sas.reshape(R * S * A, S)
+        self._n_sas_f = self.n_sas.reshape(R * S * A, K)
         self._n_sa_f = self.n_sa.reshape(-1)
         self._sum_r_f = self.sum_r.reshape(-1)
-        self._p_hat_f = self.p_hat.reshape(R * S * A, S)
+        self._p_hat_f = self.p_hat.reshape(R * S * A, K)
         self._r_hat_f = self.r_hat.reshape(-1)
         self.changed_rows = np.zeros(R, dtype=np.intp)
+
+    @property
+    def n_sak(self) -> np.ndarray:
+        """The slot counts ``(R, S, A, K)`` (the name of `n_sas` in the slot layout)."""
+        return self.n_sas
+
+    @property
+    def _n_sak_f(self) -> np.ndarray:
+        return self._n_sas_f
 
     def pair_index(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Flat index ``(run * S + s) * A + a`` of each run's pair."""
         return (self._row0 + s) * self.n_actions + a
 
+    def slot_of(self, s: np.ndarray, s_next: np.ndarray) -> np.ndarray:
+        """The slot of ``s_next`` among the successors of ``s``, per run (R,): ``s_next`` itself
+        in the dense layout, its first occurrence in ``succ[s]`` in the slot layout."""
+        if self.succ is None:
+            return s_next
+        return np.argmax(self.succ[s] == s_next[:, None], axis=1)
+
     def observe(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray) -> np.ndarray:
-        """Count one transition per run; returns the flat pair index ``f`` (R,)."""
+        """Count one transition per run; returns the flat pair index ``f`` (R,) (the slot of the
+        arrival is left in ``last_slot``)."""
         f = self.pair_index(s, a)
-        self._n_sas_f[f, s_next] += 1.0  # one row per run: indices are distinct
+        k = self.slot_of(s, s_next)
+        self._n_sas_f[f, k] += 1.0  # one row per run: indices are distinct
         n = self._n_sa_f[f] + 1.0
         self._n_sa_f[f] = n
         self._sum_r_f[f] += r
         self._p_hat_f[f] = self._n_sas_f[f] / n[:, None]
         self._r_hat_f[f] = self._sum_r_f[f] / n
         self.changed_rows = f
+        self.last_slot = k
         return f
 
     def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(p_hat (R,S,A,S), r_hat (R,S,A))``: the agent's learned model (views).
+        """``(p_hat (R,S,A,K), r_hat (R,S,A))``: the agent's learned model (views).
 
         After `update`, only the rows ``changed_rows`` (flat pair indices) differ."""
         return self.p_hat, self.r_hat
+
+
+def _successor_table(succ: np.ndarray, S: int | None = None) -> np.ndarray:
+    """`succ` as an (S, K) intp array of states (TypeError naming it otherwise)."""
+    if np.ndim(succ) != 2 or (S is not None and np.shape(succ)[0] != S):
+        raise TypeError("`succ` must be the (S, K) successor table of a bbn.world.slots.SlotWorld "
+                        "(slot agents run on slot worlds; dense worlds use bbn.agents)")
+    return np.asarray(succ, dtype=np.intp)
+
+
+def _uniform_over_slots(succ: np.ndarray, R: int, A: int) -> np.ndarray:
+    """(R, S, A, K) p_hat of untried pairs: uniform over each row's real (non-padding) slots."""
+    first = first_occurrence(succ)
+    uniform = first / first.sum(axis=1, keepdims=True)  # (S, K)
+    S, K = succ.shape
+    return np.broadcast_to(uniform[None, :, None, :], (R, S, A, K)).copy()

@@ -97,8 +97,9 @@ class BBNNSConfig(BBNConfig):
 
 class BBNArrays:
     """What BBN keeps in either layout (dense `BBNAgent`, slot `bbn.agents.slots.SparseBBNAgent`):
-    the per-pair arrays of eq. 5 and 7 and the action choice of eq. 5.  Mixed in before the
-    count model, which provides ``n_sa`` and ``_runs``."""
+    the per-pair arrays of eq. 5 and 7, the action choice of eq. 5 and the update of eq. 7.
+    Mixed in before the count model (`bbn.agents.base.CountModel`, either layout), which
+    provides the counts; the layout's Bellman backup is ``_backup(f, model)``."""
 
     def _init_bbn(self, config: BBNConfig, R: int, S: int, A: int) -> None:
         self.config = config
@@ -120,6 +121,21 @@ class BBNArrays:
         index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self.config.C)  # eq. 5
         return argmax_random(index, u)
 
+    # -- update: eq. 7 and the Bellman term ---------------------------------------------------
+    def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
+        f = self.observe(s, a, r, s_next)
+        r_i = self._internal_reward(f)
+        self._set_base(f, r_i)
+        self._backup(f, self.p_hat)  # the layout's Bellman backup
+
+    def _internal_reward(self, f: np.ndarray) -> np.ndarray:
+        """r^(i) of eq. 7 for the visited pairs `f`; the entropy of a distribution does not
+        depend on how its support is indexed, so slot counts give the dense value."""
+        h_new = entropy_from_counts(self._n_sas_f[f])  # eq. 7, Entropy_t(s, a)
+        r_i = h_new - self._entropy_f[f]  # r^(i) = Entropy_t - Entropy_{t-1}
+        self._entropy_f[f] = h_new
+        return r_i
+
     def _set_base(self, f: np.ndarray, r_i: np.ndarray) -> None:
         """Record the internal reward `r_i` of the visited pairs `f` (flat indices) and set their
         cr_i + cr_e of eq. 5 (means or sums, as configured); the pairs are tried from now on."""
@@ -139,19 +155,6 @@ class BBNAgent(BBNArrays, CountModel):
     def __init__(self, config: BBNConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(n_runs, n_states, n_actions)
         self._init_bbn(config, n_runs, n_states, n_actions)
-
-    # -- update: eq. 7 and the Bellman term ---------------------------------------------------
-    def _internal_reward(self, f: np.ndarray) -> np.ndarray:
-        h_new = entropy_from_counts(self._n_sas_f[f])  # eq. 7, Entropy_t(s, a)
-        r_i = h_new - self._entropy_f[f]  # r^(i) = Entropy_t - Entropy_{t-1}
-        self._entropy_f[f] = h_new
-        return r_i
-
-    def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
-        f = self.observe(s, a, r, s_next)
-        r_i = self._internal_reward(f)
-        self._set_base(f, r_i)
-        self._backup(f, self.p_hat)
 
     def _backup(self, f: np.ndarray, model: np.ndarray) -> None:
         """Q = base + gamma * sum_s' p V, with V = max_a' Q (of the previous step)."""

@@ -1,7 +1,8 @@
 """Agents for successor-slot worlds (`bbn.world.slots.SlotWorld`): BBN's cost under bounded branching.
 
-Agents keep ``n_sak (R, S, A, K)``, ``p_hat (R, S, A, K)`` and ``Q (R, S, A)``: memory
-O(R S A K), and one Bellman sweep costs O(R S A K).
+Agents keep the one count model of every agent (`bbn.agents.base.CountModel`) in slot layout,
+``n_sak (R, S, A, K)``, ``p_hat (R, S, A, K)``, and ``Q (R, S, A)``: memory O(R S A K), and one
+Bellman sweep costs O(R S A K).
 
 Agents for slot worlds (`SLOT_AGENTS`) carry the names of their dense twins, so that in
 the one run loop (`bbn.engine.runner.run_experiment` with ``world=`` a `SlotWorld`) an agent
@@ -24,13 +25,16 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..world.slots import SlotWorld, _first_occurrence
-from . import AgentSpec
+from ..world.mdp import TabularMDP
+from ..world.slots import SlotWorld
+from . import AgentSpec, make_agent
+from .base import CountModel, _successor_table
 from .bbn import BBNArrays, BBNConfig
-from .equations import argmax_random, entropy_from_counts, zeta_from_counts, zeta_rmax_reward
+from .equations import argmax_random, zeta_from_counts, zeta_rmax_reward
 from .planning import ZetaRMaxConfig
 
-__all__ = ["SparseBBNAgent", "SparseZetaRMaxAgent", "SLOT_AGENTS", "make_slot_agent", "array_bytes", "check_slot_run"]
+__all__ = ["SlotModel", "SparseBBNAgent", "SparseZetaRMaxAgent", "SLOT_AGENTS", "make_slot_agent", "make_world_agent",
+           "array_bytes", "check_slot_run"]
 
 
 # --- agents ------------------------------------------------------------------------------------
@@ -45,73 +49,26 @@ def _max_actions(Q: np.ndarray) -> np.ndarray:
     return out
 
 
-class _SlotModel:
-    """Batched empirical model in slot layout (the slot form of `bbn.agents.base.CountModel`).
+class SlotModel(CountModel):
+    """The count model (`bbn.agents.base.CountModel`) in slot layout, built from the world's
+    successor table, with the Bellman expectation over the slots.
 
-    ``n_sak (R, S, A, K)`` counts arrivals in each slot, ``n_sa (R, S, A)``, ``r_hat (R, S, A)``
-    the mean arrival reward (0 before), ``p_hat (R, S, A, K)`` = ``n_sak / n_sa`` once tried and,
-    before, uniform over the pair's real (non-padding) slots.  Rows are addressed by the flat
+    ``n_sak (R, S, A, K)``, ``n_sa (R, S, A)``, ``r_hat (R, S, A)``, ``p_hat (R, S, A, K)``
+    (uniform over the pair's real slots before it is tried); rows are addressed by the flat
     pair index ``f = (run * S + s) * A + a``.
     """
 
-    n_uniforms: ClassVar[int | None] = None
-    has_internal_reward: ClassVar[bool] = False
-
     def __init__(self, n_runs: int, succ: np.ndarray, n_actions: int) -> None:
-        if np.ndim(succ) != 2:
-            raise TypeError("`succ` must be the (S, K) successor table of a bbn.world.slots.SlotWorld "
-                            "(slot agents run on slot worlds; dense worlds use bbn.agents)")
-        succ = np.asarray(succ, dtype=np.intp)
-        R, (S, K), A = int(n_runs), succ.shape, int(n_actions)
-        self.n_runs, self.n_states, self.n_actions, self.n_slots = R, S, A, K
-        self.succ = succ
-        first = _first_occurrence(succ)
-        self.n_sak = np.zeros((R, S, A, K))
-        self.n_sa = np.zeros((R, S, A))
-        self.sum_r = np.zeros((R, S, A))
-        uniform = first / first.sum(axis=1, keepdims=True)  # (S, K)
-        self.p_hat = np.broadcast_to(uniform[None, :, None, :], (R, S, A, K)).copy()
-        self.r_hat = np.zeros((R, S, A))
-        self.internal_reward = np.zeros(R)
-        self._row0 = np.arange(R) * S
-        self._runs = np.arange(R)
-        self._n_sak_f = self.n_sak.reshape(R * S * A, K)
-        self._n_sa_f = self.n_sa.reshape(-1)
-        self._sum_r_f = self.sum_r.reshape(-1)
-        self._p_hat_f = self.p_hat.reshape(R * S * A, K)
-        self._r_hat_f = self.r_hat.reshape(-1)
-        self.changed_rows = np.zeros(R, dtype=np.intp)
+        succ = _successor_table(succ)
+        super().__init__(n_runs, succ.shape[0], n_actions, succ=succ)
+        R, S, A, K = self.n_runs, self.n_states, self.n_actions, self.n_slots
         # the Bellman expectation sum_k p[r,s,a,k] V[r, succ[s,k]] as one sparse (R*S*A, R*S)
         # matrix-vector product; the column indices are fixed, the data are the model's slots
         idx = np.int32 if R * S < 2**31 else np.int64
-        cols = (self._row0[:, None, None, None] + succ[None, :, None, :]).astype(idx)
+        cols = (self._row0[:, None, None, None] + self.succ[None, :, None, :]).astype(idx)
         self._cols = np.broadcast_to(cols, (R, S, A, K)).reshape(-1).copy()
         self._indptr = np.arange(0, R * S * A * K + 1, K, dtype=idx)
         self._matrices: dict[int, Any] = {}  # data address of a model array -> its sparse matrix
-
-    def slot_of(self, s: np.ndarray, s_next: np.ndarray) -> np.ndarray:
-        """The canonical (first) slot of ``s_next`` in ``succ[s]``, per run (R,)."""
-        return np.argmax(self.succ[s] == s_next[:, None], axis=1)
-
-    def pair_index(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
-        return (self._row0 + s) * self.n_actions + a
-
-    def observe(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Count one transition per run; returns the flat pair index ``f`` and the slot (R,)."""
-        f = self.pair_index(s, a)
-        slot = self.slot_of(s, s_next)
-        self._n_sak_f[f, slot] += 1.0
-        n = self._n_sa_f[f] + 1.0
-        self._n_sa_f[f] = n
-        self._sum_r_f[f] += r
-        self._p_hat_f[f] = self._n_sak_f[f] / n[:, None]
-        self._r_hat_f[f] = self._sum_r_f[f] / n
-        self.changed_rows = f
-        return f, slot
-
-    def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(p_hat (R, S, A, K), r_hat (R, S, A))`` in slot layout (views)."""
-        return self.p_hat, self.r_hat
 
     def expectation(self, model: np.ndarray, V: np.ndarray) -> np.ndarray:
         """``sum_k model[r, s, a, k] * V[r, succ[s, k]]`` -> (R, S, A), in O(R S A K).
@@ -144,8 +101,9 @@ def array_bytes(obj: Any) -> int:
     return sum(v.nbytes for v in vars(obj).values() if isinstance(v, np.ndarray) and v.base is None)
 
 
-class SparseBBNAgent(BBNArrays, _SlotModel):
-    """BBN (eq. 5, 7) in slot layout; the equations of `bbn.agents.bbn.BBNAgent`.
+class SparseBBNAgent(BBNArrays, SlotModel):
+    """BBN (eq. 5, 7) in slot layout: `bbn.agents.bbn.BBNArrays` (the arrays, act and update of
+    `bbn.agents.bbn.BBNAgent`) over the slot count model, with the slot Bellman backup.
 
     ``Q(s,a) = cr_i(s,a) + cr_e(s,a) + gamma * sum_k p_hat(s,a,k) V(succ[s,k])`` with
     ``V = max_a' Q_{t-1}``; UCB index of eq. 5; internal reward the change of the entropy
@@ -166,25 +124,18 @@ class SparseBBNAgent(BBNArrays, _SlotModel):
         super().__init__(n_runs, succ, n_actions)
         self._init_bbn(config, self.n_runs, self.n_states, self.n_actions)
 
-    def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
-        f, _ = self.observe(s, a, r, s_next)
-        h_new = entropy_from_counts(self._n_sak_f[f])  # eq. 7 on the slot counts
-        r_i = h_new - self._entropy_f[f]  # r^(i) = Entropy_t - Entropy_{t-1}
-        self._entropy_f[f] = h_new
-        self._set_base(f, r_i)
-        self._backup(f, s)
-
-    def _backup(self, f: np.ndarray, s: np.ndarray) -> None:
+    def _backup(self, f: np.ndarray, model: np.ndarray) -> None:
         g = self.config.gamma
         if self.config.backup == "visited":
+            s = (f // self.n_actions) % self.n_states  # the state of each visited pair
             V = _max_actions(self.Q)  # V_t(s') = max_a' Q_{t-1}(s', a')
-            pv = np.einsum("rk,rk->r", self._p_hat_f[f], V[self._runs[:, None], self.succ[s]])
+            pv = np.einsum("rk,rk->r", model.reshape(-1, self.n_slots)[f], V[self._runs[:, None], self.succ[s]])
             self.Q.reshape(-1)[f] = self._base_f[f] + g * pv
             return
         active = np.ones(self.n_runs, dtype=bool)
         for _ in range(1 if self.config.backup == "sync" else 100_000):
             V = _max_actions(self.Q)  # V_t(s') = max_a' Q_{t-1}(s', a')
-            Q_new = self.base + g * self.expectation(self.p_hat, V) * self.tried
+            Q_new = self.base + g * self.expectation(model, V) * self.tried
             if self.config.backup == "sync":
                 self.Q = Q_new
                 return
@@ -195,7 +146,7 @@ class SparseBBNAgent(BBNArrays, _SlotModel):
                 return
 
 
-class SparseZetaRMaxAgent(_SlotModel):
+class SparseZetaRMaxAgent(SlotModel):
     """zeta-R-Max (eq. 4) in slot layout, planning by warm-started value iteration.
 
     After every step: zeta of the visited pair (`bbn.agents.equations.zeta_from_counts` on its slot
@@ -244,7 +195,8 @@ class SparseZetaRMaxAgent(_SlotModel):
 
     def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
         cfg = self.config
-        f, slot = self.observe(s, a, r, s_next)
+        f = self.observe(s, a, r, s_next)
+        slot = self.last_slot
         self._p_plan_f[f] = self._p_hat_f[f]
         n = self._n_sa_f[f]
         self.recent[f, (n.astype(np.intp) - 1) % cfg.k] = slot
@@ -321,6 +273,14 @@ def make_slot_agent(name: str, config: Any, n_runs: int, world: SlotWorld):
     spec = SLOT_AGENTS[name]
     cfg = spec.config() if config is None else config
     return spec.agent_cls(cfg, n_runs, world.succ, world.n_actions)
+
+
+def make_world_agent(name: str, config: Any, n_runs: int, world: TabularMDP | SlotWorld):
+    """Agent `name` for `world` in the world's layout: the slot implementation (`make_slot_agent`)
+    on a `SlotWorld`, the registered dense agent (`bbn.agents.make_agent`) on a `TabularMDP`."""
+    if isinstance(world, SlotWorld):
+        return make_slot_agent(name, config, n_runs, world)
+    return make_agent(name, config, n_runs, world.n_states, world.n_actions)
 
 
 def check_slot_run(world: SlotWorld, *, n_changes: int, world_per_run: bool, measure: bool) -> None:

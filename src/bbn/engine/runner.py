@@ -20,12 +20,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..agents import AgentConfig, make_agent
+from ..agents import AgentConfig
 from ..world.gridworld import GridConfig, make_gridworld
-from ..world.mdp import TabularMDP, expected_reward, policy_evaluation, policy_iteration
+from ..world.mdp import ArrayWorld, TabularMDP, expected_reward, policy_evaluation, policy_iteration
 from ..world.schedules import Schedule, Stationary
 from ..world.slots import SlotWorld
-from ..agents.slots import check_slot_run, make_slot_agent
+from ..agents.slots import check_slot_run, make_world_agent
 
 __all__ = ["seed_sequence", "run_experiment", "RunResult", "STREAMS", "worlds_for_runs"]
 
@@ -51,6 +51,16 @@ class RunResult:
 
     ``policy_value_error`` is (agent, run, n_evals), measured after the steps
     ``eval_steps`` (1-based step counts).
+
+    Measures (per step, per run)
+    ----------------------------
+    reward_ext : reward received on arrival (the paper's cumulative reward is its cumsum).
+    reward_int : the agent's internal reward (BBN: entropy change; zeta agents: zeta of
+        the visited pair; 0 for the others).
+    transition_error_l1 : ``mean over all (s, a) of sum_s' |P(s,a,s') - p_hat(s,a,s')|``
+        against the *current* true P; an unvisited pair counts with the uniform p_hat.
+    policy_value_error : ``V*(s0) - V^pi(s0)`` in the current true MDP, pi the optimal
+        policy of the agent's learned MDP (p_hat, r_hat); >= 0.
     """
 
     agents: list[str]
@@ -134,7 +144,7 @@ def run_experiment(
     keep_agents: bool = False,
     measure: bool = True,
 ) -> RunResult:
-    """Run every agent on every run and return per-step arrays (agent, run, step).
+    """Run every agent on every run and return per-step arrays (agent, run, step; see `RunResult`).
 
     Parameters
     ----------
@@ -155,131 +165,197 @@ def run_experiment(
     keep_agents : keep the final agents and true models in ``meta`` (for tests).
     measure : compute the transition and policy value errors (False: rewards only, for
         the benchmark of the agents themselves).
-
-    Measures (per step, per run)
-    ----------------------------
-    reward_ext : reward received on arrival (the paper's cumulative reward is its cumsum).
-    reward_int : the agent's internal reward (BBN: entropy change; zeta agents: zeta of
-        the visited pair; 0 for the others).
-    transition_error_l1 : ``mean over all (s, a) of sum_s' |P(s,a,s') - p_hat(s,a,s')|``
-        against the *current* true P; an unvisited pair counts with the uniform p_hat.
-    policy_value_error : ``V*(s0) - V^pi(s0)`` in the current true MDP, pi the optimal
-        policy of the agent's learned MDP (p_hat, r_hat); >= 0.
     """
+    run_ids = _run_indices(n_runs, n_steps, eval_every, runs)
+    T = int(n_steps)
+    if isinstance(world, SlotWorld):  # the slot layout's limits, checked before any work
+        check_slot_run(world, n_changes=len(schedule.change_steps(T)), world_per_run=world_per_run, measure=measure)
+    worlds, n_draws = worlds_for_runs(list(run_ids), seed, world=world, world_per_run=world_per_run, grid=grid,
+                                      worlds=worlds)
+    plan = _Plan(worlds, n_draws, run_ids, T, seed, schedule, eval_every, eval_gamma)
+    res = plan.empty_result([n for n, _ in agents])
+    bar = _progress(len(agents) * T, sys.stderr.isatty() if progress is None else progress, schedule.name)
+    kept: list[tuple[Any, np.ndarray]] = []
+    t0 = time.perf_counter()
+    for k, (name, config) in enumerate(agents):
+        agent, truth = _run_agent(plan, k, name, config, res, measure, bar)
+        if keep_agents:
+            kept.append((agent, truth.P))
+    if bar is not None:
+        bar.close()
+    res.meta = plan.meta(time.perf_counter() - t0, kept if keep_agents else None)
+    return res
+
+
+def _run_agent(plan: _Plan, k: int, name: str, config: AgentConfig | None, res: RunResult, measure: bool,
+               bar: Any) -> tuple[Any, _TrueWorlds]:
+    """Agent `k` of `res` (`name`, `config`) over every run and step; its arrays are filled in `res`."""
+    agent = _build_agent(plan, name, config)
+    truth = _TrueWorlds(plan)
+    measures = (_Measures(plan, agent, truth, res.transition_error_l1[k], res.policy_value_error[k]) if measure
+                else _NoMeasures())
+    _loop(plan, agent, truth, measures, _Streams(plan, name, agent), res.reward_ext[k], res.reward_int[k], bar)
+    return agent, truth
+
+
+def _run_indices(n_runs: int, n_steps: int, eval_every: int, runs: Sequence[int] | None) -> np.ndarray:
+    """The run indices of the batch, after checking the sizes (ValueError naming the option)."""
     if int(n_runs) != n_runs or n_runs < 1:
         raise ValueError(f"`runs` must be a positive integer; got {n_runs}")
     if int(n_steps) != n_steps or n_steps < 1:
         raise ValueError(f"`steps` must be a positive integer; got {n_steps}")
     if int(eval_every) != eval_every or eval_every < 1:
         raise ValueError(f"`eval_every` must be a positive integer; got {eval_every}")
-    run_ids = np.arange(n_runs) if runs is None else np.asarray(runs, dtype=int)
-    R, T = len(run_ids), int(n_steps)
-    slot = isinstance(world, SlotWorld)  # bbn.world.slots: next-state axes are the K successor slots
-    if slot:
-        check_slot_run(world, n_changes=len(schedule.change_steps(T)), world_per_run=world_per_run, measure=measure)
-    worlds, n_draws = worlds_for_runs(list(run_ids), seed, world=world, world_per_run=world_per_run, grid=grid,
-                                       worlds=worlds)
-    base_P = np.stack([w.P for w in worlds])  # (R, S, A, S), or (R, S, A, K) for a slot world
-    R_state = np.stack([w.R for w in worlds])  # (R, S)
-    start, horizon, layout = worlds[0].start, worlds[0].horizon, worlds[0].layout
-    _, S, A, _ = base_P.shape
-    changes = schedule.change_steps(T)
-    change_set = set(changes)
-    eval_steps = np.arange(eval_every, T + 1, eval_every)
-    if progress is None:
-        progress = sys.stderr.isatty()
-    bar = _progress(len(agents) * T, progress, schedule.name)
+    return np.arange(n_runs) if runs is None else np.asarray(runs, dtype=int)
 
-    out = {k: np.zeros((len(agents), R, T)) for k in ("reward_ext", "reward_int", "transition_error_l1")}
-    pve = np.zeros((len(agents), R, len(eval_steps)))
-    i = np.arange(R)
-    kept: list[tuple[Any, np.ndarray]] = []
-    t0 = time.perf_counter()
-    for k, (name, config) in enumerate(agents):
-        agent = make_slot_agent(name, config, R, world) if slot else make_agent(name, config, R, S, A)
-        if getattr(agent, "needs_rngs", False):  # e.g. BEB's posterior draws: one generator per run
-            agent.set_rngs([_rng(seed_sequence(seed, "agent-draws", name, r)) for r in run_ids])
-        if getattr(agent, "needs_true_model", False):  # e.g. BEB's informative prior (Re23)
-            agent.set_true_model(base_P)
-        n_u = agent.n_uniforms or A
-        env_u = np.stack([_rng(seed_sequence(seed, "env", r)).random(T) for r in run_ids], axis=1)  # (T, R)
-        agent_u = np.stack([_rng(seed_sequence(seed, "agent", name, r)).random((T, n_u)) for r in run_ids], axis=1)
-        change_rngs = [_rng(seed_sequence(seed, "changes", r)) for r in run_ids]
-        P = base_P.copy()
-        P_f = P.reshape(R * S * A, P.shape[-1])
 
-        def refresh_world() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-            if slot:  # stationary and unmeasured (check_slot_run): only the sampler is needed
-                return np.broadcast_to(world.cumulative(), P.shape), None, None, np.zeros((R, S, A))
-            cum = np.cumsum(P, axis=-1)
-            cum[..., -1] = 1.0  # no draw can fall past the last cell
-            r_sa = expected_reward(P, R_state)
-            _, v_star = policy_iteration(r_sa, P, eval_gamma)  # exact V* of the current world
-            p_hat, _ = agent.learned_model()
-            err = np.abs(p_hat - P).sum(axis=-1)  # (R, S, A) L1 error of each pair
-            return cum, r_sa, v_star[:, start], err
+class _Plan:
+    """What every agent of one experiment shares: the runs' true worlds as one batch, the steps,
+    the change and evaluation steps.  ``world`` (the first run's) carries the layout: its
+    `cumulative` and `next_state` serve the whole batch (the runs' worlds share it)."""
 
-        cum, r_sa, v_star0, err = refresh_world()
-        err_f = err.reshape(-1)
-        pi_eval = None
-        s = np.full(R, start, dtype=np.intp)
-        rew, rint, l1 = out["reward_ext"][k], out["reward_int"][k], out["transition_error_l1"][k]
-        e = 0
-        for t in range(T):
-            if t in change_set:  # the world changes before step t
-                for j in range(R):
-                    schedule.apply(P[j], t, change_rngs[j], layout)
-                cum, r_sa, v_star0, err = refresh_world()
-                err_f = err.reshape(-1)
-            a = agent.act(s, agent_u[t], t)  # 1. act
-            s_next = (cum[i, s, a] <= env_u[t][:, None]).sum(axis=1)  # 2. the world moves
-            if slot:  # ... to the drawn successor slot
-                s_next = world.succ[s, s_next]
-            r = R_state[i, s_next]  # reward on arrival
-            agent.update(s, a, r, s_next, t)  # 3. learn and plan
-            rew[:, t] = r
-            rint[:, t] = agent.internal_reward
-            if measure:  # 4. measure: only the rows `changed_rows` of the learned model changed
-                rows = agent.changed_rows
-                p_hat_f = agent.learned_model()[0].reshape(R * S * A, S)
-                err_f[rows] = np.abs(p_hat_f[rows] - P_f[rows]).sum(axis=1)
-                l1[:, t] = err.reshape(R, -1).mean(axis=1)
-            if measure and e < len(eval_steps) and t + 1 == eval_steps[e]:
-                p_hat, r_hat = agent.learned_model()
-                pi_eval, _ = policy_iteration(r_hat, p_hat, eval_gamma, policy0=pi_eval)  # learned MDP
-                v_pi = policy_evaluation(r_sa, P, pi_eval, eval_gamma)  # ... evaluated in the true one
-                pve[k, :, e] = v_star0 - v_pi[:, start]
-                e += 1
-            s = s_next  # 5. next state; a new episode every `horizon` steps
-            if (t + 1) % horizon == 0:
-                s = np.full(R, start, dtype=np.intp)
-            if bar is not None and (t + 1) % 100 == 0:
-                bar.update(100)
-        if bar is not None:
-            bar.update(T % 100)
-        if keep_agents:
-            kept.append((agent, P))
+    def __init__(self, worlds: list[ArrayWorld], n_draws: list[int], run_ids: np.ndarray, T: int, seed: int,
+                 schedule: Schedule, eval_every: int, eval_gamma: float) -> None:
+        self.worlds, self.n_draws, self.world = worlds, n_draws, worlds[0]
+        self.base_P = np.stack([w.P for w in worlds])  # (R, S, A, K): K = S dense, the K slots of a SlotWorld
+        self.R_state = np.stack([w.R for w in worlds])  # (R, S)
+        self.start, self.horizon, self.layout = self.world.start, self.world.horizon, self.world.layout
+        self.n_runs, self.n_states, self.n_actions, _ = self.base_P.shape
+        self.run_ids, self.T, self.seed, self.schedule = run_ids, T, seed, schedule
+        self.changes = schedule.change_steps(T)
+        self.eval_steps = np.arange(eval_every, T + 1, eval_every)
+        self.eval_gamma = eval_gamma
+
+    def meta(self, wall_time_s: float, kept: list[tuple[Any, np.ndarray]] | None) -> dict[str, Any]:
+        """The ``meta`` of the result (``final``: the kept agents and true models, if any)."""
+        meta = {"wall_time_s": wall_time_s, "world_draws": self.n_draws,
+                "worlds": self.worlds,  # the world of each run (experiments.run stores them beside the data)
+                "n_states": self.n_states, "n_actions": self.n_actions, "start": self.start, "horizon": self.horizon}
+        if kept is not None:
+            meta["final"] = kept
+        return meta
+
+    def empty_result(self, names: list[str]) -> RunResult:
+        """A `RunResult` of zeros for agents `names` (filled agent by agent)."""
+        shape = (len(names), self.n_runs, self.T)
+        return RunResult(agents=names, reward_ext=np.zeros(shape), reward_int=np.zeros(shape),
+                         transition_error_l1=np.zeros(shape),
+                         policy_value_error=np.zeros(shape[:2] + self.eval_steps.shape),
+                         eval_steps=self.eval_steps, change_steps=np.array(self.changes, dtype=int), runs=self.run_ids)
+
+
+def _build_agent(plan: _Plan, name: str, config: AgentConfig | None) -> Any:
+    """Agent `name` in the layout of the plan's world, with the extras it asks for."""
+    agent = make_world_agent(name, config, plan.n_runs, plan.world)
+    if getattr(agent, "needs_rngs", False):  # e.g. BEB's posterior draws: one generator per run
+        agent.set_rngs([_rng(seed_sequence(plan.seed, "agent-draws", name, r)) for r in plan.run_ids])
+    if getattr(agent, "needs_true_model", False):  # e.g. BEB's informative prior (Re23)
+        agent.set_true_model(plan.base_P)
+    return agent
+
+
+class _Streams:
+    """The keyed random numbers of one agent's runs: environment uniforms ``env_u (T, R)``, the
+    agent's uniforms ``agent_u (T, R, n_uniforms)`` and one change generator per run."""
+
+    def __init__(self, plan: _Plan, name: str, agent: Any) -> None:
+        seed, T, run_ids = plan.seed, plan.T, plan.run_ids
+        n_u = agent.n_uniforms or plan.n_actions
+        self.env_u = np.stack([_rng(seed_sequence(seed, "env", r)).random(T) for r in run_ids], axis=1)
+        self.agent_u = np.stack([_rng(seed_sequence(seed, "agent", name, r)).random((T, n_u)) for r in run_ids],
+                                axis=1)
+        self.change_rngs = [_rng(seed_sequence(seed, "changes", r)) for r in run_ids]
+
+
+class _TrueWorlds:
+    """One agent's copy of the runs' true worlds (the schedule changes it) and its sampler."""
+
+    def __init__(self, plan: _Plan) -> None:
+        self.plan = plan
+        self.P = plan.base_P.copy()
+        self.cum = plan.world.cumulative(self.P)
+        self._runs = np.arange(plan.n_runs)
+
+    def change(self, t: int, rngs: list[np.random.Generator]) -> None:
+        """Apply the schedule's change before step `t` to every run's world."""
+        for j in range(self.plan.n_runs):
+            self.plan.schedule.apply(self.P[j], t, rngs[j], self.plan.layout)
+        self.cum = self.plan.world.cumulative(self.P)
+
+    def step(self, s: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The next state of each run: next-state index ``#{k : cum[s, a, k] <= u}``, then its state."""
+        k = (self.cum[self._runs, s, a] <= u[:, None]).sum(axis=1)
+        return self.plan.world.next_state(s, k)
+
+
+class _NoMeasures:
+    """``measure=False``: rewards only."""
+
+    def refresh(self) -> None:
+        """Nothing to recompute after a change."""
+
+    def record(self, t: int) -> None:
+        """Nothing to measure after step `t`."""
+
+
+class _Measures(_NoMeasures):
+    """The transition error (every step) and policy value error (every `eval_every` steps) of one
+    agent against the current true worlds (dense layout), written into `l1 (R, T)` and `pve (R, n_evals)`."""
+
+    def __init__(self, plan: _Plan, agent: Any, truth: _TrueWorlds, l1: np.ndarray, pve: np.ndarray) -> None:
+        self.plan, self.agent, self.truth, self.l1, self.pve = plan, agent, truth, l1, pve
+        R, S, A = plan.n_runs, plan.n_states, plan.n_actions
+        self._P_f = truth.P.reshape(R * S * A, S)  # a view: follows the schedule's changes
+        self._pi_eval: np.ndarray | None = None
+        self._e = 0  # the next evaluation
+        self.refresh()
+
+    def refresh(self) -> None:
+        """V* and the per-pair L1 errors of the current true worlds (at the start and after a change)."""
+        P, gamma = self.truth.P, self.plan.eval_gamma
+        self.r_sa = expected_reward(P, self.plan.R_state)
+        _, v_star = policy_iteration(self.r_sa, P, gamma)  # exact V* of the current world
+        self.v_star0 = v_star[:, self.plan.start]
+        p_hat, _ = self.agent.learned_model()
+        self.err = np.abs(p_hat - P).sum(axis=-1)  # (R, S, A) L1 error of each pair
+        self._err_f = self.err.reshape(-1)
+
+    def record(self, t: int) -> None:
+        """After step `t`: only the rows `changed_rows` of the learned model changed."""
+        plan, agent = self.plan, self.agent
+        rows = agent.changed_rows
+        p_hat_f = agent.learned_model()[0].reshape(self._P_f.shape)
+        self._err_f[rows] = np.abs(p_hat_f[rows] - self._P_f[rows]).sum(axis=1)
+        self.l1[:, t] = self.err.reshape(plan.n_runs, -1).mean(axis=1)
+        if self._e < len(plan.eval_steps) and t + 1 == plan.eval_steps[self._e]:
+            p_hat, r_hat = agent.learned_model()
+            P, gamma = self.truth.P, plan.eval_gamma
+            self._pi_eval, _ = policy_iteration(r_hat, p_hat, gamma, policy0=self._pi_eval)  # learned MDP
+            v_pi = policy_evaluation(self.r_sa, P, self._pi_eval, gamma)  # ... evaluated in the true one
+            self.pve[:, self._e] = self.v_star0 - v_pi[:, plan.start]
+            self._e += 1
+
+
+def _loop(plan: _Plan, agent: Any, truth: _TrueWorlds, measures: _NoMeasures, streams: _Streams,
+          rew: np.ndarray, rint: np.ndarray, bar: Any) -> None:
+    """The steps of one agent, every run at once; rewards into `rew`, `rint` (R, T)."""
+    runs, change_set = np.arange(plan.n_runs), set(plan.changes)
+    s = np.full(plan.n_runs, plan.start, dtype=np.intp)
+    for t in range(plan.T):
+        if t in change_set:  # the world changes before step t
+            truth.change(t, streams.change_rngs)
+            measures.refresh()
+        a = agent.act(s, streams.agent_u[t], t)  # 1. act
+        s_next = truth.step(s, a, streams.env_u[t])  # 2. the world moves
+        r = plan.R_state[runs, s_next]  # reward on arrival
+        agent.update(s, a, r, s_next, t)  # 3. learn and plan
+        rew[:, t] = r
+        rint[:, t] = agent.internal_reward
+        measures.record(t)  # 4. measure
+        s = s_next  # 5. next state; a new episode every `horizon` steps
+        if (t + 1) % plan.horizon == 0:
+            s = np.full(plan.n_runs, plan.start, dtype=np.intp)
+        if bar is not None and (t + 1) % 100 == 0:
+            bar.update(100)
     if bar is not None:
-        bar.close()
-    meta = {
-        "wall_time_s": time.perf_counter() - t0,
-        "world_draws": n_draws,
-        "worlds": worlds,  # the TabularMDP of each run (experiments.run stores them beside the data)
-        "n_states": S,
-        "n_actions": A,
-        "start": start,
-        "horizon": horizon,
-    }
-    if keep_agents:
-        meta["final"] = kept
-    return RunResult(
-        agents=[n for n, _ in agents],
-        reward_ext=out["reward_ext"],
-        reward_int=out["reward_int"],
-        transition_error_l1=out["transition_error_l1"],
-        policy_value_error=pve,
-        eval_steps=eval_steps,
-        change_steps=np.array(changes, dtype=int),
-        runs=run_ids,
-        meta=meta,
-    )
+        bar.update(plan.T % 100)

@@ -19,6 +19,7 @@ from ..io import atomic_write_npz
 __all__ = [
     "ROW_SUM_TOL",
     "GridLayout",
+    "ArrayWorld",
     "TabularMDP",
     "check_rows",
     "check_states",
@@ -59,7 +60,38 @@ class GridLayout:
 
 
 @dataclass(frozen=True, eq=False)
-class TabularMDP:
+class ArrayWorld:
+    """What a world holds in either layout (dense `TabularMDP`, slot `bbn.world.slots.SlotWorld`):
+    read-only arrays ``P (S, A, K)`` (K = S dense) and ``R (S,)``, integer `start` and `horizon`,
+    an optional grid `layout`.  A subclass validates them in ``__post_init__`` and stores them
+    with `_freeze`; it offers the run loop ``cumulative(P)`` (the sampler's cumulative sums) and
+    ``next_state(s, k)`` (the state of next-state index ``k``)."""
+
+    P: np.ndarray
+    R: np.ndarray
+    start: int = 0
+    horizon: int = 30
+    layout: GridLayout | None = field(default=None)
+
+    def _freeze(self, **arrays: np.ndarray) -> None:
+        """Store the validated `arrays` read-only, and `start`, `horizon` as ints (frozen dataclass)."""
+        for name, value in arrays.items():
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "start", int(self.start))
+        object.__setattr__(self, "horizon", int(self.horizon))
+
+    @property
+    def n_states(self) -> int:
+        return self.P.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.P.shape[1]
+
+
+@dataclass(frozen=True, eq=False)
+class TabularMDP(ArrayWorld):
     """A finite MDP with state rewards collected on arrival.
 
     Parameters
@@ -71,12 +103,6 @@ class TabularMDP:
     horizon : episode length in steps; after it the agent is put back on `start`.
     layout : optional grid metadata for plots and change schedules.
     """
-
-    P: np.ndarray
-    R: np.ndarray
-    start: int = 0
-    horizon: int = 30
-    layout: GridLayout | None = field(default=None)
 
     def __post_init__(self) -> None:
         for name in ("P", "R"):
@@ -94,21 +120,19 @@ class TabularMDP:
         check_rows(P)
         S = P.shape[0]
         check_states(R, self.start, self.horizon, self.layout, S, "P")
-        P = P.copy()  # rows are kept exactly as given (the sampler never reads past the last cell)
-        P.setflags(write=False)
-        R.setflags(write=False)
-        object.__setattr__(self, "P", P)
-        object.__setattr__(self, "R", R)
-        object.__setattr__(self, "start", int(self.start))
-        object.__setattr__(self, "horizon", int(self.horizon))
+        self._freeze(P=P.copy(), R=R)  # rows are kept exactly as given (the sampler never reads past the last cell)
 
-    @property
-    def n_states(self) -> int:
-        return self.P.shape[0]
+    def cumulative(self, P: np.ndarray | None = None) -> np.ndarray:
+        """Cumulative next-state probabilities of `P` (..., S, A, S) (default: the world's own)
+        for the environment step: the run loop draws ``s' = #{j : cum[s, a, j] <= u}`` for
+        ``u ~ U[0, 1)``; the last cell is set to exactly 1.0, so no draw falls past it."""
+        cum = np.cumsum(self.P if P is None else P, axis=-1)
+        cum[..., -1] = 1.0
+        return cum
 
-    @property
-    def n_actions(self) -> int:
-        return self.P.shape[1]
+    def next_state(self, s: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """The state of next-state index `k` from `s`: `k` itself (dense layout)."""
+        return k
 
     @property
     def r_sa(self) -> np.ndarray:

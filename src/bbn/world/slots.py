@@ -23,9 +23,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .gridworld import ACTIONS, GridConfig, intended_cell, reachable_cells
-from .mdp import ROW_SUM_TOL, GridLayout, TabularMDP, check_rows, check_states
+from .mdp import ROW_SUM_TOL, ArrayWorld, GridLayout, TabularMDP, check_rows, check_states
 
-__all__ = ["SlotWorld", "grid_successors", "scaled_layout", "make_large_gridworld", "DENSE_MAX_STATES"]
+__all__ = ["SlotWorld", "first_occurrence", "grid_successors", "scaled_layout", "make_large_gridworld",
+           "DENSE_MAX_STATES"]
 
 
 #: Largest world `SlotWorld.to_dense` builds by default (P alone is S * A * S * 8 bytes).
@@ -36,14 +37,14 @@ DENSE_MAX_STATES = 2500
 
 
 @dataclass(frozen=True, eq=False)
-class SlotWorld:
+class SlotWorld(ArrayWorld):
     """A finite MDP in successor-slot layout, state rewards collected on arrival.
 
     Parameters
     ----------
-    succ : (S, K) int array; ``succ[s, k]`` is the state of slot ``k`` of state ``s``.  A
-        repeated state in a row is padding: every occurrence after the first must have
-        probability 0 under every action.
+    succ : (S, K) int array (keyword-only); ``succ[s, k]`` is the state of slot ``k`` of state
+        ``s``.  A repeated state in a row is padding: every occurrence after the first must
+        have probability 0 under every action.
     P : (S, A, K) array; ``P[s, a, k]`` = probability of reaching ``succ[s, k]`` from ``s``
         under ``a``; non-negative, finite, rows summing to 1 within `ROW_SUM_TOL`.
     R : (S,) array, reward received on arrival in a state.
@@ -60,12 +61,7 @@ class SlotWorld:
     np.float64(0.0)
     """
 
-    succ: np.ndarray
-    P: np.ndarray
-    R: np.ndarray
-    start: int = 0
-    horizon: int = 30
-    layout: GridLayout | None = field(default=None)
+    succ: np.ndarray = field(kw_only=True)  # the fields of ArrayWorld, then the successor table
 
     def __post_init__(self) -> None:
         succ = np.asarray(self.succ)
@@ -78,46 +74,36 @@ class SlotWorld:
         if P.ndim != 3 or P.shape[0] != S or P.shape[2] != K or P.shape[1] < 1:
             raise ValueError(f"`P` must have shape (S, A, K) = ({S}, A, {K}); got {P.shape}")
         check_rows(P)
-        padding = ~np.broadcast_to(_first_occurrence(succ)[:, None, :], P.shape)
+        padding = ~np.broadcast_to(first_occurrence(succ)[:, None, :], P.shape)
         if np.any(P[padding] != 0):
             raise ValueError("`P` must be 0 on padding slots (a state repeated in a row of `succ`)")
         R = np.asarray(self.R, dtype=float)
         check_states(R, self.start, self.horizon, self.layout, S, "succ")
-        succ = succ.astype(np.intp)
-        P = P.copy()
-        for a in (succ, P, R):
-            a.setflags(write=False)
-        object.__setattr__(self, "succ", succ)
-        object.__setattr__(self, "P", P)
-        object.__setattr__(self, "R", R)
-        object.__setattr__(self, "start", int(self.start))
-        object.__setattr__(self, "horizon", int(self.horizon))
-
-    @property
-    def n_states(self) -> int:
-        return self.succ.shape[0]
-
-    @property
-    def n_actions(self) -> int:
-        return self.P.shape[1]
+        self._freeze(succ=succ.astype(np.intp), P=P.copy(), R=R)
 
     @property
     def n_slots(self) -> int:
         """K, the width of the successor table (the bound on the branching factor)."""
         return self.succ.shape[1]
 
-    def cumulative(self) -> np.ndarray:
-        """(S, A, K) cumulative slot probabilities for the environment step.
+    def cumulative(self, P: np.ndarray | None = None) -> np.ndarray:
+        """Cumulative slot probabilities of `P` (..., S, A, K) (default: the world's own) for the
+        environment step.
 
         The run loop draws ``slot = #{k : cum[s, a, k] <= u}`` for ``u ~ U[0, 1)``.  Every slot
         from the last one with positive probability on is set to exactly 1.0, so a draw never
         lands on a zero-probability slot, even when rounding leaves the sum just below 1.
         """
-        cum = np.cumsum(self.P, axis=-1)
+        P = self.P if P is None else P
+        cum = np.cumsum(P, axis=-1)
         K = self.n_slots
-        last = K - 1 - np.argmax(self.P[..., ::-1] > 0, axis=-1)  # last slot with p > 0
+        last = K - 1 - np.argmax(P[..., ::-1] > 0, axis=-1)  # last slot with p > 0
         cum[np.arange(K) >= last[..., None]] = 1.0
         return cum
+
+    def next_state(self, s: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """The state of slot `k` of `s`: ``succ[s, k]``."""
+        return self.succ[s, k]
 
     def to_dense(self, max_states: int = DENSE_MAX_STATES) -> TabularMDP:
         """The same world as a dense `TabularMDP` (``P[s, a, succ[s, k]] = P_slot[s, a, k]``).
@@ -150,14 +136,14 @@ class SlotWorld:
             raise ValueError(f"`succ` has {succ.shape[0]} rows but the world has {S} states")
         A = mdp.n_actions
         P = mdp.P[np.arange(S)[:, None, None], np.arange(A)[None, :, None], succ[:, None, :]]  # (S, A, K)
-        P = np.where(_first_occurrence(succ)[:, None, :], P, 0.0)  # padding slots hold 0
+        P = np.where(first_occurrence(succ)[:, None, :], P, 0.0)  # padding slots hold 0
         outside = np.abs(P.sum(axis=2) - mdp.P.sum(axis=2)).max()
         if outside > ROW_SUM_TOL:
             raise ValueError(f"`succ` misses reachable states (probability {outside:.3g} outside the table)")
         return cls(succ=succ, P=P, R=mdp.R, start=mdp.start, horizon=mdp.horizon, layout=mdp.layout)
 
 
-def _first_occurrence(succ: np.ndarray) -> np.ndarray:
+def first_occurrence(succ: np.ndarray) -> np.ndarray:
     """(S, K) bool: True where ``succ[s, k]`` is the first occurrence of that state in its row."""
     K = succ.shape[1]
     same = succ[:, :, None] == succ[:, None, :]  # (S, K, K)
