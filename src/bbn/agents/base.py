@@ -214,8 +214,8 @@ class CountModel:
     def observe(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray) -> np.ndarray:
         """Count one transition per run; returns the flat pair index ``f`` (R,) (the slot of the
         arrival is left in ``last_slot``)."""
-        f = self.pair_index(s, a)
-        k = self.slot_of(s, s_next)
+        f = (self._row0 + s) * self.n_actions + a  # pair_index, inlined: the per-step path
+        k = s_next if self.succ is None else self.slot_of(s, s_next)
         self._n_sas_f[f, k] += 1.0  # one row per run: indices are distinct
         n = self._n_sa_f[f] + 1.0
         self._n_sa_f[f] = n

@@ -275,6 +275,7 @@ class _TrueWorlds:
         self.P = plan.base_P.copy()
         self.cum = plan.world.cumulative(self.P)
         self._runs = np.arange(plan.n_runs)
+        self._next_state = plan.world.next_state
 
     def change(self, t: int, rngs: list[np.random.Generator]) -> None:
         """Apply the schedule's change before step `t` to every run's world."""
@@ -285,7 +286,7 @@ class _TrueWorlds:
     def step(self, s: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The next state of each run: next-state index ``#{k : cum[s, a, k] <= u}``, then its state."""
         k = (self.cum[self._runs, s, a] <= u[:, None]).sum(axis=1)
-        return self.plan.world.next_state(s, k)
+        return self._next_state(s, k)
 
 
 class _NoMeasures:
@@ -339,21 +340,23 @@ class _Measures(_NoMeasures):
 def _loop(plan: _Plan, agent: Any, truth: _TrueWorlds, measures: _NoMeasures, streams: _Streams,
           rew: np.ndarray, rint: np.ndarray, bar: Any) -> None:
     """The steps of one agent, every run at once; rewards into `rew`, `rint` (R, T)."""
-    runs, change_set = np.arange(plan.n_runs), set(plan.changes)
+    runs, change_set, horizon, R_state = np.arange(plan.n_runs), set(plan.changes), plan.horizon, plan.R_state
+    act, update, step, record = agent.act, agent.update, truth.step, measures.record  # bound once: per-step cost
+    agent_u, env_u = streams.agent_u, streams.env_u
     s = np.full(plan.n_runs, plan.start, dtype=np.intp)
     for t in range(plan.T):
         if t in change_set:  # the world changes before step t
             truth.change(t, streams.change_rngs)
             measures.refresh()
-        a = agent.act(s, streams.agent_u[t], t)  # 1. act
-        s_next = truth.step(s, a, streams.env_u[t])  # 2. the world moves
-        r = plan.R_state[runs, s_next]  # reward on arrival
-        agent.update(s, a, r, s_next, t)  # 3. learn and plan
+        a = act(s, agent_u[t], t)  # 1. act
+        s_next = step(s, a, env_u[t])  # 2. the world moves
+        r = R_state[runs, s_next]  # reward on arrival
+        update(s, a, r, s_next, t)  # 3. learn and plan
         rew[:, t] = r
         rint[:, t] = agent.internal_reward
-        measures.record(t)  # 4. measure
+        record(t)  # 4. measure
         s = s_next  # 5. next state; a new episode every `horizon` steps
-        if (t + 1) % plan.horizon == 0:
+        if (t + 1) % horizon == 0:
             s = np.full(plan.n_runs, plan.start, dtype=np.intp)
         if bar is not None and (t + 1) % 100 == 0:
             bar.update(100)
