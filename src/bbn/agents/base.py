@@ -226,6 +226,21 @@ class CountModel:
         self.last_slot = k
         return f
 
+    def expectation(self, model: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """``sum_k model[r, s, a, k] * V[r, succ[s, k]]`` -> (R, S, A) for a model (R, S, A, K) in
+        this layout and values ``V (R, S)``; dense: one matrix-vector product per run."""
+        R, S, A = self.n_runs, self.n_states, self.n_actions
+        if self.succ is None:
+            return (model.reshape(R, S * A, S) @ V[:, :, None]).reshape(R, S, A)
+        return np.einsum("rsak,rsk->rsa", model, V[:, self.succ])
+
+    def successor_values(self, V: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """``V[r, succ[s, k]]`` (R, K) of each run's pair ``f = (run * S + s) * A + a`` (dense: ``V``)."""
+        if self.succ is None:
+            return V
+        s = (f // self.n_actions) % self.n_states
+        return V[self._runs[:, None], self.succ[s]]
+
     def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
         """``(p_hat (R,S,A,K), r_hat (R,S,A))``: the agent's learned model (views).
 

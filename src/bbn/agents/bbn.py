@@ -97,9 +97,9 @@ class BBNNSConfig(BBNConfig):
 
 class BBNArrays:
     """What BBN keeps in either layout (dense `BBNAgent`, slot `bbn.agents.slots.SparseBBNAgent`):
-    the per-pair arrays of eq. 5 and 7, the action choice of eq. 5 and the update of eq. 7.
-    Mixed in before the count model (`bbn.agents.base.CountModel`, either layout), which
-    provides the counts; the layout's Bellman backup is ``_backup(f, model)``."""
+    the per-pair arrays of eq. 5 and 7, the action choice of eq. 5, the update of eq. 7 and the
+    Bellman backup.  Mixed in before the count model (`bbn.agents.base.CountModel`, either
+    layout), which provides the counts and the layout's ``expectation`` and ``successor_values``."""
 
     def _init_bbn(self, config: BBNConfig, R: int, S: int, A: int) -> None:
         self.config = config
@@ -136,6 +136,34 @@ class BBNArrays:
         self._entropy_f[f] = h_new
         return r_i
 
+    def _backup(self, f: np.ndarray, model: np.ndarray) -> None:
+        """Q = base + gamma * sum_k model V(succ[s, k]), with V = max_a' Q (of the previous step),
+        in the count model's layout (`expectation`, `successor_values`)."""
+        g = self.config.gamma
+        if self.config.backup == "visited":
+            V = self._state_values(self.Q)  # V_t(s') = max_a' Q_{t-1}(s', a')
+            pv = np.einsum("rk,rk->r", model.reshape(-1, self.n_slots)[f], self.successor_values(V, f))
+            self.Q.reshape(-1)[f] = self._base_f[f] + g * pv
+            return
+        active = np.ones(self.n_runs, dtype=bool)
+        for _ in range(1 if self.config.backup == "sync" else 100_000):
+            V = self._state_values(self.Q)  # V_t(s') = max_a' Q_{t-1}(s', a')
+            Q_new = self.base + g * self.expectation(model, V) * self.tried
+            if self.config.backup == "sync":
+                self.Q = Q_new
+                return
+            # each run stops on its own residual, so a run never depends on its batch
+            residual = np.abs(Q_new - self.Q).reshape(self.n_runs, -1).max(axis=1)
+            self.Q = np.where(active[:, None, None], Q_new, self.Q)
+            active &= residual >= self.config.converge_tol
+            if not active.any():
+                return
+
+    @staticmethod
+    def _state_values(Q: np.ndarray) -> np.ndarray:
+        """``V = max_a Q`` (R, S)."""
+        return Q.max(axis=2)
+
     def _set_base(self, f: np.ndarray, r_i: np.ndarray) -> None:
         """Record the internal reward `r_i` of the visited pairs `f` (flat indices) and set their
         cr_i + cr_e of eq. 5 (means or sums, as configured); the pairs are tried from now on."""
@@ -155,31 +183,6 @@ class BBNAgent(BBNArrays, CountModel):
     def __init__(self, config: BBNConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(n_runs, n_states, n_actions)
         self._init_bbn(config, n_runs, n_states, n_actions)
-
-    def _backup(self, f: np.ndarray, model: np.ndarray) -> None:
-        """Q = base + gamma * sum_s' p V, with V = max_a' Q (of the previous step)."""
-        R, S, A = self.n_runs, self.n_states, self.n_actions
-        g = self.config.gamma
-        if self.config.backup == "visited":
-            V = self.Q.max(axis=2)  # V_t(s') = max_a' Q_{t-1}(s', a')
-            pv = np.einsum("rs,rs->r", model.reshape(R * S * A, S)[f], V)
-            self.Q.reshape(-1)[f] = self._base_f[f] + g * pv
-            return
-        model_f = model.reshape(R, S * A, S)
-        active = np.ones(R, dtype=bool)
-        for _ in range(1 if self.config.backup == "sync" else 100_000):
-            V = self.Q.max(axis=2)  # V_t(s') = max_a' Q_{t-1}(s', a')
-            pv = (model_f @ V[:, :, None]).reshape(R, S, A)
-            Q_new = self.base + g * pv * self.tried
-            if self.config.backup == "sync":
-                self.Q = Q_new
-                return
-            # each run stops on its own residual, so a run never depends on its batch
-            residual = np.abs(Q_new - self.Q).reshape(R, -1).max(axis=1)
-            self.Q = np.where(active[:, None, None], Q_new, self.Q)
-            active &= residual >= self.config.converge_tol
-            if not active.any():
-                return
 
 
 class BBNNSAgent(BBNAgent):

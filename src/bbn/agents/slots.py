@@ -73,7 +73,7 @@ class SlotModel(CountModel):
     def expectation(self, model: np.ndarray, V: np.ndarray) -> np.ndarray:
         """``sum_k model[r, s, a, k] * V[r, succ[s, k]]`` -> (R, S, A), in O(R S A K).
 
-        One sparse (R*S*A, R*S) matrix-vector product whose data are `model`'s slots (shared,
+        The count model's `expectation` as one sparse (R*S*A, R*S) matrix-vector product whose data are `model`'s slots (shared,
         not copied: `model` must be one of the agent's own (R, S, A, K) arrays, updated in
         place).  Each output entry sums its own K products in slot order, so a run's numbers
         do not depend on the other runs of the batch."""
@@ -102,8 +102,8 @@ def array_bytes(obj: Any) -> int:
 
 
 class SparseBBNAgent(BBNArrays, SlotModel):
-    """BBN (eq. 5, 7) in slot layout: `bbn.agents.bbn.BBNArrays` (the arrays, act and update of
-    `bbn.agents.bbn.BBNAgent`) over the slot count model, with the slot Bellman backup.
+    """BBN (eq. 5, 7) in slot layout: `bbn.agents.bbn.BBNArrays` (the arrays, act, update and
+    Bellman backup of `bbn.agents.bbn.BBNAgent`) over the slot count model.
 
     ``Q(s,a) = cr_i(s,a) + cr_e(s,a) + gamma * sum_k p_hat(s,a,k) V(succ[s,k])`` with
     ``V = max_a' Q_{t-1}``; UCB index of eq. 5; internal reward the change of the entropy
@@ -116,6 +116,7 @@ class SparseBBNAgent(BBNArrays, SlotModel):
     """
 
     has_internal_reward: ClassVar[bool] = True
+    _state_values = staticmethod(_max_actions)  # V = max_a Q, faster over a short action axis
 
     def __init__(self, config: BBNConfig, n_runs: int, succ: np.ndarray, n_actions: int) -> None:
         if type(config) is not BBNConfig:
@@ -123,27 +124,6 @@ class SparseBBNAgent(BBNArrays, SlotModel):
                             f"got {type(config).__name__}")
         super().__init__(n_runs, succ, n_actions)
         self._init_bbn(config, self.n_runs, self.n_states, self.n_actions)
-
-    def _backup(self, f: np.ndarray, model: np.ndarray) -> None:
-        g = self.config.gamma
-        if self.config.backup == "visited":
-            s = (f // self.n_actions) % self.n_states  # the state of each visited pair
-            V = _max_actions(self.Q)  # V_t(s') = max_a' Q_{t-1}(s', a')
-            pv = np.einsum("rk,rk->r", model.reshape(-1, self.n_slots)[f], V[self._runs[:, None], self.succ[s]])
-            self.Q.reshape(-1)[f] = self._base_f[f] + g * pv
-            return
-        active = np.ones(self.n_runs, dtype=bool)
-        for _ in range(1 if self.config.backup == "sync" else 100_000):
-            V = _max_actions(self.Q)  # V_t(s') = max_a' Q_{t-1}(s', a')
-            Q_new = self.base + g * self.expectation(model, V) * self.tried
-            if self.config.backup == "sync":
-                self.Q = Q_new
-                return
-            residual = np.abs(Q_new - self.Q).reshape(self.n_runs, -1).max(axis=1)  # per run
-            self.Q = np.where(active[:, None, None], Q_new, self.Q)
-            active &= residual >= self.config.converge_tol
-            if not active.any():
-                return
 
 
 class SparseZetaRMaxAgent(SlotModel):
