@@ -12,7 +12,8 @@ from bbn.world.gridworld import GridConfig, intended_cell, make_gridworld, reach
 from bbn.world.mdp import value_iteration
 from bbn.engine.runner import run_experiment
 from bbn.world.schedules import PeriodicChange
-from bbn.world.slots import SlotWorld, grid_successors, make_large_gridworld
+from bbn.agents.base import CountModel
+from bbn.world.slots import SlotWorld, first_occurrence, grid_successors, make_large_gridworld
 from bbn.agents.slots import SparseBBNAgent, SparseZetaRMaxAgent, make_slot_agent
 from bbn.engine.scaling import loglog_slope, time_per_agent_step
 
@@ -90,6 +91,56 @@ def test_from_dense_round_trip_and_sampler():
     assert (np.take_along_axis(cum, last[..., None], axis=2) == 1.0).all()  # u < 1 never passes it
     slot = (cum <= np.nextafter(1.0, 0.0)).sum(axis=2)
     assert (np.take_along_axis(w.P, slot[..., None], axis=2) > 0).all()
+
+
+# --- one count model for both layouts ----------------------------------------------------------
+
+
+def _feed(model, world, n_steps: int, seed: int) -> None:
+    """Random transitions of `world` (dense arrays) observed by `model`, all runs at once."""
+    rng = np.random.default_rng(seed)
+    R, S, A = model.n_runs, world.n_states, world.n_actions
+    for _ in range(n_steps):
+        s, a = rng.integers(S, size=R), rng.integers(A, size=R)
+        s_next = np.array([rng.choice(S, p=world.P[si, ai]) for si, ai in zip(s, a)])
+        model.observe(s, a, world.R[s_next], s_next)
+
+
+def test_one_count_model_serves_both_layouts():
+    """The dense layout is the slot layout with K = S identity slots: the same transitions give
+    the same arrays; on a grid, the slot counts are the dense counts at each canonical slot."""
+    dense_world = make_gridworld(0)[0]
+    for succ in (np.tile(np.arange(25), (25, 1)), grid_successors((5, 5))):
+        dense, slot = CountModel(3, 25, 5), CountModel(3, 25, 5, succ=succ)
+        _feed(dense, dense_world, 300, seed=1)
+        _feed(slot, dense_world, 300, seed=1)
+        first = first_occurrence(succ)
+        gathered = dense.n_sas[:, np.arange(25)[:, None, None], np.arange(5)[None, :, None], succ[:, None, :]]
+        assert np.array_equal(slot.n_sak, np.where(first[None, :, None, :], gathered, 0.0))
+        assert np.array_equal(slot.n_sa, dense.n_sa) and np.array_equal(slot.r_hat, dense.r_hat)
+        assert np.array_equal(slot.changed_rows, dense.changed_rows)
+        assert np.array_equal(succ[(slot.changed_rows // 5) % 25, slot.last_slot], dense.last_slot)
+        np.testing.assert_allclose(slot.p_hat.sum(axis=-1), 1.0, rtol=0, atol=1e-12)
+    identity = CountModel(3, 25, 5, succ=np.tile(np.arange(25), (25, 1)))
+    assert np.array_equal(identity.p_hat, CountModel(3, 25, 5).p_hat)  # untried: uniform over the S states
+
+
+def test_the_layouts_bellman_expectation_agrees():
+    """`expectation` and `successor_values`: dense matrix product, generic slot gather, sparse product."""
+    w = make_large_gridworld(6, 6, seed=4)
+    dense, slot, sparse = CountModel(2, 36, 5), CountModel(2, 36, 5, succ=w.succ), SparseBBNAgent(
+        make_config("bbn"), 2, w.succ, 5)
+    for model in (dense, slot, sparse):
+        _feed(model, w.to_dense(), 200, seed=3)
+    V = np.random.default_rng(0).normal(size=(2, 36))
+    tried = dense.n_sa > 0  # an untried pair is uniform over S states (dense) or over its slots
+    want = slot.expectation(slot.p_hat, V)
+    np.testing.assert_allclose(dense.expectation(dense.p_hat, V)[tried], want[tried], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sparse.expectation(sparse.p_hat, V), want, rtol=0, atol=1e-12)
+    f = dense.changed_rows
+    pv_dense = np.einsum("rk,rk->r", dense._p_hat_f[f], dense.successor_values(V, f))
+    pv_slot = np.einsum("rk,rk->r", slot._p_hat_f[f], slot.successor_values(V, f))
+    np.testing.assert_allclose(pv_slot, pv_dense, rtol=0, atol=1e-12)
 
 
 # --- equivalence with the dense agents ---------------------------------------------------------

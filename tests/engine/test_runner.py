@@ -1,9 +1,12 @@
 """The run loop: determinism, batch independence, finite outputs, the measures."""
 
+import inspect
+
 import numpy as np
 import pytest
 
 from bbn.agents import ALL_AGENTS, make_config
+from bbn.engine import runner
 from bbn.engine.runner import run_experiment
 from bbn.world.schedules import PeriodicChange, SingleChange, Stationary
 
@@ -87,3 +90,10 @@ def test_bad_sizes_are_rejected():
         run_experiment([("bbn", None)], n_runs=1, n_steps=0)
     with pytest.raises(ValueError, match="`runs`"):
         run_experiment([("bbn", None)], n_runs=0, n_steps=5)
+
+
+def test_the_run_loop_has_no_layout_branch():
+    """The world and agent objects carry the layout: the per-step code never asks which it is."""
+    for fn in (runner._loop, runner._TrueWorlds.step, runner._TrueWorlds.change):
+        src = inspect.getsource(fn)
+        assert "isinstance" not in src and "SlotWorld" not in src and "succ" not in src, fn.__qualname__

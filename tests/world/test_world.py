@@ -13,8 +13,9 @@ from bbn.world.gridworld import (
     reachable_cells,
     to_relative,
 )
-from bbn.world.mdp import TabularMDP, load_world, policy_iteration, save_world
+from bbn.world.mdp import ArrayWorld, TabularMDP, load_world, policy_iteration, save_world
 from bbn.world.schedules import PeriodicChange, SingleChange, random_derangement
+from bbn.world.slots import SlotWorld
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -145,3 +146,18 @@ def test_world_round_trip(tmp_path, grid_world):
     assert np.array_equal(back.P, grid_world.P) and np.array_equal(back.R, grid_world.R)
     assert back.start == grid_world.start and back.horizon == grid_world.horizon
     assert back.layout == grid_world.layout
+
+
+def test_both_layouts_share_one_world_base(grid_world):
+    """`TabularMDP` and `SlotWorld` are `ArrayWorld`s: read-only arrays, the run loop's sampler
+    (`cumulative`) and `next_state` (dense: the index itself; slots: the successor table)."""
+    slot = SlotWorld.from_dense(grid_world)
+    for w in (grid_world, slot):
+        assert isinstance(w, ArrayWorld) and (w.n_states, w.n_actions) == (25, 5)
+        assert not w.P.flags.writeable and not w.R.flags.writeable
+        batch = np.stack([w.P, w.P])
+        assert np.array_equal(w.cumulative(batch)[1], w.cumulative())  # any leading axes, row by row
+        assert (w.cumulative()[..., -1] == 1.0).all()
+    s, k = np.array([0, 12]), np.array([1, 2])
+    assert np.array_equal(grid_world.next_state(s, k), k)
+    assert np.array_equal(slot.next_state(s, k), slot.succ[s, k])
