@@ -160,7 +160,8 @@ class CountModel:
     ``n_sa (R, S, A)``, ``sum_r (R, S, A)``.  ``p_hat[r, s, a]`` is ``n_sas[r, s, a] / n_sa``
     once the pair was tried and, before, uniform over the pair's real slots (dense: over the S
     states, the convention the L1 transition error uses for unvisited pairs).  ``r_hat`` is
-    the mean arrival reward (0 before).
+    the mean arrival reward (0 before).  The layout's Bellman expectation is `expectation`
+    (all pairs) and `successor_values` (the visited ones).
     """
 
     #: Uniform draws the run loop supplies per run and step (tie-breaking).
@@ -258,7 +259,7 @@ def _successor_table(succ: np.ndarray, S: int | None = None) -> np.ndarray:
 
 def _uniform_over_slots(succ: np.ndarray, R: int, A: int) -> np.ndarray:
     """(R, S, A, K) p_hat of untried pairs: uniform over each row's real (non-padding) slots."""
+    S, K = succ.shape
     first = first_occurrence(succ)
     uniform = first / first.sum(axis=1, keepdims=True)  # (S, K)
-    S, K = succ.shape
     return np.broadcast_to(uniform[None, :, None, :], (R, S, A, K)).copy()

@@ -73,10 +73,10 @@ class SlotModel(CountModel):
     def expectation(self, model: np.ndarray, V: np.ndarray) -> np.ndarray:
         """``sum_k model[r, s, a, k] * V[r, succ[s, k]]`` -> (R, S, A), in O(R S A K).
 
-        The count model's `expectation` as one sparse (R*S*A, R*S) matrix-vector product whose data are `model`'s slots (shared,
-        not copied: `model` must be one of the agent's own (R, S, A, K) arrays, updated in
-        place).  Each output entry sums its own K products in slot order, so a run's numbers
-        do not depend on the other runs of the batch."""
+        The count model's `expectation` as one sparse (R*S*A, R*S) matrix-vector product whose
+        data are `model`'s slots (shared, not copied: `model` must be one of the agent's own
+        (R, S, A, K) arrays, updated in place).  Each output entry sums its own K products in
+        slot order, so a run's numbers do not depend on the other runs of the batch."""
         key = model.__array_interface__["data"][0]
         M = self._matrices.get(key)
         if M is None:

@@ -120,7 +120,7 @@ class TabularMDP(ArrayWorld):
         check_rows(P)
         S = P.shape[0]
         check_states(R, self.start, self.horizon, self.layout, S, "P")
-        self._freeze(P=P.copy(), R=R)  # rows are kept exactly as given (the sampler never reads past the last cell)
+        self._freeze(P=P.copy(), R=R)  # rows kept exactly as given (the sampler never reads past the last cell)
 
     def cumulative(self, P: np.ndarray | None = None) -> np.ndarray:
         """Cumulative next-state probabilities of `P` (..., S, A, S) (default: the world's own)
