@@ -131,3 +131,71 @@ def test_every_numeric_field_documents_its_range(name):
     hints = typing.get_type_hints(cls)
     numeric = {f.name for f in fields(cls) if hints[f.name] in (int, float)}
     assert numeric <= set(field_ranges(cls)), sorted(numeric - set(field_ranges(cls)))
+
+
+# -- per-run parameters -----------------------------------------------------------------------------
+def _per_run_values(name, conventions="default"):
+    """(base config kwargs, {field: 3 per-run values}) for agent `name`: every numeric field the
+    agent takes per run, at its default and two other valid values."""
+    from bbn.agents import CONVENTIONS
+    from bbn.agents.base import _numeric_kind
+
+    spec = REGISTRY[name]
+    base = dict(VARIANTS[conventions]) if conventions in VARIANTS else dict(CONVENTIONS[conventions].get(name, {}))
+    cfg = spec.config(**base)
+    hints = typing.get_type_hints(spec.config_cls)
+    scalar_only = getattr(spec.agent_cls, "SCALAR_ONLY", ())
+    out = {}
+    for f in fields(cfg):
+        kind, d = _numeric_kind(hints[f.name]), getattr(cfg, f.name)
+        if kind is None or f.name in scalar_only or d is None:
+            continue
+        vals = (d, max(1, d // 2), d + 3) if kind is int else ((d, 0.9 * d, 0.97 * d) if d else (d, 0.1, 0.2))
+        out[f.name] = tuple(vals)
+    return base, out
+
+
+#: Non-default choices under which other numeric fields matter (converge_tol, range_pad, ...).
+VARIANTS = {"converge": {"backup": "converge"}, "recursive": {"reading": "recursive"},
+            "discounted-ucb": {"reading": "discounted-ucb"}, "state-range": {"q_map": "state-range"}}
+PER_RUN_CASES = [(n, "default") for n in DENSE] + [
+    (n, "re23") for n in DENSE if n in ("zeta-rmax", "zeta-eb", "rmax", "beb", "epsilon-greedy")] + [
+    ("bbn", "converge"), ("bbn-ns", "recursive"), ("bbn-ns-klucb", "discounted-ucb"), ("bbn-klucb", "state-range")]
+
+
+@pytest.mark.parametrize("name, conventions", PER_RUN_CASES)
+def test_per_run_parameters_batch_equals_each_run_alone(name, conventions):
+    """A batch whose numeric fields hold one value per run (run indices repeating, as in a batched
+    sweep) equals each run computed alone with its scalar values, bit for bit."""
+    base, per_run = _per_run_values(name, conventions)
+    assert per_run, "no numeric field takes per-run values"
+    w, runs = random_world(4, n_states=14 if name == "rmax" else S), [0, 1, 0]  # R-Max re23: noisy cell 13
+    cfg = REGISTRY[name].config(**{**base, **per_run})
+    batch = run_experiment([(name, cfg)], world=w, progress=False, measure=False, n_runs=3, runs=runs,
+                           n_steps=120, seed=3)
+    for j, r in enumerate(runs):
+        alone_cfg = REGISTRY[name].config(**{**base, **{k: v[j] for k, v in per_run.items()}})
+        alone = run_experiment([(name, alone_cfg)], world=w, progress=False, measure=False, n_runs=1, runs=[r],
+                               n_steps=120, seed=3)
+        assert np.array_equal(batch.reward_ext[:, j], alone.reward_ext[:, 0]), j
+        assert np.array_equal(batch.reward_int[:, j], alone.reward_int[:, 0]), j
+
+
+def test_per_run_values_are_checked_element_by_element_and_by_length():
+    cls = REGISTRY["bbn"].config_cls
+    cfg = cls(C=[1, 2.5], gamma=np.array([0.9, 0.95]))
+    assert cfg.C == (1.0, 2.5) and cfg.gamma == (0.9, 0.95) and hash(cfg) == hash(cls(C=(1.0, 2.5), gamma=(0.9, 0.95)))
+    for value, match in [((0.9, 1.2), r"`gamma` must be in \(0, 1\); got 1.2 \(run 1\)"),
+                         ((0.9, float("nan")), "`gamma` must be finite; got nan"),
+                         (np.zeros((2, 2)) + 0.5, "`gamma` must be a number or a non-empty 1-D array"),
+                         ((), "`gamma` must be a number or a non-empty 1-D array"),
+                         (("a", "b"), "`gamma` must be an array of numbers"),
+                         ((True, False), "`gamma` must be an array of numbers")]:
+        with pytest.raises((ValueError, TypeError), match=match):
+            cls(gamma=value)
+    with pytest.raises(TypeError, match="`k` must be an array of integers"):
+        REGISTRY["zeta-rmax"].config_cls(k=(3.0, 5.5))
+    with pytest.raises(ValueError, match=r"`C` must hold one value per run \(3\); got 2"):
+        make_agent("bbn", cls(C=(1.0, 2.0)), 3, S, A)
+    with pytest.raises(ValueError, match="`gamma` must be a single number for this agent"):
+        make_agent("zeta-eb", REGISTRY["zeta-eb"].config_cls(gamma=(0.9, 0.95)), 2, S, A)

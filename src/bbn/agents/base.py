@@ -20,7 +20,10 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-__all__ = ["AgentConfig", "CountModel", "ConfigTypeError", "describe_config", "field_ranges", "parse_range"]
+__all__ = [
+    "AgentConfig", "CountModel", "ConfigTypeError", "describe_config", "field_ranges", "parse_range",
+    "per_run_fields", "check_run_lengths", "run_values",
+]
 
 
 class ConfigTypeError(TypeError, ValueError):
@@ -75,6 +78,31 @@ def _check_field(name: str, kind: Any, value: Any, interval: str | None) -> None
         return
     if kind not in (int, float):
         return
+    if isinstance(value, (tuple, list, np.ndarray)):  # one value per run
+        for j, v in enumerate(_run_array(name, kind, value)):
+            _check_number(name, kind, v.item(), interval, f" (run {j})")
+        return
+    _check_number(name, kind, value, interval)
+
+
+def _run_array(name: str, kind: type, value: Any) -> np.ndarray:
+    """A per-run value as a 1-D array of `kind` (ConfigTypeError/ValueError naming the field)."""
+    try:
+        arr = np.asarray(value)
+    except ValueError:  # ragged nesting
+        raise ConfigTypeError(f"`{name}` must be a number or a 1-D array of numbers (one per run)") from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"`{name}` must be a number or a non-empty 1-D array (one value per run); "
+                         f"got shape {arr.shape}")
+    allowed = "iu" if kind is int else "iuf"
+    if arr.dtype.kind not in allowed:
+        what = "integers" if kind is int else "numbers"
+        raise ConfigTypeError(f"`{name}` must be an array of {what} (one per run); got dtype {arr.dtype}")
+    return arr
+
+
+def _check_number(name: str, kind: Any, value: Any, interval: str | None, where: str = "") -> None:
+    """One number of a numeric field: its type, finiteness and documented range."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigTypeError(f"`{name}` must be a number ({kind.__name__}); got {value!r} ({type(value).__name__})")
     if kind is int and not isinstance(value, (int, np.integer)):
@@ -87,11 +115,11 @@ def _check_field(name: str, kind: Any, value: Any, interval: str | None) -> None
         except OverflowError:  # an int beyond the float range
             x = math.inf
         if not math.isfinite(x):
-            raise ValueError(f"`{name}` must be finite; got {_short(value)}")
+            raise ValueError(f"`{name}` must be finite; got {_short(value)}{where}")
     if interval is not None:
         lo, hi, lo_in, hi_in = parse_range(interval)
         if not ((x >= lo if lo_in else x > lo) and (x <= hi if hi_in else x < hi)):
-            raise ValueError(f"`{name}` must be in {interval}; got {_short(value)}")
+            raise ValueError(f"`{name}` must be in {interval}; got {_short(value)}{where}")
 
 
 def _short(value: Any) -> str:
@@ -109,6 +137,13 @@ class AgentConfig:
     real number of that type (an ``int`` field an integer), finite and in its range; a
     ``str`` field a string and a ``Literal`` field one of its values.  A subclass then adds
     its cross-field checks in `validate`.
+
+    Per-run values: a numeric field may instead hold one value per run (a 1-D tuple, list or
+    array; every element is checked as above).  It is stored as a tuple of Python numbers, so
+    the config stays hashable and its `asdict` JSON-ready; the agent broadcasts it over its run
+    axis (`run_values`), so run ``i`` of a batch with values ``p_i`` is bit-identical to run
+    ``i`` computed alone with the scalar ``p_i``.  Its length is checked against the number of
+    runs when an agent is built (`check_run_lengths`).
     """
 
     FIELD_RANGES: ClassVar[dict[str, str]] = {}
@@ -119,18 +154,61 @@ class AgentConfig:
     def __post_init__(self) -> None:
         hints, ranges = _hints(type(self))
         for f in fields(self):
-            _check_field(f.name, hints.get(f.name), getattr(self, f.name), ranges.get(f.name))
+            value = getattr(self, f.name)
+            _check_field(f.name, hints.get(f.name), value, ranges.get(f.name))
+            kind = _numeric_kind(hints.get(f.name))
+            if kind is not None and isinstance(value, (tuple, list, np.ndarray)):
+                object.__setattr__(self, f.name, tuple(kind(v) for v in np.asarray(value).tolist()))
         self.validate()
 
 
-def _check_open_unit(name: str, value: float) -> None:
-    if not 0.0 < value < 1.0:
-        raise ValueError(f"`{name}` must be in (0, 1); got {value}")
+def _numeric_kind(hint: Any) -> type | None:
+    """``int`` or ``float`` for a numeric field (``Optional`` included), else None."""
+    args = typing.get_args(hint)
+    if type(None) in args and len(args) == 2:
+        hint = next(a for a in args if a is not type(None))
+    return hint if hint in (int, float) else None
 
 
-def _check_nonneg(name: str, value: float) -> None:
-    if not value >= 0.0:
-        raise ValueError(f"`{name}` must be >= 0; got {value}")
+def per_run_fields(config: AgentConfig) -> dict[str, tuple[Any, ...]]:
+    """The numeric fields of `config` that hold one value per run (name -> values)."""
+    hints, _ = _hints(type(config))
+    return {f.name: getattr(config, f.name) for f in fields(config)
+            if _numeric_kind(hints.get(f.name)) is not None and isinstance(getattr(config, f.name), tuple)}
+
+
+def check_run_lengths(config: AgentConfig, n_runs: int, unsupported: tuple[str, ...] = ()) -> None:
+    """ValueError naming the field when a per-run field does not hold exactly `n_runs` values,
+    or when the agent cannot take per-run values of it (`unsupported`)."""
+    for name, values in per_run_fields(config).items():
+        if name in unsupported:
+            raise ValueError(f"`{name}` must be a single number for this agent (per-run values are not "
+                             f"supported); got {len(values)} values")
+        if len(values) != n_runs:
+            raise ValueError(f"`{name}` must hold one value per run ({n_runs}); got {len(values)}")
+
+
+def run_values(value: Any, n_runs: int, trailing: int = 0) -> Any:
+    """A numeric field as the batched arrays use it: a scalar unchanged, per-run values as an
+    array of shape ``(n_runs,) + (1,) * trailing`` (broadcasting keeps every element's bits)."""
+    if not isinstance(value, tuple):
+        return value
+    arr = np.asarray(value)
+    if arr.shape != (n_runs,):
+        raise ValueError(f"per-run values must hold one value per run ({n_runs}); got {arr.size}")
+    return arr.reshape((n_runs,) + (1,) * trailing)
+
+
+def _check_open_unit(name: str, value: Any) -> None:
+    bad = [v for v in np.ravel(value) if not 0.0 < v < 1.0]
+    if bad:
+        raise ValueError(f"`{name}` must be in (0, 1); got {bad[0]}")
+
+
+def _check_nonneg(name: str, value: Any) -> None:
+    bad = [v for v in np.ravel(value) if not v >= 0.0]
+    if bad:
+        raise ValueError(f"`{name}` must be >= 0; got {bad[0]}")
 
 
 def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:

@@ -19,7 +19,7 @@ from typing import Callable, ClassVar, Literal
 import numpy as np
 
 from .equations import argmax_random, entropy_from_counts, ucb_index
-from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit
+from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit, check_run_lengths, run_values
 
 __all__ = ["BBNConfig", "BBNNSConfig", "BBNAgent", "BBNNSAgent", "INDICES", "register_index"]
 
@@ -69,7 +69,7 @@ class BBNConfig(AgentConfig):
         _check_choice("internal", self.internal, ("mean", "sum"))
         _check_choice("external", self.external, ("mean", "sum"))
         _check_choice("index", self.index, tuple(INDICES))
-        if not self.converge_tol > 0:
+        if not np.all(np.asarray(self.converge_tol) > 0):
             raise ValueError(f"`converge_tol` must be > 0; got {self.converge_tol}")
 
 
@@ -102,11 +102,19 @@ class BBNArrays:
 
     def _init_bbn(self, config: BBNConfig, R: int, S: int, A: int) -> None:
         self.config = config
+        check_run_lengths(config, R)
+        # numeric fields as used: a scalar, or one value per run broadcast over the run axis
+        self._C = run_values(config.C, R, 1)  # against (R, A)
+        self._gamma = run_values(config.gamma, R, 2)  # against (R, S, A)
+        self._gamma_r = run_values(config.gamma, R)  # against (R,)
+        self._tol = run_values(config.converge_tol, R)
+        q0 = run_values(config.q_untried, R, 2)
+        q0 = float(q0) if np.ndim(q0) == 0 else q0
         self.entropy = np.zeros((R, S, A))  # Entropy_t(s, a) of eq. 7
         self.sum_ri = np.zeros((R, S, A))  # sum of internal rewards (telescopes to the entropy)
-        self.base = np.full((R, S, A), float(config.q_untried))  # cr_i + cr_e (q_untried if untried)
+        self.base = np.full((R, S, A), q0)  # cr_i + cr_e (q_untried if untried)
         self.tried = np.zeros((R, S, A))  # 1.0 once tried: masks the Bellman term
-        self.Q = np.full((R, S, A), float(config.q_untried))
+        self.Q = np.full((R, S, A), q0)
         self._index = INDICES[config.index]
         self._entropy_f = self.entropy.reshape(-1)
         self._sum_ri_f = self.sum_ri.reshape(-1)
@@ -117,7 +125,7 @@ class BBNArrays:
     def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
         i = self._runs
         n_sa = self.n_sa[i, s]
-        index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self.config.C)  # eq. 5
+        index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self._C)  # eq. 5
         return argmax_random(index, u)
 
     def _set_base(self, f: np.ndarray, r_i: np.ndarray) -> None:
@@ -156,11 +164,11 @@ class BBNAgent(BBNArrays, CountModel):
     def _backup(self, f: np.ndarray, model: np.ndarray) -> None:
         """Q = base + gamma * sum_s' p V, with V = max_a' Q (of the previous step)."""
         R, S, A = self.n_runs, self.n_states, self.n_actions
-        g = self.config.gamma
+        g = self._gamma
         if self.config.backup == "visited":
             V = self.Q.max(axis=2)  # V_t(s') = max_a' Q_{t-1}(s', a')
             pv = np.einsum("rs,rs->r", model.reshape(R * S * A, S)[f], V)
-            self.Q.reshape(-1)[f] = self._base_f[f] + g * pv
+            self.Q.reshape(-1)[f] = self._base_f[f] + self._gamma_r * pv
             return
         model_f = model.reshape(R, S * A, S)
         active = np.ones(R, dtype=bool)
@@ -174,7 +182,7 @@ class BBNAgent(BBNArrays, CountModel):
             # each run stops on its own residual, so a run never depends on its batch
             residual = np.abs(Q_new - self.Q).reshape(R, -1).max(axis=1)
             self.Q = np.where(active[:, None, None], Q_new, self.Q)
-            active &= residual >= self.config.converge_tol
+            active &= residual >= self._tol
             if not active.any():
                 return
 
@@ -203,20 +211,22 @@ class BBNNSAgent(BBNAgent):
         self.n_disc = np.zeros((R, S, A))  # discounted count as of the last visit (discounted-ucb)
         self.p_disc = np.full((R, S, A, S), 1.0 / S)  # discounted next-state model (discounted-ucb)
         self.mean_disc = np.zeros((R, S, A))  # discounted mean of r_i + r_e (discounted-ucb)
+        self._delta = run_values(config.delta, R, 1)  # against (R, A)
+        self._delta_r = run_values(config.delta, R)  # against (R,)
 
     def _dt(self, i: np.ndarray, s: np.ndarray, t: int) -> np.ndarray:
         return t - self.t_last[i, s]
 
     def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
         i, cfg = self._runs, self.config
-        w = np.power(cfg.delta, self._dt(i, s, t))  # delta^dt, eq. 6
+        w = np.power(self._delta, self._dt(i, s, t))  # delta^dt, eq. 6
         if cfg.reading == "discounted-ucb":
             n_d = self.n_disc[i, s] * w
-            index = self._index(self.Q[i, s], n_d.sum(axis=1), n_d, cfg.C)
+            index = self._index(self.Q[i, s], n_d.sum(axis=1), n_d, self._C)
         else:
             q_ns = self.r_last[i, s] + self.q_snap[i, s] * w  # Q_{t,ns} of eq. 6
             n_ns = self.n_sa[i, s] * w  # n_{t,ns}(s,a) = n_t(s,a) delta^dt
-            index = self._index(q_ns, self.n_sa[i, s].sum(axis=1), n_ns, cfg.C)  # eq. 6
+            index = self._index(q_ns, self.n_sa[i, s].sum(axis=1), n_ns, self._C)  # eq. 6
         return argmax_random(index, u)
 
     def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
@@ -229,7 +239,7 @@ class BBNNSAgent(BBNAgent):
         if cfg.reading != "discounted-ucb":
             f = self.pair_index(s, a)
             if cfg.reading == "recursive":  # Q_ns just before this visit becomes Q_{t - dt}
-                w = np.power(cfg.delta, t - self.t_last.reshape(-1)[f])
+                w = np.power(self._delta_r, t - self.t_last.reshape(-1)[f])
                 self.q_snap.reshape(-1)[f] = self.r_last.reshape(-1)[f] + self.q_snap.reshape(-1)[f] * w
             super().update(s, a, r, s_next, t)
             self.r_last.reshape(-1)[f] = self.internal_reward + r
@@ -240,7 +250,7 @@ class BBNNSAgent(BBNAgent):
         # discounted-ucb: every statistic of the pair decays by delta^dt before the new sample
         f = self.observe(s, a, r, s_next)
         R, S, A = self.n_runs, self.n_states, self.n_actions
-        w = np.power(cfg.delta, t - self.t_last.reshape(-1)[f])
+        w = np.power(self._delta_r, t - self.t_last.reshape(-1)[f])
         n_old = self.n_disc.reshape(-1)[f] * w
         n_new = n_old + 1.0
         p_f = self.p_disc.reshape(R * S * A, S)

@@ -57,7 +57,7 @@ from typing import Callable, ClassVar, Literal
 import numpy as np
 
 from .klucb import klucb_index
-from .base import AgentConfig, _check_choice, _check_nonneg
+from .base import AgentConfig, _check_choice, _check_nonneg, per_run_fields, run_values
 from .bbn import INDICES, BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, register_index
 
 __all__ = [
@@ -135,7 +135,7 @@ def klucb_budget(n_s: np.ndarray, scale: np.ndarray | float, c: float = 0.0) -> 
     7.43656365691809
     """
     log_n = np.log(np.maximum(np.asarray(n_s, dtype=float), 1.0))
-    if c:
+    if np.any(c):  # per-run c: where c = 0, log_n + 0 * (...) is log_n, bit for bit
         log_n = log_n + c * np.log(np.maximum(log_n, 1.0))
     return scale * log_n
 
@@ -237,7 +237,7 @@ class KLUCBFields(AgentConfig):
         _check_choice("q_map", self.q_map, ("bounds", "state-range"))
         _check_nonneg("klucb_c", self.klucb_c)
         _check_nonneg("range_pad", self.range_pad)
-        if not self.r_max > self.r_min:
+        if not np.all(np.asarray(self.r_max) > np.asarray(self.r_min)):
             raise ValueError(f"`r_max` must be > `r_min`; got r_min={self.r_min}, r_max={self.r_max}")
 
 
@@ -259,18 +259,33 @@ class BBNNSKLUCBConfig(KLUCBFields, BBNNSConfig):
     FIELD_DOCS: ClassVar[dict[str, str]] = {**BBNNSConfig.FIELD_DOCS, **_KLUCB_DOCS}
 
 
-def bind_index(config: BBNConfig, n_states: int) -> Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]:
+def bind_index(
+    config: BBNConfig, n_states: int, n_runs: int | None = None,
+) -> Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]:
     """The index function of `config`: ``INDICES[config.index]``, with ``"kl-ucb"`` bound to
-    the config's interval (`q_interval`) and KL-UCB fields when it has them."""
+    the config's interval (`q_interval`) and KL-UCB fields when it has them.
+
+    Per-run fields (`bbn.agents.base.run_values`; `n_runs` needed) bind ``(n_runs, 1)`` arrays:
+    the interval of run i is `q_interval` of run i's own values."""
     fn = INDICES[config.index]
     if config.index != "kl-ucb" or not isinstance(config, KLUCBFields):
         return fn
-    lo, hi = q_interval(
-        config.gamma, n_states, config.r_min, config.r_max,
-        reading=getattr(config, "reading", None), delta=getattr(config, "delta", None),
-    )
+    reading = getattr(config, "reading", None)
+    per_run = per_run_fields(config)
+    if not per_run:
+        lo, hi = q_interval(config.gamma, n_states, config.r_min, config.r_max, reading=reading,
+                            delta=getattr(config, "delta", None))
+    else:
+        if n_runs is None:
+            raise ValueError(f"`{next(iter(per_run))}`: per-run values need the number of runs")
+        keys = ("gamma", "r_min", "r_max", "delta")
+        cols = [np.broadcast_to(np.asarray(getattr(config, k, np.nan), dtype=float), (n_runs,)) for k in keys]
+        bounds = [q_interval(g, n_states, r0, r1, reading=reading, delta=None if np.isnan(d) else d)
+                  for g, r0, r1, d in zip(*(c.tolist() for c in cols))]
+        lo, hi = (np.array(b).reshape(n_runs, 1) for b in zip(*bounds))
     return functools.partial(
-        klucb_q_index, q_low=lo, q_high=hi, c=config.klucb_c, q_map=config.q_map, range_pad=config.range_pad
+        klucb_q_index, q_low=lo, q_high=hi, c=run_values(config.klucb_c, n_runs or 1, 1), q_map=config.q_map,
+        range_pad=run_values(config.range_pad, n_runs or 1, 1),
     )
 
 
@@ -279,7 +294,7 @@ class BBNKLUCBAgent(BBNAgent):
 
     def __init__(self, config: BBNKLUCBConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(config, n_runs, n_states, n_actions)
-        self._index = bind_index(config, n_states)
+        self._index = bind_index(config, n_states, n_runs)
 
 
 class BBNNSKLUCBAgent(BBNNSAgent):
@@ -287,4 +302,4 @@ class BBNNSKLUCBAgent(BBNNSAgent):
 
     def __init__(self, config: BBNNSKLUCBConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(config, n_runs, n_states, n_actions)
-        self._index = bind_index(config, n_states)
+        self._index = bind_index(config, n_states, n_runs)

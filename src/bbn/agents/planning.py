@@ -30,7 +30,7 @@ from .equations import (
     zeta_from_counts,
     zeta_rmax_reward,
 )
-from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit
+from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit, check_run_lengths, run_values
 
 __all__ = [
     "PlanningConfig",
@@ -74,7 +74,7 @@ class PlanningConfig(AgentConfig):
         _check_open_unit("gamma", self.gamma)
         _check_choice("planner", self.planner, ("policy-iteration", "value-iteration"))
         _check_choice("untried", self.untried, ("self-loop", "start-value"))
-        if not self.vi_tol > 0:
+        if not np.all(np.asarray(self.vi_tol) > 0):
             raise ValueError(f"`vi_tol` must be > 0; got {self.vi_tol}")
 
 
@@ -103,10 +103,10 @@ class _ZetaConfig(PlanningConfig):
 
     def validate(self) -> None:
         super().validate()
-        if int(self.k) != self.k or self.k < 1:
+        if any(int(k) != k or k < 1 for k in np.ravel(self.k)):
             raise ValueError(f"`k` must be a positive integer; got {self.k}")
         _check_nonneg("alpha", self.alpha)
-        if not self.prior > 0:
+        if not np.all(np.asarray(self.prior) > 0):
             raise ValueError(f"`prior` must be > 0; got {self.prior}")
         _check_choice("zeta_timing", self.zeta_timing, ("current", "previous"))
 
@@ -211,16 +211,25 @@ class EpsilonGreedyConfig(PlanningConfig):
 
     def validate(self) -> None:
         super().validate()
-        if not 0.0 <= self.epsilon <= 1.0:
+        eps = np.asarray(self.epsilon)
+        if not np.all((0.0 <= eps) & (eps <= 1.0)):
             raise ValueError(f"`epsilon` must be in [0, 1]; got {self.epsilon}")
 
 
 class PlanningAgent(CountModel):
-    """Greedy agent on ``Q = VI(r_plan, P_plan)``; subclasses define `planning_reward`."""
+    """Greedy agent on ``Q = VI(r_plan, P_plan)``; subclasses define `planning_reward`.
+
+    Numeric fields may hold one value per run (`bbn.agents.base.run_values`), except, for now,
+    `gamma` and `vi_tol`, which the planners `_plan_pi` / `_plan_vi` take as single numbers."""
+
+    #: Fields the planners cannot take per run yet.
+    SCALAR_ONLY: ClassVar[tuple[str, ...]] = ("gamma", "vi_tol")
 
     def __init__(self, config: PlanningConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(n_runs, n_states, n_actions)
+        check_run_lengths(config, n_runs, unsupported=self.SCALAR_ONLY)
         self.config = config
+        self._fields: dict[tuple[str, int], object] = {}
         R, S, A = n_runs, n_states, n_actions
         self.start_value = self._start_value()
         # planning model: learned rows once tried; before, a self-loop, or (untried="start-value")
@@ -242,9 +251,17 @@ class PlanningAgent(CountModel):
     def planning_reward(self) -> np.ndarray:
         raise NotImplementedError
 
-    def _start_value(self) -> float:
+    def _field(self, name: str, trailing: int = 2):
+        """Config field `name` as the batched arrays use it: a scalar, or its per-run values shaped
+        ``(R,) + (1,) * trailing`` (default: against (R, S, A))."""
+        key = (name, trailing)
+        if key not in self._fields:
+            self._fields[key] = run_values(getattr(self.config, name), self.n_runs, trailing)
+        return self._fields[key]
+
+    def _start_value(self) -> float | np.ndarray:
         """Q of every pair before any data: R_max / (1 - gamma) (the bonus agents override it)."""
-        return self.config.r_max / (1.0 - self.config.gamma)
+        return self._field("r_max") / (1.0 - self.config.gamma)
 
     def _planning_reward(self) -> np.ndarray:
         """`planning_reward`, with the start value on untried pairs when ``untried="start-value"``."""
@@ -331,21 +348,28 @@ class _ZetaAgent(PlanningAgent):
 
     def __init__(self, config: _ZetaConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         R, S, A = n_runs, n_states, n_actions
-        self.zeta = np.full((R, S, A), float(config.zeta_initial))
+        z0 = run_values(config.zeta_initial, R, 2)
+        self.zeta = np.full((R, S, A), float(z0) if np.ndim(z0) == 0 else z0)
         # zeta the planning reward reads: zeta itself ("current"), or its value before the last visit
         self.zeta_plan = self.zeta if config.zeta_timing == "current" else self.zeta.copy()
-        self.recent = np.zeros((R * S * A, config.k), dtype=np.intp)  # ring buffer of the last k s'
+        self._k = run_values(config.k, R)  # an int, or (R,) ints: run i's window is its first k_i slots
+        width = int(np.max(self._k))
+        self._k_mask = None if np.ndim(self._k) == 0 else (np.arange(width) < self._k[:, None])[:, :, None]
+        self.recent = np.zeros((R * S * A, width), dtype=np.intp)  # ring buffer of the last k s'
         super().__init__(config, n_runs, n_states, n_actions)
 
     def _after_observe(self, f: np.ndarray, s_next: np.ndarray) -> None:
         cfg = self.config
         n = self._n_sa_f[f]
-        self.recent[f, (n.astype(np.intp) - 1) % cfg.k] = s_next
+        self.recent[f, (n.astype(np.intp) - 1) % self._k] = s_next
         window = self.recent[f]  # (R, k); holds exactly the last k samples once n >= k
-        recent_counts = (window[:, :, None] == np.arange(self.n_states)).sum(axis=1)
+        hits = window[:, :, None] == np.arange(self.n_states)
+        if self._k_mask is not None:  # per-run k: only the first k_i slots are run i's window
+            hits &= self._k_mask
+        recent_counts = hits.sum(axis=1)
         z = zeta_from_counts(
-            self._n_sas_f[f], recent_counts, k=cfg.k, alpha=cfg.alpha, prior=cfg.prior,
-            initial=cfg.zeta_initial, floor=cfg.zeta_floor,
+            self._n_sas_f[f], recent_counts, k=self._k, alpha=self._field("alpha", 0), prior=self._field("prior", 1),
+            initial=self._field("zeta_initial", 0), floor=self._field("zeta_floor", 0),
         )
         self.internal_reward = z  # the fresh zeta of the visited pair, whatever the timing
         if cfg.zeta_timing == "previous":  # Re23: plan with the zeta from before this visit, until the next one
@@ -357,7 +381,7 @@ class ZetaRMaxAgent(_ZetaAgent):
     """zeta-R-Max, eq. (4): R_max while the learning progress zeta(s,a) >= m."""
 
     def planning_reward(self) -> np.ndarray:
-        return zeta_rmax_reward(self.r_hat, self.zeta_plan, self.config.m, self.config.r_max)  # eq. 4
+        return zeta_rmax_reward(self.r_hat, self.zeta_plan, self._field("m"), self._field("r_max"))  # eq. 4
 
 
 class ZetaEBAgent(_ZetaAgent):
@@ -368,21 +392,29 @@ class ZetaEBAgent(_ZetaAgent):
         self.Q = np.full_like(self.Q, self.start_value)  # Re23's start
 
     def _start_value(self) -> float:
-        return (self.config.r_max + self.config.beta) / (1.0 - self.config.gamma)
+        return (self._field("r_max") + self._field("beta")) / (1.0 - self.config.gamma)
 
     def planning_reward(self) -> np.ndarray:
-        return zeta_eb_reward(self.r_hat, self.zeta_plan, self.config.beta)
+        return zeta_eb_reward(self.r_hat, self.zeta_plan, self._field("beta"))
 
 
 class RMaxAgent(PlanningAgent):
     """R-Max, eq. (3): R_max until n(s,a) >= m."""
 
     def __init__(self, config: RMaxConfig, n_runs: int, n_states: int, n_actions: int) -> None:
-        self._m = config.m if config.m_noisy is None else config.m_of_state(n_states)  # (S, 1) per state
+        if isinstance(config.m, tuple) or isinstance(config.m_noisy, tuple):  # per run: (R, S, 1)
+            m = np.broadcast_to(run_values(config.m, n_runs, 2), (n_runs, n_states, 1)).astype(float)
+            if config.m_noisy is not None:
+                if max(config.noisy_cells, default=-1) >= n_states:
+                    raise ValueError(f"`noisy_cells` {config.noisy_cells} do not fit a world of {n_states} states")
+                m[:, list(config.noisy_cells)] = run_values(config.m_noisy, n_runs, 2)
+            self._m = m
+        else:
+            self._m = config.m if config.m_noisy is None else config.m_of_state(n_states)  # (S, 1) per state
         super().__init__(config, n_runs, n_states, n_actions)
 
     def planning_reward(self) -> np.ndarray:
-        return rmax_reward(self.r_hat, self.n_sa, self._m, self.config.r_max)  # eq. 3
+        return rmax_reward(self.r_hat, self.n_sa, self._m, self._field("r_max"))  # eq. 3
 
 
 class BEBAgent(PlanningAgent):
@@ -394,7 +426,10 @@ class BEBAgent(PlanningAgent):
         self.rngs: list[np.random.Generator] | None = None  # one per run (`set_rngs`), for model="posterior-draw"
         self._prior_f: np.ndarray | None = None  # (R*S*A, S) Dirichlet prior n0 * base
         if config.prior_shape == "uniform":
-            self._prior_f = np.full((n_runs * n_states * n_actions, n_states), config.prior_count / n_states)
+            n0 = run_values(config.prior_count, n_runs, 1) / n_states  # a scalar, or (R, 1) per run
+            shape = (n_runs * n_states * n_actions, n_states)
+            self._prior_f = (np.full(shape, n0) if np.ndim(n0) == 0 else
+                             np.broadcast_to(n0, (n_runs, n_states * n_actions * n_states)).reshape(shape).copy())
 
     @property
     def needs_rngs(self) -> bool:
@@ -421,10 +456,10 @@ class BEBAgent(PlanningAgent):
         R, S, A = self.n_runs, self.n_states, self.n_actions
         if P.shape != (R, S, A, S):
             raise ValueError(f"`P` must have shape {(R, S, A, S)}; got {P.shape}")
-        self._prior_f = self.config.prior_count * P.reshape(R * S * A, S)
+        self._prior_f = (self._field("prior_count", 3) * P).reshape(R * S * A, S)
 
     def _start_value(self) -> float:
-        return (self.config.r_max + self.config.beta) / (1.0 - self.config.gamma)
+        return (self._field("r_max") + self._field("beta")) / (1.0 - self.config.gamma)
 
     def _planning_rows(self, f: np.ndarray) -> np.ndarray:
         if self.config.model == "empirical":
@@ -443,7 +478,7 @@ class BEBAgent(PlanningAgent):
         return rows
 
     def planning_reward(self) -> np.ndarray:
-        return beb_reward(self.r_hat, self.n_sa, self.config.beta, self.config.prior_count)
+        return beb_reward(self.r_hat, self.n_sa, self._field("beta"), self._field("prior_count"))
 
 
 class EpsilonGreedyAgent(PlanningAgent):
@@ -455,10 +490,10 @@ class EpsilonGreedyAgent(PlanningAgent):
         self.n_uniforms = n_actions + 1  # A for the action draw, one for the coin
 
     def planning_reward(self) -> np.ndarray:
-        return np.where(self.n_sa > 0, self.r_hat, self.config.r_max)
+        return np.where(self.n_sa > 0, self.r_hat, self._field("r_max"))
 
     def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
         A = self.n_actions
         greedy = argmax_random(self.Q[self._runs, s], u[:, :A])
         random_action = np.argmax(u[:, :A], axis=1)  # uniform over actions
-        return np.where(u[:, A] < self.config.epsilon, random_action, greedy)
+        return np.where(u[:, A] < self._field("epsilon", 0), random_action, greedy)
