@@ -18,6 +18,7 @@ from bbn.analysis.sweeps import (
     SweepResult,
     default_sweeps,
     load_sweep,
+    run_batch,
     run_cell,
     run_sweeps,
     sweep_paths,
@@ -102,6 +103,44 @@ def test_a_cell_is_one_run_experiment_call_reduced_to_summary_metrics():
     np.testing.assert_allclose(metrics["cum_reward_auc"], np.cumsum(r, axis=1).mean(axis=1))
     np.testing.assert_allclose(metrics["l1_auc"], l1.mean(axis=1))
     np.testing.assert_array_equal(metrics["policy_value_error_final"], res.policy_value_error[0, :, -1])
+
+
+# -- one batch ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("agent, experiment", [("bbn", "periodic-change"), ("zeta-eb", "single-change"),
+                                               ("bbn-ns", "stationary")])
+def test_the_cells_of_a_sweep_in_one_batch_equal_each_cell_computed_alone(agent, experiment):
+    """Quick sizes: every cell of a 2 x 2 grid (non-default cells included) computed in one batch,
+    with the swept parameters as per-run values and run indices 0..R-1 per cell, equals the cell
+    computed alone, bit for bit; so does a batch of a chunk of the cells."""
+    d = Sweep(experiment, agent, GRIDS[agent]).default_index()
+    grid = tuple((p, vals[di - 1:di + 1]) for (p, vals), di in zip(GRIDS[agent], d))  # defaults in the last cell
+    sw = Sweep(experiment, agent, grid).quick()
+    cells = sw.cells()
+    batched, wall = run_batch(sw, [idx for idx, _ in cells])
+    assert len(batched) == 4 and wall > 0
+    cfg, runs = sw.batch_config([idx for idx, _ in cells])
+    assert cfg.n_runs == 4 * sw.n_runs and list(runs) == [0, 1, 2] * 4
+    for (idx, cell), metrics in zip(cells, batched):
+        alone, _ = run_cell(cell)
+        for m in METRICS:
+            assert np.array_equal(metrics[m], alone[m]), (idx, m)
+    chunk, _ = run_batch(sw, [cells[2][0], cells[1][0]])
+    for m in METRICS:
+        assert np.array_equal(chunk[0][m], batched[2][m]) and np.array_equal(chunk[1][m], batched[1][m])
+    assert not all(np.array_equal(batched[0][m], batched[3][m]) for m in METRICS)  # the cells differ
+
+
+def test_sweeps_are_chunked_for_the_workers_and_by_the_fields_an_agent_takes_only_as_one_number(tmp_path):
+    sw = Sweep("stationary", "zeta-eb", {"gamma": (0.9, 0.95), "beta": (1.5, 3.0, 6.0)}, **TINY)
+    tasks = sweeps._chunks([sw], [0], jobs=1)  # the planners take gamma as one number: one batch per gamma
+    assert sorted(sorted(idxs) for _, idxs in tasks) == [[(0, 0), (0, 1), (0, 2)], [(1, 0), (1, 1), (1, 2)]]
+    bbn = tiny_sweeps()[0]
+    assert [len(idxs) for _, idxs in sweeps._chunks([bbn], [0], jobs=1)] == [4]
+    assert [len(idxs) for _, idxs in sweeps._chunks([bbn], [0], jobs=2)] == [2, 2]
+    (res,) = run_sweeps([sw], jobs=1, progress=False, data_dir=tmp_path)
+    for idx, cell in sw.cells():
+        alone, _ = run_cell(cell)
+        assert all(np.array_equal(res.per_run[m][idx], alone[m]) for m in METRICS), idx
 
 
 # -- files, cache, parallel bit-identity ----------------------------------------------------------

@@ -2,9 +2,12 @@
 
 A `Sweep` is one experiment setting, one agent and a grid of one or two of its
 parameters (two give a heatmap).  It expands into independent *cells*, one
-`ExperimentConfig` per grid point; a cell is one `run_experiment` call (20 runs x
-3000 steps by default) of which only summary metrics are kept (`METRICS`, per run
-and their mean).  Every cell of a sweep shares the root seed, hence the world, the
+`ExperimentConfig` per grid point (20 runs x 3000 steps by default) of which only
+summary metrics are kept (`METRICS`, per run and their mean).  The cells of a sweep
+run as one batch (`run_batch`: 35 cells x 20 runs = 700 runs advanced by the same
+numpy calls per step, the swept parameters as per-run values), split into chunks
+only when memory or ``--jobs`` ask for it; each cell's numbers are bit-identical to
+the cell computed alone (`run_cell`; tested).  Every cell of a sweep shares the root seed, hence the world, the
 environment draws and the agent's tie-breaking draws (common random numbers):
 two cells differ only by the parameter values.  A cell's numbers depend only on
 its config (the seeds are keyed by root seed, agent name and run index), so the
@@ -96,6 +99,7 @@ __all__ = [
     "Sweep",
     "SweepResult",
     "run_cell",
+    "run_batch",
     "run_sweeps",
     "default_sweeps",
     "sweep_paths",
@@ -205,6 +209,25 @@ class Sweep:
             out.append((idx, self.cell_config([vals[i] for vals, i in zip(self.values, idx)])))
         return out
 
+    def batch_config(self, idxs: Sequence[tuple[int, ...]]) -> tuple[ExperimentConfig, np.ndarray]:
+        """The cells at grid indices `idxs` as one experiment, and its run indices.
+
+        ``len(idxs) x n_runs`` runs, cell after cell, run indices ``0..n_runs-1`` repeated per
+        cell; a swept parameter is a per-run value (`bbn.agents.base.AgentConfig`), or a single
+        value when the cells share it.  Run ``j * n_runs + i`` equals run ``i`` of cell ``idxs[j]``."""
+        R, idxs = self.n_runs, list(idxs)
+        settings = list(self.fixed)
+        for a, (p, vals) in enumerate(self.grid):
+            cell_vals = [vals[idx[a]] for idx in idxs]
+            same = all(v == cell_vals[0] and type(v) is type(cell_vals[0]) for v in cell_vals)
+            settings.append((p, cell_vals[0] if same else tuple(v for v in cell_vals for _ in range(R))))
+        cfg = ExperimentConfig(
+            name=self.experiment, agents=(self.agent,), n_runs=R * len(idxs), n_steps=self.n_steps,
+            seed=self.seed, change_step=self.change_step, period=self.period, world_per_run=self.world_per_run,
+            overrides=tuple((self.agent, p, v) for p, v in settings),
+        )
+        return cfg, np.tile(np.arange(R), len(idxs))
+
     def default_index(self) -> tuple[int | None, ...]:
         """Grid position of the agent's default value of each swept parameter (None if absent)."""
         cfg = make_config(self.agent, **dict(self.fixed))
@@ -281,10 +304,24 @@ def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
     metrics and the cell's wall time in seconds.
     """
     res, wall = compute(cfg, progress=False)
-    curves = (res.reward_ext[0], res.transition_error_l1[0], res.change_steps,
-              res.policy_value_error[0])
-    metrics = {name: REGISTRY_METRICS[name].fn(*curves) for name in METRICS}
-    return metrics, wall
+    return _metrics(res, slice(None)), wall
+
+
+def _metrics(res: Any, runs: slice) -> dict[str, np.ndarray]:
+    """`METRICS` of the runs `runs` of the (single-agent) result `res`, each ``(R,)``."""
+    curves = (res.reward_ext[0, runs], res.transition_error_l1[0, runs], res.change_steps,
+              res.policy_value_error[0, runs])
+    return {name: REGISTRY_METRICS[name].fn(*curves) for name in METRICS}
+
+
+def run_batch(sweep: Sweep, idxs: Sequence[tuple[int, ...]]) -> tuple[list[dict[str, np.ndarray]], float]:
+    """Compute the cells at grid indices `idxs` of `sweep` as one batch (`Sweep.batch_config`):
+    one `compute` call, the path of every experiment.  Returns the `METRICS` of each cell (as
+    `run_cell` gives them, bit for bit) and the batch's wall time in seconds."""
+    cfg, runs = sweep.batch_config(idxs)
+    res, wall = compute(cfg, progress=False, runs=runs)
+    R = sweep.n_runs
+    return [_metrics(res, slice(j * R, (j + 1) * R)) for j in range(len(idxs))], wall
 
 
 # -- files ------------------------------------------------------------------------------------
@@ -393,10 +430,12 @@ def run_sweeps(
 ) -> list[SweepResult]:
     """Compute every sweep (unless cached) and write its files; results in input order.
 
-    All cells of all sweeps that need computing go through one
-    ``joblib.Parallel(n_jobs=jobs)`` under the active backend (loky processes by
-    default; see the module docstring for Dask and Ray); a sweep is written as soon
-    as its last cell is back.  `jobs` follows joblib (``-1``: all cores).
+    The cells of a sweep run as one batch (`run_batch`), split into chunks when memory or
+    `jobs` ask for it (`_chunks`); all chunks of all sweeps that need computing go through one
+    ``joblib.Parallel(n_jobs=jobs)`` under the active backend (loky processes by default; see
+    the module docstring for Dask and Ray); a sweep is written as soon as its last chunk is
+    back.  `jobs` follows joblib (``-1``: all cores).  A cell's wall time is its share of its
+    chunk's wall time.
     """
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs == 0:
         raise ValueError(f"`jobs` must be a non-zero integer (-1: all cores); got {jobs!r}")
@@ -410,32 +449,32 @@ def run_sweeps(
             results[k] = _from_arrays(got[0], sw, got[1])
         else:
             todo.append(k)
-    tasks = [(k, idx, cfg) for k in todo for idx, cfg in sweeps[k].cells()]
-    if not tasks:
+    if not todo:
         return results  # type: ignore[return-value]
-    _check_resources([sweeps[k] for k in todo], data_dir, jobs, len(tasks))
-    bar = _progress(len(tasks), progress)
-    pending = {k: len(sweeps[k].cells()) for k in todo}
+    tasks = _chunks(sweeps, todo, jobs)
+    _check_resources([sweeps[k] for k in todo], data_dir, jobs, tasks, sweeps)
+    bar = _progress(sum(len(idxs) for _, idxs in tasks), progress)
+    pending = {k: int(np.prod(sweeps[k].shape)) for k in todo}
     partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}
-    parallel = Parallel(n_jobs=int(jobs), return_as="generator")
-    outputs = parallel(delayed(run_cell)(cfg) for _, _, cfg in tasks)
+    outputs = Parallel(n_jobs=int(jobs), return_as="generator")(
+        delayed(run_batch)(sweeps[k], idxs) for k, idxs in tasks)
     try:
-        for (k, idx, cfg), (metrics, wall) in zip(tasks, outputs):
+        for (k, idxs), (cell_metrics, wall) in zip(tasks, outputs):
             sw = sweeps[k]
             if k not in partial:
                 partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in METRICS}, np.zeros(sw.shape))
             per_run, walls = partial[k]
-            for m in METRICS:
-                per_run[m][idx] = metrics[m]
-            walls[idx] = wall
-            pending[k] -= 1
+            for idx, metrics in zip(idxs, cell_metrics):
+                for m in METRICS:
+                    per_run[m][idx] = metrics[m]
+                walls[idx] = wall / len(idxs)
+            pending[k] -= len(idxs)
             if pending[k] == 0:
-                res = SweepResult(sw, per_run, walls, meta={"cells_wall_time_s": round(float(walls.sum()), 3)})
-                _save(res, data_dir)
-                results[k] = res
+                results[k] = SweepResult(sw, per_run, walls, meta={"cells_wall_time_s": round(float(walls.sum()), 3)})
+                _save(results[k], data_dir)
                 del partial[k]
             if bar is not None:
-                bar.update(1)
+                bar.update(len(idxs))
     finally:
         with warnings.catch_warnings():  # after Ctrl-C or an error: joblib's note on cancelled tasks
             warnings.filterwarnings("ignore", message=".*tasks which were still being processed", category=UserWarning)
@@ -445,15 +484,41 @@ def run_sweeps(
     return results  # type: ignore[return-value]
 
 
-def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int, n_tasks: int) -> None:
-    """Before any cell runs: the memory of the largest cell times the parallel workers, and room
+def _workers(jobs: int, n_tasks: int) -> int:
+    return max(1, min(n_tasks, (os.cpu_count() or 1) if jobs < 0 else jobs))
+
+
+def _chunks(sweeps: Sequence[Sweep], todo: Sequence[int], jobs: int) -> list[tuple[int, list[tuple[int, ...]]]]:
+    """(sweep position, grid indices) of each batch to compute: the cells of one sweep, grouped by
+    the values of the swept fields the agent cannot take per run (`SCALAR_ONLY`), then split into
+    equal chunks, as many as keep every worker busy and each batch within memory."""
+    workers = _workers(jobs, sum(int(np.prod(sweeps[k].shape)) for k in todo))
+    per_sweep = -(-workers // len(todo))  # enough chunks for every worker
+    out = []
+    for k in todo:
+        sw = sweeps[k]
+        scalar_only = getattr(REGISTRY[sw.agent].agent_cls, "SCALAR_ONLY", ())
+        axes = [a for a, p in enumerate(sw.params) if p in scalar_only]
+        groups: dict[tuple[int, ...], list[tuple[int, ...]]] = {}
+        for idx, _ in sw.cells():
+            groups.setdefault(tuple(idx[a] for a in axes), []).append(idx)
+        for cells in groups.values():
+            cfg, _ = sw.batch_config(cells)
+            by_memory = -(-estimate_memory(cfg, *_shape(cfg)) * workers // io.available_memory())
+            n = min(len(cells), max(1, -(-per_sweep // len(groups)), by_memory))
+            out += [(k, [tuple(int(i) for i in c) for c in part]) for part in np.array_split(np.array(cells), n)]
+    return out
+
+
+def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int,
+                     tasks: Sequence[tuple[int, list[tuple[int, ...]]]], every: Sequence[Sweep]) -> None:
+    """Before any cell runs: the memory of the largest batch times the parallel workers, and room
     in ``data_dir/sweeps`` for the files (ValueError, one line with the estimate)."""
-    workers = min(n_tasks, (os.cpu_count() or 1) if jobs < 0 else jobs)
-    cfgs = [cfg for sw in sweeps for _, cfg in sw.cells()]
+    workers = _workers(jobs, len(tasks))
+    cfgs = [every[k].batch_config(idxs)[0] for k, idxs in tasks]
     S, A = _shape(cfgs[0])  # sweeps run on the generated grid world
-    cell = max(estimate_memory(cfg, S, A) for cfg in cfgs)
-    io.check_memory(cell * max(workers, 1), f"{n_tasks} sweep cells on {workers} worker(s)",
-                    "use fewer --jobs")
+    batch = max(estimate_memory(cfg, S, A) for cfg in cfgs)
+    io.check_memory(batch * workers, f"{len(tasks)} sweep batches on {workers} worker(s)", "use fewer --jobs")
     size = sum(8 * int(np.prod(sw.shape)) * (sw.n_runs + 2) * len(METRICS) + 4096 for sw in sweeps)
     io.check_room(data_dir, size)
 

@@ -15,12 +15,13 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Any, Callable, Literal, Sequence
 
 import numpy as np
 
 from .. import io
 from ..agents import ALL_AGENTS, CONVENTIONS, REGISTRY, convention_overrides, make_config
+from ..agents.base import check_run_lengths
 from ..world.gridworld import GridConfig
 from ..world.mdp import load_world, world_arrays, worlds_arrays
 from .runner import RunResult, run_experiment
@@ -107,7 +108,11 @@ class ExperimentConfig:
         for agent, param, _ in self.overrides:
             if agent not in self.agents:
                 raise ValueError(f"`--set {agent}.{param}`: agent {agent!r} is not among --agents")
-        self.agent_configs()  # validates every override
+        for a, c in self.agent_configs():  # validates every override; per-run values: one per run
+            try:
+                check_run_lengths(c, self.n_runs, getattr(REGISTRY[a].agent_cls, "SCALAR_ONLY", ()))
+            except ValueError as exc:
+                raise ValueError(f"agent {a}: {exc}") from None
 
     def agent_configs(self) -> list[tuple[str, Any]]:
         """(name, config) of each agent: its defaults, the `conventions` profile, then the overrides."""
@@ -243,7 +248,7 @@ def estimate_memory(cfg: ExperimentConfig, n_states: int | None = None, n_action
     R, T = cfg.n_runs, cfg.n_steps
     per_agent = []
     for _, c in cfg.agent_configs():
-        window = int(getattr(c, "k", 0))  # zeta agents: a ring buffer of the last k samples per pair
+        window = int(np.max(getattr(c, "k", 0)))  # zeta agents: a ring buffer of the last k samples per pair
         per_agent.append(8 * (_MODEL_COPIES * R * S * A * S + R * S * A * window + R * T * (1 + A)))
     return estimate_output_size(cfg) + max(per_agent)
 
@@ -260,10 +265,19 @@ def check_resources(cfg: ExperimentConfig, out: Path) -> None:
     io.check_room(Path(out), estimate_output_size(cfg))
 
 
-def compute(cfg: ExperimentConfig, *, progress: bool | None = None) -> tuple[RunResult, float]:
+def compute(
+    cfg: ExperimentConfig, *, progress: bool | None = None, runs: Sequence[int] | None = None,
+) -> tuple[RunResult, float]:
     """The one way to compute a configuration: its world(s), schedule and agents through
     `bbn.engine.runner.run_experiment`.  Returns the result and its wall time in seconds
-    (`run` writes it with its cache, `bbn.analysis.sweeps.run_cell` reduces it to metrics)."""
+    (`run` writes it with its cache, `bbn.analysis.sweeps.run_cell` reduces it to metrics).
+
+    `runs`: explicit run indices, one per run of the batch (``cfg.n_runs`` of them; default
+    ``0..n_runs-1``).  An index may repeat: a batched sweep (`bbn.analysis.sweeps`) holds cells
+    x runs, run indices ``0..R-1`` per cell and the swept fields as per-run values; each run's
+    numbers depend only on (root seed, agent, run index, its parameters)."""
+    if runs is not None and len(runs) != cfg.n_runs:
+        raise ValueError(f"`runs` must hold one run index per run ({cfg.n_runs}); got {len(runs)}")
     world = load_world(resolve_world_file(cfg.world_file)) if cfg.world_file else None
     grid = GridConfig(red=None if cfg.red is None else tuple(cfg.red))
     worlds = None
@@ -284,6 +298,7 @@ def compute(cfg: ExperimentConfig, *, progress: bool | None = None) -> tuple[Run
         eval_every=cfg.eval_every,
         progress=progress,
         worlds=worlds,
+        runs=runs,
     )
     wall = time.perf_counter() - t0
     return res, wall
