@@ -339,7 +339,8 @@ def test_every_numeric_field_documents_its_range():
 
 def _bad_values(kind, interval):
     lo, hi, lo_in, hi_in = parse_range(interval)
-    bad = [math.nan, math.inf, -math.inf, float("1e400"), np.float64("nan"), "1", True, None, [1.0], 1j]
+    bad = [math.nan, math.inf, -math.inf, float("1e400"), np.float64("nan"), "1", True, None, 1j]
+    bad += [[[1.0]], [], ["1"], [True], [math.nan]]  # per-run values: 1-D, non-empty, numbers, finite
     bad += [10 ** 400] if kind is float else [2.5, np.float64(3.0)]  # an int field takes integers only
     if math.isfinite(lo):
         bad.append(lo if not lo_in else lo - 1)

@@ -216,6 +216,8 @@ class Sweep:
         cell; a swept parameter is a per-run value (`bbn.agents.base.AgentConfig`), or a single
         value when the cells share it.  Run ``j * n_runs + i`` equals run ``i`` of cell ``idxs[j]``."""
         R, idxs = self.n_runs, list(idxs)
+        if not idxs:
+            raise ValueError("`idxs` must name at least one cell")
         settings = list(self.fixed)
         for a, (p, vals) in enumerate(self.grid):
             cell_vals = [vals[idx[a]] for idx in idxs]
