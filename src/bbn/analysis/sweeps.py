@@ -463,13 +463,7 @@ def run_sweeps(
     try:
         for (k, idxs), (cell_metrics, wall) in zip(tasks, outputs):
             sw = sweeps[k]
-            if k not in partial:
-                partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in METRICS}, np.zeros(sw.shape))
-            per_run, walls = partial[k]
-            for idx, metrics in zip(idxs, cell_metrics):
-                for m in METRICS:
-                    per_run[m][idx] = metrics[m]
-                walls[idx] = wall / len(idxs)
+            per_run, walls = _store(partial, k, sw, idxs, cell_metrics, wall)
             pending[k] -= len(idxs)
             if pending[k] == 0:
                 results[k] = SweepResult(sw, per_run, walls, meta={"cells_wall_time_s": round(float(walls.sum()), 3)})
@@ -484,6 +478,21 @@ def run_sweeps(
         if bar is not None:
             bar.close()
     return results  # type: ignore[return-value]
+
+
+def _store(partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]], k: int, sw: Sweep,
+           idxs: Sequence[tuple[int, ...]], cell_metrics: Sequence[dict[str, np.ndarray]], wall: float,
+           ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Put one batch's cells into sweep `k`'s arrays (``partial[k]``, created on first use); a
+    cell's wall time is its share of the batch's."""
+    if k not in partial:
+        partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in METRICS}, np.zeros(sw.shape))
+    per_run, walls = partial[k]
+    for idx, metrics in zip(idxs, cell_metrics):
+        for m in METRICS:
+            per_run[m][idx] = metrics[m]
+        walls[idx] = wall / len(idxs)
+    return per_run, walls
 
 
 def _workers(jobs: int, n_tasks: int) -> int:
