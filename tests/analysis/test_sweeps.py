@@ -130,9 +130,13 @@ def test_the_cells_of_a_sweep_in_one_batch_equal_each_cell_computed_alone(agent,
     assert not all(np.array_equal(batched[0][m], batched[3][m]) for m in METRICS)  # the cells differ
 
 
-def test_sweeps_are_chunked_for_the_workers_and_by_the_fields_an_agent_takes_only_as_one_number(tmp_path):
+def test_sweeps_are_chunked_for_the_workers_and_by_the_fields_an_agent_takes_only_as_one_number(
+        tmp_path, monkeypatch):
+    from bbn.agents.planning import ZetaEBAgent
+
+    monkeypatch.setattr(ZetaEBAgent, "SCALAR_ONLY", ("gamma",))  # an agent that takes gamma as one number
     sw = Sweep("stationary", "zeta-eb", {"gamma": (0.9, 0.95), "beta": (1.5, 3.0, 6.0)}, **TINY)
-    tasks = sweeps._chunks([sw], [0], jobs=1)  # the planners take gamma as one number: one batch per gamma
+    tasks = sweeps._chunks([sw], [0], jobs=1)  # one batch per gamma
     assert sorted(sorted(idxs) for _, idxs in tasks) == [[(0, 0), (0, 1), (0, 2)], [(1, 0), (1, 1), (1, 2)]]
     bbn = tiny_sweeps()[0]
     assert [len(idxs) for _, idxs in sweeps._chunks([bbn], [0], jobs=1)] == [4]

@@ -222,7 +222,8 @@ class PlanningAgent(CountModel):
     Numeric fields may hold one value per run (`bbn.agents.base.run_values`), except, for now,
     `gamma` and `vi_tol`, which the planners `_plan_pi` / `_plan_vi` take as single numbers."""
 
-    #: Fields the planners cannot take per run yet.
+    #: Fields the planners `_plan_pi` / `_plan_vi` cannot take per run yet (once they take gamma and
+    #: vi_tol as (R,) arrays, this is empty; everything else already reads them per run).
     SCALAR_ONLY: ClassVar[tuple[str, ...]] = ("gamma", "vi_tol")
 
     def __init__(self, config: PlanningConfig, n_runs: int, n_states: int, n_actions: int) -> None:
@@ -240,7 +241,7 @@ class PlanningAgent(CountModel):
         self._p_plan_f = self.p_plan.reshape(R * S * A, S)
         self.r_plan = self._planning_reward()
         if config.untried == "self-loop":
-            self.Q = self.r_plan / (1.0 - config.gamma)  # optimistic start: the self-loop value
+            self.Q = self.r_plan / (1.0 - self._field("gamma"))  # optimistic start: the self-loop value
         else:
             self.Q = np.full((R, S, A), self.start_value)
         self.policy = np.zeros((R, S), dtype=np.intp)  # warm start of policy iteration
@@ -261,7 +262,7 @@ class PlanningAgent(CountModel):
 
     def _start_value(self) -> float | np.ndarray:
         """Q of every pair before any data: R_max / (1 - gamma) (the bonus agents override it)."""
-        return self._field("r_max") / (1.0 - self.config.gamma)
+        return self._field("r_max") / (1.0 - self._field("gamma"))
 
     def _planning_reward(self) -> np.ndarray:
         """`planning_reward`, with the start value on untried pairs when ``untried="start-value"``."""
@@ -392,7 +393,7 @@ class ZetaEBAgent(_ZetaAgent):
         self.Q = np.full_like(self.Q, self.start_value)  # Re23's start
 
     def _start_value(self) -> float:
-        return (self._field("r_max") + self._field("beta")) / (1.0 - self.config.gamma)
+        return (self._field("r_max") + self._field("beta")) / (1.0 - self._field("gamma"))
 
     def planning_reward(self) -> np.ndarray:
         return zeta_eb_reward(self.r_hat, self.zeta_plan, self._field("beta"))
@@ -459,7 +460,7 @@ class BEBAgent(PlanningAgent):
         self._prior_f = (self._field("prior_count", 3) * P).reshape(R * S * A, S)
 
     def _start_value(self) -> float:
-        return (self._field("r_max") + self._field("beta")) / (1.0 - self.config.gamma)
+        return (self._field("r_max") + self._field("beta")) / (1.0 - self._field("gamma"))
 
     def _planning_rows(self, f: np.ndarray) -> np.ndarray:
         if self.config.model == "empirical":
