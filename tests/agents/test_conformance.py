@@ -181,7 +181,7 @@ def test_per_run_parameters_batch_equals_each_run_alone(name, conventions):
         assert np.array_equal(batch.reward_int[:, j], alone.reward_int[:, 0]), j
 
 
-def test_per_run_values_are_checked_element_by_element_and_by_length():
+def test_per_run_values_are_checked_element_by_element_and_by_length(monkeypatch):
     cls = REGISTRY["bbn"].config_cls
     cfg = cls(C=[1, 2.5], gamma=np.array([0.9, 0.95]))
     assert cfg.C == (1.0, 2.5) and cfg.gamma == (0.9, 0.95) and hash(cfg) == hash(cls(C=(1.0, 2.5), gamma=(0.9, 0.95)))
@@ -197,5 +197,6 @@ def test_per_run_values_are_checked_element_by_element_and_by_length():
         REGISTRY["zeta-rmax"].config_cls(k=(3.0, 5.5))
     with pytest.raises(ValueError, match=r"`C` must hold one value per run \(3\); got 2"):
         make_agent("bbn", cls(C=(1.0, 2.0)), 3, S, A)
+    monkeypatch.setattr(REGISTRY["zeta-eb"].agent_cls, "SCALAR_ONLY", ("gamma",))  # a field it takes as one number
     with pytest.raises(ValueError, match="`gamma` must be a single number for this agent"):
         make_agent("zeta-eb", REGISTRY["zeta-eb"].config_cls(gamma=(0.9, 0.95)), 2, S, A)
