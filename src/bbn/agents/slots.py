@@ -28,7 +28,7 @@ import numpy as np
 from ..world.mdp import TabularMDP
 from ..world.slots import SlotWorld
 from . import AgentSpec, make_agent
-from .base import CountModel, _successor_table
+from .base import CountModel, _successor_table, check_run_lengths, per_run_fields
 from .bbn import BBNArrays, BBNConfig
 from .equations import argmax_random, zeta_from_counts, zeta_rmax_reward
 from .planning import ZetaRMaxConfig
@@ -252,6 +252,8 @@ def make_slot_agent(name: str, config: Any, n_runs: int, world: SlotWorld):
                          f"{', '.join(SLOT_AGENTS)}); run it on a dense world")
     spec = SLOT_AGENTS[name]
     cfg = spec.config() if config is None else config
+    # the slot BBN shares the dense BBN's arrays (per-run values included); the others take scalars
+    check_run_lengths(cfg, n_runs, unsupported=() if isinstance(cfg, BBNConfig) else tuple(per_run_fields(cfg)))
     return spec.agent_cls(cfg, n_runs, world.succ, world.n_actions)
 
 
