@@ -58,3 +58,18 @@ def test_gamma_is_validated():
     P, r = random_mdp(np.random.default_rng(0))
     with pytest.raises(ValueError, match="`gamma`"):
         value_iteration(r, P, 1.0)
+
+
+def test_policy_iteration_evaluates_only_unstable_elements_with_the_same_bits():
+    """A (2, 3) batch, warm-started from a policy some elements already hold: each element's
+    policy and value are bit-identical to the element solved alone (they stop at different times)."""
+    rng = np.random.default_rng(7)
+    P = rng.dirichlet(np.ones(6), size=(2, 3, 6, 3))
+    r = rng.normal(size=(2, 3, 6, 3))
+    pi0 = np.zeros((2, 3, 6), dtype=np.intp)
+    pi0[0, 0], _ = policy_iteration(r[0, 0], P[0, 0], 0.9)  # this element is stable from the start
+    pib, Vb = policy_iteration(r, P, 0.9, policy0=pi0)
+    assert pib.shape == (2, 3, 6) and Vb.shape == (2, 3, 6)
+    for i in np.ndindex(2, 3):
+        pij, Vj = policy_iteration(r[i], P[i], 0.9, policy0=pi0[i])
+        assert np.array_equal(pib[i], pij) and np.array_equal(Vb[i], Vj)

@@ -257,27 +257,37 @@ def policy_iteration(
     """Optimal deterministic policy and its exact value by Howard's policy iteration.
 
     Each improvement keeps the current action unless another is better by more
-    than ``1e-12 * (1 + |Q|)`` (no cycling between tied actions).  A batch element
-    whose policy is stable is re-evaluated identically, so the result of each
-    element does not depend on its batch.  Warm-started from `policy0`, it usually
-    stops after one or two evaluations.
+    than ``1e-12 * (1 + |Q|)`` (no cycling between tied actions).  Only the batch
+    elements whose policy may still improve are evaluated again (an element's numbers
+    never depend on its batch), so a large batch pays for its slowest element only on
+    that element.  Warm-started from `policy0`, it usually stops after one or two
+    evaluations.
 
     Returns
     -------
     policy : (..., S) and V : (..., S).
     """
-    S = r_sa.shape[-2]
+    S, A = r_sa.shape[-2:]
     batch = np.broadcast_shapes(r_sa.shape[:-2], P.shape[:-3])
-    pi = np.zeros(batch + (S,), dtype=np.intp) if policy0 is None else np.array(policy0, dtype=np.intp)
+    n = int(np.prod(batch))
+    r_f = np.broadcast_to(r_sa, batch + (S, A)).reshape(n, S, A)
+    P_f = np.broadcast_to(P, batch + (S, A, S)).reshape(n, S, A, S)
+    pi = np.zeros((n, S), dtype=np.intp) if policy0 is None else np.array(
+        np.broadcast_to(policy0, batch + (S,)), dtype=np.intp).reshape(n, S)
+    V_out = np.empty((n, S))
+    active = np.arange(n)  # the elements whose policy may still improve
     for _ in range(max_iter):
-        V = policy_evaluation(r_sa, P, pi, gamma)
-        Q = r_sa + gamma * np.einsum("...sat,...t->...sa", P, V)
-        q_pi = np.take_along_axis(Q, pi[..., None], axis=-1)[..., 0]
-        best = Q.argmax(axis=-1)
+        every = active.size == n
+        r_a, P_a, pi_a = (r_f, P_f, pi) if every else (r_f[active], P_f[active], pi[active])
+        V = policy_evaluation(r_a, P_a, pi_a, gamma)
+        Q = r_a + gamma * np.einsum("...sat,...t->...sa", P_a, V)
+        q_pi = np.take_along_axis(Q, pi_a[..., None], axis=-1)[..., 0]
         better = Q.max(axis=-1) > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
-        if not better.any():
-            return pi, V
-        pi = np.where(better, best, pi)
+        V_out[active] = V
+        pi[active] = np.where(better, Q.argmax(axis=-1), pi_a)
+        active = active[better.any(axis=1)]
+        if not active.size:
+            return pi.reshape(batch + (S,)), V_out.reshape(batch + (S,))
     raise RuntimeError(f"policy iteration did not stabilise in {max_iter} iterations (`max_iter`)")
 
 
