@@ -43,7 +43,7 @@ from bbn.agents.base import field_ranges, parse_range
 from bbn.engine.experiments import ExperimentConfig
 
 TINY = ("--runs", "2", "--steps", "20", "--agents", "bbn")
-SRC = Path(io.__file__).resolve().parents[1]
+SRC = Path(io.__file__).resolve().parents[2]
 
 
 def bbn(capsys, *argv):
@@ -174,7 +174,7 @@ def test_every_engine_module_is_hashed_and_report_modules_are_not(tmp_path):
     assert base == io.source_hash()  # the copy hashes like the original
     engine = {p.relative_to(pkg).as_posix() for p in io.engine_files(pkg)}
     for must in ("engine/experiments.py", "analysis/sweeps.py", "analysis/sensitivity.py", "analysis/claims.py",
-                 "engine/runner.py", "engine/scaling.py", "analysis/stats.py", "io.py", "pipeline.py",
+                 "engine/runner.py", "engine/scaling.py", "analysis/stats.py", "io/__init__.py", "io/results.py", "pipeline.py",
                  "agents/bbn.py", "agents/planning.py", "agents/slots.py", "world/mdp.py", "world/gridworld.py",
                  "world/schedules.py", "world/slots.py"):
         assert must in engine
@@ -228,7 +228,7 @@ def test_a_kill_between_the_two_renames_is_caught_on_reuse(tmp_path, capsys, mon
 def test_a_failure_inside_the_writer_keeps_the_old_pair(good_result, capsys, monkeypatch, exc, which):
     out_dir, npz, original = good_result
     before = {p: p.read_bytes() for p in (npz, npz.with_suffix(".json"))}
-    real, calls = io._tmp_write, []
+    real, calls = io.results._tmp_write, []
 
     def tmp_write(path, write):
         calls.append(path)
@@ -239,7 +239,7 @@ def test_a_failure_inside_the_writer_keeps_the_old_pair(good_result, capsys, mon
             return real(path, failing)
         return real(path, write)
 
-    monkeypatch.setattr(io, "_tmp_write", tmp_write)
+    monkeypatch.setattr(io.results, "_tmp_write", tmp_write)  # what write_result calls
     rc, out, err = run_tiny(capsys, out_dir, "--seed", "3")
     if isinstance(exc, OSError):
         line = one_line(err)
@@ -432,7 +432,7 @@ def test_a_full_disk_at_write_time_gives_one_line_and_no_file(tmp_path, capsys, 
         fh.write(b"some bytes")
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(io.np, "savez_compressed", full)
+    monkeypatch.setattr(np, "savez_compressed", full)
     rc, _, err = run_tiny(capsys, tmp_path)
     line = one_line(err)
     assert rc == 2 and "No space left on device" in line and "stationary.npz" in line
@@ -440,7 +440,7 @@ def test_a_full_disk_at_write_time_gives_one_line_and_no_file(tmp_path, capsys, 
 
 
 def test_too_little_room_is_found_before_the_work(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(io.shutil, "disk_usage", lambda p: shutil._ntuple_diskusage(10**9, 10**9 - 100, 100))
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: shutil._ntuple_diskusage(10**9, 10**9 - 100, 100))
     monkeypatch.setattr(experiments, "run_experiment", lambda *a, **k: pytest.fail("computed anyway"))
     rc, _, err = run_tiny(capsys, tmp_path)
     assert rc == 2 and "`--out`" in one_line(err) and "free" in err and files(tmp_path) == []
@@ -448,7 +448,7 @@ def test_too_little_room_is_found_before_the_work(tmp_path, capsys, monkeypatch)
 
 @pytest.mark.parametrize("argv", [("--steps", str(10 ** 12)), ("--runs", "100000")], ids=["steps-1e12", "runs-1e5"])
 def test_a_too_large_request_is_refused_before_allocating(tmp_path, capsys, monkeypatch, argv):
-    monkeypatch.setattr(io, "available_memory", lambda: 8 * 10**9)  # the same verdict on any machine
+    monkeypatch.setattr(io.resources, "available_memory", lambda: 8 * 10**9)  # the same verdict on any machine
     monkeypatch.setattr(experiments, "run_experiment", lambda *a, **k: pytest.fail("allocated anyway"))
     t0 = time.perf_counter()
     rc, _, err = bbn(capsys, "run", "stationary", *argv, "--out", tmp_path / "new")

@@ -1,0 +1,175 @@
+"""Files: atomic writes, verified result files, project paths, hashes, resources.
+
+Every path the package writes by default is resolved from the project root
+(`ROOT`, see `find_root`): the ``BBN_ROOT`` environment variable (or the CLI's
+``--root``), else the repository holding the current directory, else the current
+directory.  Never from where the package is installed (site-packages).
+
+A *result* is one ``.npz`` of arrays plus its JSON sidecar.  `write_result` records
+a content hash of the arrays (`arrays_hash`) in the sidecar and writes the pair
+under an exclusive lock of the folder (both temporary files first, then two
+renames); `read_result` reads the pair under a shared lock and accepts it only when
+the arrays reproduce that hash (and the sidecar carries the expected config and
+engine hashes).  A damaged, truncated, replaced, half-written or hash-less result
+is therefore never served: readers raise `DamagedResult` naming the file.
+
+The subpackage has one module per concern: `files` (atomic writes, content hashes, the
+one-line warning), `source` (the engine hash), `results` (verified result files) and
+`resources` (memory, disk space, versions); this module holds the project paths and
+re-exports every public name, so ``from bbn import io; io.write_result(...)`` is the one
+way to use them.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+
+from .files import (ARRAYS_HASH_KEY, _atomic, _tmp_write, arrays_hash, atomic_write_bytes,  # noqa: F401
+                    atomic_write_npz, atomic_write_text, canonical_json, file_sha256, warn)
+from .resources import (available_memory, check_memory, check_room, format_bytes,  # noqa: F401
+                        package_versions)
+from .results import (EXTRA_HASH_KEY, DamagedResult, MissingResult, StaleResult,  # noqa: F401
+                      UnverifiedResult, read_result, result_lock, verified, write_result)
+from .source import (REPORT_ONLY_MODULES, REPORT_ONLY_PACKAGES, engine_files, is_report_only,  # noqa: F401
+                     source_hash)
+
+__all__ = [
+    "ROOT",
+    "DATA_DIR",
+    "FIGURES_DIR",
+    "PAPER_DIR",
+    "ROOT_ENV",
+    "find_root",
+    "set_root",
+    "atomic_write_npz",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "source_hash",
+    "engine_files",
+    "REPORT_ONLY_MODULES",
+    "REPORT_ONLY_PACKAGES",
+    "is_report_only",
+    "QUICK_ROOT",
+    "file_sha256",
+    "arrays_hash",
+    "ARRAYS_HASH_KEY",
+    "UnverifiedResult",
+    "MissingResult",
+    "StaleResult",
+    "DamagedResult",
+    "read_result",
+    "verified",
+    "write_result",
+    "result_lock",
+    "warn",
+    "available_memory",
+    "check_memory",
+    "check_room",
+    "format_bytes",
+    "git_commit",
+    "package_versions",
+    "check_writable",
+    "nonempty_path",
+    "canonical_json",
+    "output_dirs",
+]
+
+#: The environment variable naming the project root explicitly.
+ROOT_ENV = "BBN_ROOT"
+
+
+def find_root(start: str | Path | None = None, environ: dict[str, str] | None = None) -> Path:
+    """The project root: ``$BBN_ROOT`` if set; else the nearest folder at or above
+    `start` (default: the current directory) holding both ``pyproject.toml`` and
+    ``data/`` (a checkout of this repository); else `start` itself.
+
+    >>> find_root("/", environ={"BBN_ROOT": "/srv/bbn"}).as_posix()
+    '/srv/bbn'
+    """
+    environ = os.environ if environ is None else environ
+    explicit = environ.get(ROOT_ENV, "").strip()
+    if explicit:
+        return Path(explicit).expanduser().resolve()
+    here = Path.cwd() if start is None else Path(start)
+    here = here.resolve()
+    for folder in (here, *here.parents):
+        if (folder / "pyproject.toml").is_file() and (folder / "data").is_dir():
+            return folder
+    return here
+
+
+def set_root(root: str | Path) -> Path:
+    """Make `root` the project root: `ROOT`, `DATA_DIR`, `FIGURES_DIR`, `PAPER_DIR` and
+    ``$BBN_ROOT`` (so notebook kernels started from here inherit it).  Code that read
+    the old values at import (default arguments) keeps them: pass paths explicitly there."""
+    global ROOT, DATA_DIR, FIGURES_DIR, PAPER_DIR
+    ROOT = Path(root).expanduser().resolve()
+    DATA_DIR, FIGURES_DIR, PAPER_DIR = ROOT / "data", ROOT / "figures", ROOT / "paper"
+    os.environ[ROOT_ENV] = str(ROOT)
+    return ROOT
+
+
+#: The project root, resolved once at import by `find_root` (`set_root` changes it).
+ROOT = find_root()
+DATA_DIR = ROOT / "data"
+FIGURES_DIR = ROOT / "figures"
+PAPER_DIR = ROOT / "paper"
+
+#: The folder of the quick preset's data, figures and notebooks (`python -m bbn data --quick`).
+QUICK_ROOT = ROOT / "build" / "quick"
+
+
+def git_commit(root: str | Path | None = None) -> str:
+    """HEAD commit of the repository at `root` (default `ROOT`, the project root resolved
+    above), with ``-dirty`` when its tree has changes; ``unknown`` when `root` is not the top
+    folder of a git repository (a folder inside someone else's repository is not this one)."""
+    root = str(Path(ROOT if root is None else root).resolve())
+    try:
+        top = subprocess.run(
+            ["git", "-C", root, "rev-parse", "--show-toplevel"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        if Path(top).resolve() != Path(root):
+            return "unknown"
+        head = subprocess.run(
+            ["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", root, "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True, text=True, timeout=10,
+        ).stdout.strip()
+        return head + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+
+def check_writable(directory: Path, option: str = "--out") -> Path:
+    """Create `directory` if needed and check a file can be written there (ValueError naming `option`)."""
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=directory, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"`{option}` directory {directory} cannot be written ({exc.strerror or exc})") from None
+    return directory
+
+
+def nonempty_path(text: str, option: str = "--out") -> Path:
+    """`text` as a Path; ValueError naming `option` when it is empty (``Path('')`` is the
+    working directory, which nobody means)."""
+    if not str(text).strip():
+        raise ValueError(f"`{option}` must not be empty")
+    return Path(text)
+
+
+def output_dirs(out: str | Path | None = None) -> tuple[Path, Path]:
+    """``(data_dir, figures_dir)``: the project's `DATA_DIR` and `FIGURES_DIR` when `out` is None,
+    else ``out/data`` and ``out/figures`` (quick runs and tests write there)."""
+    if out is None:
+        return DATA_DIR, FIGURES_DIR
+    out = Path(out)
+    return out / "data", out / "figures"
