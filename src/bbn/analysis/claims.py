@@ -5,7 +5,8 @@ Layout.  An experiment's arrays (`bbn.engine.experiments.load`) hold ``reward_ex
 one value per run (the summary metrics of `METRICS`), `comparison_table` compares a
 BBN variant with each baseline on each metric (`bbn.analysis.stats.compare_family`, Holm within
 each family), and `decide_claims` applies `VERDICT_RULE` to the parts of each claim of
-`CLAIMS`.  `bbn.report.markdown.write_claims_markdown` writes ``paper/claims.md``; every number in it comes
+`CLAIMS` (the claims and the rule, stated before any number, are `bbn.analysis.verdicts`).
+`bbn.report.markdown.write_claims_markdown` writes ``paper/claims.md``; every number in it comes
 from the data files, formatted with fixed formats, so the file regenerates byte for byte.
 
 Which BBN.  The paper defines eq. 5 (BBN) and eq. 6 ("to account for non-stationary
@@ -28,7 +29,7 @@ import warnings
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -39,6 +40,9 @@ from .metrics import (RECOVERY_BASELINE, RECOVERY_MARGIN, T_EARLY, WINDOW_AFTER_
                       change_windows)
 from ..engine.experiments import EXPERIMENTS, load
 from .robustness import robustness_from_files
+from .verdicts import (ALPHA, BASELINES, CLAIMS, N_RESAMPLES, N_RESAMPLES_QUICK, PENDING,  # noqa: F401
+                       POWER, PRIMARY_VARIANT, ROBUSTNESS_CLAIM, VARIANTS, VERDICT_RULE, VERDICTS,
+                       ClaimSpec, Part, Relation, combine_verdicts, part_verdict)
 
 __all__ = [
     "ALPHA", "POWER", "N_RESAMPLES", "N_RESAMPLES_QUICK", "T_EARLY", "WINDOW_AFTER_CHANGE",
@@ -49,59 +53,6 @@ __all__ = [
     "combine_verdicts", "decide_claims", "claims_table", "parts_table", "decide_robustness",
     "robustness_from_sweeps", "load_data",
 ]
-
-# --- fixed choices (stated in the generated markdown before any number) -----------------------
-ALPHA = 0.05
-"""Significance level of every decision (after Holm adjustment)."""
-POWER = 0.80
-"""Power defining the minimum detectable effect (MDE)."""
-N_RESAMPLES = 10_000
-"""Resamples of the permutation test and of the BCa bootstrap."""
-N_RESAMPLES_QUICK = 999
-"""Resamples in quick (smoke-test) mode."""
-BASELINES = ("zeta-rmax", "zeta-eb", "epsilon-greedy")
-"""The paper's baselines (its figures' agents besides BBN)."""
-VARIANTS = ("bbn", "bbn-ns")
-"""BBN candidates: eq. 5 (primary) and eq. 6 (secondary rows in non-stationary settings)."""
-PRIMARY_VARIANT = "bbn"
-VERDICTS = ("supported", "not supported", "contradicted", "inconclusive")
-PENDING = "pending (sweeps)"
-
-VERDICT_RULE = f"""\
-Each claim is split into *parts*. A part compares one BBN variant with one baseline on one
-per-run metric: d = mean(BBN) - mean(baseline) over the runs.
-
-- **Family and p-value.** A family is one setting x one metric x one BBN variant: its
-  comparisons with the three baselines (zeta-R-Max, zeta-EB, epsilon-greedy). The p-values
-  are Holm-adjusted within the family. The deciding p-value is the two-sided permutation
-  test of d ({N_RESAMPLES:,} resamples). For the variance parts it is the Brown-Forsythe test.
-- **CI.** The {1 - ALPHA:.0%} BCa bootstrap interval of d ({N_RESAMPLES:,} resamples).
-- **MDE.** The minimum detectable effect: the smallest Cohen's d that a two-sided two-sample
-  t test at alpha = {ALPHA} detects with power {POWER} at these sample sizes
-  ({stats.min_detectable_effect(20, 20, ALPHA, POWER):.2f} for 20 vs 20), times the pooled SD of the two samples. It is the smallest effect this design reliably sees.
-- **"BBN better than B"** (strict; "worse" is the same with the direction reversed; for an
-  error or a time, better means lower):
-  - *supported*: d points the claimed way and Holm p < {ALPHA};
-  - *contradicted*: d points the other way and Holm p < {ALPHA};
-  - *not supported*: Holm p >= {ALPHA} and the CI excludes every effect in the claimed
-    direction that is at least as large as the MDE (an equivalence-style statement);
-  - *inconclusive*: otherwise.
-- **"BBN not worse than B"** (the "only" in "outperformed only by"):
-  - *contradicted*: BBN is worse and Holm p < {ALPHA};
-  - *supported*: BBN is better and Holm p < {ALPHA}, or the CI excludes every shortfall at
-    least as large as the MDE;
-  - *inconclusive*: otherwise.
-- **Variance parts** ("significantly lower variance"): the metric is each run's absolute
-  deviation from its agent's median, |x - median(x)|. The Brown-Forsythe test is an ANOVA on
-  exactly these deviations, so "lower variance" is the part "better" on them, decided by the
-  Holm-adjusted Brown-Forsythe p.
-- **Claim = all of its parts.** It is contradicted if any part is contradicted. Otherwise it
-  is supported if every part is supported. Otherwise it is not supported if any part is not
-  supported. Otherwise it is inconclusive.
-- Words that no test can check ("slightly", "suggests ... biased toward exploration") are
-  not tested. Their magnitudes are in the tables.
-"""
-
 
 # --- metrics ------------------------------------------------------------------------------------
 #: The metrics of the claims: those of the registry `bbn.analysis.metrics.METRICS` that claims keep.
@@ -259,176 +210,6 @@ def _family(exp: str, arrays: Mapping[str, np.ndarray], metric: str, variant: st
     df.insert(0, "experiment", exp)
     return df
 
-
-# --- verdicts -------------------------------------------------------------------------------------
-Relation = Literal["better", "worse", "not worse"]
-
-
-def part_verdict(
-    relation: Relation,
-    *,
-    higher_is_better: bool,
-    diff: float,
-    ci_low: float,
-    ci_high: float,
-    p: float,
-    mde: float,
-    alpha: float = ALPHA,
-) -> str:
-    """Verdict of one part by `VERDICT_RULE` (``diff = mean(BBN) - mean(baseline)``).
-
-    `p` is the Holm-adjusted deciding p-value (NaN counts as not significant), `mde` the
-    minimum detectable effect in the metric's units (>= 0).  A NaN CI bound never excludes
-    anything.
-
-    >>> part_verdict("worse", higher_is_better=False, diff=-0.1, ci_low=-0.2, ci_high=0.0,
-    ...              p=0.01, mde=0.05)
-    'contradicted'
-    >>> part_verdict("not worse", higher_is_better=True, diff=-1.0, ci_low=-2.0, ci_high=0.5,
-    ...              p=0.4, mde=3.0)
-    'supported'
-    """
-    if relation not in ("better", "worse", "not worse"):
-        raise ValueError(f"`relation` must be 'better', 'worse' or 'not worse'; got {relation!r}")
-    if not mde >= 0:
-        raise ValueError(f"`mde` must be >= 0; got {mde}")
-    # s = +1 when the claim expects d > 0 (BBN's mean above the baseline's), -1 when d < 0
-    good = 1.0 if higher_is_better else -1.0
-    s = -good if relation == "worse" else good
-    significant = bool(p < alpha)  # False for NaN
-    toward, against = s * diff > 0, s * diff < 0
-    # the CI bound in the claimed direction, and the one against it, on the oriented axis s*d
-    far = s * ci_high if s > 0 else s * ci_low
-    near = s * ci_low if s > 0 else s * ci_high
-    if relation == "not worse":
-        if significant and against:
-            return "contradicted"
-        if (significant and toward) or near > -mde:
-            return "supported"
-        return "inconclusive"
-    if significant and toward:
-        return "supported"
-    if significant and against:
-        return "contradicted"
-    if far < mde:
-        return "not supported"
-    return "inconclusive"
-
-
-def combine_verdicts(verdicts: Sequence[str]) -> str:
-    """The verdict of a claim from those of its parts (all must hold; see `VERDICT_RULE`).
-
-    >>> combine_verdicts(["supported", "supported"]), combine_verdicts(["supported", "contradicted"])
-    ('supported', 'contradicted')
-    >>> combine_verdicts(["not supported", "inconclusive"])
-    'not supported'
-    """
-    if not verdicts:
-        raise ValueError("`verdicts` must not be empty")
-    bad = [v for v in verdicts if v not in VERDICTS]
-    if bad:
-        raise ValueError(f"`verdicts` must be among {', '.join(VERDICTS)}; got {bad[0]!r}")
-    if "contradicted" in verdicts:
-        return "contradicted"
-    if all(v == "supported" for v in verdicts):
-        return "supported"
-    if "not supported" in verdicts:
-        return "not supported"
-    return "inconclusive"
-
-
-# --- the claims -----------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Part:
-    """One comparison of a claim: BBN is `relation` than `baseline` on `metric`."""
-
-    metric: str
-    baseline: str
-    relation: Relation
-
-
-@dataclass(frozen=True)
-class ClaimSpec:
-    """A claim of section 5 and the test that decides it (all parts must hold)."""
-
-    id: str
-    setting: str
-    quote: str
-    """The paper's words, short."""
-    test: str
-    """What is tested, in words."""
-    parts: tuple[Part, ...]
-    variants: tuple[str, ...] = ("bbn",)
-    """BBN variants decided (the first is the primary row)."""
-    secondary_metrics: tuple[str, ...] = ()
-    """Each gives a secondary row: the same parts on that metric instead."""
-    note: str = ""
-
-
-def _all(metric: str, relation: Relation = "better") -> tuple[Part, ...]:
-    return tuple(Part(metric, b, relation) for b in BASELINES)
-
-
-CLAIMS: tuple[ClaimSpec, ...] = (
-    ClaimSpec(
-        "C1", "stationary",
-        "BBN is slightly outperformed by only zeta-R-max after 1,000 steps",
-        "cumulative reward at t = 1000: BBN worse than zeta-R-Max; not worse than zeta-EB or epsilon-greedy",
-        (Part("cum_reward_1000", "zeta-rmax", "worse"), Part("cum_reward_1000", "zeta-eb", "not worse"),
-         Part("cum_reward_1000", "epsilon-greedy", "not worse")),
-        secondary_metrics=("cum_reward_final",),
-        note="'slightly' is not tested; stationary worlds use eq. 5, so only bbn is decided",
-    ),
-    ClaimSpec(
-        "C2", "stationary",
-        "In terms of precision of the forward model, BBN outperforms all other algorithms",
-        "final L1 transition error: BBN lower than every baseline",
-        _all("l1_final"), secondary_metrics=("l1_auc",),
-    ),
-    ClaimSpec(
-        "C3", "single-change",
-        "BBN outperforms zeta-EB and is outperformed by zeta-R-max in terms of cumulative reward",
-        "final cumulative reward: BBN above zeta-EB and below zeta-R-Max",
-        (Part("cum_reward_final", "zeta-eb", "better"), Part("cum_reward_final", "zeta-rmax", "worse")),
-        variants=VARIANTS, secondary_metrics=("reward_after_change", "cum_reward_auc"),
-    ),
-    ClaimSpec(
-        "C4", "single-change",
-        "it recovers slightly more slowly than zeta-EB, though faster than zeta-R-max in terms of transition error",
-        "time to recover the pre-change L1 error: BBN longer than zeta-EB, shorter than zeta-R-Max",
-        (Part("recovery_time", "zeta-eb", "worse"), Part("recovery_time", "zeta-rmax", "better")),
-        variants=VARIANTS, secondary_metrics=("l1_excess_after_change",),
-        note="'slightly' is not tested",
-    ),
-    ClaimSpec(
-        "C5", "periodic-change",
-        "BBN outperforms all other algorithms in terms of cumulative reward",
-        "final cumulative reward: BBN above every baseline",
-        _all("cum_reward_final"), variants=VARIANTS,
-        secondary_metrics=("reward_after_change", "cum_reward_auc"),
-    ),
-    ClaimSpec(
-        "C6", "periodic-change",
-        "[BBN outperforms all other algorithms in terms of] transition error",
-        "AUC of the L1 transition error: BBN lower than every baseline",
-        _all("l1_auc"), variants=VARIANTS, secondary_metrics=("l1_final",),
-        note="primary metric is the AUC: with a change every 200 steps the final value is one phase of the cycle",
-    ),
-    ClaimSpec(
-        "C7", "periodic-change",
-        "with a significantly lower variance",
-        "Brown-Forsythe: BBN's spread lower than every baseline's, for the final cumulative reward and "
-        "for the final L1 error",
-        _all("spread_cum_reward_final") + _all("spread_l1_final"), variants=VARIANTS,
-    ),
-)
-
-ROBUSTNESS_CLAIM = ClaimSpec(
-    "C8", "sweeps",
-    "The goal of the experiments is to study the robustness of BBN w.r.t. the algorithm hyper-parameters",
-    "decided by the hyper-parameter sweeps (`bbn.analysis.sweeps`, notebook 06) through `robustness_from_sweeps`",
-    (),
-)
 
 
 @dataclass(frozen=True)
