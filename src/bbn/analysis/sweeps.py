@@ -10,16 +10,11 @@ two cells differ only by the parameter values.  A cell's numbers depend only on
 its config (the seeds are keyed by root seed, agent name and run index), so the
 results are bit-identical for any number of jobs and any joblib backend (tested).
 
-One ``.npz`` plus a JSON sidecar per sweep go to ``<data_dir>/sweeps/<name>.*``,
-written as one verified unit (`bbn.io.write_result`); a sweep whose sidecar carries
-the same config hash and engine hash, and whose arrays reproduce the sidecar's array
-hash, is reused, not recomputed (as `bbn.engine.experiments.run` does); a damaged one is
+One ``.npz`` plus a JSON sidecar per sweep go to ``<data_dir>/sweeps/<name>.*``
+(`bbn.analysis.sweep_files`: `SweepResult`, the file layout, the cache check); a sweep whose
+sidecar carries the same config hash and engine hash, and whose arrays reproduce the sidecar's
+array hash, is reused, not recomputed (as `bbn.engine.experiments.run` does); a damaged one is
 recomputed with a one-line warning naming the file.
-
-Layout of a sweep file (grid shape ``(n_1[, n_2])``, ``R`` runs):
-``<metric>`` is ``(n_1[, n_2], R)``, ``<metric>_mean`` is ``(n_1[, n_2])``,
-``values_0[, values_1]`` the grid values, ``param_names``, ``runs`` and
-``cell_wall_time_s``.
 
 Command line::
 
@@ -33,29 +28,13 @@ paper's values (factor-2 steps; gamma and delta by factor-2 steps of the horizon
 Sweeps on a cluster
 -------------------
 Cells are dispatched by ``joblib.Parallel(n_jobs=jobs)`` under whatever backend is
-active, so the same code runs on a Dask or Ray cluster (neither is installed here;
-the switch itself is tested with joblib's built-in backends)::
-
-    # Dask: pip install "dask[distributed]"
-    from distributed import Client
-    import joblib
-    from bbn.analysis.sweeps import default_sweeps, run_sweeps
-    client = Client("tcp://scheduler:8786")      # or Client() for a local cluster
-    with joblib.parallel_config(backend="dask"):
-        run_sweeps(default_sweeps(), jobs=-1)
-
-    # Ray: pip install "ray[default]"
-    import ray
-    from ray.util.joblib import register_ray
-    ray.init(address="auto")
-    register_ray()
-    with joblib.parallel_config(backend="ray"):
-        run_sweeps(default_sweeps(), jobs=-1)
-
-The workers need the `bbn` package (``pip install -e .`` in the same environment
-on every node); results come back to the calling process, which writes the files.
-From the command line, ``--backend NAME`` selects any backend registered in that
-process (loky, threading, multiprocessing; dask once a `Client` exists).
+active, so the same code runs on a Dask or Ray cluster inside
+``joblib.parallel_config(backend="dask")`` (or ``"ray"``); the README's "Sweeps on a
+cluster" shows both set-ups (neither is installed here; the switch itself is tested with
+joblib's built-in backends).  The workers need the `bbn` package; results come back to the
+calling process, which writes the files.  From the command line, ``--backend NAME`` selects
+any backend registered in that process (loky, threading, multiprocessing; dask once a
+`Client` exists).
 """
 
 from __future__ import annotations
@@ -73,7 +52,7 @@ import sys
 import time
 import warnings
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -85,10 +64,9 @@ from tqdm.auto import tqdm
 from .. import _default_interrupt, io
 from ..agents import REGISTRY, make_config
 from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig, _shape, compute, estimate_memory
-from ..engine.runner import worlds_for_runs
-from ..world.gridworld import GridConfig
-from ..world.mdp import world_arrays, worlds_arrays
 from .metrics import METRICS as REGISTRY_METRICS
+from .sweep_files import (METRICS, SweepResult, _from_arrays, _save, _source_hash,  # noqa: F401
+                          _verified, _world_arrays, load_sweep, sweep_paths)
 
 __all__ = [
     "METRICS",
@@ -104,8 +82,6 @@ __all__ = [
     "main",
 ]
 
-#: Summary metrics kept per cell and run (names, meanings and functions: `bbn.analysis.metrics.METRICS`).
-METRICS: tuple[str, ...] = ("cum_reward_final", "l1_final", "cum_reward_auc", "l1_auc", "policy_value_error_final")
 
 GRIDS: dict[str, tuple[tuple[str, tuple[Any, ...]], ...]] = {
     "bbn": (("C", (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0)), ("gamma", (0.8, 0.9, 0.95, 0.975, 0.9875))),
@@ -232,48 +208,6 @@ class Sweep:
         return hashlib.sha256(io.canonical_json(key).encode()).hexdigest()[:16]
 
 
-@dataclass
-class SweepResult:
-    """The summary metrics of a computed (or loaded) sweep.
-
-    ``per_run[metric]`` is ``shape + (R,)``; `mean` reduces the run axis.
-    """
-
-    sweep: Sweep
-    per_run: dict[str, np.ndarray]
-    cell_wall_time_s: np.ndarray
-    meta: dict[str, Any] = field(default_factory=dict)
-    computed: bool = True
-
-    def mean(self, metric: str) -> np.ndarray:
-        """Cell means of `metric`, shaped like the grid."""
-        return self._metric(metric).mean(axis=-1)
-
-    def sem(self, metric: str) -> np.ndarray:
-        """Standard error of each cell mean (ddof=1; 0 with one run)."""
-        x = self._metric(metric)
-        if x.shape[-1] < 2:
-            return np.zeros(x.shape[:-1])
-        return x.std(axis=-1, ddof=1) / np.sqrt(x.shape[-1])
-
-    def _metric(self, metric: str) -> np.ndarray:
-        if metric not in self.per_run:
-            raise ValueError(f"`metric` must be one of {', '.join(self.per_run)}; got {metric!r}")
-        return self.per_run[metric]
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        sw = self.sweep
-        out: dict[str, np.ndarray] = {"param_names": np.array(sw.params)}
-        for i, vals in enumerate(sw.values):
-            out[f"values_{i}"] = np.asarray(vals, dtype=float)
-        for m, x in self.per_run.items():
-            out[m] = x
-            out[f"{m}_mean"] = x.mean(axis=-1)
-        out["runs"] = np.arange(sw.n_runs)
-        out["cell_wall_time_s"] = self.cell_wall_time_s
-        return out
-
-
 def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
     """Compute one cell: one `compute(cfg)` call, reduced to `METRICS` (each ``(R,)``).
 
@@ -288,75 +222,6 @@ def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
 
 
 # -- files ------------------------------------------------------------------------------------
-def sweep_paths(name: str, data_dir: Path = io.DATA_DIR) -> tuple[Path, Path]:
-    """``(<data_dir>/sweeps/<name>.npz, .json)``."""
-    d = Path(data_dir) / "sweeps"
-    return d / f"{name}.npz", d / f"{name}.json"
-
-
-def _source_hash() -> str:
-    """The engine hash (`bbn.io.source_hash`: this module, `run_cell` and `bbn.analysis.stats` included)."""
-    return io.source_hash()
-
-
-def _verified(sweep: Sweep, data_dir: Path, *, warn: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
-    """Arrays and sidecar of `sweep` in `data_dir` when they are a verified, up-to-date result;
-    None otherwise (`bbn.io.verified`: a damaged result also prints a one-line warning)."""
-    expect = {"config_hash": sweep.hash(), "source_hash": _source_hash()}
-    return io.verified(*sweep_paths(sweep.name, data_dir), expect, warn_damaged=warn)
-
-
-def _save(result: SweepResult, data_dir: Path) -> Path:
-    sw = result.sweep
-    npz, side = sweep_paths(sw.name, data_dir)
-    meta = {
-        **result.meta,
-        "sweep": sw.to_dict(),
-        "name": sw.name,
-        "config_hash": sw.hash(),
-        "source_hash": _source_hash(),
-        "root_seed": sw.seed,
-        "agent_config": asdict(make_config(sw.agent, **dict(sw.fixed))),
-        "default_index": list(sw.default_index()),
-        "cells": [{"index": list(idx), "config_hash": cfg.hash(),
-                   "values": {p: vals[i] for p, vals, i in zip(sw.params, sw.values, idx)}}
-                  for idx, cfg in sw.cells()],
-        "metrics": METRICS,
-        "array_layout": "<metric>: grid shape + (run,); <metric>_mean: grid shape; values_i: grid axis i",
-        "versions": io.package_versions(),
-        "git_commit": io.git_commit(),
-    }
-    meta["world_saved"] = npz.with_suffix(".world.npz").name
-    io.write_result(npz, side, result.arrays(), meta, extra={meta["world_saved"]: _world_arrays(sw)})
-    return npz
-
-
-def _world_arrays(sw: Sweep) -> dict[str, np.ndarray]:
-    """The world(s) every cell of `sw` ran on, stored beside its data (as `bbn.engine.experiments.run` does)."""
-    runs = list(range(sw.n_runs))
-    worlds, _ = worlds_for_runs(runs, sw.seed, world=None, world_per_run=sw.world_per_run, grid=GridConfig())
-    return worlds_arrays(worlds, np.array(runs)) if sw.world_per_run else world_arrays(worlds[0])
-
-
-def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:
-    """The stored result of `sweep` in `data_dir` (ValueError naming the file if missing, stale
-    or damaged)."""
-    npz, side = sweep_paths(sweep.name, data_dir)
-    try:
-        arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash()})
-    except io.UnverifiedResult as exc:
-        raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.analysis.sweeps"
-                         f"{'' if Path(data_dir).resolve() == io.DATA_DIR.resolve() else f' --out {data_dir}'}`") from None
-    return _from_arrays(arrays, sweep, meta)
-
-
-def _from_arrays(arrays: dict[str, np.ndarray], sweep: Sweep, meta: dict[str, Any]) -> SweepResult:
-    missing = [m for m in (*METRICS, "cell_wall_time_s") if m not in arrays]
-    if missing:
-        raise ValueError(f"sweep `{sweep.name}`: its data file lacks the array {missing[0]!r}")
-    return SweepResult(sweep, {m: arrays[m] for m in METRICS}, arrays["cell_wall_time_s"], meta=meta, computed=False)
-
-
 def load_sweep_file(npz: str | Path) -> SweepResult:
     """A sweep file read by path (its `Sweep` rebuilt from the sidecar; the arrays are verified
     against the sidecar's array hash, but not checked for staleness)."""
