@@ -12,7 +12,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
 from ..world.gridworld import MOVES, intended_cell
-from .plots import _wrap, style
+from .style import _wrap, style
 
 __all__ = ["world_panel", "world_figure"]
 
@@ -70,33 +70,55 @@ def world_panel(
         raise ValueError("`mdp` has no grid layout to draw (mdp.layout is None)")
     rows, cols = layout.shape
     S = rows * cols
-    gray, noisy, goal, red = set(layout.gray), set(layout.noisy), set(layout.goal), set(layout.red)
     if policy is not None and np.shape(policy) != (S,):
         raise ValueError(f"`policy` must have shape ({S},); got {np.shape(policy)}")
     if V is not None and np.shape(V) != (S,):
         raise ValueError(f"`V` must have shape ({S},); got {np.shape(V)}")
-
-    image = None
-    dark = np.zeros(S, dtype=bool)  # cells drawn dark: their marks are white
-    if V is None:
-        for s in range(S):
-            kind = "gray" if s in gray else "noisy" if s in noisy else "low"
-            r, c = divmod(s, cols)
-            ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, facecolor=_CELL_COLORS[kind], edgecolor="none"))
-            dark[s] = kind == "noisy"
-    else:
-        V = np.asarray(V, dtype=float)
-        image = ax.imshow(V.reshape(rows, cols), cmap=cmap, origin="upper", interpolation="nearest", zorder=0)
-        rgba = image.cmap(image.norm(V))
-        dark = (0.299 * rgba[:, 0] + 0.587 * rgba[:, 1] + 0.114 * rgba[:, 2]) < 0.5
+    V = None if V is None else np.asarray(V, dtype=float)
+    image, dark = _backgrounds(ax, layout, V, cmap)
     ink = np.where(dark, "white", "black")
-
     for k in range(rows + 1):  # cell borders
         ax.plot([-0.5, cols - 0.5], [k - 0.5, k - 0.5], color="#555555", linewidth=0.8, zorder=1)
     for k in range(cols + 1):
         ax.plot([k - 0.5, k - 0.5], [-0.5, rows - 0.5], color="#555555", linewidth=0.8, zorder=1)
+    _cell_marks(ax, mdp, V, ink, numbers)
+    if policy is not None:
+        _policy_arrows(ax, mdp, np.asarray(policy), ink, half=0.3 if V is None else 0.2)  # shorter beside values
+    ax.set_xlim(-0.5, cols - 0.5)
+    ax.set_ylim(rows - 0.5, -0.5)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.grid(False)
+    for spine in ax.spines.values():
+        spine.set_visible(False)
+    return image
 
+
+def _backgrounds(ax: Axes, layout, V: np.ndarray | None, cmap: str):
+    """The cells' fill: their types (no `V`) or a heatmap of `V`; (image or None, which cells are dark)."""
+    rows, cols = layout.shape
+    S = rows * cols
+    if V is not None:
+        image = ax.imshow(V.reshape(rows, cols), cmap=cmap, origin="upper", interpolation="nearest", zorder=0)
+        rgba = image.cmap(image.norm(V))
+        return image, (0.299 * rgba[:, 0] + 0.587 * rgba[:, 1] + 0.114 * rgba[:, 2]) < 0.5
+    gray, noisy = set(layout.gray), set(layout.noisy)
+    dark = np.zeros(S, dtype=bool)  # cells drawn dark: their marks are white
     for s in range(S):
+        kind = "gray" if s in gray else "noisy" if s in noisy else "low"
+        r, c = divmod(s, cols)
+        ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, facecolor=_CELL_COLORS[kind], edgecolor="none"))
+        dark[s] = kind == "noisy"
+    return None, dark
+
+
+def _cell_marks(ax: Axes, mdp, V: np.ndarray | None, ink: np.ndarray, numbers: bool) -> None:
+    """Per cell: I or G, the cell index (`numbers`), and its value (with `V`) or a red dot (a changing cell)."""
+    layout = mdp.layout
+    cols = layout.shape[1]
+    goal, red = set(layout.goal), set(layout.red)
+    for s in range(layout.shape[0] * cols):
         r, c = divmod(s, cols)
         if s == mdp.start or s in goal:
             ax.text(c - 0.42, r - 0.40, "I" if s == mdp.start else "G", ha="left", va="top", fontsize=11,
@@ -110,31 +132,24 @@ def world_panel(
             ax.plot(c + 0.32, r - 0.32, marker="o", markersize=6.5, color=_RED_DOT, markeredgecolor="white",
                     markeredgewidth=0.6, zorder=5)
 
-    if policy is not None:
-        on_path = set(_greedy_path(np.asarray(policy), mdp.start, layout.shape, sorted(goal))[:-1])
-        half = 0.3 if V is None else 0.2  # shorter beside the value labels
-        for s in range(S):
-            r, c = divmod(s, cols)
-            dr, dc = MOVES[int(policy[s])]
-            bold = s in on_path
-            if (dr, dc) == (0, 0):
-                ax.plot(c, r, marker="o", markersize=7 if bold else 5, markerfacecolor="none",
-                        markeredgecolor=ink[s], markeredgewidth=2.0 if bold else 1.2, zorder=4)
-                continue
-            ax.annotate("", xy=(c + half * dc, r + half * dr), xytext=(c - half * dc, r - half * dr),
-                        arrowprops=dict(arrowstyle="-|>", color=ink[s], linewidth=2.4 if bold else 1.1,
-                                        mutation_scale=14 if bold else 9, shrinkA=0, shrinkB=0),
-                        zorder=4)
 
-    ax.set_xlim(-0.5, cols - 0.5)
-    ax.set_ylim(rows - 0.5, -0.5)
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.grid(False)
-    for spine in ax.spines.values():
-        spine.set_visible(False)
-    return image
+def _policy_arrows(ax: Axes, mdp, policy: np.ndarray, ink: np.ndarray, half: float) -> None:
+    """An arrow per cell for its action (a ring for *stay*), bold on the path from the start."""
+    layout = mdp.layout
+    cols = layout.shape[1]
+    on_path = set(_greedy_path(policy, mdp.start, layout.shape, sorted(set(layout.goal)))[:-1])
+    for s in range(layout.shape[0] * cols):
+        r, c = divmod(s, cols)
+        dr, dc = MOVES[int(policy[s])]
+        bold = s in on_path
+        if (dr, dc) == (0, 0):
+            ax.plot(c, r, marker="o", markersize=7 if bold else 5, markerfacecolor="none",
+                    markeredgecolor=ink[s], markeredgewidth=2.0 if bold else 1.2, zorder=4)
+            continue
+        ax.annotate("", xy=(c + half * dc, r + half * dr), xytext=(c - half * dc, r - half * dr),
+                    arrowprops=dict(arrowstyle="-|>", color=ink[s], linewidth=2.4 if bold else 1.1,
+                                    mutation_scale=14 if bold else 9, shrinkA=0, shrinkB=0),
+                    zorder=4)
 
 
 def world_figure(
