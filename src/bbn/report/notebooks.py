@@ -30,7 +30,6 @@ if __name__ == "__main__":  # python -m bbn.report.notebooks: Ctrl-C while the i
 import argparse
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -217,8 +216,6 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
         When a cell fails (or the kernel dies or a cell times out), naming the notebook
         and the cell.  A notebook written in place is then left as it was.
     """
-    from nbclient import NotebookClient
-
     path = Path(path)
     source = read_notebook(path)
     try:
@@ -227,20 +224,38 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
         raise NotebookError(path, None, "", str(exc)) from None
     root = output_root(quick, out)
     target = path if root is None else root / "notebooks" / path.name
-
-    # map positions in the executed notebook back to cells of the file (without the injected cell)
-    file_index = []
-    k = 0
-    for cell in nb.cells:
-        injected = INJECTED_TAG in _tags(cell)
-        file_index.append(None if injected else k + 1)
-        k += not injected
     current: dict[str, Any] = {"index": None}
 
     def on_cell_start(cell: Any, cell_index: int, **_: Any) -> None:
         current["index"] = cell_index
 
-    client = NotebookClient(
+    client = _client(nb, path, timeout, on_cell_start)
+    interrupted = _Interrupts()
+    try:
+        client.execute(cleanup_kc=True)
+    except Exception as exc:  # CellExecutionError, CellTimeoutError, DeadKernelError, kernel start failures
+        # Ctrl-C while a cell runs: nbclient's own SIGINT handler shuts the kernel down (it records
+        # `_async_cleanup_kernel_future`), and the cell then fails with DeadKernelError or an
+        # AssertionError of the second cleanup; outside the event loop our handler saw it
+        if interrupted() or getattr(client, "_async_cleanup_kernel_future", None) is not None:
+            raise KeyboardInterrupt from None
+        if target != path:  # keep the partial notebook next to the other outputs, for debugging
+            _write(_stable(nb, keep_injected=True), target)
+        raise _cell_error(path, nb, current["index"], exc) from exc
+    finally:
+        interrupted.restore()
+    if interrupted() or getattr(client, "_async_cleanup_kernel_future", None) is not None:
+        raise KeyboardInterrupt
+    _stable(nb, keep_injected=target != path)  # a copy elsewhere shows the parameters it ran with
+    _write(nb, target)
+    return nb
+
+
+def _client(nb, path: Path, timeout: int, on_cell_start):
+    """The `nbclient.NotebookClient` of one execution: a fresh kernel in the notebook's folder."""
+    from nbclient import NotebookClient
+
+    return NotebookClient(
         nb,
         km=_kernel_manager(),
         timeout=timeout,
@@ -251,29 +266,18 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
         on_cell_start=on_cell_start,
         shutdown_kernel="immediate",  # every cell has finished: nothing to wait for
     )
-    interrupted = _watch_interrupts()
-    try:
-        client.execute(cleanup_kc=True)
-    except Exception as exc:  # CellExecutionError, CellTimeoutError, DeadKernelError, kernel start failures
-        # Ctrl-C while a cell runs: nbclient's own SIGINT handler shuts the kernel down (it records
-        # `_async_cleanup_kernel_future`), and the cell then fails with DeadKernelError or an
-        # AssertionError of the second cleanup; outside the event loop our handler saw it
-        if interrupted() or getattr(client, "_async_cleanup_kernel_future", None) is not None:
-            raise KeyboardInterrupt from None
-        i = current["index"]
-        cell = nb.cells[i] if i is not None else None
-        reason = _reason(exc)
-        if target != path:  # keep the partial notebook next to the other outputs, for debugging
-            _write(_stable(nb, keep_injected=True), target)
-        raise NotebookError(path, file_index[i] if i is not None else None,
-                            cell.source if cell is not None else "", reason) from exc
-    finally:
-        interrupted.restore()
-    if interrupted() or getattr(client, "_async_cleanup_kernel_future", None) is not None:
-        raise KeyboardInterrupt
-    _stable(nb, keep_injected=target != path)  # a copy elsewhere shows the parameters it ran with
-    _write(nb, target)
-    return nb
+
+
+def _cell_error(path: Path, nb, i: int | None, exc: Exception) -> NotebookError:
+    """The `NotebookError` of cell `i` of the executed `nb`, numbered as in the file (no injected cell)."""
+    file_index, k = [], 0
+    for cell in nb.cells:
+        injected = INJECTED_TAG in _tags(cell)
+        file_index.append(None if injected else k + 1)
+        k += not injected
+    cell = nb.cells[i] if i is not None else None
+    return NotebookError(path, file_index[i] if i is not None else None,
+                         cell.source if cell is not None else "", _reason(exc))
 
 
 class _Interrupts:
@@ -300,10 +304,6 @@ class _Interrupts:
             self.previous = None
 
 
-def _watch_interrupts() -> _Interrupts:
-    return _Interrupts()
-
-
 def _reason(exc: Exception) -> str:
     """One line saying why a cell failed."""
     ename, evalue = getattr(exc, "ename", None), getattr(exc, "evalue", None)
@@ -321,10 +321,7 @@ def _write(nb, target: Path) -> None:
     io.atomic_write_text(target, text if text.endswith("\n") else text + "\n")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """The command line (see the module docstring); returns the exit status."""
-    _default_interrupt()
-
+def _parser() -> argparse.ArgumentParser:
     class Parser(argparse.ArgumentParser):
         def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
             print(f"bbn.report.notebooks: error: {message}", file=sys.stderr)
@@ -337,6 +334,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                    "(default: the project's data/ and figures/, notebooks in place; build/quick with --quick)")
     p.add_argument("--timeout", type=int, default=600, metavar="S", help="seconds a single cell may run (600)")
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="notebooks executed at once (1)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line (see the module docstring); returns the exit status."""
+    _default_interrupt()
+    p = _parser()
     try:
         args = p.parse_args(argv)
         if args.timeout < 1:
@@ -353,34 +357,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("bbn.report.notebooks: interrupted (no partial file was written)", file=sys.stderr)
         return 130
     t_all = time.perf_counter()
-
-    def one(nb: str) -> int:
-        t0 = time.perf_counter()
-        try:
-            execute(nb, quick=args.quick, out=args.out, timeout=args.timeout)
-        except NotebookError as exc:
-            print(f"bbn.report.notebooks: error: {exc}", file=sys.stderr)
-            return 1
-        except (ValueError, OSError) as exc:  # e.g. the executed notebook cannot be written (full disk)
-            print(f"bbn.report.notebooks: error: {nb}: {exc}", file=sys.stderr)
-            return 2
-        except KeyboardInterrupt:
-            print(f"bbn.report.notebooks: interrupted in {nb} (it was not rewritten; a rerun starts it again)",
-                  file=sys.stderr)
-            return 130
-        print(f"{nb}: {time.perf_counter() - t0:6.1f} s", flush=True)
-        return 0
-
     try:
         if args.jobs == 1:
             for nb in args.notebooks:
-                rc = one(nb)
+                rc = _execute_one(nb, args)
                 if rc:
                     return rc
         else:  # independent notebooks (they only read the data), each in its own kernel
-
             with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-                codes = list(pool.map(one, args.notebooks))
+                codes = list(pool.map(lambda nb: _execute_one(nb, args), args.notebooks))
             if any(codes):
                 return 130 if 130 in codes else max(codes)
     except KeyboardInterrupt:
@@ -388,6 +373,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     n = len(args.notebooks)
     print(f"total: {time.perf_counter() - t_all:.1f} s for {n} notebook{'s' if n > 1 else ''}", flush=True)
+    return 0
+
+
+def _execute_one(nb: str, args: argparse.Namespace) -> int:
+    """`execute` one notebook of the command line; its exit status (errors: one line on stderr)."""
+    t0 = time.perf_counter()
+    try:
+        execute(nb, quick=args.quick, out=args.out, timeout=args.timeout)
+    except NotebookError as exc:
+        print(f"bbn.report.notebooks: error: {exc}", file=sys.stderr)
+        return 1
+    except (ValueError, OSError) as exc:  # e.g. the executed notebook cannot be written (full disk)
+        print(f"bbn.report.notebooks: error: {nb}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"bbn.report.notebooks: interrupted in {nb} (it was not rewritten; a rerun starts it again)",
+              file=sys.stderr)
+        return 130
+    print(f"{nb}: {time.perf_counter() - t0:6.1f} s", flush=True)
     return 0
 
 
