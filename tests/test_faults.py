@@ -174,7 +174,8 @@ def test_every_engine_module_is_hashed_and_report_modules_are_not(tmp_path):
     assert base == io.source_hash()  # the copy hashes like the original
     engine = {p.relative_to(pkg).as_posix() for p in io.engine_files(pkg)}
     for must in ("engine/experiments.py", "analysis/sweeps.py", "analysis/sensitivity.py", "analysis/claims.py",
-                 "engine/runner.py", "engine/scaling.py", "analysis/stats.py", "io/__init__.py", "io/results.py", "pipeline.py",
+                 "engine/runner.py", "engine/scaling.py", "analysis/stats.py", "io/__init__.py", "io/results.py",
+                 "pipeline/__init__.py", "pipeline/steps.py", "pipeline/scaling.py",
                  "agents/bbn.py", "agents/planning.py", "agents/slots.py", "world/mdp.py", "world/gridworld.py",
                  "world/schedules.py", "world/slots.py"):
         assert must in engine

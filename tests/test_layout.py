@@ -36,7 +36,8 @@ LAZY = {
     ("bbn.report.notebooks", "nbclient"): "as nbformat",
 }
 #: Top modules that load a layer only for the command or data step that needs it (CLI start).
-LAZY_TOP = {"bbn.cli", "bbn.pipeline", "bbn.__main__"}
+LAZY_TOP = {"bbn.cli", "bbn.pipeline", "bbn.pipeline.cache", "bbn.pipeline.steps", "bbn.pipeline.scaling",
+            "bbn.__main__"}
 
 
 def _module_name(path: Path) -> str:

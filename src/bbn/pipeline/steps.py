@@ -1,0 +1,140 @@
+"""The data steps other than the scaling study: each ``fn(data_dir, quick, force, jobs, progress)``
+computes its data through the cache and returns a one-line summary (`bbn.pipeline.STEPS`).
+Each step imports the layer it runs only when it runs (the CLI starts without them)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from scipy import stats
+
+from .cache import _fresh, _machine, _meta, _write_json, require_fresh
+
+
+# --- census ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CensusConfig:
+    """How many generated worlds (without the path requirement) have the figure's optimal path."""
+
+    n_worlds: int = 2000
+    """Worlds drawn (quick: 200)."""
+    seed: int = 2014
+    """Seed of the census's own generator (not an experiment's)."""
+
+
+def world_census(cfg: CensusConfig) -> dict[str, Any]:
+    """Draw `cfg.n_worlds` worlds, solve each, and count those whose optimal policy follows the path.
+
+    Returns the census as a dict (counts, fraction, 95% Wilson interval, settings).
+    """
+    from ..world.gridworld import GridConfig, follows_path, make_gridworld
+    from ..world.mdp import expected_reward, value_iteration
+
+    raw = GridConfig(require_path=False)
+    rng = np.random.default_rng(cfg.seed)
+    worlds = [make_gridworld(rng, raw)[0] for _ in range(cfg.n_worlds)]
+    P = np.stack([w.P for w in worlds])  # (worlds, S, A, S); every world has the same rewards
+    Q, _ = value_iteration(expected_reward(P, worlds[0].R), P, raw.gamma, tol=1e-10)  # batched over worlds
+    on_path = int(sum(follows_path(q, raw.path, raw.shape) for q in Q))
+    ci = stats.binomtest(on_path, cfg.n_worlds).proportion_ci(confidence_level=0.95, method="wilson")
+    return {"n_worlds": cfg.n_worlds, "n_on_path": on_path, "fraction": on_path / cfg.n_worlds,
+            "ci95_wilson": [ci.low, ci.high], "seed": cfg.seed, "gamma": raw.gamma, "penalty": raw.penalty,
+            "path": list(raw.path),
+            "reference": "Chartouny, Nadal & Khamassi (ReScience C, 2024): 24.7% of 5000 worlds"}
+
+
+def _census(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    cfg = CensusConfig(n_worlds=200 if quick else 2000)
+    path = data_dir / "world_census.json"
+    if not force and _fresh(path, cfg) is not None:
+        return f"up to date: {path}"
+    t0 = time.perf_counter()
+    census = world_census(cfg)
+    _write_json(path, {**census, **_meta(cfg, time.perf_counter() - t0)})
+    return f"wrote {path} ({census['n_on_path']} of {cfg.n_worlds} worlds on the path)"
+
+
+# --- experiments and KL-UCB ------------------------------------------------------------------------
+#: The agents of the KL-UCB comparison: each KL-UCB variant next to its UCB original.
+KLUCB_AGENTS = ("bbn", "bbn-klucb", "bbn-ns", "bbn-ns-klucb")
+
+
+def _experiments(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None,
+                 agents: tuple[str, ...] | None = None, names: Sequence[str] | None = None) -> str:
+    from ..engine.experiments import EXPERIMENTS, ExperimentConfig, run
+
+    done = []
+    for name in names or EXPERIMENTS:
+        cfg = ExperimentConfig(name) if agents is None else ExperimentConfig(name, agents=agents)
+        cfg = cfg.quick() if quick else cfg
+        path, computed = run(cfg, data_dir, force=force, progress=progress)
+        done.append(f"{'wrote' if computed else 'up to date:'} {path}")
+    return "; ".join(done)
+
+
+def _klucb(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    text = _experiments(data_dir / "kl-ucb", quick, force, jobs, progress, agents=KLUCB_AGENTS)
+    return text + "; " + _klucb_speed(data_dir / "kl-ucb", quick, force)
+
+
+@dataclass(frozen=True)
+class SpeedConfig:
+    """Agent-steps per second of the KL-UCB agents and their UCB originals (a timing)."""
+
+    agents: tuple[str, ...] = KLUCB_AGENTS
+    n_runs: int = 20
+    n_steps: int = 3000
+    repeat: int = 3
+
+
+def _klucb_speed(out: Path, quick: bool, force: bool) -> str:
+    from ..report.bench import agent_steps_per_second
+
+    cfg = SpeedConfig(n_steps=100, repeat=1) if quick else SpeedConfig()
+    path = out / "speed.json"
+    if not force and _fresh(path, cfg) is not None:
+        return f"up to date: {path}"
+    t0 = time.perf_counter()
+    speed = {a: agent_steps_per_second(a, cfg.n_runs, cfg.n_steps, cfg.repeat) for a in cfg.agents}
+    _write_json(path, {"agent_steps_per_second": speed, "machine": _machine(),
+                       **_meta(cfg, time.perf_counter() - t0)})
+    return f"wrote {path}"
+
+
+# --- sweeps and sensitivity ------------------------------------------------------------------------
+def _sweeps(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    from ..analysis.sweeps import default_sweeps, run_sweeps
+
+    results = run_sweeps(default_sweeps(quick), data_dir, jobs=1 if quick else jobs, force=force,
+                         progress=progress)
+    n = sum(r.computed for r in results)
+    return f"{len(results)} sweeps in {data_dir / 'sweeps'} ({n} computed now)"
+
+
+def _sensitivity(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    from ..analysis.sensitivity import run_alternatives
+
+    require_fresh("experiments", data_dir, quick=quick)
+    table = run_alternatives(data_dir, n_jobs=1 if quick else max(jobs, 1), force=force, progress=progress)
+    return f"{len(table)} experiments in {data_dir / 'sensitivity'} ({int(table['computed'].sum())} computed now)"
+
+
+def _c_map(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    from ..analysis.sensitivity import compute_c_map
+
+    require_fresh("experiments", data_dir, quick=quick)
+    table = compute_c_map(data_dir, quick=quick, n_jobs=1 if quick else max(jobs, 1), force=force, progress=progress)
+    return f"{len(table)} experiments in {data_dir / 'c-map'} ({int(table['computed'].sum())} computed now)"
+
+
+def _crossval(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    from ..analysis.crossval import compute
+
+    table = compute(data_dir / "crossval", quick=quick)
+    verdicts = table.loc["re23", "verdict"]
+    return (f"{data_dir / 'crossval'}: under the re23 profile {int((verdicts == 'agrees').sum())} of "
+            f"{len(verdicts)} baselines agree with the replication's code")
