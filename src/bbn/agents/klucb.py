@@ -25,6 +25,23 @@ call and none per iteration, keeps no global state, and validates
 nothing; use :func:`check_inputs` once at configuration time.
 :func:`scalar_klucb_reference` is a slow plain-Python reference used by
 the tests.
+
+Edge cases of :func:`klucb_index` (clipped ``mean`` written ``p``):
+
+* ``count == 0`` -> ``+inf``: an untried arm has an infinite index, so
+  any index-maximising policy pulls it first. This takes precedence
+  over all other rules.
+* ``p == 1`` -> ``1``.
+* ``log_budget <= 0`` -> ``p`` exactly (only ``q = p`` is feasible, or
+  nothing is, in which case ``p`` is returned by convention).
+* Huge counts -> index close to ``p`` (the bracket width shrinks like
+  ``sqrt(2 p (1-p) beta / n)``).
+
+Hot-path contract: :func:`klucb_index` does no validation. The caller
+guarantees that the inputs are broadcastable, numeric, ``count >= 0`` and
+``mean`` is (up to float error) in ``[0, 1]``, e.g. via
+:func:`check_inputs` at configuration time. NaN inputs propagate in
+unspecified ways.
 """
 
 from __future__ import annotations
@@ -145,77 +162,40 @@ def check_inputs(mean, count):
 
 
 def klucb_index(mean, count, log_budget, *, precision=1e-6, max_iter=50):
-    r"""Vectorised Bernoulli KL-UCB index.
+    r"""Vectorised Bernoulli KL-UCB index: elementwise
+    :math:`U = \max\{q \in [\hat p, 1] : n \, \mathrm{kl}(\hat p, q) \le \beta\}`.
 
-    Computes, elementwise,
-
-    .. math::
-
-        U = \max\{\, q \in [\hat p, 1] :
-                     n \, \mathrm{kl}(\hat p, q) \le \beta \,\},
-
-    with :math:`\hat p` = `mean`, :math:`n` = `count`, :math:`\beta` =
-    `log_budget`, by bisection on :math:`[\hat p, 1]`. The number of
-    bisection steps is ``min(ceil(log2(1 / precision)), max_iter)``
-    (20 for the default ``precision=1e-6``), identical for all elements.
-    The returned value is the lower end of the final bracket, so
-    ``n * kl(mean, U) <= log_budget`` holds (up to float rounding) and the
-    true maximiser lies in ``[U, U + (1 - mean) * 2**-k]`` with ``k`` the
-    number of steps, i.e. within `precision` of `U` unless capped by
-    `max_iter`.
-
-    The feasibility test is evaluated as
-    ``p ln q + (1-p) ln(1-q) >= p ln p + (1-p) ln(1-p) - beta / n``
-    (cross-entropy form, so the entropy of ``p`` is computed once per
-    call); its absolute rounding error is ~1e-16, which is negligible
-    against ``beta / n`` for any realistic count.
+    With :math:`\hat p` = `mean`, :math:`n` = `count`, :math:`\beta` =
+    `log_budget`, by bisection on :math:`[\hat p, 1]` (:func:`_bisect`):
+    ``min(ceil(log2(1 / precision)), max_iter)`` steps (20 for the default
+    ``precision=1e-6``), the same for all elements. The result is the lower
+    end of the final bracket, so ``n * kl(mean, U) <= log_budget`` holds (up
+    to float rounding) and the true maximiser lies in
+    ``[U, U + (1 - mean) * 2**-k]`` (``k`` steps), i.e. within `precision`
+    of `U` unless capped by `max_iter`. Returns an array of the broadcast
+    shape of the three inputs (0-d for scalars), values in ``[mean, 1]`` or
+    ``+inf``. The edge cases (``count == 0`` -> ``+inf`` first) and the
+    hot-path contract (no validation) are in the module docstring.
 
     Parameters
     ----------
     mean : array_like
-        Empirical means :math:`\hat p`. Values slightly outside ``[0, 1]``
+        Empirical means :math:`\hat p`; values slightly outside ``[0, 1]``
         (float error) are clipped.
     count : array_like
         Numbers of pulls :math:`n \ge 0` (int or float).
     log_budget : array_like
         Exploration budget :math:`\beta`, e.g. ``log(t)`` or
         ``log(t) + c * log(log(t))``, computed by the caller.
-    precision : float, optional
-        Target absolute precision on the index (default ``1e-6``).
-    max_iter : int, optional
-        Cap on the number of bisection steps (default 50).
-
-    Returns
-    -------
-    ndarray
-        Index array of the broadcast shape of the three inputs (0-d for
-        scalar inputs), with values in ``[mean, 1]`` or ``+inf``.
-
-    Notes
-    -----
-    Edge cases (clipped ``mean`` written ``p``):
-
-    * ``count == 0`` -> ``+inf``: an untried arm has an infinite index, so
-      any index-maximising policy pulls it first. This takes precedence
-      over all other rules.
-    * ``p == 1`` -> ``1``.
-    * ``log_budget <= 0`` -> ``p`` exactly (only ``q = p`` is feasible, or
-      nothing is, in which case ``p`` is returned by convention).
-    * Huge counts -> index close to ``p`` (the bracket width shrinks like
-      ``sqrt(2 p (1-p) beta / n)``).
-
-    Hot-path contract: no validation is done. The caller guarantees that
-    the inputs are broadcastable, numeric, ``count >= 0`` and ``mean``
-    is (up to float error) in ``[0, 1]``, e.g. via :func:`check_inputs`
-    at configuration time. NaN inputs propagate in unspecified ways.
+    precision, max_iter : float, int, optional
+        Target absolute precision on the index (default ``1e-6``) and cap
+        on the number of bisection steps (default 50).
 
     Examples
     --------
-    With ``mean = 0`` we have ``kl(0, q) = -ln(1 - q)``, so one pull and a
-    budget of ``ln 2`` give ``q = 1/2``; with ``mean = 1/2``,
-    ``kl(1/2, q) = ln 2`` means ``q (1 - q) = 1/16``, i.e.
-    ``q = (2 + sqrt(3)) / 4 = 0.9330127...``; ``mean = 1`` gives 1 and an
-    untried arm gets ``+inf``:
+    ``kl(0, q) = -ln(1 - q)``: one pull and a budget of ``ln 2`` give 1/2;
+    ``kl(1/2, q) = ln 2`` means ``q = (2 + sqrt(3)) / 4 = 0.9330127...``;
+    ``mean = 1`` gives 1 and an untried arm ``+inf``:
 
     >>> import numpy as np
     >>> idx = klucb_index(np.array([0.0, 0.5, 1.0, 0.3]),
@@ -228,40 +208,51 @@ def klucb_index(mean, count, log_budget, *, precision=1e-6, max_iter=50):
     b = np.asarray(log_budget, dtype=np.float64)
     shape = np.broadcast_shapes(p.shape, n.shape, b.shape)
     n_iter = max(1, min(int(math.ceil(math.log2(1.0 / precision))), int(max_iter)))
-
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         omp = 1.0 - p
         # thr = p ln p + (1-p) ln(1-p) - b / n   (negative entropy - slack)
         thr = p * np.log(np.maximum(p, _TINY))
         thr += omp * np.log(np.maximum(omp, _TINY))
         thr = thr - b / n  # may broadcast up to `shape`
-
-        lo = np.empty(shape)
-        lo[...] = p
-        # Bracket [lo, lo + 2h]; width 1 - p, or 0 when the budget is <= 0
-        # (then the index is exactly p).
-        h = np.empty(shape)
-        np.multiply(omp, b > 0.0, out=h)
-        q = np.empty(shape)
-        t = np.empty(shape)
-        ok = np.empty(shape, dtype=bool)
-
-        # Bisection with a deterministic width: mid = lo + h, h halves
-        # every step; move lo to mid where mid is feasible. q never needs
-        # clipping: q == 1 (p < 1) gives -inf -> infeasible, which is
-        # correct; q == 0 only occurs with h == 0, where nothing moves.
-        for _ in range(n_iter):
-            h *= 0.5
-            np.add(lo, h, out=q)
-            np.log1p(np.negative(q, out=t), out=t)
-            t *= omp
-            np.log(q, out=q)
-            q *= p
-            q += t
-            np.greater_equal(q, thr, out=ok)
-            np.add(lo, h, out=lo, where=ok)
-
+        lo = _bisect(p, omp, b > 0.0, thr, n_iter, shape)
         np.copyto(lo, np.inf, where=(n == 0.0))
+    return lo
+
+
+def _bisect(p, omp, budget_positive, thr, n_iter, shape):
+    """The lower ends ``lo`` (`shape`) after `n_iter` bisection steps of :func:`klucb_index`.
+
+    The bracket is ``[lo, lo + 2h]``, starting at ``lo = p`` with width
+    ``1 - p``, or 0 where the budget is <= 0 (then the index is exactly
+    p). Its width is deterministic: mid = lo + h, h halves every step;
+    lo moves to mid where mid is feasible. The feasibility test is
+    evaluated as
+    ``p ln q + (1-p) ln(1-q) >= thr`` with
+    ``thr = p ln p + (1-p) ln(1-p) - beta / n`` (cross-entropy form, so
+    the entropy of ``p`` is computed once per call); its absolute rounding
+    error is ~1e-16, which is negligible against ``beta / n`` for any
+    realistic count. q never needs clipping: q == 1 (p < 1) gives -inf ->
+    infeasible, which is correct; q == 0 only occurs with h == 0, where
+    nothing moves. Called under the caller's ``np.errstate``; the work
+    buffers are allocated once per call, none per step.
+    """
+    lo = np.empty(shape)
+    lo[...] = p
+    h = np.empty(shape)
+    np.multiply(omp, budget_positive, out=h)
+    q = np.empty(shape)
+    t = np.empty(shape)
+    ok = np.empty(shape, dtype=bool)
+    for _ in range(n_iter):
+        h *= 0.5
+        np.add(lo, h, out=q)
+        np.log1p(np.negative(q, out=t), out=t)
+        t *= omp
+        np.log(q, out=q)
+        q *= p
+        q += t
+        np.greater_equal(q, thr, out=ok)
+        np.add(lo, h, out=lo, where=ok)
     return lo
 
 

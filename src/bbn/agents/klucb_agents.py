@@ -183,24 +183,27 @@ def klucb_q_index(
     q = np.asarray(q, dtype=float)
     n_sa = np.asarray(n_sa, dtype=float)
     n_s = np.asarray(n_s, dtype=float)[..., None]  # broadcast against the arm axis
-    if q_map == "bounds":
-        lo = np.asarray(q_low, dtype=float)
-        width = np.asarray(q_high - q_low, dtype=float)
-    elif q_map == "state-range":
-        tried = n_sa > 0
-        q_hi = np.where(tried, q, -np.inf).max(axis=-1, keepdims=True)
-        q_lo = np.where(tried, q, np.inf).min(axis=-1, keepdims=True)
-        spread = np.where(np.isfinite(q_hi), q_hi - q_lo, 0.0)  # no tried arm: every index is inf
-        lo = np.where(np.isfinite(q_lo), q_lo, 0.0) - range_pad * spread
-        width = (1.0 + 2.0 * range_pad) * spread
-    else:
-        raise ValueError(f"`q_map` must be one of bounds, state-range; got {q_map!r}")
+    lo, width = _q_interval(q, n_sa, q_map, q_low, q_high, range_pad)
     degenerate = width <= 0.0  # state-range with one tried value: no interval, index = q
     safe_width = np.where(degenerate, 1.0, width)
     p = np.clip((q - lo) / safe_width, 0.0, 1.0)  # step 1: map
     beta = klucb_budget(n_s, 2.0 * (C / safe_width) ** 2, c)  # step 2: C scales the budget (Pinsker)
     index = lo + safe_width * klucb_index(p, n_sa, beta)  # step 3: KL-UCB, inf where n_sa == 0
     return np.where(degenerate & (n_sa > 0), q, index)
+
+
+def _q_interval(q: np.ndarray, n_sa: np.ndarray, q_map: str, q_low: float, q_high: float,
+                range_pad: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, width)`` of the interval `klucb_q_index` maps Q onto [0, 1] with (`q_map`)."""
+    if q_map == "bounds":
+        return np.asarray(q_low, dtype=float), np.asarray(q_high - q_low, dtype=float)
+    if q_map == "state-range":
+        tried = n_sa > 0
+        q_hi = np.where(tried, q, -np.inf).max(axis=-1, keepdims=True)
+        q_lo = np.where(tried, q, np.inf).min(axis=-1, keepdims=True)
+        spread = np.where(np.isfinite(q_hi), q_hi - q_lo, 0.0)  # no tried arm: every index is inf
+        return np.where(np.isfinite(q_lo), q_lo, 0.0) - range_pad * spread, (1.0 + 2.0 * range_pad) * spread
+    raise ValueError(f"`q_map` must be one of bounds, state-range; got {q_map!r}")
 
 
 register_index("kl-ucb", klucb_q_index)
