@@ -1,3 +1,4 @@
-"""The report layer: figures (`plots`, `figures`), the paper's tables (`markdown`), the notebook
-executor (`notebooks`) and the benchmark (`bench`).  Nothing here can change a number in a
-result file (`bbn.io.is_report_only`)."""
+"""The report layer: the look of every figure (`style`), figures (`plots`, `world_plots`,
+`figures`), the paper's tables (`markdown`), the notebook executor (`notebooks`) and the
+benchmark (`bench`).  Nothing here can change a number in a result file
+(`bbn.io.is_report_only`)."""
