@@ -40,7 +40,7 @@ class SweepResult:
     ``per_run[metric]`` is ``shape + (R,)``; `mean` reduces the run axis.
     """
 
-    sweep: Sweep
+    sweep: Sweep  # a `bbn.analysis.sweeps.Sweep` (a name only: that module imports this one)
     per_run: dict[str, np.ndarray]
     cell_wall_time_s: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
