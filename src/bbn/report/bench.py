@@ -36,7 +36,7 @@ from .. import io  # noqa: E402
 from ..agents import ALL_AGENTS, REGISTRY  # noqa: E402
 from ..engine.experiments import EXPERIMENTS, ExperimentConfig  # noqa: E402
 from ..engine.runner import run_experiment  # noqa: E402
-from ..analysis.sweeps import GRIDS, Sweep, run_cell
+from ..analysis.sweeps import GRIDS, Sweep, run_batch
 
 __all__ = ["agent_steps_per_second", "experiment_wall_time", "scratch_copy", "bench_figures", "main"]
 
@@ -72,13 +72,13 @@ FIGURES_TARGET_S = 180.0
 
 def sweep_wall_time(agent: str = "bbn", experiment: str = "stationary") -> tuple[int, float]:
     """(cells, wall seconds) of the default 7 x 5 sweep of `agent` in `experiment`, computed
-    from scratch in one process (no cache), as `bbn.analysis.sweeps.run_sweeps` with one job would."""
+    from scratch in one process (no cache), as one batch of every cell (`bbn.analysis.sweeps.run_batch`,
+    what `run_sweeps` with one job does)."""
     sweep = Sweep(experiment, agent, GRIDS[agent])
-    cells = sweep.cells()
+    idxs = [idx for idx, _ in sweep.cells()]
     t0 = time.perf_counter()
-    for _, cfg in cells:
-        run_cell(cfg)
-    return len(cells), time.perf_counter() - t0
+    run_batch(sweep, idxs)
+    return len(idxs), time.perf_counter() - t0
 
 
 def _met(ok: bool) -> str:
