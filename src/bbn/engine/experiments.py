@@ -213,10 +213,11 @@ def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray
     return f"{summarise.__module__}.{summarise.__qualname__}:{hashlib.sha256(source).hexdigest()[:16]}"
 
 
-def _cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None) -> bool:
-    """Whether `out` holds a verified result of `cfg` (a damaged one: warning, False)."""
+def _cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None, *, warn: bool = True) -> bool:
+    """Whether `out` holds a verified result of `cfg` (a damaged one: False, and a warning that it
+    will be recomputed unless `warn` is false, for a caller that only checks)."""
     expect = {"config_hash": cfg.hash(), "source_hash": io.source_hash(), "summary": summary_id(summarise)}
-    return io.verified(*data_paths(cfg.name, out), expect) is not None
+    return io.verified(*data_paths(cfg.name, out), expect, warn_damaged=warn) is not None
 
 
 def _shape(cfg: ExperimentConfig) -> tuple[int, int]:

@@ -31,6 +31,7 @@ step                    what it writes (under the data folder)                  
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from dataclasses import asdict, dataclass, field  # noqa: F401  (asdict: `pipeline.asdict(cfg)` in tests)
 from pathlib import Path
@@ -96,7 +97,13 @@ def ensure(name: str, data_dir: Path | None = None, *, quick: bool = False, forc
     """Run step `name` through the cache (nothing is computed when its data are up to date)."""
     step = _check_step(name)
     data_dir = io.check_writable(Path(data_dir) if data_dir is not None else default_data_dir(quick))
-    return step.fn(data_dir, quick, force, jobs, progress)
+    return _shown(step.fn(data_dir, quick, force, jobs, progress))
+
+
+def _shown(summary: str) -> str:
+    """A step's summary with the project's folder left out of its paths (``data/...``), so that a
+    notebook printing it reads the same on every machine."""
+    return summary.replace(f"{io.ROOT}{os.sep}", "")
 
 
 def require(name: str, data_dir: Path, *, quick: bool = False) -> None:
@@ -117,7 +124,7 @@ def run_steps(names: Sequence[str] | None = None, data_dir: Path | None = None, 
     for n in sorted(names, key=list(STEPS).index):  # steps run in their dependency order
         t0 = time.perf_counter()
         echo(f"[{n}] {STEPS[n].what} ...", flush=True)
-        summary = STEPS[n].fn(data_dir, quick, force, jobs, progress)
+        summary = _shown(STEPS[n].fn(data_dir, quick, force, jobs, progress))
         echo(f"[{n}] {time.perf_counter() - t0:6.1f} s  {summary}", flush=True)
     total = time.perf_counter() - t_all
     write_manifest(data_dir)

@@ -64,7 +64,7 @@ def _is_fresh(name: str, data_dir: Path, quick: bool) -> bool:
     from ..engine.experiments import EXPERIMENTS, ExperimentConfig, _cached
 
     if name == "experiments":
-        return all(_cached(ExperimentConfig(n).quick() if quick else ExperimentConfig(n), data_dir)
+        return all(_cached(ExperimentConfig(n).quick() if quick else ExperimentConfig(n), data_dir, warn=False)
                    for n in EXPERIMENTS)
     if name == "sweeps":
         from ..analysis.sweeps import _verified, default_sweeps
