@@ -18,6 +18,7 @@ Every convention in which Re23's code differs from the defaults is a field
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import ClassVar, Literal
 
 import numpy as np
@@ -31,6 +32,7 @@ from .equations import (
     zeta_rmax_reward,
 )
 from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit
+from .planners import PolicyIteration, value_iteration
 
 __all__ = [
     "PlanningConfig",
@@ -236,8 +238,6 @@ class PlanningAgent(CountModel):
             self.Q = np.full((R, S, A), self.start_value)
         self.policy = np.zeros((R, S), dtype=np.intp)  # warm start of policy iteration
         self.vi_sweeps = 0  # total sweeps / policy evaluations (for the benchmark's profile)
-        self._eye = np.eye(S)
-        self._state_idx = np.arange(S)
 
     def planning_reward(self) -> np.ndarray:
         raise NotImplementedError
@@ -276,54 +276,24 @@ class PlanningAgent(CountModel):
         else:
             self._plan_vi()
 
-    def _plan_pi(self) -> None:
-        """Exact planning by policy iteration, warm-started from the previous policy.
+    @cached_property
+    def _pi_planner(self) -> PolicyIteration:
+        return PolicyIteration(self.n_runs, self.n_states, self.n_actions)
 
-        Evaluate the policy exactly (one linear solve per run), improve greedily where an
-        action is better by more than a relative 1e-12; stop when no run improves.  A run
-        whose policy is stable is re-evaluated identically, so runs stay independent."""
-        R, S, A = self.n_runs, self.n_states, self.n_actions
-        g = self.config.gamma
-        states = self._state_idx
-        Pf = self.p_plan.reshape(R, S * A, S)
-        pi, Q = self.policy.copy(), np.empty((R, S, A))
-        active = self._runs  # runs whose policy may still improve
-        while active.size:
-            self.vi_sweeps += 1
-            # every run still active: views of the whole batch instead of gathered copies (same numbers)
-            every = active.size == R
-            rows, p_a = active[:, None], pi[active]
-            P_pi = self.p_plan[rows, states, p_a]  # (r, S, S)
-            r_all = self.r_plan if every else self.r_plan[active]
-            r_pi = r_all[self._runs[: active.size, None], states, p_a]  # (r, S)
-            V = np.linalg.solve(self._eye - g * P_pi, r_pi[:, :, None])  # (I - g P_pi) V = r_pi
-            Q_a = r_all + g * ((Pf if every else Pf[active]) @ V).reshape(-1, S, A)
-            Q[active] = Q_a
-            q_pi = Q_a[self._runs[: active.size, None], states, p_a]
-            best = Q_a.argmax(axis=2)
-            q_best = Q_a[self._runs[: active.size, None], states, best]  # = Q_a.max(axis=2)
-            better = q_best > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
-            pi[active] = np.where(better, best, p_a)
-            active = active[better.any(axis=1)]
-        self.policy = pi
-        self.Q = Q
+    def _plan_pi(self) -> None:
+        """Exact planning by policy iteration, warm-started from the previous policy
+        (`bbn.agents.planners.PolicyIteration`: bit-identical to plain policy iteration)."""
+        planner = self._pi_planner
+        before = planner.evaluations
+        self.policy, self.Q = planner.plan(self._p_plan_f, self.r_plan, self.policy, self.config.gamma)
+        self.vi_sweeps += planner.evaluations - before
 
     def _plan_vi(self) -> None:
         """Value iteration warm-started from Q; each run stops on its own residual."""
         R, S, A = self.n_runs, self.n_states, self.n_actions
-        g, tol = self.config.gamma, self.config.vi_tol
-        Pf = self.p_plan.reshape(R, S * A, S)
-        Q = self.Q
-        active = np.ones(R, dtype=bool)
-        while True:
-            self.vi_sweeps += 1
-            Q_new = self.r_plan + g * (Pf @ Q.max(axis=2)[:, :, None]).reshape(R, S, A)
-            residual = np.abs(Q_new - Q).reshape(R, -1).max(axis=1)
-            Q = np.where(active[:, None, None], Q_new, Q)
-            active &= residual >= tol
-            if not active.any():
-                break
-        self.Q = Q
+        self.Q, sweeps = value_iteration(self.p_plan.reshape(R, S * A, S), self.r_plan, self.Q,
+                                         self.config.gamma, self.config.vi_tol)
+        self.vi_sweeps += sweeps
 
 
 class _ZetaAgent(PlanningAgent):

@@ -1,0 +1,165 @@
+"""Exact planners of the model-based agents (`bbn.agents.planning`), batched over runs.
+
+`PolicyIteration` is Howard's policy iteration, warm-started from the previous policy and
+incremental between calls: a run's first evaluation reuses the value of its previous
+call when the evaluated system ``(P_pi, r_pi)`` is bit-for-bit unchanged (a step changes
+one pair of each run; when it is off the policy, or its row and reward did not change,
+the linear solve would repeat identical inputs).  Every other evaluation is the same
+``np.linalg.solve`` on the same arrays as plain policy iteration, so the policies and
+values are bit-identical to it.  `value_iteration` is warm-started value iteration.
+
+``gamma`` (and ``tol``) may be a float or an array of shape (R,), one value per run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["PolicyIteration", "value_iteration"]
+
+try:  # the gufunc behind np.linalg.solve, called without its per-call checks: the same routine, the same numbers
+    from numpy.linalg import _umath_linalg
+
+    _SOLVE = _umath_linalg.solve
+except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+    _SOLVE = None
+
+
+def _solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(M, b)`` for stacks of float64 systems ``M (n, S, S)``, ``b (n, S, 1)``."""
+    if _SOLVE is not None:
+        x = _SOLVE(M, b, signature="dd->d")
+        if np.isfinite(x).all():
+            return x
+    return np.linalg.solve(M, b)  # its checks and errors (a singular system raises LinAlgError)
+
+
+def _per_run(value: float | np.ndarray, n_runs: int) -> float | np.ndarray:
+    """A scalar as a float; one value per run, an (R,) array, as an (R, 1, 1) column that
+    broadcasts over (R, S, ...) (subset it with ``[rows]``)."""
+    if isinstance(value, np.ndarray) and value.ndim:
+        if value.shape != (n_runs,):
+            raise ValueError(f"`gamma` must be a number or one value per run ({n_runs},); got shape {value.shape}")
+        return value.astype(float)[:, None, None]
+    return float(value)
+
+
+def _row_max(Q: np.ndarray) -> np.ndarray:
+    """``Q.max(axis=-1)`` for a short last axis, by elementwise maxima (the same numbers, faster)."""
+    m = np.maximum(Q[..., 0], Q[..., 1]) if Q.shape[-1] > 1 else Q[..., 0].copy()
+    for a in range(2, Q.shape[-1]):
+        np.maximum(m, Q[..., a], out=m)
+    return m
+
+
+class PolicyIteration:
+    """Policy iteration of R runs' planning models ``P (R*S*A, S)``, ``r (R, S, A)``.
+
+    Each evaluation solves ``(I - gamma P_pi) V = r_pi`` (one solve per run), then
+    ``Q = r + gamma P V``; a state switches to its greedy action where that is better than
+    the current one by more than a relative 1e-12 (no cycling between ties); a run stops
+    when no state switches.  ``evaluations`` counts the batched evaluations (loop passes),
+    ``solves`` the per-run linear solves actually made."""
+
+    def __init__(self, n_runs: int, n_states: int, n_actions: int) -> None:
+        R, S, A = n_runs, n_states, n_actions
+        self.shape = (R, S, A)
+        self._base = (np.arange(R)[:, None] * S + np.arange(S)) * A  # flat index of (run, s, a=0)
+        self._eye = np.eye(S)
+        self._cache: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # P_pi, r_pi, V, gamma
+        self.evaluations = 0
+        self.solves = 0
+
+    def _evaluate(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
+        self.solves += len(P_pi)
+        return _solve(self._eye - g * P_pi, r_pi[:, :, None])  # (I - g P_pi) V = r_pi
+
+    def _first_values(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
+        """(R, S, 1) values of the warm-start policies: the previous call's where its system is unchanged."""
+        R = self.shape[0]
+        g_key = np.broadcast_to(g, (R, 1, 1)).reshape(R).copy()
+        c = self._cache
+        if c is None:
+            need = np.ones(R, dtype=bool)
+        else:  # bit patterns, not values: -0.0 and 0.0 differ, as they may in the solve
+            need = ((P_pi.view(np.int64) != c[0].view(np.int64)).reshape(R, -1).any(axis=1)
+                    | (r_pi.view(np.int64) != c[1].view(np.int64)).any(axis=1)
+                    | (g_key.view(np.int64) != c[3].view(np.int64)))
+        if need.all():
+            V = self._evaluate(P_pi, r_pi, g)
+        else:
+            V = c[2].copy()
+            if need.any():
+                rows = np.flatnonzero(need)
+                V[rows] = self._evaluate(P_pi[rows], r_pi[rows], g if isinstance(g, float) else g[rows])
+        self._cache = (P_pi, r_pi, V, g_key)
+        return V
+
+    def _improve(self, Q_a: np.ndarray, pi: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """Switch the policies `pi` of the runs `active` (whose Q is `Q_a`) to better actions;
+        returns which of them switched."""
+        p_a = pi[active]
+        q_pi = Q_a.reshape(-1).take(self._base[: active.size] + p_a)
+        better = _row_max(Q_a) > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
+        improve = better.any(axis=1)
+        if improve.any():
+            k = np.flatnonzero(improve)
+            pi[active[k]] = np.where(better[k], Q_a[k].argmax(axis=2), p_a[k])
+        return improve
+
+    def plan(self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray,
+             gamma: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(policy (R, S), Q (R, S, A)) of the optimal policies, starting from `policy`.
+
+        `P_f` is the (R*S*A, S) planning model, `r` the (R, S, A) planning reward, `gamma` a
+        float or one discount per run (R,)."""
+        R, S, A = self.shape
+        Pf, r_f, g = P_f.reshape(R, S * A, S), r.reshape(-1), _per_run(gamma, R)
+        pi = policy.copy()
+        idx = self._base + pi  # flat pairs (run, s, pi(s))
+        V = self._first_values(P_f.take(idx, axis=0), r_f.take(idx), g)
+        self.evaluations += 1
+        Q = r + g * (Pf @ V).reshape(R, S, A)
+        active = np.flatnonzero(self._improve(Q, pi, np.arange(R)))  # runs whose policy may still improve
+        if active.size:
+            self._iterate(Pf, P_f, r, r_f, g, pi, Q, active)
+        return pi, Q
+
+    def _iterate(self, Pf: np.ndarray, P_f: np.ndarray, r: np.ndarray, r_f: np.ndarray, g: float | np.ndarray,
+                 pi: np.ndarray, Q: np.ndarray, active: np.ndarray) -> None:
+        """The evaluations after the first, of the runs `active` whose policy improved (in place)."""
+        R, S, A = self.shape
+        V_c, changed = self._cache[2], active
+        while active.size:
+            self.evaluations += 1
+            every = active.size == R  # the whole batch: views instead of gathered copies (same numbers)
+            idx = (self._base if every else self._base[active]) + pi[active]
+            g_a = g if every or isinstance(g, float) else g[active]
+            V = self._evaluate(P_f.take(idx, axis=0), r_f.take(idx), g_a)
+            V_c[active] = V  # each run's last evaluation, for the next call
+            Q_a = (r if every else r[active]) + g_a * ((Pf if every else Pf[active]) @ V).reshape(-1, S, A)
+            Q[active] = Q_a
+            active = active[self._improve(Q_a, pi, active)]
+        idx = self._base[changed] + pi[changed]  # the systems of the final policies, for the next call
+        self._cache[0][changed], self._cache[1][changed] = P_f.take(idx, axis=0), r_f.take(idx)
+
+
+def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | np.ndarray,
+                    tol: float | np.ndarray) -> tuple[np.ndarray, int]:
+    """(Q, sweeps): value iteration on ``P (R, S*A, S)``, ``r (R, S, A)``, warm-started from `Q`.
+
+    ``Q <- r + gamma P max_a Q`` for every run until the run's sup-norm change is below
+    `tol`; a run that stopped keeps its Q while the others go on."""
+    R, S, A = Q.shape
+    g = _per_run(gamma, R)
+    tol = np.asarray(tol, dtype=float) if isinstance(tol, np.ndarray) else tol
+    active = np.ones(R, dtype=bool)
+    sweeps = 0
+    while True:
+        sweeps += 1
+        Q_new = r + g * (P @ Q.max(axis=2)[:, :, None]).reshape(R, S, A)
+        residual = np.abs(Q_new - Q).reshape(R, -1).max(axis=1)
+        Q = np.where(active[:, None, None], Q_new, Q)
+        active &= residual >= tol
+        if not active.any():
+            return Q, sweeps
