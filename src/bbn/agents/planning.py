@@ -31,7 +31,7 @@ from .equations import (
     zeta_from_counts,
     zeta_rmax_reward,
 )
-from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit
+from .base import AgentConfig, CountModel
 from .planners import PolicyIteration, value_iteration
 
 __all__ = [
@@ -72,13 +72,6 @@ class PlanningConfig(AgentConfig):
     FIELD_DOCS: ClassVar[dict[str, str]] = dict(_PLAN_DOCS)
     FIELD_RANGES: ClassVar[dict[str, str]] = {"gamma": "(0, 1)", "vi_tol": "(0, inf)", "r_max": "(-inf, inf)"}
 
-    def validate(self) -> None:
-        _check_open_unit("gamma", self.gamma)
-        _check_choice("planner", self.planner, ("policy-iteration", "value-iteration"))
-        _check_choice("untried", self.untried, ("self-loop", "start-value"))
-        if not self.vi_tol > 0:
-            raise ValueError(f"`vi_tol` must be > 0; got {self.vi_tol}")
-
 
 @dataclass(frozen=True)
 class _ZetaConfig(PlanningConfig):
@@ -103,15 +96,6 @@ class _ZetaConfig(PlanningConfig):
         "k": "[1, inf)", "alpha": "[0, inf)", "prior": "(0, inf)", "zeta_initial": "(0, inf)", "zeta_floor": "(0, inf)",
     }
 
-    def validate(self) -> None:
-        super().validate()
-        if int(self.k) != self.k or self.k < 1:
-            raise ValueError(f"`k` must be a positive integer; got {self.k}")
-        _check_nonneg("alpha", self.alpha)
-        if not self.prior > 0:
-            raise ValueError(f"`prior` must be > 0; got {self.prior}")
-        _check_choice("zeta_timing", self.zeta_timing, ("current", "previous"))
-
 
 @dataclass(frozen=True)
 class ZetaRMaxConfig(_ZetaConfig):
@@ -132,10 +116,6 @@ class ZetaEBConfig(_ZetaConfig):
         "beta": "bonus scale of zeta-EB, r + beta / (1 + 1/sqrt(zeta)) (not in Lopes12; Re23 fitted 3)",
     }
     FIELD_RANGES: ClassVar[dict[str, str]] = {"beta": "[0, inf)"}
-
-    def validate(self) -> None:
-        super().validate()
-        _check_nonneg("beta", self.beta)
 
 
 @dataclass(frozen=True)
@@ -158,9 +138,6 @@ class RMaxConfig(PlanningConfig):
 
     def validate(self) -> None:
         super().validate()
-        _check_nonneg("m", self.m)
-        if self.m_noisy is not None:
-            _check_nonneg("m_noisy", self.m_noisy)
         if not isinstance(self.noisy_cells, tuple) or any(
             isinstance(c, bool) or int(c) != c or c < 0 for c in self.noisy_cells
         ):
@@ -194,13 +171,6 @@ class BEBConfig(PlanningConfig):
     }
     FIELD_RANGES: ClassVar[dict[str, str]] = {"beta": "[0, inf)", "prior_count": "[0, inf)"}
 
-    def validate(self) -> None:
-        super().validate()
-        _check_nonneg("beta", self.beta)
-        _check_nonneg("prior_count", self.prior_count)
-        _check_choice("prior_shape", self.prior_shape, ("uniform", "informative"))
-        _check_choice("model", self.model, ("empirical", "posterior-draw"))
-
 
 @dataclass(frozen=True)
 class EpsilonGreedyConfig(PlanningConfig):
@@ -210,11 +180,6 @@ class EpsilonGreedyConfig(PlanningConfig):
         "epsilon": "probability of a uniformly random action (0.1; Re23 used 0.3 or 0.01 by metric)",
     }
     FIELD_RANGES: ClassVar[dict[str, str]] = {"epsilon": "[0, 1]"}
-
-    def validate(self) -> None:
-        super().validate()
-        if not 0.0 <= self.epsilon <= 1.0:
-            raise ValueError(f"`epsilon` must be in [0, 1]; got {self.epsilon}")
 
 
 class PlanningAgent(CountModel):
