@@ -13,6 +13,8 @@ values are bit-identical to it.  `value_iteration` is warm-started value iterati
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["PolicyIteration", "value_iteration"]
@@ -29,7 +31,7 @@ def _solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.linalg.solve(M, b)`` for stacks of float64 systems ``M (n, S, S)``, ``b (n, S, 1)``."""
     if _SOLVE is not None:
         x = _SOLVE(M, b, signature="dd->d")
-        if np.isfinite(x).all():
+        if math.isfinite(x.sum()):
             return x
     return np.linalg.solve(M, b)  # its checks and errors (a singular system raises LinAlgError)
 
@@ -42,14 +44,6 @@ def _per_run(value: float | np.ndarray, n_runs: int) -> float | np.ndarray:
             raise ValueError(f"`gamma` must be a number or one value per run ({n_runs},); got shape {value.shape}")
         return value.astype(float)[:, None, None]
     return float(value)
-
-
-def _row_max(Q: np.ndarray) -> np.ndarray:
-    """``Q.max(axis=-1)`` for a short last axis, by elementwise maxima (the same numbers, faster)."""
-    m = np.maximum(Q[..., 0], Q[..., 1]) if Q.shape[-1] > 1 else Q[..., 0].copy()
-    for a in range(2, Q.shape[-1]):
-        np.maximum(m, Q[..., a], out=m)
-    return m
 
 
 class PolicyIteration:
@@ -77,14 +71,13 @@ class PolicyIteration:
     def _first_values(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
         """(R, S, 1) values of the warm-start policies: the previous call's where its system is unchanged."""
         R = self.shape[0]
-        g_key = np.broadcast_to(g, (R, 1, 1)).reshape(R).copy()
+        g_key = g if isinstance(g, float) else g.reshape(R)
         c = self._cache
         if c is None:
             need = np.ones(R, dtype=bool)
         else:  # bit patterns, not values: -0.0 and 0.0 differ, as they may in the solve
             need = ((P_pi.view(np.int64) != c[0].view(np.int64)).reshape(R, -1).any(axis=1)
-                    | (r_pi.view(np.int64) != c[1].view(np.int64)).any(axis=1)
-                    | (g_key.view(np.int64) != c[3].view(np.int64)))
+                    | (r_pi.view(np.int64) != c[1].view(np.int64)).any(axis=1) | (g_key != c[3]))
         if need.all():
             V = self._evaluate(P_pi, r_pi, g)
         else:
@@ -95,16 +88,16 @@ class PolicyIteration:
         self._cache = (P_pi, r_pi, V, g_key)
         return V
 
-    def _improve(self, Q_a: np.ndarray, pi: np.ndarray, active: np.ndarray) -> np.ndarray:
-        """Switch the policies `pi` of the runs `active` (whose Q is `Q_a`) to better actions;
+    def _improve(self, Q_a: np.ndarray, pi: np.ndarray, rows: slice | np.ndarray, n: int) -> np.ndarray:
+        """Switch the policies ``pi[rows]`` of `n` runs (whose Q is `Q_a`) to better actions;
         returns which of them switched."""
-        p_a = pi[active]
-        q_pi = Q_a.reshape(-1).take(self._base[: active.size] + p_a)
-        better = _row_max(Q_a) > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
+        p_a, base, Q_f = pi[rows], self._base[:n], Q_a.reshape(-1)
+        best = Q_a.argmax(axis=2)
+        q_pi, q_best = Q_f.take(base + p_a), Q_f.take(base + best)  # q_best = Q_a.max(axis=2), faster
+        better = q_best > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
         improve = better.any(axis=1)
         if improve.any():
-            k = np.flatnonzero(improve)
-            pi[active[k]] = np.where(better[k], Q_a[k].argmax(axis=2), p_a[k])
+            pi[rows] = np.where(better, best, p_a)
         return improve
 
     def plan(self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray,
@@ -114,35 +107,35 @@ class PolicyIteration:
         `P_f` is the (R*S*A, S) planning model, `r` the (R, S, A) planning reward, `gamma` a
         float or one discount per run (R,)."""
         R, S, A = self.shape
-        Pf, r_f, g = P_f.reshape(R, S * A, S), r.reshape(-1), _per_run(gamma, R)
+        model = (P_f, P_f.reshape(R, S * A, S), r, r.reshape(-1), _per_run(gamma, R))
         pi = policy.copy()
         idx = self._base + pi  # flat pairs (run, s, pi(s))
-        V = self._first_values(P_f.take(idx, axis=0), r_f.take(idx), g)
+        V = self._first_values(P_f.take(idx, axis=0), model[3].take(idx), model[4])
         self.evaluations += 1
-        Q = r + g * (Pf @ V).reshape(R, S, A)
-        active = np.flatnonzero(self._improve(Q, pi, np.arange(R)))  # runs whose policy may still improve
+        Q = r + model[4] * (model[1] @ V).reshape(R, S, A)
+        active = np.flatnonzero(self._improve(Q, pi, slice(None), R))  # runs whose policy may still improve
         if active.size:
-            self._iterate(Pf, P_f, r, r_f, g, pi, Q, active)
+            self._iterate(model, pi, Q, active)
         return pi, Q
 
-    def _iterate(self, Pf: np.ndarray, P_f: np.ndarray, r: np.ndarray, r_f: np.ndarray, g: float | np.ndarray,
-                 pi: np.ndarray, Q: np.ndarray, active: np.ndarray) -> None:
+    def _iterate(self, model: tuple, pi: np.ndarray, Q: np.ndarray, active: np.ndarray) -> None:
         """The evaluations after the first, of the runs `active` whose policy improved (in place)."""
-        R, S, A = self.shape
+        (P_f, Pf, r, r_f, g), (R, S, A) = model, self.shape
         V_c, changed = self._cache[2], active
         while active.size:
             self.evaluations += 1
-            every = active.size == R  # the whole batch: views instead of gathered copies (same numbers)
-            idx = (self._base if every else self._base[active]) + pi[active]
-            g_a = g if every or isinstance(g, float) else g[active]
+            n = active.size
+            lo = int(active[0])
+            rows = slice(lo, lo + n) if int(active[-1]) - lo == n - 1 else active  # contiguous: views, no copies
+            idx = self._base[rows] + pi[rows]
+            g_a = g if isinstance(g, float) else g[rows]
             V = self._evaluate(P_f.take(idx, axis=0), r_f.take(idx), g_a)
-            V_c[active] = V  # each run's last evaluation, for the next call
-            Q_a = (r if every else r[active]) + g_a * ((Pf if every else Pf[active]) @ V).reshape(-1, S, A)
-            Q[active] = Q_a
-            active = active[self._improve(Q_a, pi, active)]
+            V_c[rows] = V  # each run's last evaluation, for the next call
+            Q_a = r[rows] + g_a * (Pf[rows] @ V).reshape(n, S, A)
+            Q[rows] = Q_a
+            active = active[self._improve(Q_a, pi, rows, n)]
         idx = self._base[changed] + pi[changed]  # the systems of the final policies, for the next call
         self._cache[0][changed], self._cache[1][changed] = P_f.take(idx, axis=0), r_f.take(idx)
-
 
 def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | np.ndarray,
                     tol: float | np.ndarray) -> tuple[np.ndarray, int]:
