@@ -36,14 +36,17 @@ def _solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.solve(M, b)  # its checks and errors (a singular system raises LinAlgError)
 
 
-def _per_run(value: float | np.ndarray, n_runs: int) -> float | np.ndarray:
-    """A scalar as a float; one value per run, an (R,) array, as an (R, 1, 1) column that
-    broadcasts over (R, S, ...) (subset it with ``[rows]``)."""
-    if isinstance(value, np.ndarray) and value.ndim:
-        if value.shape != (n_runs,):
-            raise ValueError(f"`gamma` must be a number or one value per run ({n_runs},); got shape {value.shape}")
-        return value.astype(float)[:, None, None]
-    return float(value)
+def _per_run(value: float | np.ndarray, n_runs: int, name: str = "gamma") -> float | np.ndarray:
+    """A scalar as a float; one value per run (an (R,) array or sequence) as an (R, 1, 1)
+    column that broadcasts over (R, S, ...) (subset it with ``[rows]``)."""
+    if isinstance(value, float):  # np.float64 included
+        return value
+    v = np.asarray(value, dtype=float)
+    if v.ndim == 0:
+        return float(v)
+    if v.shape != (n_runs,):
+        raise ValueError(f"`{name}` must be a number or one value per run ({n_runs},); got shape {v.shape}")
+    return v[:, None, None]
 
 
 class PolicyIteration:
@@ -144,13 +147,15 @@ def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | 
     ``Q <- r + gamma P max_a Q`` for every run until the run's sup-norm change is below
     `tol`; a run that stopped keeps its Q while the others go on."""
     R, S, A = Q.shape
-    g = _per_run(gamma, R)
-    tol = np.asarray(tol, dtype=float) if isinstance(tol, np.ndarray) else tol
+    g, tol = _per_run(gamma, R), _per_run(tol, R, "vi_tol")
+    tol = tol if isinstance(tol, float) else tol[:, 0, 0]
+    base = (np.arange(R)[:, None] * S + np.arange(S)) * A  # flat index of (run, s, a=0)
     active = np.ones(R, dtype=bool)
     sweeps = 0
     while True:
         sweeps += 1
-        Q_new = r + g * (P @ Q.max(axis=2)[:, :, None]).reshape(R, S, A)
+        V = Q.reshape(-1).take(base + Q.argmax(axis=2))  # = Q.max(axis=2), faster
+        Q_new = r + g * (P @ V[:, :, None]).reshape(R, S, A)
         residual = np.abs(Q_new - Q).reshape(R, -1).max(axis=1)
         Q = np.where(active[:, None, None], Q_new, Q)
         active &= residual >= tol
