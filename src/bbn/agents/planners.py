@@ -63,13 +63,15 @@ class PolicyIteration:
         self.shape = (R, S, A)
         self._base = (np.arange(R)[:, None] * S + np.arange(S)) * A  # flat index of (run, s, a=0)
         self._eye = np.eye(S)
+        self._system = np.empty((R, S, S))  # buffer of I - gamma P_pi
         self._cache: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # P_pi, r_pi, V, gamma
         self.evaluations = 0
         self.solves = 0
 
     def _evaluate(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
         self.solves += len(P_pi)
-        return _solve(self._eye - g * P_pi, r_pi[:, :, None])  # (I - g P_pi) V = r_pi
+        M = np.multiply(P_pi, g, out=self._system[: len(P_pi)])
+        return _solve(np.subtract(self._eye, M, out=M), r_pi[:, :, None])  # (I - g P_pi) V = r_pi
 
     def _first_values(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
         """(R, S, 1) values of the warm-start policies: the previous call's where its system is unchanged."""
@@ -91,12 +93,14 @@ class PolicyIteration:
         self._cache = (P_pi, r_pi, V, g_key)
         return V
 
-    def _improve(self, Q_a: np.ndarray, pi: np.ndarray, rows: slice | np.ndarray, n: int) -> np.ndarray:
+    def _improve(self, Q_a: np.ndarray, pi: np.ndarray, rows: slice | np.ndarray, n: int) -> np.ndarray | None:
         """Switch the policies ``pi[rows]`` of `n` runs (whose Q is `Q_a`) to better actions;
-        returns which of them switched."""
+        returns which of them switched (None: none)."""
         p_a, base, Q_f = pi[rows], self._base[:n], Q_a.reshape(-1)
         best = Q_a.argmax(axis=2)
         q_pi, q_best = Q_f.take(base + p_a), Q_f.take(base + best)  # q_best = Q_a.max(axis=2), faster
+        if not (q_best > q_pi).any():  # better below implies q_best > q_pi: the usual last evaluation ends here
+            return None
         better = q_best > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
         improve = better.any(axis=1)
         if improve.any():
@@ -116,8 +120,9 @@ class PolicyIteration:
         V = self._first_values(P_f.take(idx, axis=0), model[3].take(idx), model[4])
         self.evaluations += 1
         Q = r + model[4] * (model[1] @ V).reshape(R, S, A)
-        active = np.flatnonzero(self._improve(Q, pi, slice(None), R))  # runs whose policy may still improve
-        if active.size:
+        improve = self._improve(Q, pi, slice(None), R)
+        if improve is not None and improve.any():
+            active = np.flatnonzero(improve)  # runs whose policy may still improve
             self._iterate(model, pi, Q, active)
         return pi, Q
 
@@ -136,9 +141,11 @@ class PolicyIteration:
             V_c[rows] = V  # each run's last evaluation, for the next call
             Q_a = r[rows] + g_a * (Pf[rows] @ V).reshape(n, S, A)
             Q[rows] = Q_a
-            active = active[self._improve(Q_a, pi, rows, n)]
+            improve = self._improve(Q_a, pi, rows, n)
+            active = active[improve] if improve is not None else active[:0]
         idx = self._base[changed] + pi[changed]  # the systems of the final policies, for the next call
         self._cache[0][changed], self._cache[1][changed] = P_f.take(idx, axis=0), r_f.take(idx)
+
 
 def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | np.ndarray,
                     tol: float | np.ndarray) -> tuple[np.ndarray, int]:
