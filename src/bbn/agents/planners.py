@@ -76,7 +76,7 @@ class PolicyIteration:
     def _first_values(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
         """(R, S, 1) values of the warm-start policies: the previous call's where its system is unchanged."""
         R = self.shape[0]
-        g_key = g if isinstance(g, float) else g.reshape(R)
+        g_key = g if isinstance(g, float) else g.reshape(R).copy()  # a copy: the caller may change its array
         c = self._cache
         if c is None:
             need = np.ones(R, dtype=bool)
