@@ -73,9 +73,10 @@ def test_first_evaluation_reuses_only_unchanged_systems():
     solves = planner.solves
     pi2, Q2 = planner.plan(P.reshape(-1, S), r, pi, 0.9)  # nothing changed: no solve at all
     assert planner.solves == solves and np.array_equal(pi2, pi) and Q2.tobytes() == Q.tobytes()
-    r[1, 0, pi[1, 0]] += 0.5  # one reward on run 1's policy: only run 1 is solved again
+    r[1, 0, pi[1, 0]] += 0.5  # one reward on run 1's policy: only run 1 is solved again, once per evaluation
+    evaluations = planner.evaluations
     planner.plan(P.reshape(-1, S), r, pi, 0.9)
-    assert planner.solves - solves >= 1
+    assert planner.solves - solves == planner.evaluations - evaluations >= 1
     fresh = PolicyIteration(R, S, A)
     assert all(np.array_equal(a, b) for a, b in zip(planner.plan(P.reshape(-1, S), r, pi, 0.9),
                                                         fresh.plan(P.reshape(-1, S), r, pi, 0.9)))
