@@ -17,8 +17,8 @@ Every convention in which Re23's code differs from the defaults is a field
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import ClassVar, Literal
+from functools import cached_property
+from typing import ClassVar
 
 import numpy as np
 
@@ -30,7 +30,10 @@ from .equations import (
     zeta_from_counts,
     zeta_rmax_reward,
 )
-from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit, check_run_lengths, run_values
+from .base import CountModel, check_run_lengths, run_values
+from .planning_config import (BEBConfig, EpsilonGreedyConfig, PlanningConfig, RMaxConfig,  # noqa: F401
+                              ZetaEBConfig, ZetaRMaxConfig, _ZetaConfig)
+from .planners import PolicyIteration, value_iteration
 
 __all__ = [
     "PlanningConfig",
@@ -47,184 +50,14 @@ __all__ = [
     "EpsilonGreedyAgent",
 ]
 
-_PLAN_DOCS = {
-    "gamma": "discount of value iteration (0.95; inferred by Re23, not stated in Lopes12)",
-    "planner": "'policy-iteration' (exact, warm-started from the previous policy) or 'value-iteration' "
-    "(warm-started, to vi_tol, as Re23)",
-    "vi_tol": "value iteration stops when the sup-norm change of Q is below this (Re23: 1e-3)",
-    "r_max": "maximal reward R_max (1, the goal reward)",
-    "untried": "value of a pair never tried: 'self-loop' (a self-loop with its planning reward, "
-    "r_plan + gamma V(s)) or 'start-value' (fixed at the agent's start value, R_max/(1-gamma) or "
-    "(R_max+beta)/(1-gamma) for the bonus agents, until its first visit; Re23)",
-}
-
-
-@dataclass(frozen=True)
-class PlanningConfig(AgentConfig):
-    gamma: float = 0.95
-    planner: Literal["policy-iteration", "value-iteration"] = "policy-iteration"
-    vi_tol: float = 1e-3
-    r_max: float = 1.0
-    untried: Literal["self-loop", "start-value"] = "self-loop"
-
-    FIELD_DOCS: ClassVar[dict[str, str]] = dict(_PLAN_DOCS)
-    FIELD_RANGES: ClassVar[dict[str, str]] = {"gamma": "(0, 1)", "vi_tol": "(0, inf)", "r_max": "(-inf, inf)"}
-
-    def validate(self) -> None:
-        _check_open_unit("gamma", self.gamma)
-        _check_choice("planner", self.planner, ("policy-iteration", "value-iteration"))
-        _check_choice("untried", self.untried, ("self-loop", "start-value"))
-        if not np.all(np.asarray(self.vi_tol) > 0):
-            raise ValueError(f"`vi_tol` must be > 0; got {self.vi_tol}")
-
-
-@dataclass(frozen=True)
-class _ZetaConfig(PlanningConfig):
-    k: int = 10
-    alpha: float = 0.3
-    prior: float = 0.01
-    zeta_initial: float = 10.0
-    zeta_floor: float = 1e-3
-    zeta_timing: Literal["current", "previous"] = "current"
-
-    FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_PLAN_DOCS,
-        "k": "window of recent samples whose learning progress zeta measures (paper and Lopes12: 10)",
-        "alpha": "weight of the sqrt-variance term of zeta (not in Lopes12; Re23 fitted 0.3 / 0.1)",
-        "prior": "pseudo-count added to every next state in the leave-one-out log-loss (Re23: 0.01)",
-        "zeta_initial": "zeta of a pair with at most k samples (Re23: 10)",
-        "zeta_floor": "lower bound of zeta (Re23: 1e-3)",
-        "zeta_timing": "zeta the planning reward uses: 'current' (updated with the pair's newest sample) "
-        "or 'previous' (its value before the pair's last visit, kept until the next visit; Re23)",
-    }
-    FIELD_RANGES: ClassVar[dict[str, str]] = {
-        "k": "[1, inf)", "alpha": "[0, inf)", "prior": "(0, inf)", "zeta_initial": "(0, inf)", "zeta_floor": "(0, inf)",
-    }
-
-    def validate(self) -> None:
-        super().validate()
-        if any(int(k) != k or k < 1 for k in np.ravel(self.k)):
-            raise ValueError(f"`k` must be a positive integer; got {self.k}")
-        _check_nonneg("alpha", self.alpha)
-        if not np.all(np.asarray(self.prior) > 0):
-            raise ValueError(f"`prior` must be > 0; got {self.prior}")
-        _check_choice("zeta_timing", self.zeta_timing, ("current", "previous"))
-
-
-@dataclass(frozen=True)
-class ZetaRMaxConfig(_ZetaConfig):
-    m: float = 0.9
-    FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_ZetaConfig.FIELD_DOCS,
-        "m": "R_max is used while zeta >= m (BBN paper: 0.9 'as in [1]'; Re23 fitted 2)",
-    }
-    FIELD_RANGES: ClassVar[dict[str, str]] = {"m": "[0, inf)"}
-
-
-@dataclass(frozen=True)
-class ZetaEBConfig(_ZetaConfig):
-    alpha: float = 0.1
-    beta: float = 3.0
-    FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_ZetaConfig.FIELD_DOCS,
-        "beta": "bonus scale of zeta-EB, r + beta / (1 + 1/sqrt(zeta)) (not in Lopes12; Re23 fitted 3)",
-    }
-    FIELD_RANGES: ClassVar[dict[str, str]] = {"beta": "[0, inf)"}
-
-    def validate(self) -> None:
-        super().validate()
-        _check_nonneg("beta", self.beta)
-
-
-@dataclass(frozen=True)
-class RMaxConfig(PlanningConfig):
-    m: float = 8.0
-    m_noisy: float | None = None
-    noisy_cells: tuple[int, ...] = (1, 3, 11, 13)
-    FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_PLAN_DOCS,
-        "m": "visits after which a pair is known (Re23: 8)",
-        "m_noisy": "m in the cells `noisy_cells` (None: m everywhere; Re23's 'informative' R-Max: 12)",
-        "noisy_cells": "cells that use m_noisy (the grid's noisy cells 1, 3, 11, 13)",
-    }
-    FIELD_RANGES: ClassVar[dict[str, str]] = {"m": "[0, inf)", "m_noisy": "[0, inf)"}
-
-    def __post_init__(self) -> None:
-        if isinstance(self.noisy_cells, list):  # e.g. read back from a JSON sidecar
-            object.__setattr__(self, "noisy_cells", tuple(self.noisy_cells))
-        super().__post_init__()
-
-    def validate(self) -> None:
-        super().validate()
-        _check_nonneg("m", self.m)
-        if self.m_noisy is not None:
-            _check_nonneg("m_noisy", self.m_noisy)
-        if not isinstance(self.noisy_cells, tuple) or any(
-            isinstance(c, bool) or int(c) != c or c < 0 for c in self.noisy_cells
-        ):
-            raise ValueError(f"`noisy_cells` must be a tuple of cell indices; got {self.noisy_cells!r}")
-
-    def m_of_state(self, n_states: int) -> np.ndarray:
-        """(S, 1) m of each state (broadcasts over actions)."""
-        m = np.full((n_states, 1), float(self.m))
-        if self.m_noisy is not None:
-            if max(self.noisy_cells, default=-1) >= n_states:
-                raise ValueError(f"`noisy_cells` {self.noisy_cells} do not fit a world of {n_states} states")
-            m[list(self.noisy_cells)] = float(self.m_noisy)
-        return m
-
-
-@dataclass(frozen=True)
-class BEBConfig(PlanningConfig):
-    beta: float = 7.0
-    prior_count: float = 0.0
-    prior_shape: Literal["uniform", "informative"] = "uniform"
-    model: Literal["empirical", "posterior-draw"] = "empirical"
-    FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_PLAN_DOCS,
-        "beta": "bonus scale, r + beta / (1 + n0 + n) (Re23 fitted 7)",
-        "prior_count": "total weight n0 of the Dirichlet prior of a pair (0: no prior knowledge of the "
-        "world; Re23: 2, so its bonus is beta / (3 + n))",
-        "prior_shape": "how n0 is spread over next states: 'uniform' (n0/S each) or 'informative' "
-        "(n0 times the true initial P of the pair, given by the run loop; Re23)",
-        "model": "transition model planned on: 'empirical' (n(s,a,.)/n(s,a)) or 'posterior-draw' (a draw "
-        "from Dirichlet(n0 prior + n(s,a,.)), redrawn for the visited pair after each step; Re23)",
-    }
-    FIELD_RANGES: ClassVar[dict[str, str]] = {"beta": "[0, inf)", "prior_count": "[0, inf)"}
-
-    def validate(self) -> None:
-        super().validate()
-        _check_nonneg("beta", self.beta)
-        _check_nonneg("prior_count", self.prior_count)
-        _check_choice("prior_shape", self.prior_shape, ("uniform", "informative"))
-        _check_choice("model", self.model, ("empirical", "posterior-draw"))
-
-
-@dataclass(frozen=True)
-class EpsilonGreedyConfig(PlanningConfig):
-    epsilon: float = 0.1
-    FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_PLAN_DOCS,
-        "epsilon": "probability of a uniformly random action (0.1; Re23 used 0.3 or 0.01 by metric)",
-    }
-    FIELD_RANGES: ClassVar[dict[str, str]] = {"epsilon": "[0, 1]"}
-
-    def validate(self) -> None:
-        super().validate()
-        eps = np.asarray(self.epsilon)
-        if not np.all((0.0 <= eps) & (eps <= 1.0)):
-            raise ValueError(f"`epsilon` must be in [0, 1]; got {self.epsilon}")
-
-
 class PlanningAgent(CountModel):
     """Greedy agent on ``Q = VI(r_plan, P_plan)``; subclasses define `planning_reward`.
 
-    Numeric fields may hold one value per run (`bbn.agents.base.run_values`), except, for now,
-    `gamma` and `vi_tol`, which the planners `_plan_pi` / `_plan_vi` take as single numbers."""
+    Every numeric field may hold one value per run (`bbn.agents.base.run_values`); the planners
+    (`bbn.agents.planners`) take `gamma` and `vi_tol` per run too."""
 
-    #: Fields the planners `_plan_pi` / `_plan_vi` cannot take per run yet (once they take gamma and
-    #: vi_tol as (R,) arrays, this is empty; everything else already reads them per run).
-    SCALAR_ONLY: ClassVar[tuple[str, ...]] = ("gamma", "vi_tol")
+    #: Fields a subclass cannot take per run (none here).
+    SCALAR_ONLY: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, config: PlanningConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(n_runs, n_states, n_actions)
@@ -246,8 +79,6 @@ class PlanningAgent(CountModel):
             self.Q = np.full((R, S, A), self.start_value)
         self.policy = np.zeros((R, S), dtype=np.intp)  # warm start of policy iteration
         self.vi_sweeps = 0  # total sweeps / policy evaluations (for the benchmark's profile)
-        self._eye = np.eye(S)
-        self._state_idx = np.arange(S)
 
     def planning_reward(self) -> np.ndarray:
         raise NotImplementedError
@@ -294,54 +125,24 @@ class PlanningAgent(CountModel):
         else:
             self._plan_vi()
 
-    def _plan_pi(self) -> None:
-        """Exact planning by policy iteration, warm-started from the previous policy.
+    @cached_property
+    def _pi_planner(self) -> PolicyIteration:
+        return PolicyIteration(self.n_runs, self.n_states, self.n_actions)
 
-        Evaluate the policy exactly (one linear solve per run), improve greedily where an
-        action is better by more than a relative 1e-12; stop when no run improves.  A run
-        whose policy is stable is re-evaluated identically, so runs stay independent."""
-        R, S, A = self.n_runs, self.n_states, self.n_actions
-        g = self.config.gamma
-        states = self._state_idx
-        Pf = self.p_plan.reshape(R, S * A, S)
-        pi, Q = self.policy.copy(), np.empty((R, S, A))
-        active = self._runs  # runs whose policy may still improve
-        while active.size:
-            self.vi_sweeps += 1
-            # every run still active: views of the whole batch instead of gathered copies (same numbers)
-            every = active.size == R
-            rows, p_a = active[:, None], pi[active]
-            P_pi = self.p_plan[rows, states, p_a]  # (r, S, S)
-            r_all = self.r_plan if every else self.r_plan[active]
-            r_pi = r_all[self._runs[: active.size, None], states, p_a]  # (r, S)
-            V = np.linalg.solve(self._eye - g * P_pi, r_pi[:, :, None])  # (I - g P_pi) V = r_pi
-            Q_a = r_all + g * ((Pf if every else Pf[active]) @ V).reshape(-1, S, A)
-            Q[active] = Q_a
-            q_pi = Q_a[self._runs[: active.size, None], states, p_a]
-            best = Q_a.argmax(axis=2)
-            q_best = Q_a[self._runs[: active.size, None], states, best]  # = Q_a.max(axis=2)
-            better = q_best > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
-            pi[active] = np.where(better, best, p_a)
-            active = active[better.any(axis=1)]
-        self.policy = pi
-        self.Q = Q
+    def _plan_pi(self) -> None:
+        """Exact planning by policy iteration, warm-started from the previous policy
+        (`bbn.agents.planners.PolicyIteration`: bit-identical to plain policy iteration)."""
+        planner = self._pi_planner
+        before = planner.evaluations
+        self.policy, self.Q = planner.plan(self._p_plan_f, self.r_plan, self.policy, self.config.gamma)
+        self.vi_sweeps += planner.evaluations - before
 
     def _plan_vi(self) -> None:
         """Value iteration warm-started from Q; each run stops on its own residual."""
         R, S, A = self.n_runs, self.n_states, self.n_actions
-        g, tol = self.config.gamma, self.config.vi_tol
-        Pf = self.p_plan.reshape(R, S * A, S)
-        Q = self.Q
-        active = np.ones(R, dtype=bool)
-        while True:
-            self.vi_sweeps += 1
-            Q_new = self.r_plan + g * (Pf @ Q.max(axis=2)[:, :, None]).reshape(R, S, A)
-            residual = np.abs(Q_new - Q).reshape(R, -1).max(axis=1)
-            Q = np.where(active[:, None, None], Q_new, Q)
-            active &= residual >= tol
-            if not active.any():
-                break
-        self.Q = Q
+        self.Q, sweeps = value_iteration(self.p_plan.reshape(R, S * A, S), self.r_plan, self.Q,
+                                         self.config.gamma, self.config.vi_tol)
+        self.vi_sweeps += sweeps
 
 
 class _ZetaAgent(PlanningAgent):
