@@ -24,7 +24,7 @@ from ..world.slots import first_occurrence
 
 __all__ = [
     "AgentConfig", "CountModel", "ConfigTypeError", "describe_config", "field_ranges", "parse_range",
-    "per_run_fields", "check_run_lengths", "run_values",
+    "per_run_fields", "check_run_lengths", "run_values", "field_docs",
 ]
 
 
@@ -218,10 +218,18 @@ def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
         raise ValueError(f"`{name}` must be one of {', '.join(choices)}; got {value!r}")
 
 
+def field_docs(cls: type) -> dict[str, str]:
+    """The one-line meaning of each field: the ``FIELD_DOCS`` of `cls` and of its bases (a
+    subclass entry wins), so a subclass documents only the fields it adds or redefines."""
+    out: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        out.update(vars(klass).get("FIELD_DOCS", {}))
+    return out
+
+
 def describe_config(cls: type[AgentConfig]) -> list[tuple[str, str, Any, str]]:
-    """(name, type, default, one-line meaning) of each field, read from the field docstrings
-    stored in ``cls.FIELD_DOCS``."""
-    docs = getattr(cls, "FIELD_DOCS", {})
+    """(name, type, default, one-line meaning) of each field, from `field_docs`."""
+    docs = field_docs(cls)
     return [(f.name, str(f.type), f.default, docs.get(f.name, "")) for f in fields(cls)]
 
 

@@ -81,7 +81,6 @@ class BBNNSConfig(BBNConfig):
     reading: Literal["as-written", "recursive", "discounted-ucb"] = "as-written"
 
     FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **BBNConfig.FIELD_DOCS,
         "delta": "discount per step since the pair's last visit, eq. 6 (paper: 0.98)",
         "reading": "eq. 6 reading: 'as-written' (r_i + r_e of the last visit + delta^dt * Q of eq. 5 at that "
         "visit; counts n * delta^dt), 'recursive' (Q_{t-dt} is Q_ns itself: no Bellman term), "

@@ -250,7 +250,7 @@ class BBNKLUCBConfig(KLUCBFields, BBNConfig):
 
     index: str = "kl-ucb"
 
-    FIELD_DOCS: ClassVar[dict[str, str]] = {**BBNConfig.FIELD_DOCS, **_KLUCB_DOCS}
+    FIELD_DOCS: ClassVar[dict[str, str]] = _KLUCB_DOCS
 
 
 @dataclass(frozen=True)
@@ -259,7 +259,7 @@ class BBNNSKLUCBConfig(KLUCBFields, BBNNSConfig):
 
     index: str = "kl-ucb"
 
-    FIELD_DOCS: ClassVar[dict[str, str]] = {**BBNNSConfig.FIELD_DOCS, **_KLUCB_DOCS}
+    FIELD_DOCS: ClassVar[dict[str, str]] = _KLUCB_DOCS
 
 
 def bind_index(

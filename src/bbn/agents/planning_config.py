@@ -34,7 +34,7 @@ class PlanningConfig(AgentConfig):
     r_max: float = 1.0
     untried: Literal["self-loop", "start-value"] = "self-loop"
 
-    FIELD_DOCS: ClassVar[dict[str, str]] = dict(_PLAN_DOCS)
+    FIELD_DOCS: ClassVar[dict[str, str]] = _PLAN_DOCS
     FIELD_RANGES: ClassVar[dict[str, str]] = {"gamma": "(0, 1)", "vi_tol": "(0, inf)", "r_max": "(-inf, inf)"}
 
 
@@ -48,7 +48,6 @@ class _ZetaConfig(PlanningConfig):
     zeta_timing: Literal["current", "previous"] = "current"
 
     FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_PLAN_DOCS,
         "k": "window of recent samples whose learning progress zeta measures (paper and Lopes12: 10)",
         "alpha": "weight of the sqrt-variance term of zeta (not in Lopes12; Re23 fitted 0.3 / 0.1)",
         "prior": "pseudo-count added to every next state in the leave-one-out log-loss (Re23: 0.01)",
@@ -66,7 +65,6 @@ class _ZetaConfig(PlanningConfig):
 class ZetaRMaxConfig(_ZetaConfig):
     m: float = 0.9
     FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_ZetaConfig.FIELD_DOCS,
         "m": "R_max is used while zeta >= m (BBN paper: 0.9 'as in [1]'; Re23 fitted 2)",
     }
     FIELD_RANGES: ClassVar[dict[str, str]] = {"m": "[0, inf)"}
@@ -77,7 +75,6 @@ class ZetaEBConfig(_ZetaConfig):
     alpha: float = 0.1
     beta: float = 3.0
     FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_ZetaConfig.FIELD_DOCS,
         "beta": "bonus scale of zeta-EB, r + beta / (1 + 1/sqrt(zeta)) (not in Lopes12; Re23 fitted 3)",
     }
     FIELD_RANGES: ClassVar[dict[str, str]] = {"beta": "[0, inf)"}
@@ -89,7 +86,6 @@ class RMaxConfig(PlanningConfig):
     m_noisy: float | None = None
     noisy_cells: tuple[int, ...] = (1, 3, 11, 13)
     FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_PLAN_DOCS,
         "m": "visits after which a pair is known (Re23: 8)",
         "m_noisy": "m in the cells `noisy_cells` (None: m everywhere; Re23's 'informative' R-Max: 12)",
         "noisy_cells": "cells that use m_noisy (the grid's noisy cells 1, 3, 11, 13)",
@@ -125,7 +121,6 @@ class BEBConfig(PlanningConfig):
     prior_shape: Literal["uniform", "informative"] = "uniform"
     model: Literal["empirical", "posterior-draw"] = "empirical"
     FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_PLAN_DOCS,
         "beta": "bonus scale, r + beta / (1 + n0 + n) (Re23 fitted 7)",
         "prior_count": "total weight n0 of the Dirichlet prior of a pair (0: no prior knowledge of the "
         "world; Re23: 2, so its bonus is beta / (3 + n))",
@@ -141,7 +136,6 @@ class BEBConfig(PlanningConfig):
 class EpsilonGreedyConfig(PlanningConfig):
     epsilon: float = 0.1
     FIELD_DOCS: ClassVar[dict[str, str]] = {
-        **_PLAN_DOCS,
         "epsilon": "probability of a uniformly random action (0.1; Re23 used 0.3 or 0.01 by metric)",
     }
     FIELD_RANGES: ClassVar[dict[str, str]] = {"epsilon": "[0, 1]"}
