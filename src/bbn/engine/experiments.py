@@ -179,7 +179,9 @@ def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
         else:
             value = raw
     except ValueError:
-        raise ValueError(f"`--set {key}`: expected a {type(default).__name__}, got {raw!r}") from None
+        kind = {"int": "an integer", "float": "a number", "bool": "true or false", "tuple": "comma-separated integers",
+                "NoneType": "a number or none"}.get(type(default).__name__, type(default).__name__)
+        raise ValueError(f"`--set {key}`: expected {kind} (one value for every run), got {raw!r}") from None
     return agent, param, value
 
 
