@@ -18,7 +18,9 @@ def test_alternatives_are_valid_plain_data():
         assert alt.experiments, alt.label
         for name in alt.experiments:
             cfg = se.alternative_config(ExperimentConfig(name), alt)  # validates every override
-            assert cfg.agents == se.AGENTS
+            changed = alt.agents_changed  # only the agents the alternative changes run (all: a new world)
+            assert cfg.agents == tuple(a for a in se.AGENTS if changed is None or a in changed), alt.label
+            assert cfg.agents, alt.label
             assert cfg.hash() != ExperimentConfig(name, agents=se.AGENTS).hash(), alt.label
     # the brief's axes are all there
     changed = {k for a in se.ALTERNATIVES for k, _ in a.config} | {(g, p) for a in se.ALTERNATIVES
@@ -66,17 +68,19 @@ def test_tiny_end_to_end(tmp_path):
     assert done["computed"].all()
     assert not se.run_alternatives(tmp_path, alts, n_jobs=1)["computed"].any()  # cached
 
-    # an alternative keeps per-run metrics only; those of the agents an override does not touch are
-    # bit-identical to the default's
-    a0, _ = load("single-change", tmp_path)
+    # an alternative keeps per-run metrics only, of the agents it changes; spliced into the default
+    # data, they are bit for bit what a run of every agent under the alternative gives
     a1, m1 = load("single-change", se.alternative_dir(tmp_path, alts[0]))
     assert "reward_ext" not in a1 and m1["summary"].startswith("bbn.analysis.claims.summarise:")
-    s0 = cl.summarise(a0)
-    assert sorted(s0) == sorted(a1)
-    for k, agent in enumerate(a1["agents"]):
-        if agent != "zeta-rmax":
-            for key in (k_ for k_ in s0 if k_.startswith(cl.SUMMARY_PREFIX)):
-                assert np.array_equal(s0[key][list(a0["agents"]).index(agent)], a1[key][k]), (agent, key)
+    assert list(a1["agents"]) == ["zeta-rmax"]
+    spliced = se._spliced("single-change", tmp_path, se.alternative_dir(tmp_path, alts[0]),
+                          se.config_from_meta(m1), "test", "rerun")
+    full_cfg = replace(se.config_from_meta(m1), agents=se.AGENTS,
+                       overrides=se.config_from_meta(m1).overrides)
+    full, _ = load("single-change", run(full_cfg, tmp_path / "full", progress=False, summarise=cl.summarise)[0].parent)
+    assert list(full["agents"]) == list(se.AGENTS) and sorted(spliced) == sorted(full)
+    for key in (k for k in full if k.startswith(cl.SUMMARY_PREFIX)):
+        assert np.array_equal(spliced[key], full[key]), key
 
     long = se.decide_alternatives(tmp_path, alts, n_resamples=99, n_jobs=1)
     wide = se.verdict_table(long)

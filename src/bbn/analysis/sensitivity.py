@@ -5,9 +5,11 @@ An alternative is plain data (`Alternative`): a change of the experiment config
 affected experiment is re-run with the change through `bbn.engine.experiments.run` (cached in
 ``data_dir/sensitivity/<label>/``).  The configs are derived from the sidecars of the
 default data in `data_dir`, so the alternative data have the default's runs, steps and
-seed (quick default data give quick alternatives).  Only the agents the claims use are
-run; a run depends only on (root seed, agent, run index), so these agents' numbers are
-exactly what a full run would give.  The claims are then decided again by
+seed (quick default data give quick alternatives).  Only the agents the claims use run,
+and of those only the ones the alternative changes (all of them when it changes the world or
+the schedule): a run depends only on (root seed, agent, run index) and the agent's own config,
+so the other agents' rows are the default data's, and these agents' numbers are exactly what
+a full run would give (tested).  The claims are then decided again by
 `bbn.analysis.claims.decide_claims` (primary metrics, both BBN variants) and collected in a table
 claim x alternative -> verdict.  The alternatives themselves are plain data in
 `bbn.analysis.alternatives` (re-exported here).
@@ -66,13 +68,37 @@ def config_from_meta(meta: Mapping[str, Any]) -> ExperimentConfig:
 
 
 def alternative_config(base: ExperimentConfig, alt: Alternative) -> ExperimentConfig:
-    """`base` with the alternative applied, restricted to the claims' `AGENTS`."""
+    """`base` with the alternative applied, restricted to the claims' `AGENTS`, and of those to
+    the agents the alternative changes (`Alternative.agents_changed`; all of them when it changes
+    the world or the schedule): an agent's numbers depend only on (root seed, agent, run index)
+    and its own config, so the others' rows are the default data's (`_spliced`)."""
     agents = tuple(a for a in base.agents if a in AGENTS)
     missing = [a for a in AGENTS if a not in agents]
     if missing:
         raise ValueError(f"the default data of {base.name} lack agent(s) {', '.join(missing)}")
+    changed = alt.agents_changed
+    if changed is not None:
+        agents = tuple(a for a in agents if a in changed)
     overrides = tuple(o for o in base.overrides if o[0] in agents) + alt.overrides
     return replace(base, agents=agents, overrides=overrides, **dict(alt.config))
+
+
+def _spliced(name: str, data_dir: Path, src: Path, expect: ExperimentConfig, what: str,
+             remedy: str) -> dict[str, np.ndarray]:
+    """The per-run metrics (`bbn.analysis.claims.summarise`) of the default data of `name`, with the
+    rows of the agents run in `src` replaced by theirs (ValueError when `src`'s data were not made
+    from these default data as `expect`)."""
+    a0, m0 = load(name, Path(data_dir))
+    a1, m1 = load(name, src)
+    if m1.get("source_hash") != m0.get("source_hash") or config_from_meta(m1) != expect:
+        raise ValueError(f"the {what} data of {name} were not made from the default data in {data_dir}: {remedy}")
+    merged = cl.summarise(a0)
+    agents0 = [str(a) for a in a0["agents"]]
+    for k1, agent in enumerate(str(a) for a in a1["agents"]):
+        for key in merged:
+            if key.startswith(cl.SUMMARY_PREFIX):
+                merged[key][agents0.index(agent)] = a1[key][k1]
+    return merged
 
 
 def alternative_dir(data_dir: Path, alt: Alternative) -> Path:
@@ -143,8 +169,12 @@ def decide_alternative(
     one row per part, with the claim's verdict and whether `alt` changes the row's data."""
     data = {}
     for name in EXPERIMENTS:
-        src = alternative_dir(data_dir, alt) if name in alt.experiments else Path(data_dir)
-        data[name], _ = load(name, src)
+        if name not in alt.experiments:
+            data[name], _ = load(name, Path(data_dir))
+            continue
+        base = config_from_meta(load(name, Path(data_dir))[1])
+        data[name] = _spliced(name, data_dir, alternative_dir(data_dir, alt), alternative_config(base, alt),
+                              f"`{alt.label}`", "rerun run_alternatives (python -m bbn data sensitivity)")
     results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
     df = cl.parts_table(results)
     df.insert(0, "alternative", alt.label)
@@ -245,22 +275,10 @@ def c_map_data(data_dir: Path, C: float) -> dict[str, dict[str, np.ndarray]]:
     """``{experiment: per-run metrics}`` at `C` (`bbn.analysis.claims.summarise`): the default data's, with the
     rows of the BBN variants replaced by the C-map runs (ValueError when those were not made from
     these default data)."""
-    out = {}
-    for name in EXPERIMENTS:
-        a0, m0 = load(name, Path(data_dir))
-        a1, m1 = load(name, c_map_dir(data_dir, C))
-        if (m1.get("source_hash") != m0.get("source_hash")
-                or config_from_meta(m1) != c_map_config(config_from_meta(m0), C)):
-            raise ValueError(f"the C-map data of {name} at C = {C:g} were not made from the default data in "
-                             f"{data_dir}: rerun compute_c_map")
-        merged = cl.summarise(a0)
-        agents0 = [str(a) for a in a0["agents"]]
-        for k1, agent in enumerate(str(a) for a in a1["agents"]):
-            for key in merged:
-                if key.startswith(cl.SUMMARY_PREFIX):
-                    merged[key][agents0.index(agent)] = a1[key][k1]
-        out[name] = merged
-    return out
+    return {name: _spliced(name, data_dir, c_map_dir(data_dir, C),
+                           c_map_config(config_from_meta(load(name, Path(data_dir))[1]), C), f"C-map (C = {C:g})",
+                           "rerun compute_c_map")
+            for name in EXPERIMENTS}
 
 
 def _decide_c(data_dir: Path, C: float, n_resamples: int) -> pd.DataFrame:
