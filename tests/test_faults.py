@@ -290,7 +290,7 @@ def _reader(directory: str, done, q) -> None:
 
 
 def test_two_concurrent_writer_processes_never_leave_a_mixed_pair(tmp_path):
-    ctx = mp.get_context("fork")
+    ctx = mp.get_context("forkserver")  # not fork: the test process may be multi-threaded (Python >= 3.12 warns)
     q = ctx.Queue()
     done = ctx.Event()
     writers = [ctx.Process(target=_writer, args=(str(tmp_path), tag, 30)) for tag in (1, 2)]
