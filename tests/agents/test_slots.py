@@ -116,7 +116,7 @@ def test_one_count_model_serves_both_layouts():
         _feed(slot, dense_world, 300, seed=1)
         first = first_occurrence(succ)
         gathered = dense.n_sas[:, np.arange(25)[:, None, None], np.arange(5)[None, :, None], succ[:, None, :]]
-        assert np.array_equal(slot.n_sak, np.where(first[None, :, None, :], gathered, 0.0))
+        assert np.array_equal(slot.n_sas, np.where(first[None, :, None, :], gathered, 0.0))
         assert np.array_equal(slot.n_sa, dense.n_sa) and np.array_equal(slot.r_hat, dense.r_hat)
         assert np.array_equal(slot.changed_rows, dense.changed_rows)
         assert np.array_equal(succ[(slot.changed_rows // 5) % 25, slot.last_slot], dense.last_slot)
@@ -164,7 +164,7 @@ def test_slot_bbn_is_the_dense_bbn_on_the_same_world(config):
     S = slot.n_states
     dense_counts = da.n_sas[:, np.arange(S)[:, None, None], np.arange(5)[None, :, None], slot.succ[:, None, :]]
     first = np.array([[row.tolist().index(c) == k for k, c in enumerate(row)] for row in slot.succ])
-    assert np.array_equal(sa.n_sak, np.where(first[None, :, None, :], dense_counts, 0.0))
+    assert np.array_equal(sa.n_sas, np.where(first[None, :, None, :], dense_counts, 0.0))
 
 
 def test_slot_bbn_on_a_world_where_slots_are_all_states():
@@ -215,7 +215,7 @@ def test_slot_zeta_rmax_zeta_and_planning():
     f = np.flatnonzero(agent.n_sa.reshape(-1) > cfg.k)
     assert f.size  # some pairs left the initial zeta
     recent = (agent.recent[f][:, :, None] == np.arange(5)).sum(axis=1)
-    z = zeta_from_counts(agent.n_sak.reshape(-1, 5)[f], recent, k=cfg.k, alpha=cfg.alpha, prior=cfg.prior)
+    z = zeta_from_counts(agent.n_sas.reshape(-1, 5)[f], recent, k=cfg.k, alpha=cfg.alpha, prior=cfg.prior)
     np.testing.assert_array_equal(agent.zeta.reshape(-1)[f], z)
     # Q is the value-iteration solution of the agent's planning model within the stopping bound
     S = w.n_states

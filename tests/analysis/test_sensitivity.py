@@ -74,7 +74,7 @@ def test_tiny_end_to_end(tmp_path):
     assert "reward_ext" not in a1 and m1["summary"].startswith("bbn.analysis.claims.summarise:")
     assert list(a1["agents"]) == ["zeta-rmax"]
     spliced = se._spliced("single-change", tmp_path, se.alternative_dir(tmp_path, alts[0]),
-                          se.config_from_meta(m1), "test", "rerun")
+                          lambda base: se.alternative_config(base, alts[0]), "test", "rerun")
     full_cfg = replace(se.config_from_meta(m1), agents=se.AGENTS,
                        overrides=se.config_from_meta(m1).overrides)
     full, _ = load("single-change", run(full_cfg, tmp_path / "full", progress=False, summarise=cl.summarise)[0].parent)

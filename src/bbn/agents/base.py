@@ -242,7 +242,7 @@ class CountModel:
     first occurrence is its slot).  Dense layout (``succ=None``), the special case: K = S and
     slot ``k`` is state ``k`` (every row of ``succ`` would be ``0..S-1``, so it is not stored).
 
-    ``n_sas (R, S, A, K)`` counts the arrivals in each slot (``n_sak`` is the same array),
+    ``n_sas (R, S, A, K)`` counts the arrivals in each slot,
     ``n_sa (R, S, A)``, ``sum_r (R, S, A)``.  ``p_hat[r, s, a]`` is ``n_sas[r, s, a] / n_sa``
     once the pair was tried and, before, uniform over the pair's real slots (dense: over the S
     states, the convention the L1 transition error uses for unvisited pairs).  ``r_hat`` is
@@ -277,15 +277,6 @@ class CountModel:
         self._p_hat_f = self.p_hat.reshape(R * S * A, K)
         self._r_hat_f = self.r_hat.reshape(-1)
         self.changed_rows = np.zeros(R, dtype=np.intp)
-
-    @property
-    def n_sak(self) -> np.ndarray:
-        """The slot counts ``(R, S, A, K)`` (the name of `n_sas` in the slot layout)."""
-        return self.n_sas
-
-    @property
-    def _n_sak_f(self) -> np.ndarray:
-        return self._n_sas_f
 
     def pair_index(self, s: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Flat index ``(run * S + s) * A + a`` of each run's pair."""

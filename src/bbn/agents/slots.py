@@ -1,7 +1,7 @@
 """Agents for successor-slot worlds (`bbn.world.slots.SlotWorld`): BBN's cost under bounded branching.
 
 Agents keep the one count model of every agent (`bbn.agents.base.CountModel`) in slot layout,
-``n_sak (R, S, A, K)``, ``p_hat (R, S, A, K)``, and ``Q (R, S, A)``: memory O(R S A K), and one
+``n_sas (R, S, A, K)``, ``p_hat (R, S, A, K)``, and ``Q (R, S, A)``: memory O(R S A K), and one
 Bellman sweep costs O(R S A K).
 
 Agents for slot worlds (`SLOT_AGENTS`) carry the names of their dense twins, so that in
@@ -53,7 +53,7 @@ class SlotModel(CountModel):
     """The count model (`bbn.agents.base.CountModel`) in slot layout, built from the world's
     successor table, with the Bellman expectation over the slots.
 
-    ``n_sak (R, S, A, K)``, ``n_sa (R, S, A)``, ``r_hat (R, S, A)``, ``p_hat (R, S, A, K)``
+    ``n_sas (R, S, A, K)``, ``n_sa (R, S, A)``, ``r_hat (R, S, A)``, ``p_hat (R, S, A, K)``
     (uniform over the pair's real slots before it is tried); rows are addressed by the flat
     pair index ``f = (run * S + s) * A + a``.
     """
@@ -182,7 +182,7 @@ class SparseZetaRMaxAgent(SlotModel):
         self.recent[f, (n.astype(np.intp) - 1) % cfg.k] = slot
         window = self.recent[f]  # (R, k): exactly the last k slots once n >= k
         recent_counts = (window[:, :, None] == self._slots).sum(axis=1)
-        z = zeta_from_counts(self._n_sak_f[f], recent_counts, k=cfg.k, alpha=cfg.alpha, prior=cfg.prior,
+        z = zeta_from_counts(self._n_sas_f[f], recent_counts, k=cfg.k, alpha=cfg.alpha, prior=cfg.prior,
                              initial=cfg.zeta_initial, floor=cfg.zeta_floor)
         self.zeta.reshape(-1)[f] = z
         self.internal_reward = z

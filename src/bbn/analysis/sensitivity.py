@@ -26,7 +26,7 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -83,14 +83,14 @@ def alternative_config(base: ExperimentConfig, alt: Alternative) -> ExperimentCo
     return replace(base, agents=agents, overrides=overrides, **dict(alt.config))
 
 
-def _spliced(name: str, data_dir: Path, src: Path, expect: ExperimentConfig, what: str,
-             remedy: str) -> dict[str, np.ndarray]:
+def _spliced(name: str, data_dir: Path, src: Path, derive: Callable[[ExperimentConfig], ExperimentConfig],
+             what: str, remedy: str) -> dict[str, np.ndarray]:
     """The per-run metrics (`bbn.analysis.claims.summarise`) of the default data of `name`, with the
     rows of the agents run in `src` replaced by theirs (ValueError when `src`'s data were not made
-    from these default data as `expect`)."""
+    from these default data, i.e. their config is not ``derive(default config)``)."""
     a0, m0 = load(name, Path(data_dir))
     a1, m1 = load(name, src)
-    if m1.get("source_hash") != m0.get("source_hash") or config_from_meta(m1) != expect:
+    if m1.get("source_hash") != m0.get("source_hash") or config_from_meta(m1) != derive(config_from_meta(m0)):
         raise ValueError(f"the {what} data of {name} were not made from the default data in {data_dir}: {remedy}")
     merged = cl.summarise(a0)
     agents0 = [str(a) for a in a0["agents"]]
@@ -172,8 +172,7 @@ def decide_alternative(
         if name not in alt.experiments:
             data[name], _ = load(name, Path(data_dir))
             continue
-        base = config_from_meta(load(name, Path(data_dir))[1])
-        data[name] = _spliced(name, data_dir, alternative_dir(data_dir, alt), alternative_config(base, alt),
+        data[name] = _spliced(name, data_dir, alternative_dir(data_dir, alt), lambda b: alternative_config(b, alt),
                               f"`{alt.label}`", "rerun run_alternatives (python -m bbn data sensitivity)")
     results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
     df = cl.parts_table(results)
@@ -275,9 +274,8 @@ def c_map_data(data_dir: Path, C: float) -> dict[str, dict[str, np.ndarray]]:
     """``{experiment: per-run metrics}`` at `C` (`bbn.analysis.claims.summarise`): the default data's, with the
     rows of the BBN variants replaced by the C-map runs (ValueError when those were not made from
     these default data)."""
-    return {name: _spliced(name, data_dir, c_map_dir(data_dir, C),
-                           c_map_config(config_from_meta(load(name, Path(data_dir))[1]), C), f"C-map (C = {C:g})",
-                           "rerun compute_c_map")
+    return {name: _spliced(name, data_dir, c_map_dir(data_dir, C), lambda b: c_map_config(b, C),
+                           f"C-map (C = {C:g})", "rerun compute_c_map")
             for name in EXPERIMENTS}
 
 
