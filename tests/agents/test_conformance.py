@@ -148,7 +148,7 @@ def _per_run_values(name, conventions="default"):
     out = {}
     for f in fields(cfg):
         kind, d = _numeric_kind(hints[f.name]), getattr(cfg, f.name)
-        if kind is None or f.name in scalar_only or d is None:
+        if kind is None or f.name in scalar_only or f.name in cfg.SCALAR_FIELDS or d is None:
             continue
         vals = (d, max(1, d // 2), d + 3) if kind is int else ((d, 0.9 * d, 0.97 * d) if d else (d, 0.1, 0.2))
         out[f.name] = tuple(vals)

@@ -195,7 +195,8 @@ def test_state_range_without_padding_is_greedy_among_tried_arms():
     for C in (1.0, 3.0, 50.0):
         idx = klucb_q_index(q, n_sa.sum(axis=1), n_sa, C, q_map="state-range", range_pad=0.0)
         np.testing.assert_allclose(idx.max(axis=1), q.max(axis=1), rtol=0, atol=1e-12)
-        np.testing.assert_array_equal(argmax_random(idx, rng.random((50, 5))), q.argmax(axis=1))
+        # exact ties (tol=0): with C = 50 other arms' indices come within the tie tolerance of 1
+        np.testing.assert_array_equal(argmax_random(idx, rng.random((50, 5)), tol=0.0), q.argmax(axis=1))
     padded = klucb_q_index(q, n_sa.sum(axis=1), n_sa, 3.0, q_map="state-range", range_pad=0.5)
     assert (padded.argmax(axis=1) != q.argmax(axis=1)).sum() > 5  # the padding lets other arms win
 

@@ -20,7 +20,9 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from ..world import kernels
 from ..world.slots import first_occurrence
+from ..world.ties import TIE_TOL
 
 __all__ = [
     "AgentConfig", "CountModel", "ConfigTypeError", "describe_config", "field_ranges", "parse_range",
@@ -148,7 +150,16 @@ class AgentConfig:
     runs when an agent is built (`check_run_lengths`).
     """
 
-    FIELD_RANGES: ClassVar[dict[str, str]] = {}
+    tie_tol: float = TIE_TOL
+
+    FIELD_DOCS: ClassVar[dict[str, str]] = {
+        "tie_tol": "relative tolerance of the agent's decisions: values within tie_tol * (1 + |max|) of the "
+        "best are tied, then broken by the run's uniform draws (acting) or by the lowest index (planning); "
+        "0: exact ties, so that rounding in the last bits, which differs between CPUs, decides them",
+    }
+    FIELD_RANGES: ClassVar[dict[str, str]] = {"tie_tol": "[0, 1e-3]"}
+    #: Numeric fields that take a single number only (no per-run values).
+    SCALAR_FIELDS: ClassVar[tuple[str, ...]] = ("tie_tol",)
 
     def validate(self) -> None:  # overridden for checks the field metadata cannot express
         """Raise ValueError naming the offending field."""
@@ -159,6 +170,8 @@ class AgentConfig:
             value = getattr(self, f.name)
             _check_field(f.name, hints.get(f.name), value, ranges.get(f.name))
             kind = _numeric_kind(hints.get(f.name))
+            if f.name in self.SCALAR_FIELDS and isinstance(value, (tuple, list, np.ndarray)):
+                raise ValueError(f"`{f.name}` must be a single number (per-run values are not supported)")
             if kind is not None and isinstance(value, (tuple, list, np.ndarray)):
                 object.__setattr__(self, f.name, tuple(kind(v) for v in np.asarray(value).tolist()))
         self.validate()
@@ -309,7 +322,7 @@ class CountModel:
         this layout and values ``V (R, S)``; dense: one matrix-vector product per run."""
         R, S, A = self.n_runs, self.n_states, self.n_actions
         if self.succ is None:
-            return (model.reshape(R, S * A, S) @ V[:, :, None]).reshape(R, S, A)
+            return kernels.matvec(model.reshape(R, S * A, S), V[:, :, None]).reshape(R, S, A)
         return np.einsum("rsak,rsk->rsa", model, V[:, self.succ])
 
     def successor_values(self, V: np.ndarray, f: np.ndarray) -> np.ndarray:

@@ -126,7 +126,7 @@ class BBNArrays:
         i = self._runs
         n_sa = self.n_sa[i, s]
         index = self._index(self.Q[i, s], n_sa.sum(axis=1), n_sa, self._C)  # eq. 5
-        return argmax_random(index, u)
+        return argmax_random(index, u, self.config.tie_tol)
 
     # -- update: eq. 7 and the Bellman term ---------------------------------------------------
     def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
@@ -232,7 +232,7 @@ class BBNNSAgent(BBNAgent):
             q_ns = self.r_last[i, s] + self.q_snap[i, s] * w  # Q_{t,ns} of eq. 6
             n_ns = self.n_sa[i, s] * w  # n_{t,ns}(s,a) = n_t(s,a) delta^dt
             index = self._index(q_ns, self.n_sa[i, s].sum(axis=1), n_ns, self._C)  # eq. 6
-        return argmax_random(index, u)
+        return argmax_random(index, u, self.config.tie_tol)
 
     def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
         if self.config.reading == "discounted-ucb":

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..world.ties import TIE_TOL, tied_with_max
+
 __all__ = [
     "ucb_index",
     "ucb_index_discounted",
@@ -22,6 +24,7 @@ __all__ = [
     "beb_reward",
     "argmax_random",
 ]
+
 
 
 def ucb_index(q: np.ndarray, n_s: np.ndarray, n_sa: np.ndarray, C: float) -> np.ndarray:
@@ -172,14 +175,16 @@ def beb_reward(r_hat: np.ndarray, n_sa: np.ndarray, beta: float, prior_count: fl
     return r_hat + beta / (1.0 + prior_count + n_sa)
 
 
-def argmax_random(values: np.ndarray, u: np.ndarray) -> np.ndarray:
+def argmax_random(values: np.ndarray, u: np.ndarray, tol: float = TIE_TOL) -> np.ndarray:
     """Argmax over the last axis with ties broken uniformly at random.
 
-    Among the maximal entries, the one with the largest uniform draw `u` (same
-    shape as `values`) wins, so every tied entry is equally likely.
+    Among the entries tied with the maximum (`tied_with_max`: within ``tol * (1 + |max|)``),
+    the one with the largest uniform draw `u` (same shape as `values`) wins, so every tied
+    entry is equally likely and rounding in the last bits cannot make a preference.
 
     >>> argmax_random(np.array([[1.0, 3.0, 3.0]]), np.array([[0.9, 0.1, 0.2]]))
     array([2])
+    >>> argmax_random(np.array([[1.0, 3.0, 3.0 - 1e-14]]), np.array([[0.9, 0.1, 0.2]]))
+    array([2])
     """
-    best = values.max(axis=-1, keepdims=True)
-    return np.argmax(np.where(values == best, u, -1.0), axis=-1)
+    return np.argmax(np.where(tied_with_max(values, tol), u, -1.0), axis=-1)

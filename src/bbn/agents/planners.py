@@ -13,28 +13,12 @@ values are bit-identical to it.  `value_iteration` is warm-started value iterati
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from ..world import kernels
+from ..world.ties import TIE_TOL, argmax_first
+
 __all__ = ["PolicyIteration", "value_iteration"]
-
-try:  # the gufunc behind np.linalg.solve, called without its per-call checks: the same routine, the same numbers
-    from numpy.linalg import _umath_linalg
-
-    _SOLVE = _umath_linalg.solve
-except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
-    _SOLVE = None
-
-
-def _solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.linalg.solve(M, b)`` for stacks of float64 systems ``M (n, S, S)``, ``b (n, S, 1)``."""
-    if _SOLVE is not None:
-        x = _SOLVE(M, b, signature="dd->d")
-        if math.isfinite(x.sum()):
-            return x
-    return np.linalg.solve(M, b)  # its checks and errors (a singular system raises LinAlgError)
-
 
 def _per_run(value: float | np.ndarray, n_runs: int, name: str = "gamma") -> float | np.ndarray:
     """A scalar as a float; one value per run (an (R,) array or sequence) as an (R, 1, 1)
@@ -53,9 +37,10 @@ class PolicyIteration:
     """Policy iteration of R runs' planning models ``P (R*S*A, S)``, ``r (R, S, A)``.
 
     Each evaluation solves ``(I - gamma P_pi) V = r_pi`` (one solve per run), then
-    ``Q = r + gamma P V``; a state switches to its greedy action where that is better than
-    the current one by more than a relative 1e-12 (no cycling between ties); a run stops
-    when no state switches.  ``evaluations`` counts the batched evaluations (loop passes),
+    ``Q = r + gamma P V``; a state switches where the best action is better than the current
+    one by more than ``max(tie_tol, 1e-12) * (1 + |Q|)`` (no cycling between ties), to the
+    lowest action index tied with the best (`bbn.world.ties.argmax_first`), so that rounding
+    in the last bits chooses nothing; a run stops when no state switches.  ``evaluations`` counts the batched evaluations (loop passes),
     ``solves`` the per-run linear solves actually made."""
 
     def __init__(self, n_runs: int, n_states: int, n_actions: int) -> None:
@@ -71,7 +56,7 @@ class PolicyIteration:
     def _evaluate(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
         self.solves += len(P_pi)
         M = np.multiply(P_pi, g, out=self._system[: len(P_pi)])
-        return _solve(np.subtract(self._eye, M, out=M), r_pi[:, :, None])  # (I - g P_pi) V = r_pi
+        return kernels.solve(np.subtract(self._eye, M, out=M), r_pi[:, :, None])  # (I - g P_pi) V = r_pi
 
     def _first_values(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
         """(R, S, 1) values of the warm-start policies: the previous call's where its system is unchanged."""
@@ -93,40 +78,40 @@ class PolicyIteration:
         self._cache = (P_pi, r_pi, V, g_key)
         return V
 
-    def _improve(self, Q_a: np.ndarray, pi: np.ndarray, rows: slice | np.ndarray, n: int) -> np.ndarray | None:
+    def _improve(self, Q_a: np.ndarray, pi: np.ndarray, rows: slice | np.ndarray, n: int,
+                 tie_tol: float) -> np.ndarray | None:
         """Switch the policies ``pi[rows]`` of `n` runs (whose Q is `Q_a`) to better actions;
         returns which of them switched (None: none)."""
         p_a, base, Q_f = pi[rows], self._base[:n], Q_a.reshape(-1)
-        best = Q_a.argmax(axis=2)
-        q_pi, q_best = Q_f.take(base + p_a), Q_f.take(base + best)  # q_best = Q_a.max(axis=2), faster
+        q_pi, q_best = Q_f.take(base + p_a), Q_f.take(base + Q_a.argmax(axis=2))  # q_best = Q_a.max(axis=2), faster
         if not (q_best > q_pi).any():  # better below implies q_best > q_pi: the usual last evaluation ends here
             return None
-        better = q_best > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
+        better = q_best > q_pi + max(tie_tol, 1e-12) * (1.0 + np.abs(q_pi))
         improve = better.any(axis=1)
         if improve.any():
-            pi[rows] = np.where(better, best, p_a)
+            pi[rows] = np.where(better, argmax_first(Q_a, tie_tol), p_a)
         return improve
 
-    def plan(self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray,
-             gamma: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def plan(self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray,
+             tie_tol: float = TIE_TOL) -> tuple[np.ndarray, np.ndarray]:
         """(policy (R, S), Q (R, S, A)) of the optimal policies, starting from `policy`.
 
         `P_f` is the (R*S*A, S) planning model, `r` the (R, S, A) planning reward, `gamma` a
-        float or one discount per run (R,)."""
+        float or one discount per run (R,), `tie_tol` the tie rule's tolerance."""
         R, S, A = self.shape
         model = (P_f, P_f.reshape(R, S * A, S), r, r.reshape(-1), _per_run(gamma, R))
         pi = policy.copy()
         idx = self._base + pi  # flat pairs (run, s, pi(s))
         V = self._first_values(P_f.take(idx, axis=0), model[3].take(idx), model[4])
         self.evaluations += 1
-        Q = r + model[4] * (model[1] @ V).reshape(R, S, A)
-        improve = self._improve(Q, pi, slice(None), R)
+        Q = r + model[4] * kernels.matvec(model[1], V).reshape(R, S, A)
+        improve = self._improve(Q, pi, slice(None), R, tie_tol)
         if improve is not None and improve.any():
             active = np.flatnonzero(improve)  # runs whose policy may still improve
-            self._iterate(model, pi, Q, active)
+            self._iterate(model, pi, Q, active, tie_tol)
         return pi, Q
 
-    def _iterate(self, model: tuple, pi: np.ndarray, Q: np.ndarray, active: np.ndarray) -> None:
+    def _iterate(self, model: tuple, pi: np.ndarray, Q: np.ndarray, active: np.ndarray, tie_tol: float) -> None:
         """The evaluations after the first, of the runs `active` whose policy improved (in place)."""
         (P_f, Pf, r, r_f, g), (R, S, A) = model, self.shape
         V_c, changed = self._cache[2], active
@@ -139,9 +124,9 @@ class PolicyIteration:
             g_a = g if isinstance(g, float) else g[rows]
             V = self._evaluate(P_f.take(idx, axis=0), r_f.take(idx), g_a)
             V_c[rows] = V  # each run's last evaluation, for the next call
-            Q_a = r[rows] + g_a * (Pf[rows] @ V).reshape(n, S, A)
+            Q_a = r[rows] + g_a * kernels.matvec(Pf[rows], V).reshape(n, S, A)
             Q[rows] = Q_a
-            improve = self._improve(Q_a, pi, rows, n)
+            improve = self._improve(Q_a, pi, rows, n, tie_tol)
             active = active[improve] if improve is not None else active[:0]
         idx = self._base[changed] + pi[changed]  # the systems of the final policies, for the next call
         self._cache[0][changed], self._cache[1][changed] = P_f.take(idx, axis=0), r_f.take(idx)
@@ -162,7 +147,7 @@ def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | 
     while True:
         sweeps += 1
         V = Q.reshape(-1).take(base + Q.argmax(axis=2))  # = Q.max(axis=2), faster
-        Q_new = r + g * (P @ V[:, :, None]).reshape(R, S, A)
+        Q_new = r + g * kernels.matvec(P, V[:, :, None]).reshape(R, S, A)
         residual = np.abs(Q_new - Q).reshape(R, -1).max(axis=1)
         Q = np.where(active[:, None, None], Q_new, Q)
         active &= residual >= tol

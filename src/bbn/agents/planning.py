@@ -107,7 +107,7 @@ class PlanningAgent(CountModel):
         return self._p_hat_f[f]
 
     def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
-        return argmax_random(self.Q[self._runs, s], u)
+        return argmax_random(self.Q[self._runs, s], u, self.config.tie_tol)
 
     def _after_observe(self, f: np.ndarray, s_next: np.ndarray) -> None:
         """Hook for per-pair statistics (zeta) after the counts were updated."""
@@ -134,7 +134,8 @@ class PlanningAgent(CountModel):
         (`bbn.agents.planners.PolicyIteration`: bit-identical to plain policy iteration)."""
         planner = self._pi_planner
         before = planner.evaluations
-        self.policy, self.Q = planner.plan(self._p_plan_f, self.r_plan, self.policy, self.config.gamma)
+        self.policy, self.Q = planner.plan(self._p_plan_f, self.r_plan, self.policy, self.config.gamma,
+                                           self.config.tie_tol)
         self.vi_sweeps += planner.evaluations - before
 
     def _plan_vi(self) -> None:
@@ -296,6 +297,6 @@ class EpsilonGreedyAgent(PlanningAgent):
 
     def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
         A = self.n_actions
-        greedy = argmax_random(self.Q[self._runs, s], u[:, :A])
+        greedy = argmax_random(self.Q[self._runs, s], u[:, :A], self.config.tie_tol)
         random_action = np.argmax(u[:, :A], axis=1)  # uniform over actions
         return np.where(u[:, A] < self._field("epsilon", 0), random_action, greedy)

@@ -171,7 +171,7 @@ class SparseZetaRMaxAgent(SlotModel):
         return zeta_rmax_reward(self.r_hat, self.zeta, self.config.m, self.config.r_max)  # eq. 4
 
     def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
-        return argmax_random(self.Q[self._runs, s], u)
+        return argmax_random(self.Q[self._runs, s], u, self.config.tie_tol)
 
     def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
         cfg = self.config

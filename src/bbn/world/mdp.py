@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..io import atomic_write_npz
+from . import kernels
+from .ties import TIE_TOL, argmax_first
 
 __all__ = [
     "ROW_SUM_TOL",
@@ -216,7 +218,7 @@ def value_iteration(
     active = np.ones(batch, dtype=bool)
     for _ in range(max_iter):
         V = Q.max(axis=-1)
-        Q_new = r_sa + gamma * (Pf @ V[..., None]).reshape(batch + (S, A))
+        Q_new = r_sa + gamma * kernels.matvec(Pf, V[..., None]).reshape(batch + (S, A))
         delta = np.abs(Q_new - Q).reshape(batch + (-1,)).max(axis=-1)
         Q = np.where(active[..., None, None], Q_new, Q)
         active &= delta >= tol
@@ -248,16 +250,19 @@ def policy_evaluation(
     r_pi = np.take_along_axis(r_sa, idx, axis=-1)[..., 0]
     P_pi = np.take_along_axis(P, idx[..., None], axis=-2)[..., 0, :]
     system = np.eye(S) - gamma * P_pi
-    return np.linalg.solve(system, r_pi[..., None])[..., 0]
+    return kernels.solve(system, r_pi[..., None])[..., 0]
 
 
 def policy_iteration(
-    r_sa: np.ndarray, P: np.ndarray, gamma: float, *, policy0: np.ndarray | None = None, max_iter: int = 1000
+    r_sa: np.ndarray, P: np.ndarray, gamma: float, *, policy0: np.ndarray | None = None, max_iter: int = 1000,
+    tie_tol: float = TIE_TOL,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Optimal deterministic policy and its exact value by Howard's policy iteration.
 
-    Each improvement keeps the current action unless another is better by more
-    than ``1e-12 * (1 + |Q|)`` (no cycling between tied actions).  Only the batch
+    Each improvement keeps the current action unless another is better by more than
+    ``max(tie_tol, 1e-12) * (1 + |Q|)`` (no cycling between tied actions), and then takes the
+    lowest action index tied with the best (`bbn.world.ties.argmax_first`), so that rounding in
+    the last bits chooses nothing.  Only the batch
     elements whose policy may still improve are evaluated again (an element's numbers
     never depend on its batch), so a large batch pays for its slowest element only on
     that element.  Warm-started from `policy0`, it usually stops after one or two
@@ -280,20 +285,20 @@ def policy_iteration(
         every = active.size == n
         r_a, P_a, pi_a = (r_f, P_f, pi) if every else (r_f[active], P_f[active], pi[active])
         V = policy_evaluation(r_a, P_a, pi_a, gamma)
-        Q = r_a + gamma * np.einsum("...sat,...t->...sa", P_a, V)
+        Q = r_a + gamma * kernels.matvec(P_a.reshape(-1, S * A, S), V[..., None]).reshape(-1, S, A)
         q_pi = np.take_along_axis(Q, pi_a[..., None], axis=-1)[..., 0]
-        better = Q.max(axis=-1) > q_pi + 1e-12 * (1.0 + np.abs(q_pi))
+        better = Q.max(axis=-1) > q_pi + max(tie_tol, 1e-12) * (1.0 + np.abs(q_pi))
         V_out[active] = V
-        pi[active] = np.where(better, Q.argmax(axis=-1), pi_a)
+        pi[active] = np.where(better, argmax_first(Q, tie_tol), pi_a)
         active = active[better.any(axis=1)]
         if not active.size:
             return pi.reshape(batch + (S,)), V_out.reshape(batch + (S,))
     raise RuntimeError(f"policy iteration did not stabilise in {max_iter} iterations (`max_iter`)")
 
 
-def greedy_policy(Q: np.ndarray) -> np.ndarray:
-    """Deterministic greedy policy, lowest action index on ties (for evaluation only)."""
-    return np.argmax(Q, axis=-1)
+def greedy_policy(Q: np.ndarray, tie_tol: float = TIE_TOL) -> np.ndarray:
+    """Deterministic greedy policy, lowest action index among the tied ones (for evaluation only)."""
+    return argmax_first(Q, tie_tol)
 
 
 def _layout_arrays(mdp: TabularMDP) -> dict[str, np.ndarray]:

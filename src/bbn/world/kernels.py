@@ -1,0 +1,49 @@
+"""The floating-point kernels whose last bits may differ between CPUs.
+
+The BLAS and LAPACK routines behind a matrix product or a linear solve are picked by CPU
+(OpenBLAS dispatches on the core type), so their results can differ in the last bits from one
+machine to another.  The planners and the Bellman backups call them through this module, and
+nowhere else, for two reasons: no decision may depend on those bits (every choice goes through
+the tie rule of `bbn.world.ties`), and the test that proves it (``tests/test_ulp.py``) perturbs
+the output of each kernel listed in `KERNELS` by a few ulps and checks that every trajectory is
+unchanged.  Call them as ``kernels.solve(...)`` (an attribute of this module), not by a name
+imported from it, so that the test's perturbation reaches every caller.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["KERNELS", "solve", "matvec"]
+
+# The gufunc behind np.linalg.solve, called without its per-call checks (the same LAPACK routine,
+# the same numbers; about 2x faster on the planners' stacks of 25x25 systems).  numpy has no public
+# name for it; when its layout changes, `solve` falls back to np.linalg.solve, and
+# tests/world/test_kernels.py pins that both give identical bits.
+try:
+    from numpy.linalg import _umath_linalg
+
+    _GUFUNC_SOLVE = _umath_linalg.solve
+except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+    _GUFUNC_SOLVE = None
+
+
+def solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(M, b)`` for stacks of float64 systems ``M (n, S, S)``, ``b (n, S, 1)``;
+    a singular system raises `numpy.linalg.LinAlgError`."""
+    if _GUFUNC_SOLVE is not None:
+        x = _GUFUNC_SOLVE(M, b, signature="dd->d")
+        if math.isfinite(x.sum()):
+            return x
+    return np.linalg.solve(M, b)  # its checks and errors
+
+
+def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``M @ v``: stacked matrix products (BLAS), e.g. ``P (R, S*A, S) @ V (R, S, 1)``."""
+    return M @ v
+
+
+#: Names of the kernels above: the functions the rounding test perturbs.
+KERNELS = ("solve", "matvec")
