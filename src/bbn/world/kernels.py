@@ -34,7 +34,8 @@ def solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.linalg.solve(M, b)`` for stacks of float64 systems ``M (n, S, S)``, ``b (n, S, 1)``;
     a singular system raises `numpy.linalg.LinAlgError`."""
     if _GUFUNC_SOLVE is not None:
-        x = _GUFUNC_SOLVE(M, b, signature="dd->d")
+        with np.errstate(invalid="ignore"):  # a singular system: NaN here, np.linalg.solve raises below
+            x = _GUFUNC_SOLVE(M, b, signature="dd->d")
         if math.isfinite(x.sum()):
             return x
     return np.linalg.solve(M, b)  # its checks and errors
