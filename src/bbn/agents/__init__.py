@@ -1,12 +1,9 @@
-"""Agents, batched over runs, behind one protocol.
+"""Agents, batched over runs, behind one protocol (`bbn.agents.protocol.Agent`).
 
-Every agent is built as ``cls(config, n_runs, n_states, n_actions)`` and offers
-
-- ``act(s (R,), u (R, n_uniforms), t) -> a (R,)``: the action of each run; `u` are
-  uniform draws from the run's own stream, used for tie-breaking and exploration;
-- ``update(s, a, r, s_next, t)``: learn from one transition per run;
-- ``learned_model() -> (p_hat (R,S,A,S), r_hat (R,S,A))`` and ``changed_rows``;
-- ``internal_reward (R,)``: the last internal reward (when ``has_internal_reward``).
+Every agent is built as ``cls(config, n_runs, n_states, n_actions)`` and subclasses `Agent`:
+``act(s, u, t)``, ``update(s, a, r, s_next, t)``, and the declared optional capabilities
+(learned model, internal reward, uniforms per step, per-run generators, ...).
+`bbn.agents.testing.check_agent` checks an agent against the protocol.
 
 A new agent is one module plus one line in `REGISTRY`.
 """
@@ -18,6 +15,7 @@ from typing import Any
 
 from .base import AgentConfig, CountModel, describe_config
 from .bbn import BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, INDICES, register_index
+from .klucb_agents import BBNKLUCBAgent, BBNKLUCBConfig, BBNNSKLUCBAgent, BBNNSKLUCBConfig
 from .planning import (
     BEBAgent,
     BEBConfig,
@@ -30,6 +28,7 @@ from .planning import (
     ZetaRMaxAgent,
     ZetaRMaxConfig,
 )
+from .protocol import Agent
 
 __all__ = [
     "AgentSpec",
@@ -42,6 +41,7 @@ __all__ = [
     "describe_config",
     "register_index",
     "INDICES",
+    "Agent",
     "AgentConfig",
     "CountModel",
     "CONVENTIONS",
@@ -54,9 +54,13 @@ class AgentSpec:
     """A registered agent: its config class and its implementation, with a one-line summary."""
 
     config_cls: type[AgentConfig]
-    agent_cls: type
+    agent_cls: type[Agent]
     summary: str
     defaults: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.agent_cls, type) and issubclass(self.agent_cls, Agent)):
+            raise TypeError(f"`agent_cls` must subclass bbn.agents.Agent (the protocol); got {self.agent_cls!r}")
 
     def config(self, **overrides: Any) -> AgentConfig:
         return self.config_cls(**{**dict(self.defaults), **overrides})
@@ -77,7 +81,6 @@ register("zeta-eb", AgentSpec(ZetaEBConfig, ZetaEBAgent, "zeta-EB of Lopes et al
 register("epsilon-greedy", AgentSpec(EpsilonGreedyConfig, EpsilonGreedyAgent, "model-based epsilon-greedy"))
 register("rmax", AgentSpec(RMaxConfig, RMaxAgent, "R-Max, eq. 3 (Brafman & Tennenholtz 2002)"))
 register("beb", AgentSpec(BEBConfig, BEBAgent, "Bayesian exploration bonus (Kolter & Ng 2009)"))
-from .klucb_agents import BBNKLUCBAgent, BBNKLUCBConfig, BBNNSKLUCBAgent, BBNNSKLUCBConfig  # noqa: E402
 register("bbn-klucb", AgentSpec(BBNKLUCBConfig, BBNKLUCBAgent, "BBN with the KL-UCB index (section 6)",
                                 defaults=(("index", "kl-ucb"),)))
 register("bbn-ns-klucb", AgentSpec(BBNNSKLUCBConfig, BBNNSKLUCBAgent, "BBN-NS, eq. 6 with the KL-UCB index",
@@ -103,9 +106,11 @@ def make_config(name: str, **overrides: Any) -> AgentConfig:
     if unknown:
         raise ValueError(f"`{name}.{unknown[0]}` is not a parameter of {name} (known: {', '.join(sorted(known))})")
     try:
-        return spec.config(**overrides)
+        config = spec.config(**overrides)
+        spec.agent_cls.check_config(config)  # names resolved now, not at import (e.g. `index`)
     except ValueError as exc:  # ConfigTypeError included (it is both a TypeError and a ValueError)
         raise type(exc)(f"agent {name}: {exc}") from None
+    return config
 
 
 def make_agent(name: str, config: AgentConfig | None, n_runs: int, n_states: int, n_actions: int):

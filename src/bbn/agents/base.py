@@ -1,4 +1,6 @@
-"""What every agent shares: the batched count model and the agent protocol.
+"""What every agent shares: configs, their checks, and the batched count model.
+
+The agent protocol itself (what the run loop may call) is `bbn.agents.protocol.Agent`.
 
 Array layout (every agent, every array): a leading run axis ``R``, then states
 ``S`` and actions ``A``; next-state axes last.  ``n_sas (R, S, A, S)``,
@@ -23,6 +25,7 @@ import numpy as np
 from ..world import kernels
 from ..world.slots import first_occurrence
 from ..world.ties import TIE_TOL
+from .protocol import Agent
 
 __all__ = [
     "AgentConfig", "CountModel", "ConfigTypeError", "describe_config", "field_ranges", "parse_range",
@@ -246,8 +249,10 @@ def describe_config(cls: type[AgentConfig]) -> list[tuple[str, str, Any, str]]:
     return [(f.name, str(f.type), f.default, docs.get(f.name, "")) for f in fields(cls)]
 
 
-class CountModel:
-    """Batched empirical model of transitions and rewards, in either layout (shared by all agents).
+class CountModel(Agent):
+    """Batched empirical model of transitions and rewards, in either layout: the `Agent` base of
+    the model-based agents, which provides `learned_model` and `changed_rows` (a model-free
+    agent subclasses `bbn.agents.protocol.Agent` directly).
 
     The next-state axis of the model has K entries, the *slots* of the pair's state.  Slot
     layout (``succ`` the (S, K) successor table of a `bbn.world.slots.SlotWorld`): slot ``k``
@@ -263,14 +268,9 @@ class CountModel:
     (all pairs) and `successor_values` (the visited ones).
     """
 
-    #: Uniform draws the run loop supplies per run and step (tie-breaking).
-    n_uniforms: ClassVar[int | None] = None
-    #: Whether ``internal_reward`` means something for this agent.
-    has_internal_reward: ClassVar[bool] = False
-
     def __init__(self, n_runs: int, n_states: int, n_actions: int, succ: np.ndarray | None = None) -> None:
-        R, S, A = int(n_runs), int(n_states), int(n_actions)
-        self.n_runs, self.n_states, self.n_actions = R, S, A
+        Agent.__init__(self, n_runs, n_states, n_actions)
+        R, S, A = self.n_runs, self.n_states, self.n_actions
         self.succ = None if succ is None else _successor_table(succ, S)
         K = S if succ is None else self.succ.shape[1]
         self.n_slots = K

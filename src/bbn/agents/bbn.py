@@ -21,7 +21,8 @@ import numpy as np
 from .equations import argmax_random, entropy_from_counts, ucb_index
 from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit, check_run_lengths, run_values
 
-__all__ = ["BBNConfig", "BBNNSConfig", "BBNAgent", "BBNNSAgent", "INDICES", "register_index"]
+__all__ = ["BBNConfig", "BBNNSConfig", "BBNAgent", "BBNNSAgent", "INDICES", "register_index", "resolve_index",
+           "READINGS"]
 
 #: Bandit indices by name: ``f(q (R,A), n_s (R,), n_sa (R,A), C) -> (R,A)``.
 #: A new index (e.g. KL-UCB) is one function plus one `register_index` line.
@@ -31,6 +32,17 @@ INDICES: dict[str, Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndar
 def register_index(name: str, fn: Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]) -> None:
     """Make `fn` selectable as ``index=name`` in BBN configs."""
     INDICES[name] = fn
+
+
+def resolve_index(name: str) -> Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]:
+    """The registered index `name` (ValueError naming `index` otherwise).
+
+    Called when an agent is built or its config checked (`BBNAgent.check_config`), never when
+    a config is constructed: a config's validity must not depend on which modules registered
+    their indices yet."""
+    if name not in INDICES:
+        raise ValueError(f"`index` must be one of {', '.join(INDICES)}; got {name!r}")
+    return INDICES[name]
 
 
 @dataclass(frozen=True)
@@ -68,7 +80,7 @@ class BBNConfig(AgentConfig):
         _check_choice("backup", self.backup, ("sync", "converge", "visited"))
         _check_choice("internal", self.internal, ("mean", "sum"))
         _check_choice("external", self.external, ("mean", "sum"))
-        _check_choice("index", self.index, tuple(INDICES))
+        # `index` is resolved when the agent is built or its config checked (`resolve_index`)
         if not np.all(np.asarray(self.converge_tol) > 0):
             raise ValueError(f"`converge_tol` must be > 0; got {self.converge_tol}")
 
@@ -100,6 +112,11 @@ class BBNArrays:
     Bellman backup.  Mixed in before the count model (`bbn.agents.base.CountModel`, either
     layout), which provides the counts and the layout's ``expectation`` and ``successor_values``."""
 
+    @classmethod
+    def check_config(cls, config: BBNConfig) -> None:
+        """The bandit index must be registered (`resolve_index`)."""
+        resolve_index(config.index)
+
     def _init_bbn(self, config: BBNConfig, R: int, S: int, A: int) -> None:
         self.config = config
         check_run_lengths(config, R)
@@ -115,7 +132,7 @@ class BBNArrays:
         self.base = np.full((R, S, A), q0)  # cr_i + cr_e (q_untried if untried)
         self.tried = np.zeros((R, S, A))  # 1.0 once tried: masks the Bellman term
         self.Q = np.full((R, S, A), q0)
-        self._index = INDICES[config.index]
+        self._index = resolve_index(config.index)
         self._entropy_f = self.entropy.reshape(-1)
         self._sum_ri_f = self.sum_ri.reshape(-1)
         self._base_f = self.base.reshape(-1)
@@ -192,85 +209,138 @@ class BBNAgent(BBNArrays, CountModel):
         self._init_bbn(config, n_runs, n_states, n_actions)
 
 
+
+
 class BBNNSAgent(BBNAgent):
     """BBN with the non-stationary quality and index of eq. (6).
 
-    Readings (``config.reading``):
+    One reading of eq. 6 per `config.reading`, each a small strategy class (`READINGS`) that
+    implements `act`, `update` and `learned_model` on the agent's arrays:
 
-    - ``as-written``: at the pair's visit at time t0 store ``r_last = r_i + r_e`` and the
-      snapshot ``Q_{t0}(s,a)`` of eq. 5's Q; at time t use
+    - ``as-written`` (`AsWritten`): at the pair's visit at time t0 store ``r_last = r_i + r_e``
+      and the snapshot ``Q_{t0}(s,a)`` of eq. 5's Q; at time t use
       ``Q_ns = r_last + delta^(t-t0) Q_{t0}`` and ``n_ns = n(s,a) delta^(t-t0)``.
-    - ``recursive``: as above but ``Q_{t0}`` is ``Q_ns`` itself just before the visit
-      (a discounted sum of past rewards; no Bellman term).
-    - ``discounted-ucb``: Garivier & Moulines' discounted UCB lifted to the network:
-      discounted counts, discounted mean rewards and a discounted next-state model, Q of
-      eq. 5 built from them, index ``Q + C sqrt(log n_d(s) / n_d(s,a))``.
+    - ``recursive`` (`Recursive`): as above but ``Q_{t0}`` is ``Q_ns`` itself just before the
+      visit (a discounted sum of past rewards; no Bellman term).
+    - ``discounted-ucb`` (`DiscountedUCB`): Garivier & Moulines' discounted UCB lifted to the
+      network: discounted counts, discounted mean rewards and a discounted next-state model, Q
+      of eq. 5 built from them, index ``Q + C sqrt(log n_d(s) / n_d(s,a))``.
     """
 
     def __init__(self, config: BBNNSConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(config, n_runs, n_states, n_actions)
-        R, S, A = n_runs, n_states, n_actions
-        self.t_last = np.zeros((R, S, A))  # time of the last visit
-        self.r_last = np.zeros((R, S, A))  # r_i + r_e at the last visit
-        self.q_snap = np.zeros((R, S, A))  # Q_{t - dt}
-        self.n_disc = np.zeros((R, S, A))  # discounted count as of the last visit (discounted-ucb)
-        self.p_disc = np.full((R, S, A, S), 1.0 / S)  # discounted next-state model (discounted-ucb)
-        self.mean_disc = np.zeros((R, S, A))  # discounted mean of r_i + r_e (discounted-ucb)
+        R = n_runs
+        self.t_last = np.zeros((R, n_states, n_actions))  # time of the last visit
         self._delta = run_values(config.delta, R, 1)  # against (R, A)
         self._delta_r = run_values(config.delta, R)  # against (R,)
-
-    def _dt(self, i: np.ndarray, s: np.ndarray, t: int) -> np.ndarray:
-        return t - self.t_last[i, s]
+        self.reading = READINGS[config.reading](self)
 
     def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
-        i, cfg = self._runs, self.config
-        w = np.power(self._delta, self._dt(i, s, t))  # delta^dt, eq. 6
-        if cfg.reading == "discounted-ucb":
-            n_d = self.n_disc[i, s] * w
-            index = self._index(self.Q[i, s], n_d.sum(axis=1), n_d, self._C)
-        else:
-            q_ns = self.r_last[i, s] + self.q_snap[i, s] * w  # Q_{t,ns} of eq. 6
-            n_ns = self.n_sa[i, s] * w  # n_{t,ns}(s,a) = n_t(s,a) delta^dt
-            index = self._index(q_ns, self.n_sa[i, s].sum(axis=1), n_ns, self._C)  # eq. 6
-        return argmax_random(index, u, self.config.tie_tol)
-
-    def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.config.reading == "discounted-ucb":
-            return self.p_disc, self.r_hat
-        return self.p_hat, self.r_hat
+        return self.reading.act(s, u, t)
 
     def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
-        cfg = self.config
-        if cfg.reading != "discounted-ucb":
-            f = self.pair_index(s, a)
-            if cfg.reading == "recursive":  # Q_ns just before this visit becomes Q_{t - dt}
-                w = np.power(self._delta_r, t - self.t_last.reshape(-1)[f])
-                self.q_snap.reshape(-1)[f] = self.r_last.reshape(-1)[f] + self.q_snap.reshape(-1)[f] * w
-            super().update(s, a, r, s_next, t)
-            self.r_last.reshape(-1)[f] = self.internal_reward + r
-            if cfg.reading == "as-written":
-                self.q_snap.reshape(-1)[f] = self.Q.reshape(-1)[f]  # Q_{t0}(s,a) of eq. 5
-            self.t_last.reshape(-1)[f] = t
-            return
-        # discounted-ucb: every statistic of the pair decays by delta^dt before the new sample
-        f = self.observe(s, a, r, s_next)
-        R, S, A = self.n_runs, self.n_states, self.n_actions
-        w = np.power(self._delta_r, t - self.t_last.reshape(-1)[f])
-        n_old = self.n_disc.reshape(-1)[f] * w
+        self.reading.update(s, a, r, s_next, t)
+
+    def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.reading.learned_model()
+
+
+class AsWritten:
+    """Eq. 6 as written: ``Q_ns = r_last + delta^dt Q_{t0}``, ``n_ns = n(s,a) delta^dt``, with
+    ``Q_{t0}`` the Q of eq. 5 just after the pair's last visit; the learned model is eq. 5's."""
+
+    def __init__(self, agent: BBNNSAgent) -> None:
+        self.agent = agent
+        shape = agent.Q.shape
+        agent.r_last = np.zeros(shape)  # r_i + r_e at the last visit
+        agent.q_snap = np.zeros(shape)  # Q_{t - dt}
+
+    def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
+        ag = self.agent
+        i = ag._runs
+        w = np.power(ag._delta, t - ag.t_last[i, s])  # delta^dt, eq. 6
+        q_ns = ag.r_last[i, s] + ag.q_snap[i, s] * w  # Q_{t,ns} of eq. 6
+        n_ns = ag.n_sa[i, s] * w  # n_{t,ns}(s,a) = n_t(s,a) delta^dt
+        index = ag._index(q_ns, ag.n_sa[i, s].sum(axis=1), n_ns, ag._C)  # eq. 6
+        return argmax_random(index, u, ag.config.tie_tol)
+
+    def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
+        ag = self.agent
+        f = ag.pair_index(s, a)
+        self._before_visit(f, t)
+        BBNArrays.update(ag, s, a, r, s_next, t)  # eq. 5 and 7
+        ag.r_last.reshape(-1)[f] = ag.internal_reward + r
+        self._after_visit(f)
+        ag.t_last.reshape(-1)[f] = t
+
+    def _before_visit(self, f: np.ndarray, t: int) -> None:
+        """Nothing before the visit as written."""
+
+    def _after_visit(self, f: np.ndarray) -> None:
+        self.agent.q_snap.reshape(-1)[f] = self.agent.Q.reshape(-1)[f]  # Q_{t0}(s,a) of eq. 5
+
+    def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.agent.p_hat, self.agent.r_hat
+
+
+class Recursive(AsWritten):
+    """Eq. 6 read recursively: ``Q_{t0}`` is ``Q_ns`` itself just before the visit."""
+
+    def _before_visit(self, f: np.ndarray, t: int) -> None:
+        ag = self.agent
+        w = np.power(ag._delta_r, t - ag.t_last.reshape(-1)[f])
+        ag.q_snap.reshape(-1)[f] = ag.r_last.reshape(-1)[f] + ag.q_snap.reshape(-1)[f] * w
+
+    def _after_visit(self, f: np.ndarray) -> None:
+        """``Q_ns`` already became ``Q_{t0}`` before the visit."""
+
+
+class DiscountedUCB:
+    """Discounted UCB (Garivier & Moulines) on the network: every statistic of a pair decays by
+    ``delta^dt`` before its new sample; the learned model is the discounted one."""
+
+    def __init__(self, agent: BBNNSAgent) -> None:
+        self.agent = agent
+        R, S, A = agent.Q.shape
+        agent.n_disc = np.zeros((R, S, A))  # discounted count as of the last visit
+        agent.p_disc = np.full((R, S, A, S), 1.0 / S)  # discounted next-state model
+        agent.mean_disc = np.zeros((R, S, A))  # discounted mean of r_i + r_e
+
+    def act(self, s: np.ndarray, u: np.ndarray, t: int) -> np.ndarray:
+        ag = self.agent
+        i = ag._runs
+        w = np.power(ag._delta, t - ag.t_last[i, s])  # delta^dt
+        n_d = ag.n_disc[i, s] * w
+        index = ag._index(ag.Q[i, s], n_d.sum(axis=1), n_d, ag._C)
+        return argmax_random(index, u, ag.config.tie_tol)
+
+    def update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray, t: int) -> None:
+        ag = self.agent
+        f = ag.observe(s, a, r, s_next)
+        R, S, A = ag.n_runs, ag.n_states, ag.n_actions
+        w = np.power(ag._delta_r, t - ag.t_last.reshape(-1)[f])
+        n_old = ag.n_disc.reshape(-1)[f] * w
         n_new = n_old + 1.0
-        p_f = self.p_disc.reshape(R * S * A, S)
+        p_f = ag.p_disc.reshape(R * S * A, S)
         p_old = p_f[f]
         p_new = p_old * (n_old / n_new)[:, None]
-        p_new[self._runs, s_next] += 1.0 / n_new
+        p_new[ag._runs, s_next] += 1.0 / n_new
         h_old = np.where(n_old > 0, entropy_from_counts(p_old), 0.0)
         r_i = entropy_from_counts(p_new) - h_old  # eq. 7 on the discounted model
         p_f[f] = p_new
-        m_f = self.mean_disc.reshape(-1)
+        m_f = ag.mean_disc.reshape(-1)
         m_f[f] = (m_f[f] * n_old + r_i + r) / n_new
-        self.n_disc.reshape(-1)[f] = n_new
-        self.t_last.reshape(-1)[f] = t
-        self.internal_reward = r_i
-        self._base_f[f] = m_f[f]
-        self._tried_f[f] = 1.0
-        self.changed_rows = f
-        self._backup(f, self.p_disc)
+        ag.n_disc.reshape(-1)[f] = n_new
+        ag.t_last.reshape(-1)[f] = t
+        ag.internal_reward = r_i
+        ag._base_f[f] = m_f[f]
+        ag._tried_f[f] = 1.0
+        ag.changed_rows = f
+        ag._backup(f, ag.p_disc)
+
+    def learned_model(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.agent.p_disc, self.agent.r_hat
+
+
+#: The readings of eq. 6 (``BBNNSConfig.reading``) -> their strategy class.
+READINGS: dict[str, type] = {"as-written": AsWritten, "recursive": Recursive, "discounted-ucb": DiscountedUCB}

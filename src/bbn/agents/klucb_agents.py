@@ -58,7 +58,7 @@ import numpy as np
 
 from .klucb import klucb_index
 from .base import AgentConfig, _check_choice, _check_nonneg, per_run_fields, run_values
-from .bbn import INDICES, BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, register_index
+from .bbn import BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, register_index, resolve_index
 
 __all__ = [
     "DEFAULT_Q_BOUNDS",
@@ -270,7 +270,7 @@ def bind_index(
 
     Per-run fields (`bbn.agents.base.run_values`; `n_runs` needed) bind ``(n_runs, 1)`` arrays:
     the interval of run i is `q_interval` of run i's own values."""
-    fn = INDICES[config.index]
+    fn = resolve_index(config.index)
     if config.index != "kl-ucb" or not isinstance(config, KLUCBFields):
         return fn
     reading = getattr(config, "reading", None)

@@ -288,9 +288,10 @@ class EpsilonGreedyAgent(PlanningAgent):
     """Model-based epsilon-greedy: greedy in Q of the learned model (untried pairs
     optimistic at R_max), a uniformly random action with probability epsilon."""
 
-    def __init__(self, config: EpsilonGreedyConfig, n_runs: int, n_states: int, n_actions: int) -> None:
-        super().__init__(config, n_runs, n_states, n_actions)
-        self.n_uniforms = n_actions + 1  # A for the action draw, one for the coin
+    @property
+    def n_uniforms(self) -> int:
+        """A for the action draw, one for the coin."""
+        return self.n_actions + 1
 
     def planning_reward(self) -> np.ndarray:
         return np.where(self.n_sa > 0, self.r_hat, self._field("r_max"))

@@ -225,7 +225,7 @@ def _chunks(sweeps: Sequence[Sweep], todo: Sequence[int], jobs: int) -> list[tup
     out = []
     for k in todo:
         sw = sweeps[k]
-        scalar_only = getattr(REGISTRY[sw.agent].agent_cls, "SCALAR_ONLY", ())
+        scalar_only = REGISTRY[sw.agent].agent_cls.SCALAR_ONLY
         axes = [a for a, p in enumerate(sw.params) if p in scalar_only]
         groups: dict[tuple[int, ...], list[tuple[int, ...]]] = {}
         for idx, _ in sw.cells():

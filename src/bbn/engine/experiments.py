@@ -110,7 +110,7 @@ class ExperimentConfig:
                 raise ValueError(f"`--set {agent}.{param}`: agent {agent!r} is not among --agents")
         for a, c in self.agent_configs():  # validates every override; per-run values: one per run
             try:
-                check_run_lengths(c, self.n_runs, getattr(REGISTRY[a].agent_cls, "SCALAR_ONLY", ()))
+                check_run_lengths(c, self.n_runs, REGISTRY[a].agent_cls.SCALAR_ONLY)
             except ValueError as exc:
                 raise ValueError(f"agent {a}: {exc}") from None
 

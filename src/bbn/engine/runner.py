@@ -20,7 +20,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..agents import AgentConfig
+from ..agents import Agent, AgentConfig
 from ..world.gridworld import GridConfig, make_gridworld
 from ..world.mdp import ArrayWorld, TabularMDP, expected_reward, policy_evaluation, policy_iteration
 from ..world.schedules import Schedule, Stationary
@@ -61,6 +61,9 @@ class RunResult:
         against the *current* true P; an unvisited pair counts with the uniform p_hat.
     policy_value_error : ``V*(s0) - V^pi(s0)`` in the current true MDP, pi the optimal
         policy of the agent's learned MDP (p_hat, r_hat); >= 0.
+
+    Both model measures are NaN for a model-free agent (its ``learned_model()`` is None,
+    `bbn.agents.protocol.Agent`): not defined, rather than a value that reads as a model.
     """
 
     agents: list[str]
@@ -188,12 +191,18 @@ def run_experiment(
 
 
 def _run_agent(plan: _Plan, k: int, name: str, config: AgentConfig | None, res: RunResult, measure: bool,
-               bar: Any) -> tuple[Any, _TrueWorlds]:
+               bar: Any) -> tuple[Agent, _TrueWorlds]:
     """Agent `k` of `res` (`name`, `config`) over every run and step; its arrays are filled in `res`."""
     agent = _build_agent(plan, name, config)
     truth = _TrueWorlds(plan)
-    measures = (_Measures(plan, agent, truth, res.transition_error_l1[k], res.policy_value_error[k]) if measure
-                else _NoMeasures())
+    l1, pve = res.transition_error_l1[k], res.policy_value_error[k]
+    if not measure:
+        measures = _NoMeasures()
+    elif agent.learned_model() is None:  # a model-free agent: its model measures are not defined
+        l1[...], pve[...] = np.nan, np.nan
+        measures = _NoMeasures()
+    else:
+        measures = _Measures(plan, agent, truth, l1, pve)
     _loop(plan, agent, truth, measures, _Streams(plan, name, agent), res.reward_ext[k], res.reward_int[k], bar)
     return agent, truth
 
@@ -244,12 +253,13 @@ class _Plan:
                          eval_steps=self.eval_steps, change_steps=np.array(self.changes, dtype=int), runs=self.run_ids)
 
 
-def _build_agent(plan: _Plan, name: str, config: AgentConfig | None) -> Any:
-    """Agent `name` in the layout of the plan's world, with the extras it asks for."""
-    agent = make_world_agent(name, config, plan.n_runs, plan.world)
-    if getattr(agent, "needs_rngs", False):  # e.g. BEB's posterior draws: one generator per run
+def _build_agent(plan: _Plan, name: str, config: AgentConfig | None) -> Agent:
+    """Agent `name` in the layout of the plan's world, with the extras it declares it needs
+    (`bbn.agents.protocol.Agent`: every capability has a default, so nothing is probed)."""
+    agent: Agent = make_world_agent(name, config, plan.n_runs, plan.world)
+    if agent.needs_rngs:  # e.g. BEB's posterior draws: one generator per run
         agent.set_rngs([_rng(seed_sequence(plan.seed, "agent-draws", name, r)) for r in plan.run_ids])
-    if getattr(agent, "needs_true_model", False):  # e.g. BEB's informative prior (Re23)
+    if agent.needs_true_model:  # e.g. BEB's informative prior (Re23)
         agent.set_true_model(plan.base_P)
     return agent
 
@@ -258,9 +268,9 @@ class _Streams:
     """The keyed random numbers of one agent's runs: environment uniforms ``env_u (T, R)``, the
     agent's uniforms ``agent_u (T, R, n_uniforms)`` and one change generator per run."""
 
-    def __init__(self, plan: _Plan, name: str, agent: Any) -> None:
+    def __init__(self, plan: _Plan, name: str, agent: Agent) -> None:
         seed, T, run_ids = plan.seed, plan.T, plan.run_ids
-        n_u = agent.n_uniforms or plan.n_actions
+        n_u = agent.n_uniforms
         self.env_u = np.stack([_rng(seed_sequence(seed, "env", r)).random(T) for r in run_ids], axis=1)
         self.agent_u = np.stack([_rng(seed_sequence(seed, "agent", name, r)).random((T, n_u)) for r in run_ids],
                                 axis=1)
@@ -303,7 +313,7 @@ class _Measures(_NoMeasures):
     """The transition error (every step) and policy value error (every `eval_every` steps) of one
     agent against the current true worlds (dense layout), written into `l1 (R, T)` and `pve (R, n_evals)`."""
 
-    def __init__(self, plan: _Plan, agent: Any, truth: _TrueWorlds, l1: np.ndarray, pve: np.ndarray) -> None:
+    def __init__(self, plan: _Plan, agent: Agent, truth: _TrueWorlds, l1: np.ndarray, pve: np.ndarray) -> None:
         self.plan, self.agent, self.truth, self.l1, self.pve = plan, agent, truth, l1, pve
         R, S, A = plan.n_runs, plan.n_states, plan.n_actions
         self._P_f = truth.P.reshape(R * S * A, S)  # a view: follows the schedule's changes
@@ -322,11 +332,14 @@ class _Measures(_NoMeasures):
         self._err_f = self.err.reshape(-1)
 
     def record(self, t: int) -> None:
-        """After step `t`: only the rows `changed_rows` of the learned model changed."""
+        """After step `t`: only the rows `changed_rows` of the learned model changed (None: any)."""
         plan, agent = self.plan, self.agent
         rows = agent.changed_rows
         p_hat_f = agent.learned_model()[0].reshape(self._P_f.shape)
-        self._err_f[rows] = np.abs(p_hat_f[rows] - self._P_f[rows]).sum(axis=1)
+        if rows is None:
+            self._err_f[:] = np.abs(p_hat_f - self._P_f).sum(axis=1)
+        else:
+            self._err_f[rows] = np.abs(p_hat_f[rows] - self._P_f[rows]).sum(axis=1)
         self.l1[:, t] = self.err.reshape(plan.n_runs, -1).mean(axis=1)
         if self._e < len(plan.eval_steps) and t + 1 == plan.eval_steps[self._e]:
             p_hat, r_hat = agent.learned_model()
@@ -337,7 +350,7 @@ class _Measures(_NoMeasures):
             self._e += 1
 
 
-def _loop(plan: _Plan, agent: Any, truth: _TrueWorlds, measures: _NoMeasures, streams: _Streams,
+def _loop(plan: _Plan, agent: Agent, truth: _TrueWorlds, measures: _NoMeasures, streams: _Streams,
           rew: np.ndarray, rint: np.ndarray, bar: Any) -> None:
     """The steps of one agent, every run at once; rewards into `rew`, `rint` (R, T)."""
     runs, change_set, horizon, R_state = np.arange(plan.n_runs), set(plan.changes), plan.horizon, plan.R_state
