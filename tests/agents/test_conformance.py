@@ -1,6 +1,7 @@
 """Conformance of every registered agent, dense (`bbn.agents.REGISTRY`) and slot
 (`bbn.agents.slots.SLOT_AGENTS`), in the style of dm_env's `EnvironmentTestMixin`: a new
-agent gets these tests by registering.
+agent gets these tests by registering.  `bbn.agents.testing.check_agent` (the protocol's
+public check) runs over the registry; agents that break the protocol fail it.
 
 act/update shapes and dtypes; run i alone equals run i of a batch; no NaN after 1,000 steps
 on a random world; every documented field range and every choice field is validated (an
@@ -48,7 +49,7 @@ def test_act_and_update_shapes_and_dtypes(name):
     rng = np.random.default_rng(0)
     s = rng.integers(0, S, R)
     for t in range(20):
-        u = rng.random((R, getattr(agent, "n_uniforms", None) or A))
+        u = rng.random((R, agent.n_uniforms))
         a = agent.act(s, u, t)
         assert a.shape == (R,) and np.issubdtype(a.dtype, np.integer) and ((0 <= a) & (a < A)).all()
         s_next = rng.integers(0, S, R)
@@ -144,7 +145,7 @@ def _per_run_values(name, conventions="default"):
     base = dict(VARIANTS[conventions]) if conventions in VARIANTS else dict(CONVENTIONS[conventions].get(name, {}))
     cfg = spec.config(**base)
     hints = typing.get_type_hints(spec.config_cls)
-    scalar_only = getattr(spec.agent_cls, "SCALAR_ONLY", ())
+    scalar_only = spec.agent_cls.SCALAR_ONLY
     out = {}
     for f in fields(cfg):
         kind, d = _numeric_kind(hints[f.name]), getattr(cfg, f.name)
@@ -200,3 +201,181 @@ def test_per_run_values_are_checked_element_by_element_and_by_length(monkeypatch
     monkeypatch.setattr(REGISTRY["zeta-eb"].agent_cls, "SCALAR_ONLY", ("gamma",))  # a field it takes as one number
     with pytest.raises(ValueError, match="`gamma` must be a single number for this agent"):
         make_agent("zeta-eb", REGISTRY["zeta-eb"].config_cls(gamma=(0.9, 0.95)), 2, S, A)
+
+
+# -- the protocol and its public check (bbn.agents.testing.check_agent) ---------------------------
+import ast  # noqa: E402
+import inspect  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from bbn.agents import Agent, AgentConfig, AgentSpec, CountModel, make_config, register  # noqa: E402
+from bbn.agents.bbn import INDICES, BBNAgent, BBNConfig, BBNNSAgent  # noqa: E402
+from bbn.agents.equations import argmax_random  # noqa: E402
+from bbn.agents.testing import check_agent  # noqa: E402
+
+READING_CASES = [("bbn-ns", r) for r in ("as-written", "recursive", "discounted-ucb")] + [
+    ("bbn-ns-klucb", r) for r in ("recursive", "discounted-ucb")]
+
+
+@pytest.mark.parametrize("name", DENSE)
+def test_every_registered_agent_passes_check_agent(name):
+    check_agent(name)
+
+
+@pytest.mark.parametrize("name, reading", READING_CASES)
+def test_every_reading_of_eq6_passes_check_agent(name, reading):
+    check_agent(name, make_config(name, reading=reading))
+
+
+@dataclass(frozen=True)
+class ToyConfig(AgentConfig):
+    """A model-free toy: a running mean of the reward per (state, action), greedy with ties by `u`."""
+
+    step_size: float = 0.5
+    FIELD_RANGES = {"step_size": "(0, 1]"}
+
+
+class ToyAgent(Agent):
+    """Written against the protocol only: no count model, no learned model."""
+
+    has_internal_reward = True
+
+    def __init__(self, config, n_runs, n_states, n_actions):
+        super().__init__(n_runs, n_states, n_actions)
+        self.config = config
+        self.q = np.zeros((n_runs, n_states, n_actions))
+        self._runs = np.arange(n_runs)
+        self._step = np.reshape(config.step_size, (-1,)) if isinstance(config.step_size, tuple) else config.step_size
+
+    def act(self, s, u, t):
+        return argmax_random(self.q[self._runs, s], u, self.config.tie_tol)
+
+    def update(self, s, a, r, s_next, t):
+        q = self.q[self._runs, s, a]
+        self.internal_reward = q + self._step * (r - q)  # the new estimate of the visited pair
+        self.q[self._runs, s, a] = self.internal_reward
+
+
+TOY = AgentSpec(ToyConfig, ToyAgent, "model-free toy")
+
+
+def test_a_model_free_toy_agent_passes_check_agent_and_gets_nan_model_measures(monkeypatch):
+    assert not issubclass(ToyAgent, CountModel) and ToyAgent(ToyConfig(), 2, S, A).learned_model() is None
+    check_agent(TOY)
+    check_agent(TOY, ToyConfig(step_size=(0.5, 0.2, 0.9)))  # per-run values, one per run of the batch
+    monkeypatch.setitem(REGISTRY, "toy", TOY)
+    res = run_experiment([("toy", None), ("bbn", None)], n_runs=2, n_steps=40, eval_every=10, progress=False)
+    assert np.isnan(res.transition_error_l1[0]).all() and np.isnan(res.policy_value_error[0]).all()
+    assert np.isfinite(res.transition_error_l1[1]).all() and np.isfinite(res.reward_ext).all()
+    assert (res.reward_int[0] != 0).any()
+
+
+def test_the_registry_takes_only_agents_of_the_protocol():
+    with pytest.raises(TypeError, match="`agent_cls` must subclass bbn.agents.Agent"):
+        AgentSpec(ToyConfig, object, "not an agent")
+
+
+class _FloatActions(ToyAgent):
+    def act(self, s, u, t):
+        return super().act(s, u, t).astype(float)
+
+
+class _BatchDependent(ToyAgent):
+    def update(self, s, a, r, s_next, t):
+        super().update(s, a, r.mean() + 0 * r, s_next, t)  # every run learns the batch's mean reward
+
+
+class _NonDeterministic(ToyAgent):
+    _calls = [0]
+
+    def act(self, s, u, t):
+        self._calls[0] += 1
+        return (super().act(s, u, t) + self._calls[0] // 97) % self.n_actions
+
+
+class _ModelOutsideChangedRows(CountModel):
+    def __init__(self, config, n_runs, n_states, n_actions):
+        super().__init__(n_runs, n_states, n_actions)
+        self.config = config
+
+    def act(self, s, u, t):
+        return np.argmax(u, axis=1)
+
+    def update(self, s, a, r, s_next, t):
+        self.observe(s, a, r, s_next)
+        self.r_hat[:, 0, 0] += 1e-3  # a row the update does not report
+
+
+class _PerRunIgnored(ToyAgent):
+    def __init__(self, config, n_runs, n_states, n_actions):
+        super().__init__(config, n_runs, n_states, n_actions)
+        self._step = np.ravel(config.step_size)[0]  # run 0's value for every run
+
+
+@pytest.mark.parametrize("cls, config, match", [
+    (_FloatActions, None, "act must return an .R,. integer array"),
+    (_BatchDependent, None, "differs between run 0 of the batch and run 0 alone"),
+    (_NonDeterministic, None, "differs between two runs with the same seed"),
+    (_ModelOutsideChangedRows, None, "r_hat changed outside changed_rows"),
+    (_PerRunIgnored, ToyConfig(step_size=0.4), "per-run step_size"),
+])
+def test_check_agent_fails_an_agent_that_breaks_the_protocol(cls, config, match):
+    with pytest.raises(AssertionError, match=match):
+        check_agent(AgentSpec(ToyConfig, cls, "broken"), config)
+
+
+def test_check_agent_names_a_missing_method():
+    class NoUpdate(Agent):
+        def act(self, s, u, t):
+            return np.zeros(self.n_runs, dtype=int)
+
+    with pytest.raises(AssertionError, match="NoUpdate must define update"):
+        check_agent(AgentSpec(ToyConfig, NoUpdate, "no update"))
+
+
+PROTOCOL_NAMES = {"needs_rngs", "needs_true_model", "n_uniforms", "SCALAR_ONLY", "has_internal_reward",
+                  "learned_model", "changed_rows", "internal_reward", "set_rngs", "set_true_model", "check_config"}
+SRC = Path(__file__).resolve().parents[2] / "src" / "bbn"
+
+
+@pytest.mark.parametrize("module", ["engine/runner.py", "engine/experiments.py", "analysis/sweeps.py"])
+def test_nothing_probes_an_agent(module):
+    """The protocol declares every capability with a default: no getattr/hasattr of an agent (in
+    the run loop: none at all; elsewhere: none of a protocol name or of an agent object)."""
+    for node in ast.walk(ast.parse((SRC / module).read_text())):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in ("getattr", "hasattr"):
+            text = ast.unparse(node)
+            assert module != "engine/runner.py", f"{module}:{node.lineno}: {text}"
+            names = {n.value for n in ast.walk(node) if isinstance(n, ast.Constant)}
+            assert not names & PROTOCOL_NAMES and "agent" not in ast.unparse(node.args[0]), \
+                f"{module}:{node.lineno}: {text}"
+
+
+def test_bbn_ns_methods_do_not_branch_on_the_reading():
+    for method in ("act", "update", "learned_model"):
+        src = inspect.getsource(getattr(BBNNSAgent, method))
+        assert "reading ==" not in src and "reading !=" not in src and "config.reading" not in src, method
+
+
+def test_an_index_is_resolved_when_the_agent_is_built_not_when_the_config_is(monkeypatch):
+    cfg = BBNConfig(index="later-toy")  # valid whatever was registered so far
+    with pytest.raises(ValueError, match="`index` must be one of ucb, kl-ucb.*; got 'later-toy'"):
+        BBNAgent(cfg, 1, S, A)
+    with pytest.raises(ValueError, match="^agent bbn: `index` must be one of"):
+        make_config("bbn", index="later-toy")
+    monkeypatch.setitem(INDICES, "later-toy", lambda q, n_s, n_sa, C: q)
+    assert BBNAgent(cfg, 1, S, A).act(np.zeros(1, dtype=int), np.full((1, A), 0.5), 0).shape == (1,)
+    assert make_config("bbn", index="later-toy") == cfg
+
+
+def test_the_klucb_import_needs_no_noqa():
+    assert "noqa: E402" not in (SRC / "agents" / "__init__.py").read_text()
+
+
+def test_register_accepts_a_protocol_agent(monkeypatch):
+    monkeypatch.setattr("bbn.agents.REGISTRY", dict(REGISTRY))
+    register("toy", TOY)
+    from bbn import agents
+
+    assert agents.REGISTRY["toy"] is TOY and "toy" not in REGISTRY

@@ -97,3 +97,32 @@ def test_the_run_loop_has_no_layout_branch():
     for fn in (runner._loop, runner._TrueWorlds.step, runner._TrueWorlds.change):
         src = inspect.getsource(fn)
         assert "isinstance" not in src and "SlotWorld" not in src and "succ" not in src, fn.__qualname__
+
+
+def test_changed_rows_none_means_every_row_and_gives_the_same_errors(monkeypatch):
+    """The protocol's default `changed_rows = None` (any row may have changed): the run loop then
+    recomputes the transition error over every pair, and finds the incremental numbers."""
+    from bbn.agents import REGISTRY, AgentSpec
+    from bbn.agents.bbn import BBNAgent, BBNConfig
+
+    class FullRows(BBNAgent):
+        def update(self, s, a, r, s_next, t):
+            super().update(s, a, r, s_next, t)
+            self.changed_rows = None
+
+    kw = dict(n_runs=2, schedule=PeriodicChange(period=30), seed=2, **QUICK)
+    incremental = run_experiment([("bbn", None)], **kw)
+    monkeypatch.setitem(REGISTRY, "bbn", AgentSpec(BBNConfig, FullRows, "bbn, no changed rows"))
+    full = run_experiment([("bbn", None)], **kw)
+    for name in ARRAYS:
+        assert np.array_equal(getattr(full, name), getattr(incremental, name)), name
+
+
+def test_the_run_loop_reads_declared_capabilities_only():
+    """Per-run generators and the true model reach an agent only when it declares it needs them."""
+    res = run_experiment([("beb", make_config("beb", model="posterior-draw", prior_shape="informative",
+                                              prior_count=2.0))], n_runs=2, keep_agents=True, **QUICK)
+    agent, P = res.meta["final"][0]
+    assert agent.needs_rngs and agent.needs_true_model and len(agent.rngs) == 2
+    plain, _ = run_experiment([("beb", None)], n_runs=2, keep_agents=True, **QUICK).meta["final"][0]
+    assert not plain.needs_rngs and plain.rngs is None
