@@ -71,7 +71,7 @@ def test_a_run_from_any_directory_writes_under_it(installed, tmp_path):
          cwd=work, env=env)
     assert (work / "data" / "stationary.npz").is_file()
     meta = json.loads((work / "data" / "stationary.json").read_text())
-    assert meta["git_commit"] == "unknown"  # no repository here, and none guessed from the install
+    assert meta["git_commit"] is None and meta["code_dirty"] is None  # no repository, none guessed from the install
     assert not list(site.glob("data")) and not list(site.parent.glob("data"))
 
 

@@ -84,7 +84,7 @@ def test_cli_root_flag_writes_under_root(tmp_path, monkeypatch):
     assert rc == 0
     assert (root / "data" / "stationary.npz").is_file()
     meta = json.loads((root / "data" / "stationary.json").read_text())
-    assert meta["git_commit"] == "unknown"  # tmp_path is no git repository
+    assert meta["git_commit"] is None and meta["code_dirty"] is None  # tmp_path is no git repository
     assert os.environ["BBN_ROOT"] == str(root.resolve())
 
 

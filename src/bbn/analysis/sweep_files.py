@@ -110,8 +110,7 @@ def _save(result: SweepResult, data_dir: Path) -> Path:
                   for idx, cfg in sw.cells()],
         "metrics": METRICS,
         "array_layout": "<metric>: grid shape + (run,); <metric>_mean: grid shape; values_i: grid axis i",
-        "versions": io.package_versions(),
-        "git_commit": io.git_commit(),
+        **io.provenance(),  # versions, git_commit, code_dirty, platform
     }
     meta["world_saved"] = npz.with_suffix(".world.npz").name
     io.write_result(npz, side, result.arrays(), meta, extra={meta["world_saved"]: _world_arrays(sw)})

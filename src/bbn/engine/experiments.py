@@ -342,8 +342,7 @@ def run(
         "array_layout": (f"per-run metrics (agent, run) of {summary_id(summarise).split(':')[0]}" if summarise else
                          "(agent, run, step); policy_value_error: (agent, run, eval), measured after eval_steps"),
         "summary": summary_id(summarise),
-        "versions": io.package_versions(),
-        "git_commit": io.git_commit(),
+        **io.provenance(),  # versions, git_commit, code_dirty, platform
         "wall_time_s": round(wall, 3),
     }
     # the world(s) beside the data, in the same verified unit: rerun with --world FILE (one shared

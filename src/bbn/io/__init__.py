@@ -14,8 +14,9 @@ engine hashes).  A damaged, truncated, replaced, half-written or hash-less resul
 is therefore never served: readers raise `DamagedResult` naming the file.
 
 The subpackage has one module per concern: `files` (atomic writes, content hashes, the
-one-line warning), `source` (the engine hash), `results` (verified result files) and
-`resources` (memory, disk space, versions); this module holds the project paths and
+one-line warning), `source` (the engine hash), `results` (verified result files),
+`resources` (memory, disk space, and the versions, platform and git state a sidecar records)
+and `compare` (the comparison rule of two results); this module holds the project paths and
 re-exports every public name, so ``from bbn import io; io.write_result(...)`` is the one
 way to use them.
 """
@@ -23,14 +24,14 @@ way to use them.
 from __future__ import annotations
 
 import os
-import subprocess
 import tempfile
 from pathlib import Path
 
 from .files import (ARRAYS_HASH_KEY, _atomic, _tmp_write, arrays_hash, atomic_write_bytes,  # noqa: F401
                     atomic_write_npz, atomic_write_text, canonical_json, file_sha256, warn)
-from .resources import (available_memory, check_memory, check_room, format_bytes,  # noqa: F401
-                        package_versions)
+from .resources import (CODE_PATHS, available_memory, check_memory, check_room, code_state,  # noqa: F401
+                        format_bytes, package_versions, platform_info)
+from .resources import provenance as _provenance
 from .results import (EXTRA_HASH_KEY, DamagedResult, MissingResult, StaleResult,  # noqa: F401
                       UnverifiedResult, read_result, result_lock, verified, write_result)
 from .source import (REPORT_ONLY_MODULES, REPORT_ONLY_PACKAGES, engine_files, is_report_only,  # noqa: F401
@@ -70,6 +71,10 @@ __all__ = [
     "check_room",
     "format_bytes",
     "git_commit",
+    "code_state",
+    "CODE_PATHS",
+    "provenance",
+    "platform_info",
     "package_versions",
     "check_writable",
     "nonempty_path",
@@ -123,26 +128,17 @@ QUICK_ROOT = ROOT / "build" / "quick"
 
 
 def git_commit(root: str | Path | None = None) -> str:
-    """HEAD commit of the repository at `root` (default `ROOT`, the project root resolved
-    above), with ``-dirty`` when its tree has changes; ``unknown`` when `root` is not the top
-    folder of a git repository (a folder inside someone else's repository is not this one)."""
-    root = str(Path(ROOT if root is None else root).resolve())
-    try:
-        top = subprocess.run(
-            ["git", "-C", root, "rev-parse", "--show-toplevel"], capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        if Path(top).resolve() != Path(root):
-            return "unknown"
-        head = subprocess.run(
-            ["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", root, "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True, text=True, timeout=10,
-        ).stdout.strip()
-        return head + ("-dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    """HEAD commit of the repository at `root` (default `ROOT`, the project root resolved above);
+    ``unknown`` when `root` is not the top folder of a git repository.  Whether the code differs
+    from it is `code_state`'s ``code_dirty`` (a sidecar records both, `provenance`)."""
+    return code_state(ROOT if root is None else root)["git_commit"] or "unknown"
+
+
+def provenance(root: str | Path | None = None) -> dict:
+    """What a sidecar records of the code and machine that made it (`bbn.io.resources.provenance`):
+    ``versions``, ``git_commit`` and ``code_dirty`` of `root` (default `ROOT`; None outside a git
+    checkout) and ``platform``."""
+    return _provenance(ROOT if root is None else root)
 
 
 

@@ -43,7 +43,7 @@ def _fresh(side: Path, cfg: Any) -> dict[str, Any] | None:
 
 def _meta(cfg: Any, wall: float, **extra: Any) -> dict[str, Any]:
     return {"config": asdict(cfg), "config_hash": _config_hash(cfg), "source_hash": io.source_hash(),
-            "versions": io.package_versions(), "git_commit": io.git_commit(), "wall_time_s": round(wall, 3),
+            **io.provenance(), "wall_time_s": round(wall, 3),
             **extra}
 
 
