@@ -19,7 +19,7 @@ export INSTALLER UV_VERSION
 QUICK_TESTS := --ignore=tests/report/test_notebooks.py --ignore=tests/test_regeneration.py
 
 .DEFAULT_GOAL := help
-.PHONY: help venv figures data test test-matrix bench bench-figures lab kernel clean clean-data FORCE
+.PHONY: help venv figures data verify test test-matrix bench bench-figures lab kernel clean clean-data FORCE
 
 help: ## list the targets
 	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z_-]+:.*## / {printf "  make %-12s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
@@ -70,6 +70,16 @@ $(EXECUTED): $(ENV) $(NOTEBOOKS) $(wildcard src/bbn/*.py src/bbn/*/*.py) $(DATA_
 
 $(DATA_DIR)/.manifest: $(ENV)
 	$(PY) -m bbn data $(if $(QUICK),--quick) --out $(DATA_DIR) --jobs $(JOBS)
+
+# The reproduction check: everything `make figures` makes, regenerated into VERIFY_OUT (its OUT=DIR
+# layout: never the committed data/, figures/ or paper/), then compared with the committed results by
+# the rule of bbn.report.compare: one verdict line per result, exit status 0 only when all agree.
+VERIFY_OUT ?= build/verify
+verify: ## regenerate everything into build/verify (VERIFY_OUT=DIR) and compare it with the committed results
+	@if [[ -z "$(strip $(VERIFY_OUT))" || "$$(realpath -m "$(VERIFY_OUT)")" == "$$(realpath .)" ]]; then \
+		echo "VERIFY_OUT must name a scratch folder, not the repository" >&2; exit 2; fi
+	@$(MAKE) --no-print-directory figures OUT=$(VERIFY_OUT) QUICK=
+	$(PY) -m bbn.report.verify --compare . $(VERIFY_OUT)
 
 # The suite runs on TEST_JOBS pytest-xdist workers (auto: one per core), a test module per worker
 # (its module-scoped fixtures, such as the quick `make figures`, are built once).  TEST_JOBS=0: serial.

@@ -14,11 +14,10 @@ engine hashes).  A damaged, truncated, replaced, half-written or hash-less resul
 is therefore never served: readers raise `DamagedResult` naming the file.
 
 The subpackage has one module per concern: `files` (atomic writes, content hashes, the
-one-line warning), `source` (the engine hash), `results` (verified result files),
-`resources` (memory, disk space, and the versions, platform and git state a sidecar records)
-and `compare` (the comparison rule of two results); this module holds the project paths and
-re-exports every public name, so ``from bbn import io; io.write_result(...)`` is the one
-way to use them.
+one-line warning), `source` (the engine hash), `results` (verified result files) and
+`resources` (memory, disk space, and the versions, platform and git state a sidecar records);
+this module holds the project paths and re-exports every public name, so
+``from bbn import io; io.write_result(...)`` is the one way to use them.
 """
 
 from __future__ import annotations

@@ -123,8 +123,9 @@ def platform_info() -> dict[str, Any]:
     except (OSError, AttributeError):
         os_release = None
     libc = " ".join(platform.libc_ver()).strip() or None
-    return {"cpu": cpu_model(), "machine": platform.machine() or None, "os": f"{platform.system()} {platform.release()}",
-            "os_release": os_release, "libc": libc, "blas": blas_info(), "numpy": np.__version__}
+    return {"cpu": cpu_model(), "machine": platform.machine() or None,
+            "os": f"{platform.system()} {platform.release()}", "os_release": os_release, "libc": libc,
+            "blas": blas_info(), "numpy": np.__version__}
 
 
 def _git(root: str, *args: str) -> str:
