@@ -6,7 +6,9 @@ minute on 2 cores) into a temporary folder and compares every array with the com
 platform-independent arrays (rewards, steps, names, run indices) bit for bit, those derived from
 linear solves or transcendental functions (policy value error, internal reward, the world's
 probabilities and the L1 error) within its tolerance.  So it passes on any machine whose
-decisions are those of the machine that made the data, not only on that machine.
+decisions are those of the machine that made the data, not only on that machine.  Another CPU's
+BLAS kernels can be tried on one machine: ``OPENBLAS_CORETYPE=Haswell pytest tests/test_regeneration.py``
+(on a SkylakeX machine this reproduced the last-bit differences of an AMD EPYC).
 
 The sidecar's array hash covers the bits of every array, the tolerant ones too, so it is
 compared only when every array came out bit-identical (as on the machine that made the data).

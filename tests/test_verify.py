@@ -3,6 +3,7 @@ of two trees, tested on small copies of the committed results."""
 
 import re
 import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -225,3 +226,19 @@ def test_the_committed_tree_agrees_with_itself(capsys):
     rc, out = _run(capsys, REPO, REPO)
     assert rc == 0 and " 0 differ" in out.splitlines()[-1]
     assert len(out.splitlines()) - 3 == len(verify.data_files(REPO)) + len(verify.GENERATED_TABLES)
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="no make")
+def test_make_verify_regenerates_into_the_scratch_folder_only(tmp_path):
+    def make(*args):
+        return subprocess.run(["make", "--no-print-directory", *args], cwd=REPO, capture_output=True, text=True)
+
+    plan = make("-n", "verify", f"VERIFY_OUT={tmp_path}")
+    assert plan.returncode == 0, plan.stderr
+    assert f"figures OUT={tmp_path}" in plan.stdout
+    assert re.search(rf"-m bbn data +--out {tmp_path}/data", plan.stdout)  # the data, then the notebooks:
+    assert re.search(rf"-m bbn.report.notebooks +--out {tmp_path} --jobs", plan.stdout)
+    assert plan.stdout.rstrip().endswith(f"-m bbn.report.verify --compare . {tmp_path}")
+    for out in ("", ".", str(REPO) + "/"):  # never the committed data/, figures/ and paper/
+        refused = make("verify", f"VERIFY_OUT={out}")
+        assert refused.returncode == 2 and "VERIFY_OUT must name a scratch folder" in refused.stderr

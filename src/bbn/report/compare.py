@@ -293,10 +293,14 @@ def compare_text(name: str, committed: str, regenerated: str) -> Verdict:
     ops = [op for op in difflib.SequenceMatcher(None, a, b, autojunk=False).get_opcodes() if op[0] != "equal"]
     n = sum(max(i2 - i1, j2 - j1) for _, i1, i2, j1, j2 in ops)
     _, i1, i2, j1, j2 = ops[0]
+    x, y = (a[i1] if i1 < i2 else ""), (b[j1] if j1 < j2 else "")
+    k = next((i for i, (c, d) in enumerate(zip(x, y)) if c != d), min(len(x), len(y)))  # first differing column
 
-    def clip(lines: list[str], i: int, j: int) -> str:
-        s = lines[i] if i < j else "(nothing)"
-        return repr(s if len(s) <= 70 else s[:67] + "...")
+    def clip(s: str, present: bool) -> str:  # the text around column k
+        if not present:
+            return "(no line)"
+        start = max(0, k - 25)
+        return repr(("..." if start else "") + s[start:k + 35] + ("..." if len(s) > k + 35 else ""))
 
-    detail = f"{n} line(s) differ, first at line {i1 + 1}: {clip(a, i1, i2)} against {clip(b, j1, j2)}"
+    detail = (f"{n} line(s) differ, first at line {i1 + 1}: {clip(x, i1 < i2)} against {clip(y, j1 < j2)}")
     return Verdict(name, "differs", detail=detail, n_differ=n, size=len(a), first=(i1,))
