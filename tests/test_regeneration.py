@@ -6,9 +6,10 @@ minute on 2 cores) into a temporary folder and compares every array with the com
 platform-independent arrays (rewards, steps, names, run indices) bit for bit, those derived from
 linear solves or transcendental functions (policy value error, internal reward, the world's
 probabilities and the L1 error) within its tolerance.  So it passes on any machine whose
-decisions are those of the machine that made the data, not only on that machine.  Another CPU's
-BLAS kernels can be tried on one machine: ``OPENBLAS_CORETYPE=Haswell pytest tests/test_regeneration.py``
-(on a SkylakeX machine this reproduced the last-bit differences of an AMD EPYC).
+decisions are those of the machine that made the data, not only on that machine.  Another
+CPU's BLAS kernels can be tried on one machine, e.g. on a machine whose OpenBLAS chose SkylakeX:
+``OPENBLAS_CORETYPE=Haswell pytest tests/test_regeneration.py`` (the rounding of the solves then
+changes in the last bits, as on another CPU).
 
 The sidecar's array hash covers the bits of every array, the tolerant ones too, so it is
 compared only when every array came out bit-identical (as on the machine that made the data).
