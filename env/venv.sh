@@ -13,8 +13,9 @@
 # Environment file: env/environment-X.Y.txt for Python X.Y if that file exists, else environment.txt.
 # Installer (INSTALLER=uv, the default): uv, pinned at UV_VERSION and installed with pip into UV_HOME
 # (build/uv) the first time unless that version is on PATH; when uv cannot be installed or fails,
-# plain pip.  INSTALLER=pip uses
-# pip only.
+# plain pip.  INSTALLER=pip uses pip only.  Either way every installed module is compiled to bytecode
+# at install time, so a command started with PYTHONDONTWRITEBYTECODE=1 (or from a read-only venv)
+# does not compile numpy, scipy or pandas from source at each start.
 set -euo pipefail
 
 venv=${1:?usage: env/venv.sh VENV PYTHON}
@@ -43,7 +44,7 @@ esac
 envfile=environment.txt
 [[ -f env/environment-$minor.txt ]] && envfile=env/environment-$minor.txt
 sha() { sha256sum "$1" | cut -c1-16; }
-key="python=$version exe=$exe env=$envfile:$(sha "$envfile") pyproject.toml:$(sha pyproject.toml)"
+key="python=$version exe=$exe env=$envfile:$(sha "$envfile") pyproject.toml:$(sha pyproject.toml) bytecode=compiled"
 
 if [[ -f $stamp && "$(<"$stamp")" == "$key" ]] && "$venv/bin/python" -c '' 2>/dev/null; then
     exit 0  # current
@@ -62,6 +63,8 @@ if [[ -e $venv ]]; then
         reason="$envfile changed"
     elif ! "$venv/bin/python" -c '' 2>/dev/null; then
         reason="its interpreter no longer runs"
+    elif [[ $(field "$old" bytecode) != compiled ]]; then
+        reason="it was built without compiled bytecode"
     else
         reason="pyproject.toml changed"
     fi
@@ -86,11 +89,19 @@ get_uv() {
 }
 with_uv() {
     "$uv_bin" venv --quiet --python "$exe" "$venv" &&
-        VIRTUAL_ENV=$venv "$uv_bin" pip install --quiet --python "$venv/bin/python" -r "$envfile"
+        VIRTUAL_ENV=$venv "$uv_bin" pip install --quiet --compile-bytecode --python "$venv/bin/python" -r "$envfile"
 }
 with_pip() {
     "$python" -m venv "$venv" &&
-        "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$envfile"
+        "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$envfile" &&
+        compile_site_packages
+}
+# pip compiles what it installs unless a setting says otherwise (PIP_COMPILE=false, a config file): compile again,
+# quietly (a file that does not compile, such as a Python-2 test fixture in a package, is skipped).
+compile_site_packages() {
+    local site
+    site=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])') &&
+        { "$venv/bin/python" -m compileall -q -j 0 "$site" >/dev/null || true; }
 }
 
 used=pip
