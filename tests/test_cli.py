@@ -136,3 +136,24 @@ def test_no_traceback_through_the_real_entry_point(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+# --- `agents` shows what each registered agent starts from ------------------------------------------
+def _agent_block(out: str, name: str) -> str:
+    lines = out.splitlines()
+    start = lines.index(next(line for line in lines if line.startswith(f"{name}:")))
+    end = next((i for i in range(start + 1, len(lines)) if not lines[i].startswith(" ")), len(lines))
+    return "\n".join(lines[start:end])
+
+
+def test_agents_shows_the_defaults_an_agent_is_registered_with(capsys, monkeypatch):
+    from bbn.agents import REGISTRY, AgentSpec, BBNAgent, BBNConfig
+
+    spec = AgentSpec(BBNConfig, BBNAgent, "BBN at C = 2 with the KL-UCB index", defaults=(("C", 2.0), ("index", "kl-ucb")))
+    monkeypatch.setitem(REGISTRY, "bbn-c2", spec)
+    rc, out, _ = run_main(capsys, "agents")
+    block = _agent_block(out, "bbn-c2")
+    assert rc == 0 and "    C = 2.0  " in block and "    index = 'kl-ucb'  " in block, block
+    assert "C = 5.0" not in block and "index = 'ucb'" not in block
+    assert "    C = 5.0  " in _agent_block(out, "bbn")  # the class defaults stay for the others
+

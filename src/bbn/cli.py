@@ -186,7 +186,9 @@ def _cmd_agents(args: argparse.Namespace) -> int:
     for name, spec in REGISTRY.items():
         print(f"{name}: {spec.summary}")
         ranges = field_ranges(spec.config_cls)
+        registered = dict(spec.defaults)  # what this agent starts from, over its config class's defaults
         for field, _, default, doc in describe_config(spec.config_cls):
+            default = registered.get(field, default)
             r = ranges.get(field)
             where = "" if r is None else "; any finite number" if r == "(-inf, inf)" else f"; range {r}"
             print(f"    {field} = {default!r}  {doc}{where}")
