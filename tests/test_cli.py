@@ -1,8 +1,11 @@
 """The command line: happy paths and every bad input (one line, exit 2, no file)."""
 
 import json
+import shlex
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -157,3 +160,119 @@ def test_agents_shows_the_defaults_an_agent_is_registered_with(capsys, monkeypat
     assert "C = 5.0" not in block and "index = 'ucb'" not in block
     assert "    C = 5.0  " in _agent_block(out, "bbn")  # the class defaults stay for the others
 
+
+# --- `run` without --out never writes the committed data/ -------------------------------------------
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _tree(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def project(tmp_path, monkeypatch):
+    """A project root holding copies of committed data files; `io`'s folders restored after the test."""
+    from bbn import io
+
+    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
+        monkeypatch.setattr(io, name, getattr(io, name))
+    monkeypatch.setenv("BBN_ROOT", str(io.ROOT))
+    root = tmp_path / "project"
+    (root / "data").mkdir(parents=True)
+    for name in ("stationary.npz", "stationary.json", "stationary.world.npz", "world_census.json"):
+        shutil.copy2(REPO / "data" / name, root / "data" / name)
+    return root
+
+
+def test_a_quick_run_leaves_the_committed_data_byte_identical(project, capsys):
+    before = _tree(project / "data")
+    rc, out, err = run_main(capsys, "run", "stationary", "--quick", "--root", str(project))
+    assert rc == 0, err
+    written = project / "build" / "quick" / "data" / "stationary.npz"
+    assert written.is_file() and f"wrote {written}" in out  # says where
+    assert _tree(project / "data") == before
+
+
+def test_another_config_goes_to_its_own_build_folder(project, capsys):
+    before = _tree(project / "data")
+    rc, out, err = run_main(capsys, "run", "stationary", "--runs", "2", "--steps", "20", "--agents", "bbn",
+                            "--root", str(project))
+    assert rc == 0, err
+    (npz,) = (project / "build" / "runs").glob("stationary-*/stationary.npz")
+    meta = json.loads(npz.with_suffix(".json").read_text())
+    assert npz.parent.name == f"stationary-{meta['config_hash']}" and str(npz) in out
+    assert _tree(project / "data") == before
+
+
+def test_a_result_of_the_same_config_in_data_is_reused_not_rewritten(project, capsys):
+    quick = ("run", "stationary", "--quick", "--root", str(project), "--quiet")
+    assert main([*quick, "--out", str(project / "data")]) == 0  # as the data steps would write it
+    before = _tree(project / "data")
+    rc, out, _ = run_main(capsys, *quick[:-1])
+    assert rc == 0 and out.strip() == f"up to date (same config hash): {project / 'data' / 'stationary.npz'}"
+    assert not (project / "build").exists()
+    rc, out, _ = run_main(capsys, *quick[:-1], "--force")  # recomputed, into build/, not over data/
+    assert rc == 0 and str(project / "build" / "quick" / "data" / "stationary.npz") in out
+    assert _tree(project / "data") == before
+
+
+# --- a relative --world, and what the errors name -----------------------------------------------------
+def test_a_relative_world_is_read_from_the_working_directory_not_from_root(tmp_path, capsys, monkeypatch):
+    from bbn import io
+
+    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
+        monkeypatch.setattr(io, name, getattr(io, name))
+    monkeypatch.setenv("BBN_ROOT", str(io.ROOT))
+    old_root, root, here = tmp_path / "old", tmp_path / "given", tmp_path / "here"
+    for seed, folder in enumerate((old_root, root, here), start=4):
+        assert main(["world", "--seed", str(seed), "--out", str(folder / "w.npz")]) == 0
+    capsys.readouterr()
+    monkeypatch.setattr(io, "ROOT", old_root)  # the root before --root is applied holds a w.npz too
+    run = ("run", "stationary", "--runs", "2", "--steps", "20", "--agents", "bbn", "--world", "w.npz",
+           "--root", str(root), "--quiet")
+    monkeypatch.chdir(here)
+    assert run_main(capsys, *run)[0] == 0
+    (side,) = (root / "build" / "runs").glob("stationary-*/stationary.json")
+    assert json.loads(side.read_text())["world_sha256"] == io.file_sha256(here / "w.npz")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.chdir(empty)  # neither w.npz of a root is used: the working directory has none
+    shutil.rmtree(root / "build")
+    rc, _, err = run_main(capsys, *run)
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert "`--world` file not found: w.npz" in err and "working directory" in err, err
+    assert not (root / "build").exists()
+
+
+def test_an_unwritable_default_folder_names_what_the_user_gave(tmp_path, capsys, monkeypatch):
+    from bbn import io
+
+    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
+        monkeypatch.setattr(io, name, getattr(io, name))
+    monkeypatch.delenv("BBN_ROOT", raising=False)
+    root = tmp_path / "a project"
+    (root / "data").mkdir(parents=True)
+    (root / "build").write_text("a file where the build folder would go")  # unwritable, even for root
+    io.set_root(root)
+    monkeypatch.delenv("BBN_ROOT")  # as found from the working directory
+    rc, _, err = run_main(capsys, "run", "stationary", "--quick")
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert "--root" not in err and "the project root" in err and shlex.quote(str(root)) in err, err
+    assert "`--out DIR`" in err
+    rc, _, err = run_main(capsys, "run", "stationary", "--quick", "--root", str(root))
+    assert rc == 2 and f"`--root` {shlex.quote(str(root))}: its folder" in err, err
+    rc, _, err = run_main(capsys, "run", "stationary", "--quick", "--out", str(root / "build" / "x"))
+    assert rc == 2 and err.startswith(f"bbn: error: `--out` directory {shlex.quote(str(root / 'build' / 'x'))}"), err
+
+
+def test_paths_in_hints_are_quoted_for_a_shell(tmp_path, capsys):
+    from bbn.engine import experiments
+
+    folder = tmp_path / "with space"
+    folder.mkdir()
+    rc, _, err = run_main(capsys, "world", "--out", str(folder))
+    assert rc == 2 and shlex.quote(str(folder / "world.npz")) in err and "'" in err, err
+    with pytest.raises(ValueError) as exc:
+        experiments.load("stationary", folder)
+    hint = str(exc.value).split("run `", 1)[1].split("`", 1)[0]
+    assert shlex.split(hint)[-2:] == ["--out", str(folder)], hint  # pastes into a shell as one argument

@@ -69,19 +69,19 @@ def test_a_run_from_any_directory_writes_under_it(installed, tmp_path):
     work.mkdir()
     _run([str(bbn), "run", "stationary", "--quick", "--agents", "bbn", "--runs", "2", "--steps", "40", "--quiet"],
          cwd=work, env=env)
-    assert (work / "data" / "stationary.npz").is_file()
-    meta = json.loads((work / "data" / "stationary.json").read_text())
+    (npz,) = (work / "build" / "runs").glob("stationary-*/stationary.npz")  # a non-default config: not data/
+    meta = json.loads(npz.with_suffix(".json").read_text())
     assert meta["git_commit"] == "unknown"  # no repository here, and none guessed from the install
     assert not list(site.glob("data")) and not list(site.parent.glob("data"))
 
 
-def test_a_run_inside_a_repository_writes_into_its_data(installed, tmp_path):
+def test_a_run_inside_a_repository_writes_under_its_root(installed, tmp_path):
     _, bbn, _, env = installed
     repo = tmp_path / "checkout"
     (repo / "data").mkdir(parents=True)
     (repo / "pyproject.toml").write_text("[project]\nname = 'x'\n")
     (repo / "notebooks").mkdir()
-    _run([str(bbn), "run", "stationary", "--quick", "--agents", "bbn", "--runs", "2", "--steps", "40", "--quiet"],
-         cwd=repo / "notebooks", env=env)
-    assert (repo / "data" / "stationary.npz").is_file()
-    assert not (repo / "notebooks" / "data").exists()
+    _run([str(bbn), "run", "stationary", "--quick", "--quiet"], cwd=repo / "notebooks", env=env)
+    assert (repo / "build" / "quick" / "data" / "stationary.npz").is_file()  # the quick preset's folder
+    assert not any((repo / "data").iterdir())  # the committed data/ are the data steps' alone
+    assert not (repo / "notebooks" / "data").exists() and not (repo / "notebooks" / "build").exists()

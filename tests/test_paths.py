@@ -82,8 +82,9 @@ def test_cli_root_flag_writes_under_root(tmp_path, monkeypatch):
     rc = cli.main(["run", "stationary", "--quick", "--agents", "bbn", "--runs", "2", "--steps", "30", "--quiet",
                    "--root", str(root)])
     assert rc == 0
-    assert (root / "data" / "stationary.npz").is_file()
-    meta = json.loads((root / "data" / "stationary.json").read_text())
+    (npz,) = (root / "build" / "runs").glob("stationary-*/stationary.npz")  # not the committed data/
+    assert not (root / "data").exists()
+    meta = json.loads(npz.with_suffix(".json").read_text())
     assert meta["git_commit"] == "unknown"  # tmp_path is no git repository
     assert os.environ["BBN_ROOT"] == str(root.resolve())
 

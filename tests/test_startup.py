@@ -74,3 +74,50 @@ def test_the_uv_install_compiles_bytecode(tmp_path):
 def test_the_pip_install_compiles_bytecode_even_when_pip_is_told_not_to(tmp_path, monkeypatch):
     monkeypatch.setenv("PIP_COMPILE", "false")  # pip alone would leave tinymod uncompiled
     assert _compiled(_build(tmp_path, "pip"), "tinymod")
+
+
+# --- the light commands load no heavy library ---------------------------------------------------------
+HEAVY = ("scipy", "pandas", "matplotlib", "seaborn", "nbclient", "nbformat", "jupyter_client")
+
+#: Run ``bbn.cli.main(argv)`` in a fresh interpreter, then print the heavy modules it loaded.
+CHILD = """
+import contextlib, io, sys
+from bbn.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    try:
+        main(sys.argv[1:])
+    except SystemExit:  # --help
+        pass
+print(" ".join(sorted({m.split(".")[0] for m in sys.modules} & set(%r))))
+""" % (HEAVY,)
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["agents"], ["run", "--help"], ["data", "--help"]],
+                         ids=" ".join)
+def test_light_commands_load_neither_scipy_pandas_nor_matplotlib(argv):
+    res = subprocess.run([sys.executable, "-c", CHILD, *argv], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "", f"`bbn {' '.join(argv)}` loaded {res.stdout.strip()}"
+
+
+def test_the_child_sees_a_heavy_import():  # the check above can fail: a data step loads scipy
+    probe = CHILD.replace("main(sys.argv[1:])", "import bbn.pipeline.steps")
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert "scipy" in res.stdout.split(), res.stdout + res.stderr
+
+
+def test_help_lists_what_the_registries_hold(capsys):
+    from bbn.agents import CONVENTIONS
+    from bbn.cli import main
+    from bbn.engine.experiments import EXPERIMENTS
+    from bbn.pipeline import STEPS
+
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(name in text for name in EXPERIMENTS), text
+    assert "--conventions {" + ",".join(CONVENTIONS) + "}" in text
+    with pytest.raises(SystemExit):
+        main(["data", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert ", ".join(STEPS) in text

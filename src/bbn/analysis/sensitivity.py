@@ -22,6 +22,7 @@ only on (root seed, agent, run index), and checked at the default's C.
 
 from __future__ import annotations
 
+import shlex
 import sys
 import time
 from dataclasses import replace
@@ -264,7 +265,7 @@ def compute_c_map(data_dir: Path, quick: bool = False, n_jobs: int = 2,
     for name in EXPERIMENTS:
         if not data_paths(name, Path(data_dir))[0].is_file():
             raise ValueError(f"no default data of {name} in {data_dir}: run `python -m bbn data experiments"
-                             f"{' --quick' if quick else ''} --out {data_dir}` first")
+                             f"{' --quick' if quick else ''} --out {shlex.quote(str(data_dir))}` first")
     todo = [(c_map_config(_main_config(data_dir, name), C), c_map_dir(data_dir, C))
             for C in c_values for name in EXPERIMENTS]
     return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="C map")

@@ -14,6 +14,7 @@ Layout of a sweep file (grid shape ``(n_1[, n_2])``, ``R`` runs):
 
 from __future__ import annotations
 
+import shlex
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -133,7 +134,7 @@ def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:
         arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash()})
     except io.UnverifiedResult as exc:
         raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.analysis.sweeps"
-                         f"{'' if Path(data_dir).resolve() == io.DATA_DIR.resolve() else f' --out {data_dir}'}`") from None
+                         f"{'' if Path(data_dir).resolve() == io.DATA_DIR.resolve() else f' --out {shlex.quote(str(data_dir))}'}`") from None
     return _from_arrays(arrays, sweep, meta)
 
 

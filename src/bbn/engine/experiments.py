@@ -29,6 +29,7 @@ from ..world.schedules import PeriodicChange, Schedule, SingleChange, Stationary
 from ..world.gridworld import MOVES
 import hashlib
 import inspect
+import shlex
 
 __all__ = [
     "compute",
@@ -363,12 +364,14 @@ def load(name: str, out: Path = io.DATA_DIR) -> tuple[dict[str, np.ndarray], dic
     missing, or the arrays do not reproduce the sidecar's array hash.
     """
     npz, side = data_paths(name, out)
-    where = "" if Path(out).resolve() == io.DATA_DIR.resolve() else f" --out {out}"
+    if Path(out).resolve() == io.DATA_DIR.resolve():  # the committed data: only the data steps write them
+        make = remake = "`python -m bbn data experiments` (or `make data`)"
+    else:  # paths quoted for a shell
+        make = f"`python -m bbn run {name} --out {shlex.quote(str(out))}`"
+        remake = f"`python -m bbn run {name} --out {shlex.quote(str(out))} --force` with the options that made it"
     try:
         return io.read_result(npz, side)
     except io.MissingResult as exc:
-        raise ValueError(f"no data for `{name}`: {exc}; run `python -m bbn run {name}{where}` "
-                         "(or the notebook that writes it) first") from None
+        raise ValueError(f"no data for `{name}`: {exc}; run {make} (or the notebook that writes it) first") from None
     except io.DamagedResult as exc:
-        raise ValueError(f"{exc}; recompute it with `python -m bbn run {name}{where} --force` with the "
-                         "options that made it (or rerun the notebook that writes it)") from None
+        raise ValueError(f"{exc}; recompute it with {remake} (or rerun the notebook that writes it)") from None

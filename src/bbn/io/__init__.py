@@ -23,6 +23,7 @@ way to use them.
 from __future__ import annotations
 
 import os
+import shlex
 import subprocess
 import tempfile
 from pathlib import Path
@@ -146,15 +147,17 @@ def git_commit(root: str | Path | None = None) -> str:
 
 
 
-def check_writable(directory: Path, option: str = "--out") -> Path:
-    """Create `directory` if needed and check a file can be written there (ValueError naming `option`)."""
+def check_writable(directory: Path, option: str = "--out", *, named: str | None = None) -> Path:
+    """Create `directory` if needed and check a file can be written there (ValueError naming
+    `option`, or in the words `named` when no option gave the folder itself)."""
     directory = Path(directory)
     try:
         directory.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=directory, prefix=".write-test-"):
             pass
     except OSError as exc:
-        raise ValueError(f"`{option}` directory {directory} cannot be written ({exc.strerror or exc})") from None
+        what = named or f"`{option}` directory"
+        raise ValueError(f"{what} {shlex.quote(str(directory))} cannot be written ({exc.strerror or exc})") from None
     return directory
 
 

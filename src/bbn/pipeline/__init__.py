@@ -31,21 +31,37 @@ step                    what it writes (under the data folder)                  
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import time
 from dataclasses import asdict, dataclass, field  # noqa: F401  (asdict: `pipeline.asdict(cfg)` in tests)
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from .. import io
 from .cache import require_fresh
-from .scaling import ScalingConfig, _scaling, load_scaling, run_scaling, scaling_tables  # noqa: F401
-from .steps import (KLUCB_AGENTS, CensusConfig, SpeedConfig, _c_map, _census, _crossval,  # noqa: F401
-                    _experiments, _klucb, _sensitivity, _sweeps, world_census)
 
 __all__ = ["STEPS", "Step", "QUICK_ROOT", "default_data_dir", "ensure", "require", "run_steps",
            "CensusConfig", "world_census", "ScalingConfig", "run_scaling", "load_scaling", "scaling_tables",
            "KLUCB_AGENTS", "main"]
+
+#: Names of `steps` and `scaling` offered here, imported on first use: the command line builds its
+#: parser from `STEPS` without loading scipy and pandas, which those modules import.
+_LAZY = {"CensusConfig": "steps", "SpeedConfig": "steps", "world_census": "steps", "KLUCB_AGENTS": "steps",
+         "ScalingConfig": "scaling", "run_scaling": "scaling", "load_scaling": "scaling", "scaling_tables": "scaling"}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    globals()[name] = value  # imported once
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
+
 
 #: Where quick runs go when no folder is given (``build/`` is not committed).
 QUICK_ROOT = io.QUICK_ROOT
@@ -66,24 +82,38 @@ class Step:
     name: str
     what: str
     notebook: str
-    fn: Callable[..., str] = field(repr=False)
+    target: str = field(repr=False)
+    """``module:function`` of `fn` in this package (``steps:_census``), imported when the step runs."""
     needs: tuple[str, ...] = ()
     """Steps whose data this one reads."""
 
+    @property
+    def fn(self) -> Callable[..., str]:
+        module, function = self.target.split(":")
+        return getattr(importlib.import_module(f"{__name__}.{module}"), function)
+
 
 STEPS: dict[str, Step] = {s.name: s for s in (
-    Step("census", "share of generated worlds with the figure's optimal path", "00_world", _census),
-    Step("experiments", "the paper's three experiments, all agents", "01-04", _experiments),
-    Step("kl-ucb", "UCB against KL-UCB in the three settings, and their speed", "05_kl_ucb", _klucb),
-    Step("sweeps", "hyper-parameter sweeps of BBN, BBN-ns, zeta-R-Max and zeta-EB", "06_sensitivity", _sweeps),
-    Step("scaling", "wall time per agent-step against the number of states", "07_scaling", _scaling),
+    Step("census", "share of generated worlds with the figure's optimal path", "00_world", "steps:_census"),
+    Step("experiments", "the paper's three experiments, all agents", "01-04", "steps:_experiments"),
+    Step("kl-ucb", "UCB against KL-UCB in the three settings, and their speed", "05_kl_ucb", "steps:_klucb"),
+    Step("sweeps", "hyper-parameter sweeps of BBN, BBN-ns, zeta-R-Max and zeta-EB", "06_sensitivity", "steps:_sweeps"),
+    Step("scaling", "wall time per agent-step against the number of states", "07_scaling", "scaling:_scaling"),
     Step("sensitivity", "the three experiments under each interpretation alternative", "08_interpretations",
-         _sensitivity, needs=("experiments",)),
+         "steps:_sensitivity", needs=("experiments",)),
     Step("c-map", "BBN at every C of the sweep grid, for the claims x C verdict map", "08_interpretations",
-         _c_map, needs=("experiments",)),
+         "steps:_c_map", needs=("experiments",)),
     Step("crossval", "the baselines on the replication's world, under its conventions and ours",
-         "09_cross_validation", _crossval),
+         "09_cross_validation", "steps:_crossval"),
 )}
+
+
+def _writable_data_dir(data_dir: Path | None, quick: bool) -> Path:
+    """`data_dir`, else `default_data_dir`, created and checked writable (the error names ``--out``
+    only when that flag gave the folder)."""
+    if data_dir is not None:
+        return io.check_writable(Path(data_dir), "--out")
+    return io.check_writable(default_data_dir(quick), named="the data folder")
 
 
 def _check_step(name: str) -> Step:
@@ -96,7 +126,7 @@ def ensure(name: str, data_dir: Path | None = None, *, quick: bool = False, forc
            progress: bool | None = False) -> str:
     """Run step `name` through the cache (nothing is computed when its data are up to date)."""
     step = _check_step(name)
-    data_dir = io.check_writable(Path(data_dir) if data_dir is not None else default_data_dir(quick))
+    data_dir = _writable_data_dir(data_dir, quick)
     return _shown(step.fn(data_dir, quick, force, jobs, progress))
 
 
@@ -119,7 +149,7 @@ def run_steps(names: Sequence[str] | None = None, data_dir: Path | None = None, 
     names = list(names) if names else list(STEPS)
     for n in names:
         _check_step(n)
-    data_dir = io.check_writable(Path(data_dir) if data_dir is not None else default_data_dir(quick))
+    data_dir = _writable_data_dir(data_dir, quick)
     t_all = time.perf_counter()
     for n in sorted(names, key=list(STEPS).index):  # steps run in their dependency order
         t0 = time.perf_counter()

@@ -7,6 +7,7 @@ import hashlib
 import json
 import os
 import platform
+import shlex
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -79,4 +80,4 @@ def require_fresh(name: str, data_dir: Path, quick: bool = False) -> None:
     if not _is_fresh(name, Path(data_dir), quick):
         flags = " --quick" if quick else ""
         raise ValueError(f"the `{name}` data in {data_dir} are missing or out of date: run "
-                         f"`python -m bbn data {name}{flags} --out {data_dir}` (or `make data`) first")
+                         f"`python -m bbn data {name}{flags} --out {shlex.quote(str(data_dir))}` (or `make data`) first")

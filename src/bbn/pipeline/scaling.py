@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -97,7 +98,7 @@ def load_scaling(data_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]
     try:
         return io.read_result(npz, side)
     except io.UnverifiedResult as exc:
-        raise ValueError(f"{exc}: run `python -m bbn data scaling --out {data_dir}` (or `make data`)") from None
+        raise ValueError(f"{exc}: run `python -m bbn data scaling --out {shlex.quote(str(data_dir))}` (or `make data`)") from None
 
 
 def scaling_tables(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
