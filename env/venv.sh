@@ -13,9 +13,10 @@
 # Environment file: env/environment-X.Y.txt for Python X.Y if that file exists, else environment.txt.
 # Installer (INSTALLER=uv, the default): uv, pinned at UV_VERSION and installed with pip into UV_HOME
 # (build/uv) the first time unless that version is on PATH; when uv cannot be installed or fails,
-# plain pip.  INSTALLER=pip uses pip only.  Either way every installed module is compiled to bytecode
-# at install time, so a command started with PYTHONDONTWRITEBYTECODE=1 (or from a read-only venv)
-# does not compile numpy, scipy or pandas from source at each start.
+# plain pip.  INSTALLER=pip uses pip only.  Either way every installed module, and the project's own
+# under src/, is compiled to bytecode at install time, so a command started with
+# PYTHONDONTWRITEBYTECODE=1 (or from a read-only venv) does not compile numpy, scipy, pandas or the
+# package from source at each start.
 set -euo pipefail
 
 venv=${1:?usage: env/venv.sh VENV PYTHON}
@@ -115,6 +116,11 @@ if [[ $installer == uv ]]; then
     fi
 else
     with_pip || { rm -rf "$venv"; echo "install failed: $venv removed" >&2; exit 1; }
+fi
+# The project's own modules (installed in editable mode from src/) too: a module edited later is
+# compiled again from its source, as Python checks each bytecode file against its source.
+if [[ -d src ]]; then
+    "$venv/bin/python" -m compileall -q src >/dev/null || true
 fi
 echo "$key" >"$stamp"
 echo "$venv ready in $((SECONDS - start)) s ($used, Python $version, $envfile)"

@@ -48,6 +48,8 @@ def _build(tmp_path: Path, installer: str) -> Path:
     shutil.copy2(REPO / "env" / "venv.sh", tmp_path / "env" / "venv.sh")
     (tmp_path / "pyproject.toml").write_text("[project]\nname = 'x'\n")
     (tmp_path / "environment.txt").write_text(f"{_wheel(tmp_path)}\n")
+    (tmp_path / "src").mkdir()
+    (tmp_path / "src" / "projmod.py").write_text("VALUE = 2\n")  # the project's own package, as -e . installs it
     env = {**os.environ, "INSTALLER": installer, "PIP_NO_INDEX": "1", "UV_OFFLINE": "1",
            "UV_HOME": str(UV_HOME), "PYTHONDONTWRITEBYTECODE": "1"}
     res = subprocess.run(["bash", "env/venv.sh", "venv", sys.executable], cwd=tmp_path, env=env,
@@ -69,11 +71,13 @@ def _compiled(site: Path, module: str) -> bool:
 @pytest.mark.skipif(not (UV_HOME / "bin" / "uv").is_file(), reason="uv is not bootstrapped in build/uv (make venv)")
 def test_the_uv_install_compiles_bytecode(tmp_path):
     assert _compiled(_build(tmp_path, "uv"), "tinymod")
+    assert _compiled(tmp_path / "src", "projmod")
 
 
 def test_the_pip_install_compiles_bytecode_even_when_pip_is_told_not_to(tmp_path, monkeypatch):
     monkeypatch.setenv("PIP_COMPILE", "false")  # pip alone would leave tinymod uncompiled
     assert _compiled(_build(tmp_path, "pip"), "tinymod")
+    assert _compiled(tmp_path / "src", "projmod")
 
 
 # --- the light commands load no heavy library ---------------------------------------------------------
