@@ -166,36 +166,10 @@ def test_a_world_rewritten_in_place_is_not_reused(tmp_path, capsys):
     assert meta["world_sha256"] == io.file_sha256(world)
 
 
-# --- an engine edit ---------------------------------------------------------------------------------
-def test_every_engine_module_is_hashed_and_report_modules_are_not(tmp_path):
-    pkg = tmp_path / "bbn"
-    shutil.copytree(SRC / "bbn", pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    base = io.source_hash(pkg)
-    assert base == io.source_hash()  # the copy hashes like the original
-    engine = {p.relative_to(pkg).as_posix() for p in io.engine_files(pkg)}
-    for must in ("engine/experiments.py", "analysis/sweeps.py", "analysis/sensitivity.py", "analysis/claims.py",
-                 "engine/runner.py", "engine/scaling.py", "analysis/stats.py", "io/__init__.py", "io/results.py",
-                 "pipeline/__init__.py", "pipeline/steps.py", "pipeline/scaling.py",
-                 "agents/bbn.py", "agents/planning.py", "agents/slots.py", "world/mdp.py", "world/gridworld.py",
-                 "world/schedules.py", "world/slots.py"):
-        assert must in engine
-    for p in sorted(pkg.rglob("*.py")):
-        rel = p.relative_to(pkg).as_posix()
-        text = p.read_text()
-        p.write_text(text + "\nCHANGED = 1\n")
-        assert (io.source_hash(pkg) != base) == (not io.is_report_only(rel)), rel
-        p.write_text(text)
-    assert io.source_hash(pkg) == base
-    (pkg / "new_module.py").write_text("X = 1\n")  # a module added later is hashed without a list to edit
-    assert io.source_hash(pkg) != base
-    (pkg / "new_module.py").unlink()
-    (pkg / "report" / "new_figure.py").write_text("X = 1\n")  # a new report module is not
-    assert io.source_hash(pkg) == base
-
-
+# --- an engine edit (which edits change the engine hash: tests/test_engine_hash.py) ------------------
 def test_an_engine_edit_invalidates_the_cache(good_result, capsys, monkeypatch):
     out_dir, _, _ = good_result
-    monkeypatch.setattr(io, "source_hash", lambda pkg=None: "edited")
+    monkeypatch.setattr(io, "source_hash", lambda *args, **kwargs: "edited")
     rc, out, err = run_tiny(capsys, out_dir)
     assert rc == 0 and "wrote" in out and err == ""  # stale, not damaged: recomputed silently
 

@@ -30,7 +30,8 @@ def test_interrupted_overwrite_keeps_the_old_file(tmp_path, monkeypatch):
 
 
 def test_source_hash_is_stable():
-    assert io.source_hash() == io.source_hash() and len(io.source_hash()) == 64
+    engine = ["bbn.engine.experiments"]
+    assert io.source_hash(engine) == io.source_hash(engine) and len(io.source_hash(engine)) == 64
 
 
 def test_arrays_hash_sees_names_dtypes_shapes_and_values():

@@ -23,7 +23,7 @@ def test_committed_data_regenerate_bit_for_bit(name, tmp_path):
     meta = json.loads((io.DATA_DIR / f"{name}.json").read_text())
     cfg = ExperimentConfig(name)
     assert meta["config_hash"] == cfg.hash(), "committed data were made with another config: rerun make figures"
-    assert meta["source_hash"] == io.source_hash(), "the engine changed since the data were made: rerun make figures"
+    assert meta["source_hash"] == cfg.source_hash(), "the engine changed since the data were made: rerun make figures"
     path, computed = run(cfg, tmp_path, progress=False)
     assert computed
     with np.load(committed) as old, np.load(path) as new:

@@ -39,6 +39,7 @@ __all__ = [
     "register",
     "make_config",
     "make_agent",
+    "implementations",
     "describe_config",
     "register_index",
     "INDICES",
@@ -106,6 +107,16 @@ def make_config(name: str, **overrides: Any) -> AgentConfig:
         return spec.config(**overrides)
     except ValueError as exc:  # ConfigTypeError included (it is both a TypeError and a ValueError)
         raise type(exc)(f"agent {name}: {exc}") from None
+
+
+def implementations(name: str, config: AgentConfig | None = None) -> tuple[Any, ...]:
+    """The code agent `name` runs with `config` (default: its own): its agent and config classes
+    and the bandit index its config names (``config.index``, a key of `INDICES`), wherever they
+    were registered from; the engine hash covers their modules (`bbn.io.source_hash`)."""
+    spec = _spec(name)
+    cfg = spec.config() if config is None else config
+    index = getattr(cfg, "index", None)
+    return (spec.agent_cls, spec.config_cls) + ((INDICES[index],) if isinstance(index, str) and index in INDICES else ())
 
 
 def make_agent(name: str, config: AgentConfig | None, n_runs: int, n_states: int, n_actions: int):

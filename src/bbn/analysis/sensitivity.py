@@ -112,7 +112,7 @@ def jobs(data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES) -> 
     for alt in alternatives:
         for name in alt.experiments:
             _, meta = load(name, Path(data_dir))
-            if meta.get("source_hash") != io.source_hash():
+            if meta.get("source_hash") != config_from_meta(meta).source_hash():
                 raise ValueError(f"the default data of {name} in {data_dir} were made by another version of the "
                                  "engine: rerun the experiments (bbn.engine.experiments.run) before the alternatives")
             out.append((alt, alternative_config(config_from_meta(meta), alt), alternative_dir(data_dir, alt)))
@@ -244,7 +244,7 @@ def c_map_dir(data_dir: Path, C: float) -> Path:
 
 def _main_config(data_dir: Path, name: str) -> ExperimentConfig:
     _, meta = load(name, Path(data_dir))
-    if meta.get("source_hash") != io.source_hash():
+    if meta.get("source_hash") != config_from_meta(meta).source_hash():
         raise ValueError(f"the default data of {name} in {data_dir} were made by another version of the "
                          "engine: rerun the experiments (bbn.engine.experiments.run) before the C map")
     return config_from_meta(meta)

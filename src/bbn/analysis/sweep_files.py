@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .. import io
-from ..agents import make_config
+from ..agents import implementations, make_config
 from ..engine.runner import worlds_for_runs
 from ..world.gridworld import GridConfig
 from ..world.mdp import world_arrays, worlds_arrays
@@ -82,15 +82,17 @@ def sweep_paths(name: str, data_dir: Path = io.DATA_DIR) -> tuple[Path, Path]:
     return d / f"{name}.npz", d / f"{name}.json"
 
 
-def _source_hash() -> str:
-    """The engine hash (`bbn.io.source_hash`: this module, `run_cell` and `bbn.analysis.stats` included)."""
-    return io.source_hash()
+def _source_hash(sweep: Sweep) -> str:
+    """The engine hash of `sweep` (`bbn.io.source_hash`): the import closure of `bbn.analysis.sweeps`,
+    which computes every cell (`run_cell`; this module included), and the code of its agent."""
+    agent = implementations(sweep.agent, make_config(sweep.agent, **dict(sweep.fixed)))
+    return io.source_hash(["bbn.analysis.sweeps"], agent)
 
 
 def _verified(sweep: Sweep, data_dir: Path, *, warn: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
     """Arrays and sidecar of `sweep` in `data_dir` when they are a verified, up-to-date result;
     None otherwise (`bbn.io.verified`: a damaged result also prints a one-line warning)."""
-    expect = {"config_hash": sweep.hash(), "source_hash": _source_hash()}
+    expect = {"config_hash": sweep.hash(), "source_hash": _source_hash(sweep)}
     return io.verified(*sweep_paths(sweep.name, data_dir), expect, warn_damaged=warn)
 
 
@@ -102,7 +104,7 @@ def _save(result: SweepResult, data_dir: Path) -> Path:
         "sweep": sw.to_dict(),
         "name": sw.name,
         "config_hash": sw.hash(),
-        "source_hash": _source_hash(),
+        "source_hash": _source_hash(sw),
         "root_seed": sw.seed,
         "agent_config": asdict(make_config(sw.agent, **dict(sw.fixed))),
         "default_index": list(sw.default_index()),
@@ -131,7 +133,7 @@ def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:
     or damaged)."""
     npz, side = sweep_paths(sweep.name, data_dir)
     try:
-        arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash()})
+        arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash(sweep)})
     except io.UnverifiedResult as exc:
         raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.analysis.sweeps"
                          f"{'' if Path(data_dir).resolve() == io.DATA_DIR.resolve() else f' --out {shlex.quote(str(data_dir))}'}`") from None

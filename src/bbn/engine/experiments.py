@@ -20,7 +20,7 @@ from typing import Any, Callable, Literal, Sequence
 import numpy as np
 
 from .. import io
-from ..agents import ALL_AGENTS, CONVENTIONS, REGISTRY, convention_overrides, make_config
+from ..agents import ALL_AGENTS, CONVENTIONS, REGISTRY, convention_overrides, implementations, make_config
 from ..agents.base import check_run_lengths
 from ..world.gridworld import GridConfig
 from ..world.mdp import load_world, world_arrays, worlds_arrays
@@ -28,7 +28,6 @@ from .runner import RunResult, run_experiment
 from ..world.schedules import PeriodicChange, Schedule, SingleChange, Stationary
 from ..world.gridworld import MOVES
 import hashlib
-import inspect
 import shlex
 
 __all__ = [
@@ -140,6 +139,14 @@ class ExperimentConfig:
         d["agent_configs"] = {a: asdict(c) for a, c in self.agent_configs()}
         return d
 
+    def source_hash(self, pkg: str | Path | None = None) -> str:
+        """The engine hash of this experiment (`bbn.io.source_hash`): the code `compute` can run,
+        i.e. the import closure of this module, and the modules of its agents' classes and bandit
+        indices (`bbn.agents.implementations`), also when registered from outside the package.
+        `pkg`: a copy of the package to hash instead (tests)."""
+        code = [o for a, c in self.agent_configs() for o in implementations(a, c)]
+        return io.source_hash([__name__], code, pkg)
+
     def hash(self) -> str:
         """Cache key: SHA-256 of the canonical JSON of `to_dict` (agent defaults included) and,
         with a `world_file` or `world_files`, of the SHA-256 of each file's bytes (its content, not its path)."""
@@ -208,18 +215,17 @@ def resolve_world_file(path: str) -> Path:
 
 def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None) -> str | None:
     """What a summarised result records of the function that reduced its arrays: its name and the
-    SHA-256 of its module's source (so an edit of the metrics invalidates the stored summaries)."""
+    engine hash of its module (`bbn.io.source_hash`: with its import closure, so an edit of the
+    metrics invalidates the stored summaries, and a docstring edit does not)."""
     if summarise is None:
         return None
-
-    source = Path(inspect.getsourcefile(summarise)).read_bytes()
-    return f"{summarise.__module__}.{summarise.__qualname__}:{hashlib.sha256(source).hexdigest()[:16]}"
+    return f"{summarise.__module__}.{summarise.__qualname__}:{io.source_hash([], [summarise])[:16]}"
 
 
 def _cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None, *, warn: bool = True) -> bool:
     """Whether `out` holds a verified result of `cfg` (a damaged one: False, and a warning that it
     will be recomputed unless `warn` is false, for a caller that only checks)."""
-    expect = {"config_hash": cfg.hash(), "source_hash": io.source_hash(), "summary": summary_id(summarise)}
+    expect = {"config_hash": cfg.hash(), "source_hash": cfg.source_hash(), "summary": summary_id(summarise)}
     return io.verified(*data_paths(cfg.name, out), expect, warn_damaged=warn) is not None
 
 
@@ -333,7 +339,7 @@ def run(
         "experiment": cfg.name,
         "config": cfg.to_dict(),
         "config_hash": config_hash,
-        "source_hash": io.source_hash(),
+        "source_hash": cfg.source_hash(),
         "root_seed": cfg.seed,
         "world": cfg.world_file or (f"run i on world_files[i mod {len(cfg.world_files)}]" if cfg.world_files else None)
         or ("generated per run" if cfg.world_per_run else "generated, shared by all runs"),

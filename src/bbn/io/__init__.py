@@ -34,8 +34,7 @@ from .resources import (available_memory, check_memory, check_room, format_bytes
                         package_versions)
 from .results import (EXTRA_HASH_KEY, DamagedResult, MissingResult, StaleResult,  # noqa: F401
                       UnverifiedResult, read_result, result_lock, verified, write_result)
-from .source import (REPORT_ONLY_MODULES, REPORT_ONLY_PACKAGES, engine_files, is_report_only,  # noqa: F401
-                     source_hash)
+from .source import import_closure, normalised_source, source_hash  # noqa: F401
 
 __all__ = [
     "ROOT",
@@ -49,10 +48,8 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "source_hash",
-    "engine_files",
-    "REPORT_ONLY_MODULES",
-    "REPORT_ONLY_PACKAGES",
-    "is_report_only",
+    "import_closure",
+    "normalised_source",
     "QUICK_ROOT",
     "file_sha256",
     "arrays_hash",

@@ -1,52 +1,143 @@
-"""The engine hash: which package modules can change a number, and the SHA-256 of their source.
+"""The engine hash: the SHA-256 of the code that computes a result, and of nothing else.
 
-The rule is on layers, not on a list: every module below the package is hashed except the
-report-only ones (`is_report_only`), so a module added later is hashed without a list to edit.
+A result records `source_hash` of the modules that compute it.  The hash covers their static
+import closure inside the package (`import_closure`: every ``import`` statement, at module
+level or in a function, followed; the parent packages too, as importing a module runs them),
+plus the module of every class or function the config names from outside that closure (an
+agent class or a bandit index registered from another package).  Each module enters in a
+normalised form (`normalised_source`): its syntax tree without docstrings, so an edit of a
+docstring, a comment or the layout leaves every cached result valid, and any other edit of a
+module the computation can reach invalidates it.  A module the computation cannot reach (a
+figure, a table, the command line) is not hashed at all.
 """
 
 from __future__ import annotations
 
+import ast
+import functools
 import hashlib
+import sys
 from pathlib import Path
+from typing import Iterable
 
-#: What cannot change a number in a result file: the subpackage `bbn.report` (figures, tables,
-#: benchmarks, the notebook executor) and the top modules that parse the command line into a
-#: config (which is hashed itself).  Every *other* module of the package, present or future,
-#: is part of the engine hash (`source_hash`): the rule is on layers, so it cannot drift.
-REPORT_ONLY_PACKAGES = ("report",)
-REPORT_ONLY_MODULES = ("__main__.py", "cli.py")
+#: The package whose imports `import_closure` follows (imports of other packages are not hashed).
+PACKAGE = "bbn"
 
 
-def is_report_only(rel: str) -> bool:
-    """Whether the package file at relative POSIX path `rel` is outside the engine hash.
+def normalised_source(text: str) -> str:
+    """`text`, a module's source, as what can change what it computes: its syntax tree (``ast.dump``,
+    without positions) with every statement that is a bare string removed (docstrings of the
+    module, classes, functions and attributes).  Comments and layout are gone with parsing.
 
-    >>> [is_report_only(r) for r in ("report/plots.py", "cli.py", "analysis/claims.py")]
-    [True, True, False]
+    >>> normalised_source("'Doc.'\\nX = 1  # why\\n") == normalised_source("X = (\\n    1)\\n")
+    True
+    >>> normalised_source("X = 1\\n") == normalised_source("X = 2\\n")
+    False
     """
-    return rel in REPORT_ONLY_MODULES or rel.split("/", 1)[0] in REPORT_ONLY_PACKAGES
+    tree = ast.parse(text)
+    for node in ast.walk(tree):
+        for name in ("body", "orelse", "finalbody"):
+            block = getattr(node, name, None)
+            if isinstance(block, list):
+                setattr(node, name, [s for s in block if not _is_bare_string(s)])
+    return ast.dump(tree, annotate_fields=False)
 
 
+def _is_bare_string(stmt: ast.stmt) -> bool:
+    return isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant) and isinstance(stmt.value.value, str)
 
-def engine_files(pkg: str | Path | None = None) -> list[Path]:
-    """The package's modules that can change a number: every ``*.py`` below `pkg` (default:
-    this package) except the report-only ones (`is_report_only`), in path order."""
-    pkg = Path(__file__).resolve().parents[1] if pkg is None else Path(pkg)
-    out = []
-    for p in sorted(pkg.rglob("*.py")):
-        rel = p.relative_to(pkg).as_posix()
-        if "__pycache__" in p.parts or is_report_only(rel):
+
+def _package_dir(pkg: str | Path | None) -> Path:
+    return Path(__file__).resolve().parents[1] if pkg is None else Path(pkg)
+
+
+def _module_file(name: str, pkg: Path) -> Path | None:
+    """The source file of module `name`: under `pkg` for the package's own modules, else the
+    file of the imported module (None: no source file, e.g. a notebook's ``__main__``)."""
+    if name == PACKAGE or name.startswith(PACKAGE + "."):
+        rel = Path(*name.split(".")[1:])
+        for path in (pkg / rel / "__init__.py", (pkg / rel).with_suffix(".py")):
+            if path.is_file():
+                return path
+        return None
+    module = sys.modules.get(name)
+    path = getattr(module, "__file__", None)
+    return Path(path) if path and str(path).endswith(".py") and Path(path).is_file() else None
+
+
+@functools.lru_cache(maxsize=256)
+def _parsed(name: str, is_package: bool, source: bytes) -> tuple[bytes, frozenset[str]]:
+    """(SHA-256 of the normalised source, names every import statement may load) of module `name`."""
+    tree_text = normalised_source(source.decode("utf-8"))
+    package = name if is_package else name.rpartition(".")[0]
+    imported: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            imported.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module or ""
+            imported.add(module)
+            imported.update(f"{module}.{a.name}" for a in node.names)  # `from pkg import module`
+    return hashlib.sha256(tree_text.encode()).digest(), frozenset(imported)
+
+
+def _read(name: str, pkg: Path) -> tuple[bytes, frozenset[str]] | None:
+    path = _module_file(name, pkg)
+    if path is None:
+        return None
+    return _parsed(name, path.name == "__init__.py", path.read_bytes())
+
+
+def import_closure(modules: Iterable[str], pkg: str | Path | None = None) -> list[str]:
+    """The modules `modules` can run, sorted: themselves, and every module of the package reached
+    by following import statements (in functions too) and parent packages.  A name of `modules`
+    outside the package is kept, its imports into the package followed.  `pkg`: the package's
+    folder (default: this package; a copy in tests).
+
+    >>> import_closure(["bbn.io.files"])
+    ['bbn', 'bbn.io', 'bbn.io.files', 'bbn.io.resources', 'bbn.io.results', 'bbn.io.source']
+    """
+    pkg = _package_dir(pkg)
+    seen: set[str] = set()
+    todo = list(modules)
+    while todo:
+        name = todo.pop()
+        if name in seen:
             continue
-        out.append(p)
-    return out
+        seen.add(name)
+        parts = name.split(".")
+        todo.extend(".".join(parts[:i]) for i in range(1, len(parts)))  # importing a.b.c runs a and a.b
+        parsed = _read(name, pkg)
+        if parsed is not None:
+            todo.extend(m for m in parsed[1] if m == PACKAGE or m.startswith(PACKAGE + "."))
+    inside = [m for m in seen if m == PACKAGE or m.startswith(PACKAGE + ".")]
+    return sorted(m for m in seen if _module_file(m, pkg) is not None or m not in inside)
 
 
-def source_hash(pkg: str | Path | None = None) -> str:
-    """SHA-256 of the engine's source (`engine_files`): relative path and bytes of each file."""
-    pkg = Path(__file__).resolve().parents[1] if pkg is None else Path(pkg)
+def source_hash(modules: Iterable[str], objects: Iterable[object] = (), pkg: str | Path | None = None) -> str:
+    """SHA-256 of the code that computes a result: the normalised source (`normalised_source`) of
+    every module of ``import_closure(modules + the modules objects are defined in)``.
+
+    `modules`: the modules that compute the result (``bbn.engine.experiments`` for an experiment);
+    `objects`: the classes and functions its config names (the agent classes, config classes and
+    bandit indices of its agents), registered in the package or outside it.  An object whose
+    module has no source file (a class typed into a notebook) enters by its identity, so its
+    results are reused within the process only.  `pkg`: the package's folder (default: this
+    package; a copy in tests).
+    """
+    pkg = _package_dir(pkg)
+    objects = list(objects)
+    names = [*modules, *(o.__module__ for o in objects)]
     h = hashlib.sha256()
-    for p in engine_files(pkg):
-        h.update(p.relative_to(pkg).as_posix().encode() + b"\0")
-        h.update(p.read_bytes())
-        h.update(b"\0")
+    for name in import_closure(names, pkg):
+        parsed = _read(name, pkg)
+        if parsed is not None:
+            h.update(name.encode() + b"\0" + parsed[0])
+    for o in objects:
+        if _module_file(o.__module__, pkg) is None:
+            h.update(f"{o.__module__}.{getattr(o, '__qualname__', o)} without source, object {id(o)}".encode())
     return h.hexdigest()
-

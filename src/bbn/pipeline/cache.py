@@ -19,6 +19,15 @@ def _config_hash(cfg: Any) -> str:
     return hashlib.sha256(io.canonical_json(asdict(cfg)).encode()).hexdigest()[:16]
 
 
+def _source_hash(cfg: Any) -> str:
+    """The engine hash of a data step's result (`bbn.io.source_hash`): the module defining its config
+    computes it (`steps` or `scaling`, with their import closure), with the agents it names."""
+    from ..agents import implementations
+
+    code = [o for a in getattr(cfg, "agents", ()) for o in implementations(a)]
+    return io.source_hash([type(cfg).__module__], code)
+
+
 def _content_hash(obj: dict[str, Any]) -> str:
     body = {k: v for k, v in obj.items() if k != "content_sha256"}
     return hashlib.sha256(io.canonical_json(body).encode()).hexdigest()
@@ -37,13 +46,13 @@ def _fresh(side: Path, cfg: Any) -> dict[str, Any] | None:
     if not isinstance(meta, dict) or meta.get("content_sha256") != _content_hash(meta):
         io.warn(f"{side} does not match its content hash (damaged or edited): recomputing it")
         return None
-    if meta.get("config_hash") != _config_hash(cfg) or meta.get("source_hash") != io.source_hash():
+    if meta.get("config_hash") != _config_hash(cfg) or meta.get("source_hash") != _source_hash(cfg):
         return None
     return meta
 
 
 def _meta(cfg: Any, wall: float, **extra: Any) -> dict[str, Any]:
-    return {"config": asdict(cfg), "config_hash": _config_hash(cfg), "source_hash": io.source_hash(),
+    return {"config": asdict(cfg), "config_hash": _config_hash(cfg), "source_hash": _source_hash(cfg),
             "versions": io.package_versions(), "git_commit": io.git_commit(), "wall_time_s": round(wall, 3),
             **extra}
 

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from .. import io
-from .cache import _config_hash, _machine, _meta
+from .cache import _config_hash, _machine, _meta, _source_hash
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ def run_scaling(cfg: ScalingConfig, out: Path, *, force: bool = False, progress:
     from ..engine.scaling import loglog_slope, scaling_sweep
 
     npz, side = Path(out) / "scaling.npz", Path(out) / "scaling.json"
-    if not force and io.verified(npz, side, {"config_hash": _config_hash(cfg), "source_hash": io.source_hash()}):
+    if not force and io.verified(npz, side, {"config_hash": _config_hash(cfg), "source_hash": _source_hash(cfg)}):
         return npz, False
     load_before = os.getloadavg()[0]
     t = scaling_sweep(cfg.sides, cfg.series(), cfg.runs, cfg.repeats, world_seed=cfg.world_seed, seed=cfg.seed,

@@ -1,4 +1,4 @@
 """The report layer: the look of every figure (`style`), figures (`plots`, `world_plots`,
 `figures`), the paper's tables (`markdown`), the notebook executor (`notebooks`) and the
-benchmark (`bench`).  Nothing here can change a number in a result file
-(`bbn.io.is_report_only`)."""
+benchmark (`bench`).  No computation of a result imports this layer (the KL-UCB speed step
+excepted, which times `bench`), so its modules are outside the engine hashes (`bbn.io.source_hash`)."""
