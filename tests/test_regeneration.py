@@ -35,7 +35,7 @@ def test_committed_data_regenerate_by_the_stated_rule(name, tmp_path):
     meta = json.loads(side.read_text())
     cfg = ExperimentConfig(name)
     assert meta["config_hash"] == cfg.hash(), "committed data were made with another config: rerun make figures"
-    assert meta["source_hash"] == io.source_hash(), "the engine changed since the data were made: rerun make figures"
+    assert meta["source_hash"] == cfg.source_hash(), "the engine changed since the data were made: rerun make figures"
     io.read_result(committed, side)  # the committed arrays reproduce their sidecar's hash (raises otherwise)
     path, computed = run(cfg, tmp_path, progress=False)
     assert computed

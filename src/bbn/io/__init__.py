@@ -23,6 +23,8 @@ this module holds the project paths and re-exports every public name, so
 from __future__ import annotations
 
 import os
+import shlex
+import subprocess
 import tempfile
 from pathlib import Path
 
@@ -33,8 +35,7 @@ from .resources import (CODE_PATHS, available_memory, check_memory, check_room, 
 from .resources import provenance as _provenance
 from .results import (EXTRA_HASH_KEY, DamagedResult, MissingResult, StaleResult,  # noqa: F401
                       UnverifiedResult, read_result, result_lock, verified, write_result)
-from .source import (REPORT_ONLY_MODULES, REPORT_ONLY_PACKAGES, engine_files, is_report_only,  # noqa: F401
-                     source_hash)
+from .source import import_closure, normalised_source, source_hash  # noqa: F401
 
 __all__ = [
     "ROOT",
@@ -48,10 +49,8 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
     "source_hash",
-    "engine_files",
-    "REPORT_ONLY_MODULES",
-    "REPORT_ONLY_PACKAGES",
-    "is_report_only",
+    "import_closure",
+    "normalised_source",
     "QUICK_ROOT",
     "file_sha256",
     "arrays_hash",
@@ -141,15 +140,17 @@ def provenance(root: str | Path | None = None) -> dict:
 
 
 
-def check_writable(directory: Path, option: str = "--out") -> Path:
-    """Create `directory` if needed and check a file can be written there (ValueError naming `option`)."""
+def check_writable(directory: Path, option: str = "--out", *, named: str | None = None) -> Path:
+    """Create `directory` if needed and check a file can be written there (ValueError naming
+    `option`, or in the words `named` when no option gave the folder itself)."""
     directory = Path(directory)
     try:
         directory.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=directory, prefix=".write-test-"):
             pass
     except OSError as exc:
-        raise ValueError(f"`{option}` directory {directory} cannot be written ({exc.strerror or exc})") from None
+        what = named or f"`{option}` directory"
+        raise ValueError(f"{what} {shlex.quote(str(directory))} cannot be written ({exc.strerror or exc})") from None
     return directory
 
 

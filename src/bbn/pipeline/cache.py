@@ -7,6 +7,7 @@ import hashlib
 import json
 import os
 import platform
+import shlex
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,15 @@ from .. import io
 
 def _config_hash(cfg: Any) -> str:
     return hashlib.sha256(io.canonical_json(asdict(cfg)).encode()).hexdigest()[:16]
+
+
+def _source_hash(cfg: Any) -> str:
+    """The engine hash of a data step's result (`bbn.io.source_hash`): the module defining its config
+    computes it (`steps` or `scaling`, with their import closure), with the agents it names."""
+    from ..agents import implementations
+
+    code = [o for a in getattr(cfg, "agents", ()) for o in implementations(a)]
+    return io.source_hash([type(cfg).__module__], code)
 
 
 def _content_hash(obj: dict[str, Any]) -> str:
@@ -36,13 +46,13 @@ def _fresh(side: Path, cfg: Any) -> dict[str, Any] | None:
     if not isinstance(meta, dict) or meta.get("content_sha256") != _content_hash(meta):
         io.warn(f"{side} does not match its content hash (damaged or edited): recomputing it")
         return None
-    if meta.get("config_hash") != _config_hash(cfg) or meta.get("source_hash") != io.source_hash():
+    if meta.get("config_hash") != _config_hash(cfg) or meta.get("source_hash") != _source_hash(cfg):
         return None
     return meta
 
 
 def _meta(cfg: Any, wall: float, **extra: Any) -> dict[str, Any]:
-    return {"config": asdict(cfg), "config_hash": _config_hash(cfg), "source_hash": io.source_hash(),
+    return {"config": asdict(cfg), "config_hash": _config_hash(cfg), "source_hash": _source_hash(cfg),
             **io.provenance(), "wall_time_s": round(wall, 3),
             **extra}
 
@@ -79,4 +89,4 @@ def require_fresh(name: str, data_dir: Path, quick: bool = False) -> None:
     if not _is_fresh(name, Path(data_dir), quick):
         flags = " --quick" if quick else ""
         raise ValueError(f"the `{name}` data in {data_dir} are missing or out of date: run "
-                         f"`python -m bbn data {name}{flags} --out {data_dir}` (or `make data`) first")
+                         f"`python -m bbn data {name}{flags} --out {shlex.quote(str(data_dir))}` (or `make data`) first")
