@@ -4,7 +4,9 @@ Another CPU computes the planners' linear solves and matrix products, numpy's lo
 bandit indices with other last bits.  This test plays that machine: it wraps each floating-point
 kernel (`bbn.world.kernels.KERNELS` and the transcendental functions of the equations and the
 indices) so that its output is multiplied, element by element, by ``1 + k * 2**-52`` with k drawn
-from {-2, ..., 2}, and checks that every registered agent, under both convention profiles, takes
+from {-2, ..., 2} (the compiled planners' solves and products take their k from
+`bbn.agents.planners.ULP_NOISE`, which the test fills the same way), and checks that every
+registered agent, under both convention profiles, takes
 the same actions: the rewards, the internal rewards' decisions, the counts and the transition
 errors are bit-identical; the policy value error (a value of solves) agrees to a relative 1e-9.
 
@@ -23,6 +25,7 @@ import pytest
 import bbn.agents.bbn as bbn_agents
 import bbn.agents.equations as equations
 import bbn.agents.klucb_agents as klucb_agents
+import bbn.agents.planners as planners
 from bbn.agents import CONVENTIONS, INDICES, REGISTRY, convention_overrides, make_config
 from bbn.agents.base import CountModel
 from bbn.engine.runner import run_experiment
@@ -59,7 +62,7 @@ def _perturbed(fn, rng: np.random.Generator):
 
 def _perturb_everything(monkeypatch, rng):
     """Wrap every kernel wherever the package binds it: module attributes, the index registry,
-    and the count models' Bellman expectation."""
+    and the count models' Bellman expectation; and give the compiled planners' kernels their k."""
     targets = {id(getattr(kernels, n)): getattr(kernels, n) for n in kernels.KERNELS}
     targets.update({id(f): f for f in TRANSCENDENTAL})
     wrapped = {i: _perturbed(f, rng) for i, f in targets.items()}
@@ -74,7 +77,8 @@ def _perturb_everything(monkeypatch, rng):
     expectation = CountModel.expectation
     monkeypatch.setattr(CountModel, "expectation",
                         lambda self, model, V: _perturbed(expectation, rng)(self, model, V))
-    return len(wrapped)
+    monkeypatch.setattr(planners, "ULP_NOISE", rng.integers(-2, 3, size=100_003))  # a prime: no short cycle
+    return len(wrapped) + 1
 
 
 def _run(name: str, profile: str, tie_tol: float | None = None):

@@ -1,96 +1,111 @@
 """Exact planners of the model-based agents (`bbn.agents.planning`), batched over runs.
 
 `PolicyIteration` is Howard's policy iteration, warm-started from the previous policy and
-incremental between calls: a run's first evaluation reuses the value of its previous
-call when the evaluated system ``(P_pi, r_pi)`` is bit-for-bit unchanged (a step changes
-one pair of each run; when it is off the policy, or its row and reward did not change,
-the linear solve would repeat identical inputs).  Every other evaluation is the same
-``np.linalg.solve`` on the same arrays as plain policy iteration, so the policies and
-values are bit-identical to it.  `value_iteration` is warm-started value iteration.
+incremental between calls: a run's first evaluation reuses the value of its previous call when
+the evaluated system ``(P_pi, r_pi, gamma)`` is bit-for-bit unchanged (a step changes one pair of
+each run; when it is off the policy, or its row and reward did not change, the linear solve would
+repeat identical inputs).  `value_iteration` is warm-started value iteration.  Both run in the
+compiled kernels of `bbn.agents.compiled`, one run after the other; they make the decisions of
+`bbn.world.mdp.policy_iteration` (the same tie rule, `bbn.world.ties`, with the same tolerance
+formulas), and their values agree with numpy's linear algebra to the last few bits.
 
 ``gamma`` (and ``tol``) may be a float or an array of shape (R,), one value per run.
 """
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
-from ..world import kernels
-from ..world.ties import TIE_TOL, argmax_first
+from ..world.ties import TIE_TOL
 
-__all__ = ["PolicyIteration", "value_iteration"]
+__all__ = ["ULP_NOISE", "PolicyIteration", "value_iteration", "kernels", "compile_seconds"]
 
-def _per_run(value: float | np.ndarray, n_runs: int, name: str = "gamma") -> float | np.ndarray:
-    """A scalar as a float; one value per run (an (R,) array or sequence) as an (R, 1, 1)
-    column that broadcasts over (R, S, ...) (subset it with ``[rows]``)."""
-    if isinstance(value, float):  # np.float64 included
-        return value
+#: Integers k in {-2..2} of the rounding test (empty in use): the compiled kernels multiply every
+#: solve output and every ``P @ V`` product by ``1 + k * 2**-52``, k taken in turn (`bbn.agents.compiled`).
+ULP_NOISE = np.zeros(0, dtype=np.int64)
+
+_FIX = "install the pinned environment: `make venv`, or `pip install -r environment.txt`"
+_COMPILED = None
+_COMPILE_S: float | None = None
+
+
+def kernels():
+    """The module of compiled kernels, `bbn.agents.compiled`, imported (so compiled, or read from
+    numba's cache) on first use; a missing or broken numba raises one ImportError naming the fix."""
+    global _COMPILED, _COMPILE_S
+    if _COMPILED is None:
+        t0 = time.perf_counter()
+        try:
+            from . import compiled
+        except (ImportError, OSError) as exc:  # numba missing, or llvmlite's library does not load
+            raise ImportError(f"the planners need numba ({type(exc).__name__}: {exc}); {_FIX}") from None
+        except Exception as exc:  # a broken compiler: one line, not a compiler trace
+            if type(exc).__name__ == "TypingError":  # a bug of the kernels, not of the installation
+                raise
+            first = (str(exc).strip().splitlines() or [""])[0]
+            raise ImportError(f"numba could not compile the planners ({type(exc).__name__}: {first}); {_FIX}") from None
+        _COMPILED, _COMPILE_S = compiled, time.perf_counter() - t0
+    return _COMPILED
+
+
+def compile_seconds() -> float | None:
+    """Seconds the first `kernels` call took (compiling, or loading from the cache); None before."""
+    return _COMPILE_S
+
+#: Evaluations after which a run's policy iteration is declared stuck (as `bbn.world.mdp.policy_iteration`).
+MAX_ITER = 1000
+
+
+def _per_run(value: float | np.ndarray, n_runs: int, name: str = "gamma") -> np.ndarray:
+    """(R,) float64 values of a scalar or of one value per run (an (R,) array or sequence)."""
     v = np.asarray(value, dtype=float)
     if v.ndim == 0:
-        return float(v)
+        return np.full(n_runs, float(v))
     if v.shape != (n_runs,):
         raise ValueError(f"`{name}` must be a number or one value per run ({n_runs},); got shape {v.shape}")
-    return v[:, None, None]
+    return np.ascontiguousarray(v)
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _noise() -> tuple[np.ndarray, np.ndarray]:
+    """The rounding test's perturbations (`ULP_NOISE`, read at each call) and a fresh position in them."""
+    return np.ascontiguousarray(ULP_NOISE, dtype=np.int64), np.zeros(1, dtype=np.int64)
 
 
 class PolicyIteration:
     """Policy iteration of R runs' planning models ``P (R*S*A, S)``, ``r (R, S, A)``.
 
-    Each evaluation solves ``(I - gamma P_pi) V = r_pi`` (one solve per run), then
-    ``Q = r + gamma P V``; a state switches where the best action is better than the current
-    one by more than ``max(tie_tol, 1e-12) * (1 + |Q|)`` (no cycling between ties), to the
-    lowest action index tied with the best (`bbn.world.ties.argmax_first`), so that rounding
-    in the last bits chooses nothing; a run stops when no state switches.  ``evaluations`` counts the batched evaluations (loop passes),
-    ``solves`` the per-run linear solves actually made."""
+    Each evaluation solves ``(I - gamma P_pi) V = r_pi`` (LU with partial pivoting), then
+    ``Q = r + gamma P V``; a state switches where the best action is better than the current one
+    by more than ``max(tie_tol, 1e-12) * (1 + |Q|)`` (no cycling between ties), to the lowest action
+    index tied with the best (`bbn.world.ties.argmax_first`), so that rounding in the last bits
+    chooses nothing; a run stops when no state switches.  ``evaluations`` counts the batched
+    evaluations (the most any run needed, per call), ``solves`` the per-run linear solves made."""
 
     def __init__(self, n_runs: int, n_states: int, n_actions: int) -> None:
         R, S, A = n_runs, n_states, n_actions
         self.shape = (R, S, A)
-        self._base = (np.arange(R)[:, None] * S + np.arange(S)) * A  # flat index of (run, s, a=0)
-        self._eye = np.eye(S)
-        self._system = np.empty((R, S, S))  # buffer of I - gamma P_pi
-        self._cache: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # P_pi, r_pi, V, gamma
-        self.evaluations = 0
-        self.solves = 0
+        self._kernel = kernels().policy_iteration
+        # the last solved system of each run (bits of P_pi and r_pi, its gamma and value)
+        self._cP = np.zeros((R, S, S), dtype=np.int64)
+        self._cr = np.zeros((R, S), dtype=np.int64)
+        self._cV = np.zeros((R, S))
+        self._cg = np.zeros(R)
+        self._valid = np.zeros(R, dtype=bool)
+        self._stats = np.zeros(2, dtype=np.int64)  # evaluations, solves
 
-    def _evaluate(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
-        self.solves += len(P_pi)
-        M = np.multiply(P_pi, g, out=self._system[: len(P_pi)])
-        return kernels.solve(np.subtract(self._eye, M, out=M), r_pi[:, :, None])  # (I - g P_pi) V = r_pi
+    @property
+    def evaluations(self) -> int:
+        return int(self._stats[0])
 
-    def _first_values(self, P_pi: np.ndarray, r_pi: np.ndarray, g: float | np.ndarray) -> np.ndarray:
-        """(R, S, 1) values of the warm-start policies: the previous call's where its system is unchanged."""
-        R = self.shape[0]
-        g_key = g if isinstance(g, float) else g.reshape(R).copy()  # a copy: the caller may change its array
-        c = self._cache
-        if c is None:
-            need = np.ones(R, dtype=bool)
-        else:  # bit patterns, not values: -0.0 and 0.0 differ, as they may in the solve
-            need = ((P_pi.view(np.int64) != c[0].view(np.int64)).reshape(R, -1).any(axis=1)
-                    | (r_pi.view(np.int64) != c[1].view(np.int64)).any(axis=1) | (g_key != c[3]))
-        if need.all():
-            V = self._evaluate(P_pi, r_pi, g)
-        else:
-            V = c[2].copy()
-            if need.any():
-                rows = np.flatnonzero(need)
-                V[rows] = self._evaluate(P_pi[rows], r_pi[rows], g if isinstance(g, float) else g[rows])
-        self._cache = (P_pi, r_pi, V, g_key)
-        return V
-
-    def _improve(self, Q_a: np.ndarray, pi: np.ndarray, rows: slice | np.ndarray, n: int,
-                 tie_tol: float) -> np.ndarray | None:
-        """Switch the policies ``pi[rows]`` of `n` runs (whose Q is `Q_a`) to better actions;
-        returns which of them switched (None: none)."""
-        p_a, base, Q_f = pi[rows], self._base[:n], Q_a.reshape(-1)
-        q_pi, q_best = Q_f.take(base + p_a), Q_f.take(base + Q_a.argmax(axis=2))  # q_best = Q_a.max(axis=2), faster
-        if not (q_best > q_pi).any():  # better below implies q_best > q_pi: the usual last evaluation ends here
-            return None
-        better = q_best > q_pi + max(tie_tol, 1e-12) * (1.0 + np.abs(q_pi))
-        improve = better.any(axis=1)
-        if improve.any():
-            pi[rows] = np.where(better, argmax_first(Q_a, tie_tol), p_a)
-        return improve
+    @property
+    def solves(self) -> int:
+        return int(self._stats[1])
 
     def plan(self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray,
              tie_tol: float = TIE_TOL) -> tuple[np.ndarray, np.ndarray]:
@@ -99,37 +114,18 @@ class PolicyIteration:
         `P_f` is the (R*S*A, S) planning model, `r` the (R, S, A) planning reward, `gamma` a
         float or one discount per run (R,), `tie_tol` the tie rule's tolerance."""
         R, S, A = self.shape
-        model = (P_f, P_f.reshape(R, S * A, S), r, r.reshape(-1), _per_run(gamma, R))
-        pi = policy.copy()
-        idx = self._base + pi  # flat pairs (run, s, pi(s))
-        V = self._first_values(P_f.take(idx, axis=0), model[3].take(idx), model[4])
-        self.evaluations += 1
-        Q = r + model[4] * kernels.matvec(model[1], V).reshape(R, S, A)
-        improve = self._improve(Q, pi, slice(None), R, tie_tol)
-        if improve is not None and improve.any():
-            active = np.flatnonzero(improve)  # runs whose policy may still improve
-            self._iterate(model, pi, Q, active, tie_tol)
-        return pi, Q
-
-    def _iterate(self, model: tuple, pi: np.ndarray, Q: np.ndarray, active: np.ndarray, tie_tol: float) -> None:
-        """The evaluations after the first, of the runs `active` whose policy improved (in place)."""
-        (P_f, Pf, r, r_f, g), (R, S, A) = model, self.shape
-        V_c, changed = self._cache[2], active
-        while active.size:
-            self.evaluations += 1
-            n = active.size
-            lo = int(active[0])
-            rows = slice(lo, lo + n) if int(active[-1]) - lo == n - 1 else active  # contiguous: views, no copies
-            idx = self._base[rows] + pi[rows]
-            g_a = g if isinstance(g, float) else g[rows]
-            V = self._evaluate(P_f.take(idx, axis=0), r_f.take(idx), g_a)
-            V_c[rows] = V  # each run's last evaluation, for the next call
-            Q_a = r[rows] + g_a * kernels.matvec(Pf[rows], V).reshape(n, S, A)
-            Q[rows] = Q_a
-            improve = self._improve(Q_a, pi, rows, n, tie_tol)
-            active = active[improve] if improve is not None else active[:0]
-        idx = self._base[changed] + pi[changed]  # the systems of the final policies, for the next call
-        self._cache[0][changed], self._cache[1][changed] = P_f.take(idx, axis=0), r_f.take(idx)
+        P3, r3 = _f64(P_f).reshape(R, S * A, S), _f64(r)
+        pi = np.array(policy, dtype=np.int64)  # a copy, C-contiguous
+        Q = np.empty((R, S, A))
+        noise, pos = _noise()
+        status = self._kernel(P3, P3.view(np.int64), r3, r3.view(np.int64), pi, _per_run(gamma, R),
+                              float(tie_tol), Q, self._cP, self._cr, self._cV, self._cg, self._valid,
+                              noise, pos, MAX_ITER, self._stats)
+        if status == kernels().SINGULAR:
+            raise np.linalg.LinAlgError("Singular matrix")
+        if status == kernels().NO_CONVERGENCE:
+            raise RuntimeError(f"policy iteration did not stabilise in {MAX_ITER} evaluations")
+        return pi.astype(np.intp, copy=False), Q
 
 
 def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | np.ndarray,
@@ -137,19 +133,11 @@ def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | 
     """(Q, sweeps): value iteration on ``P (R, S*A, S)``, ``r (R, S, A)``, warm-started from `Q`.
 
     ``Q <- r + gamma P max_a Q`` for every run until the run's sup-norm change is below
-    `tol`; a run that stopped keeps its Q while the others go on."""
+    `tol`; a run that stopped keeps its Q while the others go on.  `sweeps` is the number of
+    sweeps of the slowest run (the batched passes)."""
     R, S, A = Q.shape
-    g, tol = _per_run(gamma, R), _per_run(tol, R, "vi_tol")
-    tol = tol if isinstance(tol, float) else tol[:, 0, 0]
-    base = (np.arange(R)[:, None] * S + np.arange(S)) * A  # flat index of (run, s, a=0)
-    active = np.ones(R, dtype=bool)
-    sweeps = 0
-    while True:
-        sweeps += 1
-        V = Q.reshape(-1).take(base + Q.argmax(axis=2))  # = Q.max(axis=2), faster
-        Q_new = r + g * kernels.matvec(P, V[:, :, None]).reshape(R, S, A)
-        residual = np.abs(Q_new - Q).reshape(R, -1).max(axis=1)
-        Q = np.where(active[:, None, None], Q_new, Q)
-        active &= residual >= tol
-        if not active.any():
-            return Q, sweeps
+    Q = np.array(Q, dtype=np.float64)  # a copy, updated in place
+    noise, pos = _noise()
+    sweeps = kernels().value_iteration(_f64(P).reshape(R, S * A, S), _f64(r), Q, _per_run(gamma, R),
+                                                _per_run(tol, R, "vi_tol"), noise, pos, np.empty((S, A)))
+    return Q, int(sweeps)
