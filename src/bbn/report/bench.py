@@ -34,6 +34,8 @@ import numpy as np  # noqa: E402
 
 from .. import io  # noqa: E402
 from ..agents import ALL_AGENTS, REGISTRY  # noqa: E402
+from ..agents.planners import kernels  # noqa: E402
+from ..agents.planning import PlanningAgent  # noqa: E402
 from ..engine.experiments import EXPERIMENTS, ExperimentConfig  # noqa: E402
 from ..engine.runner import run_experiment  # noqa: E402
 from ..analysis.sweeps import GRIDS, Sweep, run_batch
@@ -43,12 +45,44 @@ __all__ = ["agent_steps_per_second", "experiment_wall_time", "scratch_copy", "be
 
 def agent_steps_per_second(name: str, n_runs: int, n_steps: int, repeat: int = 3) -> float:
     """Best-of-`repeat` agent-steps per second of agent `name` (stationary world, no measurements)."""
-    best = np.inf
+    return _timed(name, n_runs, n_steps, repeat)[0]
+
+
+def _timed(name: str, n_runs: int, n_steps: int, repeat: int) -> tuple[float, float]:
+    """(agent-steps per second, share of the run spent planning) of the best of `repeat` runs."""
+    best, share = np.inf, 0.0
+    plan = PlanningAgent._plan
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        run_experiment([(name, None)], n_runs=n_runs, n_steps=n_steps, seed=0, progress=False, measure=False)
-        best = min(best, time.perf_counter() - t0)
-    return n_runs * n_steps / best
+        spent = [0.0]
+
+        def timed_plan(self, spent=spent):
+            t = time.perf_counter()
+            plan(self)
+            spent[0] += time.perf_counter() - t
+
+        PlanningAgent._plan = timed_plan
+        try:
+            t0 = time.perf_counter()
+            run_experiment([(name, None)], n_runs=n_runs, n_steps=n_steps, seed=0, progress=False, measure=False)
+            wall = time.perf_counter() - t0
+        finally:
+            PlanningAgent._plan = plan
+        if wall < best:
+            best, share = wall, spent[0] / wall
+    return n_runs * n_steps / best, share
+
+
+def compile_times(python: str = sys.executable) -> tuple[float, float]:
+    """(seconds to compile the planners' kernels into an empty cache, seconds to load them from it),
+    each in a fresh process (`bbn.agents.planners.kernels`)."""
+    code = "import bbn.agents.planners as p; p.kernels(); print(p.compile_seconds())"
+    out = []
+    with tempfile.TemporaryDirectory(prefix="bbn-numba-") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for _ in range(2):
+            proc = subprocess.run([python, "-c", code], capture_output=True, text=True, env=env, check=True)
+            out.append(float(proc.stdout.strip().splitlines()[-1]))
+    return out[0], out[1]
 
 
 def experiment_wall_time(name: str, repeat: int = 1) -> float:
@@ -63,9 +97,11 @@ def experiment_wall_time(name: str, repeat: int = 1) -> float:
     return best
 
 
-#: Targets: agent-steps/s of every agent with 20 runs; one 35-cell sweep (20 runs x 3000 steps per
-#: cell) and ``make figures`` from an empty data folder, in seconds on the 2-core reference machine.
-AGENT_TARGET = 100_000
+#: Targets: agent-steps/s of every agent with 20 runs (BBN's own target: `AGENT_TARGETS`); one
+#: 35-cell sweep (20 runs x 3000 steps per cell) and ``make figures`` from an empty data folder, in
+#: seconds on the 2-core reference machine.
+AGENT_TARGET = 200_000
+AGENT_TARGETS = {"bbn": 400_000}
 SWEEP_TARGET_S = 10.0
 FIGURES_TARGET_S = 180.0
 
@@ -155,16 +191,24 @@ def main(argv: list[str] | None = None) -> int:
           f"numpy {np.__version__}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}")
     print(f"# agent-steps per second (best of {args.repeat}; {args.steps} steps; world step + update + "
           "planning + action choice)")
-    print(f"{'agent':<16}{'20 runs':>12}{'1 run':>12}   target (20 runs) >= {AGENT_TARGET:,}")
+    cold, warm = compile_times()
+    print(f"# compiled planners: {cold:.1f} s to compile into an empty cache, {warm:.1f} s to load from it "
+          "(once per process)")
+    kernels()  # loaded here, not inside the first timed run
+    print(f"{'agent':<16}{'20 runs':>12}{'1 run':>12}   target (20 runs)")
     for a in args.agents:
-        many = agent_steps_per_second(a, 20, args.steps, args.repeat)
+        many, share = _timed(a, 20, args.steps, args.repeat)
         one = agent_steps_per_second(a, 1, args.steps, args.repeat)
-        print(f"{a:<16}{many:>12,.0f}{one:>12,.0f}   {_met(many >= AGENT_TARGET)}", flush=True)
+        target = AGENT_TARGETS.get(a, AGENT_TARGET)
+        why = f"{many:,.0f} {'>=' if many >= target else '<'} {target:,}"
+        if share:
+            why += f"; planning {share:.0%} of the time, {1e6 * share * 20 / many:.0f} us of each step of 20 runs"
+        print(f"{a:<16}{many:>12,.0f}{one:>12,.0f}   {_met(many >= target)}: {why}", flush=True)
     if not args.no_sweep:
         n, wall = sweep_wall_time()
         print(f"# one sweep: bbn, C x gamma, stationary, {n} cells of 20 runs x 3000 steps, one process, no cache")
-        print(f"{'sweep':<16}{wall:>11.1f}s   target <= {SWEEP_TARGET_S:.0f} s: {_met(wall <= SWEEP_TARGET_S)}",
-              flush=True)
+        print(f"{'sweep':<16}{wall:>11.1f}s   target <= {SWEEP_TARGET_S:.0f} s: {_met(wall <= SWEEP_TARGET_S)}: "
+              f"{n * 20 * 3000 / wall:,.0f} agent-steps/s", flush=True)
     if not args.no_experiments:
         print("# full experiments: all agents, 20 runs x 3000 steps, with measurements (best of 1)")
         total = 0.0
