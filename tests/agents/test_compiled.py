@@ -1,0 +1,46 @@
+"""The compiled kernels' installation: their cache lives outside the package, a missing numba is one
+line naming the fix, and the LU solve is a linear solve."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bbn
+import bbn.agents
+import bbn.agents.planners as planners
+
+
+def test_cache_is_outside_the_installed_package():
+    import numba
+
+    compiled = planners.kernels()
+    package = Path(bbn.__file__).resolve().parent
+    for cache in (Path(numba.config.CACHE_DIR).resolve(), compiled.cache_dir().resolve()):
+        assert package not in (cache, *cache.parents)
+
+
+def test_missing_numba_is_one_line_naming_the_fix(monkeypatch):
+    monkeypatch.setitem(sys.modules, "numba", None)  # what `import numba` does when it is not installed
+    monkeypatch.delitem(sys.modules, "bbn.agents.compiled")
+    monkeypatch.delattr(bbn.agents, "compiled")
+    monkeypatch.setattr(planners, "_COMPILED", None)
+    with pytest.raises(ImportError, match="numba.*make venv") as info:
+        planners.PolicyIteration(2, 3, 2)
+    assert "\n" not in str(info.value) and info.value.__cause__ is None
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_lu_solve_solves(seed):
+    rng = np.random.default_rng(seed)
+    n = 25
+    M = np.eye(n) - 0.95 * rng.dirichlet(np.ones(n), size=n)
+    M[[0, 3]] = M[[3, 0]]  # pivoting needed
+    b = rng.normal(size=n)
+    x = b.copy()
+    assert planners.kernels().lu_solve(M.copy(), x)
+    np.testing.assert_allclose(x, np.linalg.solve(M, b), rtol=1e-12, atol=1e-13)
+    assert not planners.kernels().lu_solve(np.zeros((n, n)), b.copy())  # singular
