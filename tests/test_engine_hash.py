@@ -50,7 +50,7 @@ def test_the_copy_hashes_like_the_package(pkg):
     ("engine/experiments.py", '"""Setting i, ii or iii of the paper\'s section 5."""', '"""The setting."""'),  # a field's
     ("agents/planners.py", '"""(Q, sweeps): value iteration', '"""(Q, sweeps): plain value iteration'),  # a function's
     ("engine/runner.py", "\n\n", "\n\n# a new comment\n\n"),
-    ("agents/planners.py", "  # = Q.max(axis=2), faster", "  # the max over actions, faster"),
+    ("agents/planners.py", "  # evaluations, solves", "  # counts of evaluations and solves"),
     ("agents/bbn.py", "import numpy as np\n", "import numpy as np  # arrays\n\n\n"),  # layout
 ], ids=["module-docstring", "field-docstring", "function-docstring", "new-comment", "edited-comment", "layout"])
 def test_a_docstring_or_comment_edit_reuses_the_cache(pkg, module, old, new):
@@ -64,7 +64,7 @@ def test_a_docstring_or_comment_edit_reuses_the_cache(pkg, module, old, new):
 @pytest.mark.parametrize("module, old, new", [
     ("engine/experiments.py", "_MODEL_COPIES = 8", "_MODEL_COPIES = 9"),  # a constant of an engine module
     ("engine/runner.py", '"env": 1,', '"env": 5,'),
-    ("agents/planners.py", "sweeps += 1", "sweeps += 2"),  # the planner of the baselines
+    ("agents/compiled.py", "EPS = 2.0**-52", "EPS = 2.0**-51"),  # the compiled planner of the baselines
     ("world/mdp.py", "\n\ndef ", "\n\nEXTRA = 1\n\n\ndef "),
     ("io/files.py", "\n\ndef ", "\n\nEXTRA = 1\n\n\ndef "),
 ], ids=["experiments-constant", "runner-constant", "planner", "world", "io"])
@@ -72,6 +72,7 @@ def test_a_code_edit_the_experiment_can_run_changes_the_hash(pkg, module, old, n
     base = CFG.source_hash(pkg)
     text = (pkg / module).read_text()
     (pkg / module).write_text(text.replace(old, new, 1))
+    assert (pkg / module).read_text() != text, f"{old!r} is no longer in {module}"
     assert CFG.source_hash(pkg) != base
 
 

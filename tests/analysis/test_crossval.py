@@ -66,12 +66,10 @@ def re23_profile(tmp_path_factory):
     return crossval.compare_with_re23(ours, crossval.re23_cum_reward())
 
 
-# R-Max: measured in notebook 09 (paper/crossval.md): its CI upper end passes the margin because
-# two of Re23's 20 runs are stuck far below the rest; over 100 of our runs the means agree.
-_RMAX = pytest.param("rmax", marks=pytest.mark.xfail(strict=True, reason="two stuck runs in Re23's sample"))
-
-
-@pytest.mark.parametrize("agent", ["zeta-rmax", "zeta-eb", _RMAX, "beb", "epsilon-greedy"])
+# Every baseline agrees under the replication's conventions (paper/crossval.md).  R-Max's verdict was
+# "differs" (two of Re23's 20 runs stuck far below the rest) before the decisions became tolerant to
+# rounding (bbn.world.ties), which changed our R-Max runs; measured, not tuned.
+@pytest.mark.parametrize("agent", ["zeta-rmax", "zeta-eb", "rmax", "beb", "epsilon-greedy"])
 def test_re23_profile_agrees_with_re23s_code(re23_profile, agent):
     row = re23_profile.loc[agent]
     assert row.verdict == "agrees", f"{agent}: {row['diff']:+.1f} [{row.ci_low:+.1f}, {row.ci_high:+.1f}]"
