@@ -73,8 +73,12 @@ $(DATA_DIR)/.manifest: $(ENV)
 
 # The suite runs on TEST_JOBS pytest-xdist workers (auto: one per core), a test module per worker
 # (its module-scoped fixtures, such as the quick `make figures`, are built once).  TEST_JOBS=0: serial.
+# The `cluster` extra (env/cluster.txt, for tests/analysis/test_cluster.py) goes into .venv first, once:
+# again only when its pins changed or .venv was rebuilt (NO_VENV: the interpreter is left as it is).
 TEST_JOBS ?= auto
 test: $(ENV) ## run the test suite (unit, property, CLI, doctests, quick notebooks)
+	@[[ -n "$(NO_VENV)" || $(VENV)/.bbn-cluster -nt env/cluster.txt ]] || { echo "installing the cluster extra (env/cluster.txt) into $(VENV)"; \
+		$(PY) -m pip install --quiet --disable-pip-version-check -r env/cluster.txt && touch $(VENV)/.bbn-cluster; }
 	$(PY) -m pytest $(if $(filter 0,$(TEST_JOBS)),-p no:xdist,-n $(TEST_JOBS) --dist loadscope)
 
 bench: $(ENV) ## print agent-steps per second of every agent and the experiments' wall time
