@@ -1,7 +1,18 @@
-"""The README's "Extending" promise: a new index or agent is one module plus one
-registration line, and then runs through the CLI and the experiments unchanged."""
+"""The README's "Extending" promise: a new index or agent is one module with its registration
+lines, found without editing any list, and then runs through the CLI and the experiments unchanged.
 
+The recipe is checked as a stranger would use it: the README's own module is written into a copy
+of `src/` and run by a new Python process (nothing of this test process is registered there)."""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
 from dataclasses import dataclass
+from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -14,6 +25,109 @@ from bbn.agents.equations import argmax_random
 from bbn.engine.experiments import QUICK, ExperimentConfig, load, run
 
 TOY_NAMES = ("bbn-greedy-toy", "uniform-toy")
+REPO = Path(__file__).resolve().parents[2]
+
+
+# -- the README's recipe, in a fresh process --------------------------------------------------------
+def _readme_block(first_line: str) -> str:
+    """The code block of the README's Extending section that starts with `first_line`, dedented."""
+    readme = (REPO / "README.md").read_text()
+    section = readme[readme.index("## Extending"):]
+    section = section[:section.index("\n## ", 5)]
+    for block in re.findall(r"```\w*\n(.*?)```", section, flags=re.S):
+        code = textwrap.dedent(block)
+        if code.startswith(first_line):
+            return code
+    raise AssertionError(f"no code block starting with {first_line!r} in the README's Extending section")
+
+
+def _copy_tree(tmp_path: Path) -> Path:
+    """A copy of `src/` (the package only) in `tmp_path`; returns the folder to put on PYTHONPATH."""
+    src = tmp_path / "src"
+    shutil.copytree(REPO / "src" / "bbn", src / "bbn", ignore=shutil.ignore_patterns("__pycache__"))
+    return src
+
+
+def _python(code: str, tmp_path: Path, *paths: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(str(p) for p in paths), "BBN_ROOT": str(tmp_path)}
+    return subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_the_readme_recipe_works_in_a_fresh_process(tmp_path):
+    src = _copy_tree(tmp_path)
+    module = _readme_block("# src/bbn/agents/moss.py")
+    (src / "bbn" / "agents" / "moss.py").write_text(module)
+    out = tmp_path / "out"
+    code = f"""
+import sys, bbn
+assert bbn.__file__.startswith({str(src)!r}), bbn.__file__  # the copy, not the installed package
+from bbn.cli import main
+rc = main(["run", "stationary", "--quick", "--agents", "bbn", "bbn-moss", "--set", "bbn-moss.C=2.5",
+           "--out", {str(out)!r}, "--quiet"])
+rc = rc or main(["run", "stationary", "--quick", "--agents", "bbn", "--set", "bbn.index=moss",
+                 "--out", {str(out / "index")!r}, "--quiet"])
+main(["agents"])
+sys.exit(rc)
+"""
+    res = _python(code, tmp_path, src)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "bbn-moss: BBN with the MOSS index" in res.stdout
+    meta = json.loads((out / "stationary.json").read_text())
+    assert meta["config"]["agent_configs"]["bbn-moss"]["index"] == "moss"
+    assert meta["config"]["agent_configs"]["bbn-moss"]["C"] == 2.5
+    with np.load(out / "stationary.npz") as f:
+        assert list(f["agents"]) == ["bbn", "bbn-moss"]
+        bbn, moss = f["reward_ext"]
+        assert np.isfinite(f["transition_error_l1"]).all()
+    assert not np.array_equal(bbn, moss)  # another index: another agent
+    meta = json.loads((out / "index" / "stationary.json").read_text())
+    assert meta["config"]["agent_configs"]["bbn"]["index"] == "moss"
+
+
+def test_without_discovery_the_recipe_fails_as_it_used_to(tmp_path):
+    """The copy is really what runs: remove the discovery line and the new module is not found."""
+    src = _copy_tree(tmp_path)
+    (src / "bbn" / "agents" / "moss.py").write_text(_readme_block("# src/bbn/agents/moss.py"))
+    init = src / "bbn" / "agents" / "__init__.py"
+    text = init.read_text()
+    assert "\ndiscover()" in text
+    init.write_text(text.replace("\ndiscover()", "\npass  # discover()"))
+    res = _python("from bbn.agents import make_config; make_config('bbn-moss')", tmp_path, src)
+    assert res.returncode != 0 and "bbn-moss" in res.stderr
+
+
+def _dist(site: Path, name: str, module: str, code: str, entry: str) -> None:
+    """An installed distribution in `site`: its module and a dist-info with one `bbn.agents` entry point."""
+    info = site / f"{name}-0.1.dist-info"
+    info.mkdir(parents=True)
+    (site / f"{module}.py").write_text(code)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[bbn.agents]\n{name} = {entry}\n")
+
+
+def test_an_entry_point_of_another_package_registers_its_agent(tmp_path):
+    site = tmp_path / "site"
+    module = _readme_block("# src/bbn/agents/moss.py").replace("bbn-moss", "bbn-moss-ext")
+    _dist(site, "moss_ext", "moss_ext", module, "moss_ext")
+    _dist(site, "fn_ext", "fn_ext", "from bbn.agents import AgentSpec, register\n"
+          "from bbn.agents.bbn import BBNAgent, BBNConfig\n"
+          "def setup():\n    register('bbn-fn-ext', AgentSpec(BBNConfig, BBNAgent, 'registered by a function'))\n",
+          "fn_ext:setup")
+    res = _python("from bbn.agents import REGISTRY, make_config\n"
+                  "print(sorted(n for n in REGISTRY if n.endswith('-ext')), make_config('bbn-moss-ext').index)",
+                  tmp_path, site, REPO / "src")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.split() == ["['bbn-fn-ext',", "'bbn-moss-ext']", "moss"]
+
+
+def test_a_broken_entry_point_names_itself(tmp_path):
+    site = tmp_path / "site"
+    _dist(site, "broken_ext", "broken_ext", "raise RuntimeError('boom')\n", "broken_ext")
+    res = _python("import bbn.agents", tmp_path, site, REPO / "src")
+    assert res.returncode != 0
+    assert "entry point 'broken_ext' = 'broken_ext' of group bbn.agents failed to load: RuntimeError: boom" \
+        in res.stderr
 
 
 # -- "the module": what a contributor writes ------------------------------------------------------

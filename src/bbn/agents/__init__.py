@@ -8,11 +8,16 @@ Every agent is built as ``cls(config, n_runs, n_states, n_actions)`` and offers
 - ``learned_model() -> (p_hat (R,S,A,S), r_hat (R,S,A))`` and ``changed_rows``;
 - ``internal_reward (R,)``: the last internal reward (when ``has_internal_reward``).
 
-A new agent is one module plus one line in `REGISTRY`.
+A new agent is one module plus one `register` line in it: every module of this package is
+imported when the package loads (`discover`), and so is every entry point of the group
+``bbn.agents`` (`ENTRY_POINT_GROUP`) that an installed package declares, so nothing lists them.
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.metadata
+import pkgutil
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -46,6 +51,8 @@ __all__ = [
     "CountModel",
     "CONVENTIONS",
     "convention_overrides",
+    "discover",
+    "ENTRY_POINT_GROUP",
 ]
 
 
@@ -140,3 +147,39 @@ def convention_overrides(profile: str, name: str) -> dict[str, Any]:
     if profile not in CONVENTIONS:
         raise ValueError(f"`conventions` must be one of {', '.join(CONVENTIONS)}; got {profile!r}")
     return dict(CONVENTIONS[profile].get(name, {}))
+
+
+# --- discovery ------------------------------------------------------------------------------------
+#: The entry-point group through which a package outside `bbn` adds agents or indices: its value
+#: names a module that registers them when imported, or a function of no arguments that does.
+ENTRY_POINT_GROUP = "bbn.agents"
+
+
+def discover() -> list[str]:
+    """Import every module of this package and load every ``bbn.agents`` entry point, so that the
+    `register` and `register_index` lines they hold run; returns what was loaded, in order.
+
+    Runs once when the package is imported (below); a second call registers the same names
+    again.  The modules are imported in name order (those whose name starts with ``_`` are
+    skipped); an entry point that fails to load raises ImportError naming it (a half-registered
+    extension would otherwise fail later, far from its cause).
+    """
+    loaded = []
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        name = f"{__name__}.{info.name}"
+        if not info.name.startswith("_"):
+            importlib.import_module(name)
+            loaded.append(name)
+    for ep in sorted(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        try:
+            obj = ep.load()
+            if callable(obj):
+                obj()
+        except Exception as exc:
+            raise ImportError(f"entry point {ep.name!r} = {ep.value!r} of group {ENTRY_POINT_GROUP} failed to "
+                              f"load: {type(exc).__name__}: {exc}") from exc
+        loaded.append(ep.value)
+    return loaded
+
+
+discover()  # last: the modules it imports may use every name above (`from bbn.agents import register`)
