@@ -2,9 +2,12 @@
 writing only into a scratch folder."""
 
 import json
+import os
 import re
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import nbformat
 import pytest
@@ -169,3 +172,45 @@ def test_cli_reports_the_failing_cell_in_one_line(tmp_path, capsys):
 def test_cli_rejects_a_missing_notebook(tmp_path, capsys):
     assert notebooks.main([str(tmp_path / "nope.ipynb")]) == 2
     assert "nope.ipynb does not exist" in capsys.readouterr().err
+
+
+def test_each_kernel_has_its_own_socket_folder(tmp_path):
+    zmq = pytest.importorskip("zmq")
+    a, b = (notebooks._kernel_manager(tmp_path / k) for k in ("a", "b"))
+    if not zmq.has("ipc"):
+        pytest.skip("this zmq has no IPC transport: TCP ports as before")
+    assert (a.transport, b.transport) == ("ipc", "ipc")
+    assert a.ip == str(tmp_path / "a" / "kernel") and b.ip == str(tmp_path / "b" / "kernel")
+    assert notebooks._kernel_manager(tmp_path / ("x" * 100)).transport == "tcp"  # too long for a socket path
+    assert notebooks._kernel_manager().transport == "tcp"
+
+
+def test_concurrent_executions_do_not_collide(tmp_path):
+    """Two processes, each running two notebooks at once: every kernel talks over socket files of its
+    own (no TCP port to contend for), and the folders are removed afterwards."""
+    import tempfile
+
+    probe = "import json, ipykernel\nprint(json.loads(ipykernel.get_connection_info())['transport'])"
+    paths = []
+    for i in range(2):
+        paths.append(tmp_path / f"0{i}_probe.ipynb")
+        nbformat.write(_notebook("QUICK = False\nOUT = None", probe), paths[-1])
+    short_tmp = Path(tempfile.mkdtemp(prefix="bbnt"))  # socket paths must stay short
+    try:
+        env = {**os.environ, "TMPDIR": str(short_tmp)}
+        procs = [subprocess.Popen([sys.executable, "-m", "bbn.report.notebooks", "--out", str(tmp_path / f"o{k}"),
+                                   "--jobs", "2", *map(str, paths)], env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True) for k in range(2)]
+        results = [p.communicate(timeout=300) + (p.returncode,) for p in procs]
+        left = list(short_tmp.iterdir())
+    finally:
+        shutil.rmtree(short_tmp, ignore_errors=True)
+    for out, err, rc in results:
+        assert rc == 0 and "Address already in use" not in err and "Traceback" not in err, err[-2000:]
+    assert left == []  # every kernel's socket folder removed
+    zmq = pytest.importorskip("zmq")
+    for k in range(2):
+        for path in paths:
+            nb = nbformat.read(tmp_path / f"o{k}" / "notebooks" / path.name, as_version=4)
+            printed = nb.cells[-1].outputs[0]["text"].strip()
+            assert printed == ("ipc" if zmq.has("ipc") else "tcp")

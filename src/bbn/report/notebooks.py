@@ -15,6 +15,9 @@ Where things go:
 - ``quick=True`` without `out`: as ``out=build/quick`` (quick numbers never overwrite
   the committed ones).
 
+Each kernel talks over socket files in a temporary folder of its own (`_kernel_manager`): executions
+running at once, in one process or in several, never contend for a port.
+
 Outputs are stable: no execution timestamps, and the injected cell is not kept in a
 notebook written in place (a copy under `out` keeps it), so re-running unchanged code
 rewrites identical files.
@@ -28,23 +31,22 @@ if __name__ == "__main__":  # python -m bbn.report.notebooks: Ctrl-C while the i
     _exit_on_interrupt("bbn.report.notebooks")
 
 import argparse
+import copy
+import shutil
+import signal
 import sys
+import tempfile
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Sequence
 
-from .. import io
+from .. import _default_interrupt, io
 from ..io import QUICK_ROOT
-from .. import _default_interrupt
-from concurrent.futures import ThreadPoolExecutor
-import copy
-import signal
-import threading
 
-__all__ = [
-    "execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "QUICK_OUT", "main", "read_notebook",
-    "check_outputs",
-]
+__all__ = ["execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "QUICK_OUT", "main",
+           "read_notebook", "check_outputs"]
 
 #: Where quick runs go when no `out` is given (``build/`` is not committed).
 QUICK_OUT = QUICK_ROOT
@@ -80,8 +82,7 @@ class NotebookError(RuntimeError):
         self.path, self.cell, self.source, self.reason = Path(path), cell, source, reason
         where = f"cell {cell}" if cell is not None else "before any cell ran"
         first = source.strip().splitlines()[0] if source.strip() else ""
-        if len(first) > 60:
-            first = first[:57] + "..."
+        first = first[:57] + "..." if len(first) > 60 else first
         super().__init__(f"{path}: {where}" + (f" ({first})" if first else "") + f": {reason}")
 
 
@@ -102,9 +103,8 @@ def inject_parameters(nb, quick: bool, out: str | Path | None):
     where = [i for i, c in enumerate(nb.cells) if PARAMETERS_TAG in _tags(c)]
     if not where:
         raise ValueError(f"the notebook has no cell tagged `{PARAMETERS_TAG}` (QUICK = False, OUT = None)")
-    out_value = None if out is None else str(out)
     cell = nbformat.v4.new_code_cell(
-        f"# Parameters injected by bbn.report.notebooks\nQUICK = {bool(quick)!r}\nOUT = {out_value!r}",
+        f"# Parameters injected by bbn.report.notebooks\nQUICK = {bool(quick)!r}\nOUT = {None if out is None else str(out)!r}",
         metadata={"tags": [INJECTED_TAG]},
     )
     cell["id"] = INJECTED_TAG  # a fixed id: no random ids in written files
@@ -130,27 +130,28 @@ def _stable(nb, keep_injected: bool = False):
     return nb
 
 
-def _kernel_manager():
-    """A kernel manager whose only kernelspec is this interpreter running ipykernel."""
+def _kernel_manager(sockets: Path | None = None):
+    """A kernel manager whose only kernelspec is this interpreter running ipykernel; with `sockets` (a
+    folder of this kernel alone) its channels are IPC files there, not TCP ports: those are picked by
+    binding and releasing them before the kernel binds them, so two processes can pick the same one
+    (``ZMQError: Address already in use``).  Where zmq has no IPC (Windows) or the path is too long: TCP."""
+    import zmq
     from jupyter_client import AsyncKernelManager
     from jupyter_client.kernelspec import KernelSpec, KernelSpecManager
 
     class ThisInterpreter(KernelSpecManager):
         def get_kernel_spec(self, kernel_name: str) -> KernelSpec:
-            return KernelSpec(
-                argv=[sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
-                display_name=f"Python ({sys.executable})",
-                language="python",
-                name=kernel_name,
-                metadata={"supported_encryption": ["curve"]},  # as ipykernel's own kernelspec declares
-            )
+            return KernelSpec(argv=[sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+                              display_name=f"Python ({sys.executable})", language="python", name=kernel_name,
+                              metadata={"supported_encryption": ["curve"]})  # as ipykernel's own kernelspec
 
-    import zmq
-
+    usable = sockets is not None and zmq.has("ipc") and len(str(sockets)) < 90  # a socket path has <= 107 bytes
+    ipc = dict(transport="ipc", ip=str(Path(sockets) / "kernel")) if usable else {}
     return AsyncKernelManager(
         kernel_name=_KERNEL_NAME,
         kernel_spec_manager=ThisInterpreter(),
         transport_encryption="auto" if zmq.has("curve") else "disabled",  # CurveZMQ keys when pyzmq has them
+        **ipc,
     )
 
 
@@ -170,8 +171,7 @@ def read_notebook(path: str | Path):
         nbformat.validate(nb)
     except Exception as exc:  # NotJSONError, ValidationError, UnicodeDecodeError, KeyError ...
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        if len(first) > 100:
-            first = first[:97] + "..."
+        first = first[:97] + "..." if len(first) > 100 else first
         raise ValueError(f"`NOTEBOOK` {path} is not a Jupyter notebook ({type(exc).__name__}: {first})") from None
     if not any(PARAMETERS_TAG in _tags(c) for c in nb.cells):
         raise ValueError(f"`NOTEBOOK` {path} has no cell tagged `{PARAMETERS_TAG}` (QUICK = False, OUT = None)")
@@ -186,13 +186,10 @@ def check_outputs(paths: Sequence[str | Path], quick: bool, out: str | Path | No
     root = output_root(quick, out)
     data_dir, fig_dir = output_dirs(quick, out)
     option = "--out" if out is not None else "data/figures"
-    io.check_writable(data_dir, option)
-    io.check_writable(fig_dir, option)
-    if root is not None:
-        io.check_writable(root / "notebooks", "--out")
-    else:
-        for p in paths:
-            io.check_writable(Path(p).resolve().parent, "NOTEBOOK")
+    for folder in (data_dir, fig_dir):
+        io.check_writable(folder, option)
+    for folder in [root / "notebooks"] if root is not None else [Path(p).resolve().parent for p in paths]:
+        io.check_writable(folder, "--out" if root is not None else "NOTEBOOK")
 
 
 def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = None, timeout: int = 600):
@@ -229,7 +226,8 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
     def on_cell_start(cell: Any, cell_index: int, **_: Any) -> None:
         current["index"] = cell_index
 
-    client = _client(nb, path, timeout, on_cell_start)
+    sockets = Path(tempfile.mkdtemp(prefix="bbn-kernel-"))  # this kernel's alone (`_kernel_manager`)
+    client = _client(nb, path, timeout, on_cell_start, sockets)
     interrupted = _Interrupts()
     try:
         client.execute(cleanup_kc=True)
@@ -244,6 +242,7 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
         raise _cell_error(path, nb, current["index"], exc) from exc
     finally:
         interrupted.restore()
+        shutil.rmtree(sockets, ignore_errors=True)
     if interrupted() or getattr(client, "_async_cleanup_kernel_future", None) is not None:
         raise KeyboardInterrupt
     _stable(nb, keep_injected=target != path)  # a copy elsewhere shows the parameters it ran with
@@ -251,13 +250,13 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
     return nb
 
 
-def _client(nb, path: Path, timeout: int, on_cell_start):
+def _client(nb, path: Path, timeout: int, on_cell_start, sockets: Path | None = None):
     """The `nbclient.NotebookClient` of one execution: a fresh kernel in the notebook's folder."""
     from nbclient import NotebookClient
 
     return NotebookClient(
         nb,
-        km=_kernel_manager(),
+        km=_kernel_manager(sockets),
         timeout=timeout,
         allow_errors=False,
         record_timing=False,
@@ -295,7 +294,7 @@ class _Interrupts:
         self.seen = True
         raise KeyboardInterrupt
 
-    def __call__(self) -> bool:
+    def __call__(self) -> bool:  # was a SIGINT seen?
         return self.seen
 
     def restore(self) -> None:
