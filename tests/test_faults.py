@@ -289,6 +289,7 @@ def _reader(directory: str, done, q) -> None:
     q.put(bad)
 
 
+@pytest.mark.slow  # over ~10 s: not in the quick selection
 def test_two_concurrent_writer_processes_never_leave_a_mixed_pair(tmp_path):
     ctx = mp.get_context("forkserver")  # not fork: the test process may be multi-threaded (Python >= 3.12 warns)
     q = ctx.Queue()
@@ -309,6 +310,7 @@ def test_two_concurrent_writer_processes_never_leave_a_mixed_pair(tmp_path):
     assert files(tmp_path) == ["r.json", "r.npz"]
 
 
+@pytest.mark.slow  # over ~10 s: not in the quick selection
 def test_two_concurrent_cli_runs_leave_a_verified_result(tmp_path):
     cmd = [sys.executable, "-m", "bbn", "run", "stationary", *TINY, "--out", str(tmp_path), "--quiet"]
     procs = [subprocess.Popen([*cmd, "--seed", s], env=subprocess_env(), stderr=subprocess.PIPE, text=True)

@@ -14,6 +14,8 @@ import pytest
 from bbn import io
 from bbn.engine.experiments import EXPERIMENTS, ExperimentConfig, run
 
+pytestmark = pytest.mark.slow  # about a minute: not in the quick selection (`make test QUICK=1`)
+
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
 def test_committed_data_regenerate_bit_for_bit(name, tmp_path):

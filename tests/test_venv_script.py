@@ -29,6 +29,7 @@ def _venv_sh(project: Path, python: str = sys.executable):
                           text=True, timeout=300)
 
 
+@pytest.mark.slow  # over ~10 s: not in the quick selection
 def test_builds_once_then_rebuilds_with_a_reason(project):
     first = _venv_sh(project)
     assert first.returncode == 0, first.stderr
@@ -43,6 +44,7 @@ def test_builds_once_then_rebuilds_with_a_reason(project):
     assert (project / "venv" / ".bbn-env").read_text() != stamp
 
 
+@pytest.mark.slow  # over ~10 s: not in the quick selection
 def test_a_failed_install_leaves_no_venv(project):
     assert _venv_sh(project).returncode == 0
     (project / "environment.txt").write_text("this is not a requirement ===\n")

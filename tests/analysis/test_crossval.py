@@ -71,12 +71,14 @@ def re23_profile(tmp_path_factory):
 _RMAX = pytest.param("rmax", marks=pytest.mark.xfail(strict=True, reason="two stuck runs in Re23's sample"))
 
 
+@pytest.mark.slow  # over ~10 s: not in the quick selection
 @pytest.mark.parametrize("agent", ["zeta-rmax", "zeta-eb", _RMAX, "beb", "epsilon-greedy"])
 def test_re23_profile_agrees_with_re23s_code(re23_profile, agent):
     row = re23_profile.loc[agent]
     assert row.verdict == "agrees", f"{agent}: {row['diff']:+.1f} [{row.ci_low:+.1f}, {row.ci_high:+.1f}]"
 
 
+@pytest.mark.slow  # over ~10 s: not in the quick selection
 def test_beb_under_default_conventions_differs(tmp_path_factory):
     ours = _cum_reward("default", tmp_path_factory, agents=("beb",))
     re23 = crossval.re23_cum_reward()

@@ -57,6 +57,7 @@ def test_affected_rows():
     assert se._affected(by["world-per-run"], c1, "bbn")
 
 
+@pytest.mark.slow  # over ~10 s: not in the quick selection
 def test_tiny_end_to_end(tmp_path):
     # the default data: small but with every metric defined (changes after >= 50 steps)
     base = dict(agents=se.AGENTS, n_runs=3, n_steps=160, change_step=80, period=60, eval_every=40)

@@ -152,6 +152,7 @@ def _arrays(result):
     return {k: v for k, v in result.arrays().items() if k != "cell_wall_time_s"}
 
 
+@pytest.mark.slow  # over ~10 s: not in the quick selection
 def test_files_cache_and_bit_identity_for_any_jobs_and_backend(tmp_path):
     serial = run_sweeps(tiny_sweeps(), tmp_path / "j1", jobs=1, progress=False)
     for sw, res in zip(tiny_sweeps(), serial):

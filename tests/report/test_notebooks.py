@@ -58,14 +58,16 @@ def _make_figures(root):
 
 @pytest.fixture(scope="module")
 def executed(tmp_path_factory):
-    """`make figures` once in quick mode from an empty folder: `make data`, then every notebook."""
-    root = tmp_path_factory.mktemp("figures")
+    """`make figures` once in quick mode from an empty folder (its path has a space, as a user's may):
+    `make data`, then every notebook."""
+    root = tmp_path_factory.mktemp("figures") / "a folder"
     before = {p: _state(p) for path in NOTEBOOKS for p in _project_files(path)}
     proc = _make_figures(root)
     error = None if proc.returncode == 0 else f"make figures failed ({proc.returncode}): {proc.stderr[-2000:]}"
     return root, before, proc, error
 
 
+@pytest.mark.slow
 def test_make_figures_runs_data_steps_first_and_then_does_nothing_when_up_to_date(executed):
     root, _, proc, error = executed
     if error:
@@ -81,6 +83,7 @@ def test_make_figures_runs_data_steps_first_and_then_does_nothing_when_up_to_dat
     assert "bbn.report.notebooks" not in again.stdout  # and no notebook ran again
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs_in_quick_mode(path, executed):
     tmp_path, before, proc, error = executed
@@ -185,6 +188,7 @@ def test_each_kernel_has_its_own_socket_folder(tmp_path):
     assert notebooks._kernel_manager().transport == "tcp"
 
 
+@pytest.mark.slow  # over ~10 s: not in the quick selection
 def test_concurrent_executions_do_not_collide(tmp_path):
     """Two processes, each running two notebooks at once: every kernel talks over socket files of its
     own (no TCP port to contend for), and the folders are removed afterwards."""
