@@ -224,3 +224,66 @@ def test_c_map_detects_data_from_other_defaults(tmp_path):
     run(ExperimentConfig("stationary", **{**base, "seed": 1}), tmp_path, progress=False)  # new defaults
     with pytest.raises(ValueError, match="rerun compute_c_map"):
         se.c_map_data(tmp_path, 1.25)
+
+
+# --- C8 and the yardstick of its rule -------------------------------------------------------------
+BASES = {"bbn": 0.0, "bbn-ns": 1.0, "zeta-rmax": 2.0, "zeta-eb": 3.0}
+
+
+def _synthetic_sweeps(monkeypatch, tmp_path, bbn_slope):
+    """Every default sweep as a `SweepResult` whose cell means are ``BASES[agent]`` (bbn: plus
+    ``bbn_slope * (i + j)``), 2 runs at +-0.01, served by `load_sweep_file` for stand-in files."""
+    from bbn.analysis.sweeps import SweepResult, default_sweeps
+
+    results = {}
+    (tmp_path / "sweeps").mkdir(exist_ok=True)
+    for k, sw in enumerate(default_sweeps()):
+        i, j = np.meshgrid(*(np.arange(n) for n in sw.shape), indexing="ij")
+        mean = BASES[sw.agent] + (bbn_slope if sw.agent == "bbn" else 0.0) * (i + j)
+        per_run = {m: np.stack([mean - 0.01, mean + 0.01], axis=-1) for m in ("cum_reward_final", "l1_final")}
+        results[f"{k:02d}.npz"] = SweepResult(sw, per_run, np.zeros(sw.shape))
+        (tmp_path / "sweeps" / f"{k:02d}.npz").touch()
+    monkeypatch.setattr(se, "load_sweep_file", lambda f: results[f.name])
+
+
+def _empty_long():
+    import pandas as pd
+
+    return pd.DataFrame(columns=["alternative", "claim", "variant", "claim_verdict", "verdict", "affected",
+                                 "metric", "baseline", "expects", "diff", "p_holm"])
+
+
+def test_c8_under_its_yardsticks(tmp_path, monkeypatch):
+    # epsilon-greedy's means come from the experiments (here tiny ones)
+    for name in EXPERIMENTS:
+        run(ExperimentConfig(name, agents=("epsilon-greedy",), n_runs=2, n_steps=60, change_step=30, period=20,
+                             eval_every=30), tmp_path, progress=False)
+    eps = se.experiment_means(tmp_path, ("epsilon-greedy",))
+    assert set(eps) == {"cum_reward_final", "l1_final"} and set(eps["l1_final"]) == set(EXPERIMENTS)
+    with pytest.raises(ValueError, match="lack agent"):
+        se.experiment_means(tmp_path, ("bbn",))
+    # bbn's local block (3 x 3 around C = 5, gamma = 0.95: indices 3 and 2) spans 4 grid steps
+    _synthetic_sweeps(monkeypatch, tmp_path, 10.0)
+    c8 = se.decide_c8(tmp_path)
+    assert list(c8["yardstick"].unique()) == list(se.C8_YARDSTICKS)
+    assert list(c8.loc[c8["yardstick"] == "default", "setting"]) == [*EXPERIMENTS] * 2  # the settings in order
+    defaults = [BASES["bbn"] + 10.0 * 5, *list(BASES.values())[1:]]
+    default = c8[c8["yardstick"] == "default"]
+    assert np.allclose(default["local_spread"], 40.0) and np.allclose(default["between_agents"], np.ptp(defaults))
+    assert np.allclose(default["local_ratio"], 40.0 / np.ptp(defaults)) and (default["verdict"] == "supported").all()
+    for r in c8[c8["yardstick"] == "c8-with-epsilon-greedy"].itertuples():
+        assert np.isclose(r.between_agents, np.ptp([*defaults, eps[r.metric][r.setting]["epsilon-greedy"]]))
+    assert c8["statistic"].iloc[0].startswith("local ratio of bbn")
+    # spread 4 against a gap of 5 - 1 = 4: ratio 1, not noise: contradicted; a far epsilon-greedy widens the gap
+    _synthetic_sweeps(monkeypatch, tmp_path, 1.0)
+    monkeypatch.setattr(se, "experiment_means", lambda data_dir, agents, metrics=se.VERDICT_METRICS: {
+        m: {e: {"epsilon-greedy": 1000.0} for e in EXPERIMENTS} for m in metrics})
+    c8 = se.decide_c8(tmp_path)
+    verdicts = c8.groupby("yardstick", sort=False)["verdict"].first()
+    assert list(verdicts) == ["contradicted", "supported"]
+    text = markdown.sensitivity_markdown(_empty_long(), [], ("contradicted", "x"), c8)
+    assert "## C8 and its yardstick" in text and "| `c8-with-epsilon-greedy` |" in text
+    assert "C8's verdict changes under `c8-with-epsilon-greedy`." in text
+    assert "**C8's verdict depends on which agents the yardstick spans" in markdown._c8_dependence(c8)[0]
+    assert markdown._c8_dependence(c8[c8["yardstick"] == "default"])[0].startswith("C8's verdict is the same")
+    assert se.decide_c8(tmp_path / "nothing").empty  # no sweeps yet: nothing to decide

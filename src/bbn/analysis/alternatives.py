@@ -3,7 +3,8 @@
 An `Alternative` is a change of the experiment config (`ExperimentConfig` fields) and/or
 agent overrides, and the experiments it affects; `ALTERNATIVES` lists those the
 sensitivity table decides the claims under (see paper/interpretation.md for each axis),
-`DEFAULT` the choices of the default data.  Nothing here runs: `bbn.analysis.sensitivity`
+`DEFAULT` the choices of the default data; `C8_YARDSTICKS` the alternatives of C8's rule, which
+re-run nothing (C8 is decided from the sweeps).  Nothing here runs: `bbn.analysis.sensitivity`
 runs and decides them (and re-exports these names).
 """
 
@@ -16,7 +17,7 @@ from ..engine.experiments import EXPERIMENTS, ExperimentConfig
 from ..world.gridworld import MOVES, intended_cell
 
 __all__ = ["AGENTS", "GRID_SHAPE", "check_interior", "Alternative", "RE23_WORLD_FILES", "DEFAULT",
-           "ALTERNATIVES", "RE23_BASELINES", "PENDING_ALTERNATIVES"]
+           "ALTERNATIVES", "RE23_BASELINES", "PENDING_ALTERNATIVES", "C8_YARDSTICKS"]
 
 
 #: The agents the claims use (the paper's baselines and both BBN variants).
@@ -137,3 +138,12 @@ if "conventions" in {f.name for f in fields(ExperimentConfig)}:
     ALTERNATIVES += (Alternative(**RE23_BASELINES),)
 else:  # pending: needs the convention profiles (`ExperimentConfig.conventions`)
     PENDING_ALTERNATIVES[RE23_BASELINES["label"]] = "needs the field `ExperimentConfig.conventions` ('re23')"
+
+#: The yardsticks of C8's rule (`bbn.analysis.robustness.ROBUSTNESS_RULE`; decided by
+#: `bbn.analysis.sensitivity.decide_c8`): label -> (what the between-agent gap spans, the agents
+#: added to the four swept ones, with their means in the experiments).
+C8_YARDSTICKS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "default": ("the four swept agents (BBN, BBN-ns, zeta-R-Max, zeta-EB)", ()),
+    "c8-with-epsilon-greedy": ("those four and epsilon-greedy, the baseline of every other claim (its mean in "
+                               "the experiments, which share the sweeps' seed and world)", ("epsilon-greedy",)),
+}

@@ -4,7 +4,7 @@ by the rule `ROBUSTNESS_RULE`, stated in notebook 06 before the numbers."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -13,7 +13,7 @@ from ..engine.experiments import EXPERIMENTS
 from .sweeps import GRIDS, Sweep, SweepResult, load_sweep_file
 
 __all__ = ["robustness_table", "ROBUSTNESS_RULE", "VERDICT_METRICS", "NOISE_SEMS", "robustness_verdict",
-           "robustness_from_files"]
+           "robustness_from_files", "local_verdict"]
 
 
 def _local_block(sweep: Sweep, arr: np.ndarray) -> np.ndarray:
@@ -24,8 +24,13 @@ def _local_block(sweep: Sweep, arr: np.ndarray) -> np.ndarray:
     return arr[tuple(sl)]
 
 
-def robustness_table(results: Sequence[SweepResult], metric: str = "cum_reward_final"):
+def robustness_table(results: Sequence[SweepResult], metric: str = "cum_reward_final",
+                     extra_agents: Mapping[str, Mapping[str, float]] | None = None):
     """One row per (setting, agent): how much the grid moves `metric`, against the gap between agents.
+
+    `extra_agents` ``{setting: {agent: mean}}``: agents that are not swept but count in the
+    between-agent gap with their mean at their defaults (e.g. epsilon-greedy, from the
+    experiments; `bbn.analysis.sensitivity.C8_YARDSTICKS`).  None: the swept agents only.
 
     Columns: ``default`` (cell mean at the agent's default values), ``local_spread``
     (max - min of the cell means within one grid step of the default: factor 2 in
@@ -56,7 +61,9 @@ def robustness_table(results: Sequence[SweepResult], metric: str = "cum_reward_f
             "grid_min": float(m.min()), "grid_max": float(m.max()), "sem_median": float(np.median(r.sem(metric))),
         })
     df = pd.DataFrame(rows)
-    gap = df.groupby("setting")["default"].agg(lambda x: float(np.ptp(x.dropna())) if x.notna().any() else np.nan)
+    extra = {e: list(v.values()) for e, v in (extra_agents or {}).items()}
+    gap = {e: float(np.ptp([*x.dropna(), *extra.get(e, ())])) if x.notna().any() else np.nan
+           for e, x in df.groupby("setting")["default"]}
     df["between_agents"] = df["setting"].map(gap)
     with np.errstate(divide="ignore", invalid="ignore"):
         df["local_ratio"] = df["local_spread"] / df["between_agents"]
@@ -92,16 +99,29 @@ them?), and so does the whole grid (factor 8 each way for C, 4 for the others).
 """
 
 
+def local_verdict(local_ratio: float, local_spread: float, sem_median: float) -> str:
+    """The verdict of one (setting, metric) under `ROBUSTNESS_RULE`.
+
+    >>> local_verdict(0.7, 50.0, 5.0), local_verdict(1.3, 50.0, 5.0), local_verdict(1.3, 10.0, 5.0)
+    ('supported', 'contradicted', 'inconclusive')
+    """
+    if local_ratio < 1.0:
+        return "supported"
+    return "contradicted" if local_spread > NOISE_SEMS * sem_median else "inconclusive"
+
+
 def robustness_verdict(results: Sequence[SweepResult], variant: str = "bbn",
-                       metrics: Sequence[str] = VERDICT_METRICS) -> tuple[str, str]:
-    """``(verdict, statistic)`` of `ROBUSTNESS_RULE` for agent `variant`.
+                       metrics: Sequence[str] = VERDICT_METRICS,
+                       extra_agents: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None) -> tuple[str, str]:
+    """``(verdict, statistic)`` of `ROBUSTNESS_RULE` for agent `variant`; `extra_agents`
+    ``{metric: {setting: {agent: mean}}}`` widens the yardstick (`robustness_table`).
 
     ``statistic`` lists the local ratio per metric and setting, e.g.
     ``"cum_reward_final: stationary 0.31, ...; l1_final: ..."``.
     """
     parts, verdicts = [], []
     for metric in metrics:
-        df = robustness_table(results, metric)
+        df = robustness_table(results, metric, (extra_agents or {}).get(metric))
         rows = df[df["agent"] == variant].set_index("setting")
         missing = [e for e in EXPERIMENTS if e not in rows.index]
         if missing:
@@ -110,12 +130,7 @@ def robustness_verdict(results: Sequence[SweepResult], variant: str = "bbn",
         for e in EXPERIMENTS:
             r = rows.loc[e]
             cells.append(f"{e} {r['local_ratio']:.2f}")
-            if r["local_ratio"] < 1.0:
-                verdicts.append("supported")
-            elif r["local_spread"] > NOISE_SEMS * r["sem_median"]:
-                verdicts.append("contradicted")
-            else:
-                verdicts.append("inconclusive")
+            verdicts.append(local_verdict(r["local_ratio"], r["local_spread"], r["sem_median"]))
         parts.append(f"{metric}: " + ", ".join(cells))
     if "contradicted" in verdicts:
         verdict = "contradicted"

@@ -18,6 +18,10 @@ The C verdict map (`compute_c_map`, `decide_c_map`) decides every claim again at
 the sweep grid (`C_VALUES`).  Only the BBN variants are re-run (``data_dir/c-map/C-<value>/``);
 the baselines' rows are the default data's, which is sound because an agent's draws depend
 only on (root seed, agent, run index), and checked at the default's C.
+
+C8 (robustness) is decided from the sweeps, not from these experiments; its own interpretation
+choice is the yardstick of its rule, which agents the between-agent gap spans (`C8_YARDSTICKS`,
+`decide_c8`).
 """
 
 from __future__ import annotations
@@ -34,9 +38,10 @@ import pandas as pd
 from . import claims as cl
 from .. import io
 from ..engine.experiments import EXPERIMENTS, ExperimentConfig, data_paths, load, run
-from .alternatives import (AGENTS, ALTERNATIVES, DEFAULT, GRID_SHAPE, PENDING_ALTERNATIVES,  # noqa: F401
-                           RE23_BASELINES, RE23_WORLD_FILES, Alternative, check_interior)
-from .sweeps import GRIDS
+from .alternatives import (AGENTS, ALTERNATIVES, C8_YARDSTICKS, DEFAULT, GRID_SHAPE,  # noqa: F401
+                           PENDING_ALTERNATIVES, RE23_BASELINES, RE23_WORLD_FILES, Alternative, check_interior)
+from .robustness import VERDICT_METRICS, local_verdict, robustness_table, robustness_verdict
+from .sweeps import GRIDS, load_sweep_file
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
@@ -46,6 +51,7 @@ __all__ = [
     "decide_alternative", "decide_alternatives", "verdict_table", "check_interior",
     "RE23_WORLD_FILES", "PENDING_ALTERNATIVES", "C_VALUES", "JOINT_CLAIMS", "c_map_variants", "c_map_config",
     "c_map_dir", "compute_c_map", "c_map_data", "decide_c_map", "c_map_table", "joint_table", "joint_answer",
+    "C8_YARDSTICKS", "experiment_means", "decide_c8",
 ]
 
 VERDICT_CODES = {"supported": "S", "not supported": "N", "contradicted": "C", "inconclusive": "I"}
@@ -352,3 +358,43 @@ def joint_answer(long: pd.DataFrame, claims: Sequence[str] = JOINT_CLAIMS) -> st
     best = {c: [f"{C:g}" for C, v in zip(jt["C"], jt[c]) if v == "supported"] for c in claims}
     s += " Supported (bbn) at: " + "; ".join(f"{c} C = {', '.join(b)}" if b else f"{c} none" for c, b in best.items())
     return s + "."
+
+
+# --- C8: the yardstick of its rule ------------------------------------------------------------------
+def experiment_means(data_dir: Path, agents: Sequence[str],
+                     metrics: Sequence[str] = VERDICT_METRICS) -> dict[str, dict[str, dict[str, float]]]:
+    """``{metric: {setting: {agent: mean over runs}}}`` of `agents` in the default experiments of `data_dir`."""
+    out: dict[str, dict[str, dict[str, float]]] = {m: {} for m in metrics}
+    for name in EXPERIMENTS:
+        arrays, _ = load(name, Path(data_dir))
+        for m in metrics:
+            values = cl.metric_values(arrays, m)
+            missing = [a for a in agents if a not in values]
+            if missing:
+                raise ValueError(f"the default data of {name} lack agent(s) {', '.join(missing)}")
+            out[m][name] = {a: float(np.mean(values[a])) for a in agents}
+    return out
+
+
+def decide_c8(data_dir: Path, variant: str = "bbn") -> pd.DataFrame:
+    """C8 under each yardstick of `C8_YARDSTICKS`, from the sweeps in ``data_dir/sweeps`` and the
+    experiments: one row per (yardstick, metric, setting) with ``local_spread``, ``between_agents``,
+    ``local_ratio``, ``sem_median`` and ``part_verdict``, and the yardstick's ``verdict`` and
+    ``statistic`` (`robustness_verdict`).  Empty until every sweep exists."""
+    files = sorted(p for p in (Path(data_dir) / "sweeps").glob("*.npz") if not p.name.endswith(".world.npz"))
+    results = [load_sweep_file(f) for f in files]
+    if not {(e, a) for e in EXPERIMENTS for a in GRIDS} <= {(r.sweep.experiment, r.sweep.agent) for r in results}:
+        return pd.DataFrame()
+    rows = []
+    for label, (description, extra) in C8_YARDSTICKS.items():
+        means = experiment_means(data_dir, extra) if extra else None
+        verdict, statistic = robustness_verdict(results, variant, extra_agents=means)
+        for m in VERDICT_METRICS:
+            df = robustness_table(results, m, None if means is None else means[m])
+            for r in df[df["agent"] == variant].set_index("setting").loc[list(EXPERIMENTS)].reset_index().itertuples():
+                rows.append({"yardstick": label, "description": description, "metric": m, "setting": r.setting,
+                             "local_spread": r.local_spread, "between_agents": r.between_agents,
+                             "local_ratio": r.local_ratio, "sem_median": r.sem_median,
+                             "part_verdict": local_verdict(r.local_ratio, r.local_spread, r.sem_median),
+                             "verdict": verdict, "statistic": statistic})
+    return pd.DataFrame(rows)
