@@ -5,6 +5,7 @@ sensitivity analysis and the C map, the sweep heatmaps.  Each returns a
 from __future__ import annotations
 
 import re
+from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -25,8 +26,9 @@ from ..analysis.robustness import VERDICT_METRICS
 from ..analysis.sweeps import SweepResult
 from ..engine.experiments import EXPERIMENTS
 from .plots import agent_style, style
+from .style import _wrap
 
-__all__ = ["VERDICT_COLORS", "forest_figure", "verdict_grid_figure", "c_map_figure", "plot_heatmap", "heatmap_figure",
+__all__ = ["VERDICT_COLORS", "FOREST_MARKS", "forest_figure", "verdict_grid_figure", "c_map_figure", "plot_heatmap", "heatmap_figure",
            "crossval_figure", "scaling_figure"]
 
 
@@ -36,18 +38,28 @@ VERDICT_COLORS = {"supported": "#009E73", "not supported": "#56B4E9", "contradic
                   "inconclusive": "#BBBBBB", PENDING: "#FFFFFF"}
 
 
-def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("primary",)):
-    """Forest plot of every part of the rows with a role in `roles` (a `Figure`, not in pyplot).
+#: The right-margin marks of the forest plot: what a part claims of BBN against its baseline.
+FOREST_MARKS = {"better": (">", "BBN better"), "worse": ("<", "BBN worse"), "not worse": ("≥", "BBN not worse")}
 
-    x is the standardized difference d / pooled SD with its 95% BCa CI likewise scaled,
-    oriented so that right = BBN better (higher reward, lower error, time or spread);
-    the right margin shows what the claim expects (``>`` better, ``<`` worse, ``>=`` not
-    worse); the dashed lines are +-MDE (Cohen's d); colour = the part's verdict.
+
+def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("primary",), c8: pd.DataFrame | None = None):
+    """Forest plot of every part of the rows with a role in `roles`, and of C8 (a `Figure`, not in pyplot).
+
+    One convention, stated on the axis: x is the standardised difference δ = d / pooled SD, where
+    d = mean(BBN) - mean(baseline) as in paper/claims.md, multiplied by -1 for a metric where lower
+    is better (an error, a time, a spread), so that right = BBN better on every row; its 95% BCa CI
+    likewise.  The right margin shows what the claim expects (`FOREST_MARKS`, keyed in the legend);
+    the dashed lines are +-MDE (as a δ); colour = the part's verdict.  `c8`
+    (`bbn.analysis.sensitivity.decide_c8`) adds C8 below, on its own scale: BBN's local ratio per
+    setting and metric under each yardstick (robust below 1).
     """
     items = [(r, pr) for r in results if r.role in roles for pr in r.parts]
+    has_c8 = c8 is not None and not c8.empty
     with style():
-        fig = Figure(figsize=(8.0, 0.26 * len(items) + 1.4))
-        ax = fig.add_subplot()
+        n8 = len(c8) if has_c8 else 0
+        fig = Figure(figsize=(8.6, 0.26 * len(items) + 0.2 * n8 + 2.2 + (0.9 if has_c8 else 0.0)))
+        grid = fig.add_gridspec(2 if has_c8 else 1, 1, height_ratios=[len(items) + 2, n8 + 3] if has_c8 else [1])
+        ax = fig.add_subplot(grid[0])
         for y, (r, pr) in enumerate(items):
             m, row = METRICS[pr.part.metric], pr.row
             good = 1.0 if m.higher_is_better else -1.0
@@ -56,8 +68,8 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
             col = VERDICT_COLORS[pr.verdict]
             ax.plot([lo, hi], [y, y], color=col, lw=2.2, solid_capstyle="butt")
             ax.plot([good * row["diff"] / sd], [y], "o", color=col, ms=4.5, mec="black", mew=0.4)
-            mark = {"better": ">", "worse": "<", "not worse": ">="}[pr.part.relation]
-            ax.text(1.01, y, mark, transform=ax.get_yaxis_transform(), va="center", fontsize=8)
+            ax.text(1.01, y, FOREST_MARKS[pr.part.relation][0], transform=ax.get_yaxis_transform(), va="center",
+                    fontsize=8)
         if items:
             mde = items[0][1].row["mde_d"]
             for v in (-mde, mde):
@@ -65,35 +77,94 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
         ax.axvline(0, color="black", lw=0.8)
         ax.set_yticks(range(len(items)))
         ax.set_yticklabels([f"{r.claim.id} {agent_style(pr.variant).label} vs {agent_style(pr.part.baseline).label}"
-                            f" · {pr.part.metric}"
-                            for r, pr in items], fontsize=7)
+                            f" · {pr.part.metric}" for r, pr in items], fontsize=7)
         ax.set_ylim(len(items) - 0.5, -0.5)
         ax.grid(axis="y", visible=False)
-        ax.set_xlabel("standardized difference d / pooled SD (95% BCa CI); right: BBN better")
+        ax.set_xlabel("δ = d / pooled SD, signed so that right = BBN better (d = mean(BBN) − mean(baseline),\n"
+                      "× −1 for errors, times and spreads); bar: 95% BCa CI; dashed: ± MDE", fontsize=8)
         handles = [Line2D([], [], color=VERDICT_COLORS[v], lw=2.2, label=v) for v in VERDICTS]
-        ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.06, 1.0),
+        ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.05, 1.0),
                   title="part verdict", title_fontsize=7)
-        ax.set_title("Claims of section 5: every part (right margin: what the claim expects; dashed: +-MDE)",
-                     fontsize=9)
+        key = "\n".join(f"{mark}   {words}" for mark, words in FOREST_MARKS.values())
+        ax.text(1.06, 0.80, f"right margin: what the\nclaim expects\n{key}", transform=ax.transAxes, fontsize=7,
+                va="top", linespacing=1.5)
+        ax.set_title("Claims of section 5: every part of every claim (C1–C7 here, C8 below)" if has_c8 else
+                     "Claims of section 5: every part of C1–C7", fontsize=9)
+        if has_c8:
+            _c8_panel(fig.add_subplot(grid[1]), c8)
         fig.tight_layout()
     return fig
 
+
+def _c8_panel(ax: Axes, c8: pd.DataFrame) -> None:
+    """C8 in the forest figure: BBN's local ratio of each (yardstick, metric, setting), coloured by the
+    part's verdict; a filled dot for the rule's yardstick, an open one for each alternative."""
+    labels = []
+    for y, r in enumerate(c8.itertuples()):
+        default = r.yardstick == c8["yardstick"].iloc[0]
+        col = VERDICT_COLORS[r.part_verdict]
+        ax.plot([r.local_ratio], [y], "o", ms=5.5, color=col, mec=col if default else col,
+                mfc=col if default else "white", mew=1.4)
+        labels.append(f"C8 BBN · {r.metric} · {r.setting}" + ("" if default else " (+ ε-greedy)"))
+    ax.axvline(1.0, color="black", lw=0.8)
+    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    ax.set_ylim(len(labels) - 0.5, -0.5)
+    ax.grid(axis="y", visible=False)
+    ax.set_xlim(0, max(1.5, float(np.nanmax(c8["local_ratio"])) * 1.1))
+    yardsticks = list(dict.fromkeys(c8["yardstick"]))
+    handles = [Line2D([], [], ls="none", marker="o", color="0.3", mfc="0.3" if k == 0 else "white", label=lab)
+               for k, lab in enumerate(f"yardstick: {y}" for y in yardsticks)]
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.05, 1.0))
+    verdicts = ", ".join(f"{y}: {v}" for y, v in c8.groupby("yardstick", sort=False)["verdict"].first().items())
+    ax.set_xlabel("C8: BBN's local ratio = local spread (C and γ halved or doubled) / between-agent gap;"
+                  f" below 1: robust\nC8 verdict: {verdicts}", fontsize=8)
+
+
+def _parts_key(long: pd.DataFrame, keys: Sequence[tuple[str, str]]) -> list[str]:
+    """One line per claim: its parts in the order of the cell codes (paper/claims.md), e.g.
+    ``C7: spread_cum_reward_final vs ζ-R-Max, ζ-EB, ε-greedy; then spread_l1_final vs the same``."""
+    first = long[long["alternative"] == long["alternative"].iloc[0]]
+    lines = []
+    for claim in dict.fromkeys(c for c, _ in keys):
+        variant = next(v for c, v in keys if c == claim)
+        parts = first[(first["claim"] == claim) & (first["variant"] == variant)]
+        groups: dict[str, list[str]] = {}
+        for r in parts.itertuples():
+            groups.setdefault(r.metric, []).append(agent_style(r.baseline).label)
+        bits = [f"{m} vs {', '.join(b)}" for m, b in groups.items()]
+        same = len({tuple(b) for b in groups.values()}) == 1 and len(bits) > 1
+        lines.append(f"{claim}: " + (bits[0] + "; then " + "; then ".join(f"{m} vs the same" for m in list(groups)[1:])
+                                     if same else "; ".join(bits)))
+    return lines
+
+
+def _ink(rgba: Sequence[float]) -> str:
+    """Text colour that reads on a cell of colour `rgba` (over white): black on pale, white on dark."""
+    r, g, b, a = rgba
+    lum = sum(w * (a * c + 1.0 - a) for w, c in zip((0.299, 0.587, 0.114), (r, g, b)))
+    return "white" if lum < 0.5 else ("black" if a == 1.0 else "0.2")
+
+
 def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
     """Heatmap-like grid of the verdicts (a `Figure`): rows (claim, BBN), columns the alternatives;
-    colour = the claim's verdict, text = its parts' codes; pale = the alternative does not touch the row."""
+    colour = the claim's verdict, text = its parts' codes (white on dark cells, black on pale ones);
+    pale = the alternative does not touch the row.  A key under the grid says which letter is
+    which part and what S, N, I and C mean."""
     keys = list(dict.fromkeys(zip(long["claim"], long["variant"])))
     labels = list(dict.fromkeys(long["alternative"]))
+    key = _parts_key(long, keys)
     with style():
-        fig = Figure(figsize=(0.95 * len(labels) + 3.2, 0.36 * len(keys) + 1.9))
-        ax = fig.add_subplot()
+        fig = Figure(figsize=(0.95 * len(labels) + 3.2, 0.36 * len(keys) + 2.3 + 0.17 * len(key)))
+        grid = fig.add_gridspec(2, 1, height_ratios=[0.36 * len(keys) + 1.2, 0.17 * len(key) + 0.45])
+        ax = fig.add_subplot(grid[0])
         img = np.ones((len(keys), len(labels), 4))
         for i, (claim, variant) in enumerate(keys):
             for j, lab in enumerate(labels):
                 text, affected = _cell(long, lab, claim, variant)
                 verdict, codes = text.split(" (")
                 img[i, j] = to_rgba(VERDICT_COLORS[verdict], 1.0 if affected else 0.25)
-                ax.text(j, i, codes.rstrip(")"), ha="center", va="center", fontsize=6.5,
-                        color="black" if affected else "0.55")
+                ax.text(j, i, codes.rstrip(")"), ha="center", va="center", fontsize=6.5, color=_ink(img[i, j]),
+                        fontweight="bold" if affected else "normal")
         ax.imshow(img, aspect="auto", interpolation="nearest")
         ax.set_xticks(range(len(labels)))
         ax.set_xticklabels(labels, rotation=35, ha="right", fontsize=8)
@@ -110,15 +181,23 @@ def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
         ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
                   title="claim verdict" + ("\n(pale: not affected)" if not long["affected"].all() else ""),
                   title_fontsize=7)
-        ax.set_title(title or "Verdicts under each interpretation (cell text: part verdicts S/N/C/I)", fontsize=9)
+        ax.set_title(title or "Verdicts under each interpretation", fontsize=9)
+        note = fig.add_subplot(grid[1])
+        note.set_axis_off()
+        text = ("Cell text: the verdict of each part of the claim, one letter per part, in the order of "
+                "paper/claims.md: S supported, N not supported, I inconclusive, C contradicted (e.g. C7's NNINNS: "
+                "reward spread vs ζ-R-Max N, vs ζ-EB N, vs ε-greedy I; L1 spread N, N, S).\n" + "\n".join(key))
+        note.text(0.0, 1.0, _wrap(text, fig.get_figwidth() - 1.0, chars_per_inch=15.5), transform=note.transAxes,
+                  va="top", ha="left", fontsize=7, linespacing=1.4)
         fig.tight_layout()
     return fig
 
+
 def c_map_figure(long: pd.DataFrame):
     """The C verdict map (a `Figure`): rows (claim, BBN), columns the C values, colour = the claim's
-    verdict, text = its parts' codes."""
-    return verdict_grid_figure(long, title="Verdicts of the claims at each C of eq. 5 "
-                                           "(cell text: part verdicts S/N/C/I)")
+    verdict, text = its parts' codes (keyed under the grid)."""
+    return verdict_grid_figure(long, title="Verdicts of the claims at each C of eq. 5")
+
 
 def plot_heatmap(ax, result: SweepResult, metric: str = "cum_reward_final", *, cmap: str = "viridis",
                  fmt: str = "{:.0f}", vmin: float | None = None, vmax: float | None = None):
@@ -202,12 +281,14 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
 
 
 def crossval_figure(table: pd.DataFrame, variants: Sequence[str] = ("re23", "default")):
-    """Mean cumulative reward and 95% t-interval per agent: Re23's code next to ours, per variant."""
+    """Mean cumulative reward and 95% t-interval per agent: Re23's code next to ours, per variant,
+    titled with the world and the number of runs."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(variants), figsize=(4.2 * len(variants), 3.4), sharey=True, layout="constrained")
+    fig, axes = plt.subplots(1, len(variants), figsize=(4.2 * len(variants), 3.8), sharey=True, layout="constrained")
     axes = np.atleast_1d(axes)
     x = np.arange(len(crossval.BASELINES))
+    names = {"re23": "under Re23's conventions (--conventions re23)", "default": "under this artifact's defaults"}
     for ax, variant in zip(axes, variants):
         t = table.loc[variant].loc[list(crossval.BASELINES)]
         half_re23, half_ours = st.t.ppf(0.975, t.re23_n - 1), st.t.ppf(0.975, t.ours_n - 1)  # 95% t-intervals
@@ -216,11 +297,15 @@ def crossval_figure(table: pd.DataFrame, variants: Sequence[str] = ("re23", "def
         for xi, (_, r) in zip(x, t.iterrows()):
             if r.verdict == "differs":
                 ax.annotate("differs", (xi, max(r.ours, r.re23) + 60), ha="center", fontsize=7, color="C3")
-        ax.set_xticks(x, [crossval.LABELS[a] for a in crossval.BASELINES], rotation=30, ha="right")
-        ax.set_title(f"{variant} conventions", fontsize=9)
+        ax.set_xticks(x, [agent_style(a).label for a in crossval.BASELINES], rotation=30, ha="right")
+        ax.set_title(names.get(variant, f"{variant} conventions"), fontsize=9)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_ylabel("cumulative reward at step 3000")
+    runs = sorted({int(n) for n in table["ours_n"]} | {int(n) for n in table["re23_n"]})
+    world = Path(crossval.RE23_WORLD).stem
+    axes[0].set_ylabel("cumulative reward at the last step")
     axes[0].legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"The five baselines against Re23's code on its world {world}: cumulative reward, mean ± 95% CI "
+                 f"of {' or '.join(map(str, runs))} runs", fontsize=10)
     return fig
 
 
@@ -248,7 +333,7 @@ def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
                 S_end, t_end = n_states[measured][-1], 1e6 * np.median(t[measured][-1])
                 S_ref = np.array([n_states[0], S_end], dtype=float)
                 ax.plot(S_ref, t_end * (S_ref / S_end) ** power, color="0.5", linewidth=1.1, linestyle=linestyle,
-                        zorder=0, label=f"slope {power} reference")
+                        zorder=0, label=f"slope {power} reference (through BBN {label.split(' ')[1]})")
             sizes = n_states[np.isfinite(arrays["times"][:, r]).all(axis=2).any(axis=0)]
             ax.set(xscale="log", yscale="log", xlabel="number of states S (grid side squared)",
                    title=f"{n} run{'s' if n > 1 else ''} (agent-steps = {n} x steps)")
@@ -257,7 +342,7 @@ def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
             ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1,
                       title="log-log slope [95% CI]: all sizes; 3 largest sizes", title_fontsize=8.5)
         axes[0].set_ylabel("wall time per agent-step (µs)")
-        fig.suptitle(title, fontsize=11.5)
+        fig.suptitle(_wrap(title, fig.get_figwidth(), chars_per_inch=10.5), fontsize=11.5)
     return fig
 
 
@@ -268,5 +353,6 @@ def _scaling_series(ax: Axes, label: str, n_states: np.ndarray, times: np.ndarra
     S, us = n_states[measured], 1e6 * times[measured]
     ax.plot(np.repeat(S, us.shape[1]), us.ravel(), marker, color=color, alpha=0.35, markersize=4, linestyle="none")
     a, b = fits[f"{label}|{n}|all sizes"], fits[f"{label}|{n}|3 largest"]
+    name = f"{agent_style(agent).label} ({label.split('(')[1].rstrip(')')} layout)"  # "bbn (slot)" -> "BBN (slot layout)"
     ax.plot(S, np.median(us, axis=1), color=color, linestyle=linestyle, marker=marker, markersize=5,
-            label=f"{label}: {a[0]:.2f} [{a[1]:.2f}, {a[2]:.2f}]; top 3: {b[0]:.2f} [{b[1]:.2f}, {b[2]:.2f}]")
+            label=f"{name}: {a[0]:.2f} [{a[1]:.2f}, {a[2]:.2f}]; top 3: {b[0]:.2f} [{b[1]:.2f}, {b[2]:.2f}]")

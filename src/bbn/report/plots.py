@@ -35,6 +35,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.layout_engine import PlaceHolderLayoutEngine
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 from scipy import stats
 
 from .. import io
@@ -52,6 +53,7 @@ __all__ = [
     "mark_changes",
     "cumulative_reward_panel",
     "transition_error_panel",
+    "final_values_inset",
     "policy_value_error_panel",
     "PANELS",
     "curves_figure",
@@ -169,15 +171,46 @@ def cumulative_reward_panel(
 
 
 def transition_error_panel(
-    ax: Axes, arrays: Mapping[str, np.ndarray], agents: Sequence[str], *, changes: bool = True
+    ax: Axes, arrays: Mapping[str, np.ndarray], agents: Sequence[str], *, changes: bool = True,
+    final_inset: bool = True,
 ) -> list[Line2D]:
-    """Fig. 1c / Fig. 2 right: mean over (s, a) of the L1 distance between true and learned P."""
+    """Fig. 1c / Fig. 2 right: mean over (s, a) of the L1 distance between true and learned P;
+    with `final_inset`, the final values in an inset (`final_values_inset`)."""
     lines = []
     for agent in agents:
         err = np.asarray(arrays["transition_error_l1"][_agent_row(arrays, agent)])
         lines.append(curve_band(ax, _steps(err.shape[1]), err, agent))
     ax.set_ylim(bottom=0.0)
+    if final_inset:
+        final_values_inset(ax, arrays, agents)
     return _finish(ax, arrays, lines, "transition_error", changes)
+
+
+def final_values_inset(ax: Axes, arrays: Mapping[str, np.ndarray], agents: Sequence[str],
+                       bounds: tuple[float, float, float, float] = (0.56, 0.45, 0.41, 0.40)) -> Axes:
+    """An inset of `ax` (at `bounds`, axes fractions; upper right, where the decayed L1 curves leave
+    room) with each agent's L1 error after the last step: mean and 95% CI of the mean over runs
+    (`mean_band`), on an axis zoomed to them.  Differences such as C2's (0.155 against 0.170) are
+    invisible on the panel's 0-1.75 scale, and readable here."""
+    inset = ax.inset_axes(bounds)
+    n_steps = np.asarray(arrays["transition_error_l1"]).shape[-1]
+    for k, agent in enumerate(agents):
+        final = np.asarray(arrays["transition_error_l1"][_agent_row(arrays, agent)])[:, -1:]
+        mean, low, high = (float(v[0]) for v in mean_band(final))
+        st = agent_style(agent)
+        inset.errorbar([mean], [k], xerr=[[mean - low], [high - mean]], fmt=st.marker, color=st.color, ms=4,
+                       capsize=2.5, elinewidth=1.2, markeredgecolor="white", markeredgewidth=0.4)
+    inset.set_yticks(range(len(agents)), [agent_style(a).label for a in agents])
+    inset.set_ylim(len(agents) - 0.5, -0.5)
+    inset.tick_params(labelsize=7, length=2, pad=1.5)
+    inset.xaxis.set_major_locator(MaxNLocator(3))
+    inset.grid(axis="y", visible=False)
+    inset.set_title(f"step {n_steps}: mean ± 95% CI", fontsize=7, loc="right", pad=2)
+    inset.set_facecolor("white")
+    inset.set_zorder(5)
+    for side in ("top", "right"):
+        inset.spines[side].set_visible(True)
+    return inset
 
 
 def policy_value_error_panel(

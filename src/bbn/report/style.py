@@ -1,6 +1,7 @@
 """The look of every figure: one palette, one style per agent, the rcParams, axis labels.
 
-Each agent has one colour (Okabe & Ito's colour-blind-safe palette), one display name,
+Each agent has one colour (Okabe & Ito's colour-blind-safe palette; Paul Tol's for the KL-UCB
+variants), one display name,
 one line style and one marker in every figure (`agent_style`): no two agents share both
 line style and marker, so the curves stay apart in a grayscale print.  An agent this
 module does not know (an extension such as ``bbn-toy``) gets a deterministic fallback.
@@ -55,17 +56,20 @@ class AgentStyle:
 
 #: The style of every registered agent (`bbn.agents.REGISTRY`).
 AGENT_STYLES: dict[str, AgentStyle] = {
-    # the paper's four: four line styles and four markers
+    # the paper's four: four hues far apart (ζ-R-Max and ζ-EB must never read as two blues), four line
+    # styles and four markers
     "bbn": AgentStyle("BBN", OKABE_ITO["vermillion"], "-", "o", 0.00),
     "zeta-rmax": AgentStyle("ζ-R-Max", OKABE_ITO["blue"], "--", "s", 0.025),
-    "zeta-eb": AgentStyle("ζ-EB", OKABE_ITO["sky blue"], "-.", "^", 0.05),
+    "zeta-eb": AgentStyle("ζ-EB", OKABE_ITO["reddish purple"], "-.", "^", 0.05),
     "epsilon-greedy": AgentStyle("ε-greedy", OKABE_ITO["black"], ":", "D", 0.075),
-    # the companions: other markers again
-    "bbn-ns": AgentStyle("BBN-ns", OKABE_ITO["reddish purple"], "--", "v", 0.0125),
-    "rmax": AgentStyle("R-Max", OKABE_ITO["bluish green"], "-.", "P", 0.0375),
+    # the companions (drawn with BBN, not with the baselines above): other markers again
+    "bbn-ns": AgentStyle("BBN-ns", OKABE_ITO["bluish green"], "--", "v", 0.0125),
+    "rmax": AgentStyle("R-Max", OKABE_ITO["sky blue"], (0, (7, 1.5)), "P", 0.0375),
     "beb": AgentStyle("BEB", OKABE_ITO["orange"], (0, (6, 1.5, 1.5, 1.5, 1.5, 1.5)), "X", 0.0625),
-    "bbn-klucb": AgentStyle("BBN (KL-UCB)", OKABE_ITO["vermillion"], ":", "o", 0.05),
-    "bbn-ns-klucb": AgentStyle("BBN-ns (KL-UCB)", OKABE_ITO["reddish purple"], "-.", "v", 0.0625),
+    # the KL-UCB variants, drawn over their UCB originals: their own colour (Paul Tol's "bright"
+    # scheme, colour-blind safe), marker and line style, so that overlapping curves stay apart
+    "bbn-klucb": AgentStyle("BBN (KL-UCB)", "#AA3377", (0, (1, 1.5)), "*", 0.05),
+    "bbn-ns-klucb": AgentStyle("BBN-ns (KL-UCB)", "#4477AA", (0, (5, 1.5, 1, 1.5, 1, 1.5)), "h", 0.0625),
 }
 
 #: Colours for agents not in `AGENT_STYLES` (Paul Tol's "muted" scheme, also
