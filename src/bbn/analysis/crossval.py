@@ -231,7 +231,16 @@ def verdict_markdown(
         "",
         f"**Rule (stated before the numbers).** {VERDICT_RULE} Here the margin is +-{margin:.1f}.",
         "",
+        "Terms and abbreviations (CI, BCa, SE, equivalence margin, ...): [`glossary.md`](glossary.md).",
+        "",
     ]
+    odd = [(v, a, r) for (v, a), r in table.iterrows() if v in ("re23", "default") and r.verdict == "agrees"
+           and (r.ci_low > 0 or r.ci_high < 0)]
+    for v, a, r in odd[:1]:  # agreement is equivalence, not a test of zero: say so where it looks odd
+        lines += [f"An agent can *agree* with a small permutation p and a CI that excludes 0 ({LABELS.get(a, a)} under "
+                  f"`{v}`: p = {r.perm_p:.2g}, CI [{r.ci_low:+.0f}, {r.ci_high:+.0f}]): agreement is tested against "
+                  f"the equivalence margin (+-{margin:.1f}), not against 0, so a real difference smaller than the "
+                  "margin agrees.", ""]
     for variant in table.index.get_level_values("variant").unique():
         t = table.loc[variant]
         title = {"re23": "Under the re23 convention profile", "default": "Under the default conventions"}.get(

@@ -52,9 +52,17 @@ per-run metric: d = mean(BBN) - mean(baseline) over the runs.
   are Holm-adjusted within the family. The deciding p-value is the two-sided permutation
   test of d ({N_RESAMPLES:,} resamples). For the variance parts it is the Brown-Forsythe test.
 - **CI.** The {1 - ALPHA:.0%} BCa bootstrap interval of d ({N_RESAMPLES:,} resamples).
-- **MDE.** The minimum detectable effect: the smallest Cohen's d that a two-sided two-sample
-  t test at alpha = {ALPHA} detects with power {POWER} at these sample sizes
-  ({stats.min_detectable_effect(20, 20, ALPHA, POWER):.2f} for 20 vs 20), times the pooled SD of the two samples. It is the smallest effect this design reliably sees.
+- **Holm p = {len(BASELINES) * 2 / (N_RESAMPLES + 1):.4f} is the floor of this design**, not an estimate: a two-sided
+  permutation p-value counts the observed split among the resamples, so it is at least
+  2 / ({N_RESAMPLES:,} + 1) = {2 / (N_RESAMPLES + 1):.4f}, and Holm multiplies the smallest p of a family of
+  {len(BASELINES)} by {len(BASELINES)} (and keeps the adjusted p in order), so no Holm p of a permutation test is
+  lower. It means that no resample was as extreme as the data. (The Brown-Forsythe p of a
+  variance part has no such floor.)
+- **MDE.** The minimum detectable effect: the smallest standardised difference d/SD (d divided
+  by the pooled SD of the two samples, Cohen's effect size) that a two-sided two-sample t test
+  at alpha = {ALPHA} detects with power {POWER} at these sample sizes
+  ({stats.min_detectable_effect(20, 20, ALPHA, POWER):.2f} for 20 vs 20), times the pooled SD of the two samples, so
+  that it is in the metric's units, as d is. It is the smallest effect this design reliably sees.
 - **"BBN better than B"** (strict; "worse" is the same with the direction reversed; for an
   error or a time, better means lower):
   - *supported*: d points the claimed way and Holm p < {ALPHA};

@@ -45,11 +45,11 @@ FOREST_MARKS = {"better": (">", "BBN better"), "worse": ("<", "BBN worse"), "not
 def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("primary",), c8: pd.DataFrame | None = None):
     """Forest plot of every part of the rows with a role in `roles`, and of C8 (a `Figure`, not in pyplot).
 
-    One convention, stated on the axis: x is the standardised difference δ = d / pooled SD, where
+    One convention, stated on the axis: x is the standardised difference d/SD = d / pooled SD (not δ: δ is eq. 6's discount), where
     d = mean(BBN) - mean(baseline) as in paper/claims.md, multiplied by -1 for a metric where lower
     is better (an error, a time, a spread), so that right = BBN better on every row; its 95% BCa CI
     likewise.  The right margin shows what the claim expects (`FOREST_MARKS`, keyed in the legend);
-    the dashed lines are +-MDE (as a δ); colour = the part's verdict.  `c8`
+    the dashed lines are +-MDE (as a d/SD); colour = the part's verdict.  `c8`
     (`bbn.analysis.sensitivity.decide_c8`) adds C8 below, on its own scale: BBN's local ratio per
     setting and metric under each yardstick (robust below 1).
     """
@@ -80,8 +80,9 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
                             f" · {pr.part.metric}" for r, pr in items], fontsize=7)
         ax.set_ylim(len(items) - 0.5, -0.5)
         ax.grid(axis="y", visible=False)
-        ax.set_xlabel("δ = d / pooled SD, signed so that right = BBN better (d = mean(BBN) − mean(baseline),\n"
-                      "× −1 for errors, times and spreads); bar: 95% BCa CI; dashed: ± MDE", fontsize=8)
+        ax.set_xlabel("standardised difference d/SD = d / pooled SD, signed so that right = BBN better\n"
+                      "(d = mean(BBN) − mean(baseline), × −1 for errors, times and spreads); bar: 95% BCa CI; "
+                      "dashed: ± MDE", fontsize=8)
         handles = [Line2D([], [], color=VERDICT_COLORS[v], lw=2.2, label=v) for v in VERDICTS]
         ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.05, 1.0),
                   title="part verdict", title_fontsize=7)
