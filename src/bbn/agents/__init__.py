@@ -159,10 +159,11 @@ def discover() -> list[str]:
     """Import every module of this package and load every ``bbn.agents`` entry point, so that the
     `register` and `register_index` lines they hold run; returns what was loaded, in order.
 
-    Runs once when the package is imported (below); a second call registers the same names
-    again.  The modules are imported in name order (those whose name starts with ``_`` are
-    skipped); an entry point that fails to load raises ImportError naming it (a half-registered
-    extension would otherwise fail later, far from its cause).
+    Runs once when the package is imported (below); a second call imports nothing new (Python
+    keeps imported modules) and only runs again the entry points that name a function.  The
+    modules are imported in name order (those whose name starts with ``_`` are skipped); an
+    entry point that fails to load raises ImportError naming it (a half-registered extension
+    would otherwise fail later, far from its cause).
     """
     loaded = []
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
