@@ -68,8 +68,15 @@ rc = main(["run", "stationary", "--quick", "--agents", "bbn", "bbn-moss", "--set
 rc = rc or main(["run", "stationary", "--quick", "--agents", "bbn", "--set", "bbn.index=moss",
                  "--out", {str(out / "index")!r}, "--quiet"])
 main(["agents"])
+# the README's sweep, at the quick size
+from bbn.analysis.sweeps import Sweep, run_sweeps
+sweep = Sweep("stationary", "bbn-moss", {{"C": (1.25, 2.5, 5.0, 10.0), "gamma": (0.9, 0.95)}}).quick()
+(result,) = run_sweeps([sweep], {str(out / "sweep")!r}, progress=False)
+assert result.mean("cum_reward_final").shape == (4, 2)
 sys.exit(rc)
 """
+    assert 'Sweep("stationary", "bbn-moss", {"C": (1.25, 2.5, 5.0, 10.0), "gamma": (0.9, 0.95)})' in \
+        _readme_block("from bbn.analysis.sweeps import Sweep, run_sweeps")  # the sweep below is the README's
     res = _python(code, tmp_path, src)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "bbn-moss: BBN with the MOSS index" in res.stdout
