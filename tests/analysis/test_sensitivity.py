@@ -101,7 +101,7 @@ def test_tiny_end_to_end(tmp_path):
     assert text == markdown.sensitivity_markdown(long, alts, cl.decide_robustness(tmp_path))
     assert "| C8 | - | pending (sweeps) |" in text and str(tmp_path) not in text
     fig = figures.verdict_grid_figure(long)
-    assert len(fig.axes) == 1
+    assert len(fig.axes) == 2 and "S supported" in fig.axes[1].texts[0].get_text()  # the grid and its key
 
 
 def test_alternatives_need_current_default_data(tmp_path):
@@ -213,7 +213,7 @@ def test_c_map_tiny_end_to_end(tmp_path):
     assert answer.startswith(("Yes", "No"))
     text = markdown.c_map_markdown(long)
     assert text == markdown.c_map_markdown(long) and answer in text and str(tmp_path) not in text
-    assert len(figures.c_map_figure(long).axes) == 1
+    assert len(figures.c_map_figure(long).axes) == 2  # the grid and its key
 
 
 def test_c_map_detects_data_from_other_defaults(tmp_path):
