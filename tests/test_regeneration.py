@@ -26,6 +26,8 @@ from bbn import io
 from bbn.engine.experiments import EXPERIMENTS, ExperimentConfig, data_paths, run, world_path
 from bbn.report.compare import compare_npz, file_verdict
 
+pytestmark = pytest.mark.slow  # about a minute: not in the quick selection (`make test QUICK=1`)
+
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
 def test_committed_data_regenerate_by_the_stated_rule(name, tmp_path):
