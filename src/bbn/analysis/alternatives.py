@@ -124,6 +124,10 @@ ALTERNATIVES: tuple[Alternative, ...] = (
                 "bbn and bbn-ns: cr_i and cr_e are both sums over the pair's visits, not means "
                 "(`internal='sum'`, `external='sum'`)", EXPERIMENTS,
                 overrides=tuple((a, p, "sum") for a in ("bbn", "bbn-ns") for p in ("internal", "external"))),
+    Alternative("exact-ties", "B6 ties",
+                "every agent breaks ties only between exactly equal values (`tie_tol=0`), so rounding in the "
+                "last bits, which differs between CPUs, decides near-ties (on this machine's BLAS kernel)",
+                EXPERIMENTS, overrides=tuple((a, "tie_tol", 0.0) for a in AGENTS)),
 )
 
 #: Every baseline under Re23's conventions (the profile ``ExperimentConfig.conventions = "re23"``).
