@@ -174,9 +174,7 @@ def project(tmp_path, monkeypatch):
     """A project root holding copies of committed data files; `io`'s folders restored after the test."""
     from bbn import io
 
-    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
-        monkeypatch.setattr(io, name, getattr(io, name))
-    monkeypatch.setenv("BBN_ROOT", str(io.ROOT))
+    monkeypatch.setenv("BBN_ROOT", str(io.paths().root))  # --root sets it: restored after the test
     root = tmp_path / "project"
     (root / "data").mkdir(parents=True)
     for name in ("stationary.npz", "stationary.json", "stationary.world.npz", "world_census.json"):
@@ -220,14 +218,12 @@ def test_a_result_of_the_same_config_in_data_is_reused_not_rewritten(project, ca
 def test_a_relative_world_is_read_from_the_working_directory_not_from_root(tmp_path, capsys, monkeypatch):
     from bbn import io
 
-    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
-        monkeypatch.setattr(io, name, getattr(io, name))
-    monkeypatch.setenv("BBN_ROOT", str(io.ROOT))
+    monkeypatch.setenv("BBN_ROOT", str(io.paths().root))  # --root sets it: restored after the test
     old_root, root, here = tmp_path / "old", tmp_path / "given", tmp_path / "here"
     for seed, folder in enumerate((old_root, root, here), start=4):
         assert main(["world", "--seed", str(seed), "--out", str(folder / "w.npz")]) == 0
     capsys.readouterr()
-    monkeypatch.setattr(io, "ROOT", old_root)  # the root before --root is applied holds a w.npz too
+    monkeypatch.setenv("BBN_ROOT", str(old_root))  # the root before --root is applied holds a w.npz too
     run = ("run", "stationary", "--runs", "2", "--steps", "20", "--agents", "bbn", "--world", "w.npz",
            "--root", str(root), "--quiet")
     monkeypatch.chdir(here)
@@ -247,14 +243,11 @@ def test_a_relative_world_is_read_from_the_working_directory_not_from_root(tmp_p
 def test_an_unwritable_default_folder_names_what_the_user_gave(tmp_path, capsys, monkeypatch):
     from bbn import io
 
-    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
-        monkeypatch.setattr(io, name, getattr(io, name))
     monkeypatch.delenv("BBN_ROOT", raising=False)
     root = tmp_path / "a project"
     (root / "data").mkdir(parents=True)
     (root / "build").write_text("a file where the build folder would go")  # unwritable, even for root
-    io.set_root(root)
-    monkeypatch.delenv("BBN_ROOT")  # as found from the working directory
+    monkeypatch.chdir(root)  # the root as found from the working directory (no $BBN_ROOT)
     rc, _, err = run_main(capsys, "run", "stationary", "--quick")
     assert rc == 2 and len(err.strip().splitlines()) == 1
     assert "--root" not in err and "the project root" in err and shlex.quote(str(root)) in err, err

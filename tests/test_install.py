@@ -56,7 +56,7 @@ def installed(tmp_path_factory):
 
 def test_the_wheel_runs_not_the_checkout(installed, tmp_path):
     python, _, site, env = installed
-    out = _run([str(python), "-c", "import bbn, bbn.io as io; print(bbn.__file__); print(io.ROOT)"],
+    out = _run([str(python), "-c", "import bbn, bbn.io as io; print(bbn.__file__); print(io.paths().root)"],
                cwd=tmp_path, env=env).splitlines()
     assert Path(out[0]).is_relative_to(site), out[0]  # the installed package, not src/
     assert Path(out[1]) == tmp_path.resolve()  # not a repository: the current directory

@@ -48,15 +48,40 @@ def test_bbn_root_wins(tmp_path):
 @pytest.mark.skipif(bool(os.environ.get("BBN_ROOT", "").strip()), reason="BBN_ROOT names another root")
 def test_this_checkout_resolves_to_itself():
     """The test suite runs from the repository, so the module-level paths point into it."""
-    assert io.ROOT == REPO
-    assert (io.DATA_DIR, io.FIGURES_DIR, io.PAPER_DIR) == (REPO / "data", REPO / "figures", REPO / "paper")
-    assert "site-packages" not in io.ROOT.parts
+    p = io.paths()
+    assert p.root == REPO
+    assert (p.data, p.figures, p.paper, p.build) == (REPO / "data", REPO / "figures", REPO / "paper", REPO / "build")
+    assert p.quick == REPO / "build" / "quick"
+    assert "site-packages" not in p.root.parts
 
 
-def test_paths_are_computed_at_import_from_the_rule(tmp_path):
+def test_paths_are_resolved_when_used_not_at_import(tmp_path, monkeypatch):
+    one, two = _fake_repo(tmp_path / "one"), _fake_repo(tmp_path / "two")
+    monkeypatch.setenv("BBN_ROOT", str(one))
+    assert io.paths().root == one.resolve() and io.paths().data == one.resolve() / "data"
+    monkeypatch.setenv("BBN_ROOT", str(two))  # the same process, the module already imported
+    assert io.paths().root == two.resolve()
+    io.paths.cache_clear()
+    assert io.paths().root == two.resolve()
+    monkeypatch.delenv("BBN_ROOT")
+    monkeypatch.chdir(one / "notebooks" / "deep")  # found from the working directory of the call
+    assert io.paths().root == one.resolve()
+    assert io.paths(two).paper == two.resolve() / "paper"  # an explicit root wins
+    assert not {"ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR", "QUICK_ROOT"} & set(vars(io))  # no module state
+
+
+def test_set_root_sets_the_variable_and_nothing_else(tmp_path, monkeypatch):
+    monkeypatch.setenv("BBN_ROOT", str(io.paths().root))
+    before = dict(vars(io))
+    assert io.set_root(tmp_path / "x") == (tmp_path / "x").resolve()
+    assert os.environ["BBN_ROOT"] == str((tmp_path / "x").resolve()) and io.paths().root == (tmp_path / "x").resolve()
+    assert {k for k in vars(io) if vars(io)[k] is not before.get(k)} == set()  # no global rebound
+
+
+def test_paths_are_computed_from_the_rule(tmp_path):
     repo = _fake_repo(tmp_path)
     env = {k: v for k, v in os.environ.items() if k != "BBN_ROOT"}
-    code = "from bbn import io; print(io.ROOT); print(io.DATA_DIR); print(io.git_commit())"
+    code = "from bbn import io; print(io.paths().root); print(io.paths().data); print(io.git_commit())"
     lines = subprocess.run([sys.executable, "-c", code], cwd=repo / "notebooks", env=env, capture_output=True,
                            text=True, check=True).stdout.splitlines()
     assert lines == [str(repo.resolve()), str(repo.resolve() / "data"), "unknown"]  # no git repository there
@@ -75,9 +100,7 @@ def test_git_commit_reads_the_resolved_repository(tmp_path):
 
 
 def test_cli_root_flag_writes_under_root(tmp_path, monkeypatch):
-    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
-        monkeypatch.setattr(io, name, getattr(io, name))  # set_root changes them: undone after the test
-    monkeypatch.setenv("BBN_ROOT", str(io.ROOT))
+    monkeypatch.setenv("BBN_ROOT", str(io.paths().root))  # --root sets it: restored after the test
     root = tmp_path / "project"
     rc = cli.main(["run", "stationary", "--quick", "--agents", "bbn", "--runs", "2", "--steps", "30", "--quiet",
                    "--root", str(root)])
@@ -92,9 +115,7 @@ def test_cli_root_flag_writes_under_root(tmp_path, monkeypatch):
 def test_cli_root_unwritable_names_the_flag(tmp_path, monkeypatch, capsys):
     if os.geteuid() == 0:
         pytest.skip("root can write anywhere")
-    for name in ("ROOT", "DATA_DIR", "FIGURES_DIR", "PAPER_DIR"):
-        monkeypatch.setattr(io, name, getattr(io, name))
-    monkeypatch.setenv("BBN_ROOT", str(io.ROOT))
+    monkeypatch.setenv("BBN_ROOT", str(io.paths().root))  # --root sets it: restored after the test
     locked = tmp_path / "locked"
     locked.mkdir(mode=0o500)
     assert cli.main(["run", "stationary", "--quick", "--root", str(locked)]) == 2

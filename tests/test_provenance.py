@@ -110,7 +110,7 @@ def test_the_cpu_falls_back_without_proc_cpuinfo(monkeypatch):
 
 
 def _expected_code_state():
-    return io.code_state(io.ROOT)
+    return io.code_state(io.paths().root)
 
 
 def test_experiment_sidecars_record_platform_and_code_state(tmp_path):

@@ -29,7 +29,7 @@ from bbn.report.compare import compare_npz, file_verdict
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
 def test_committed_data_regenerate_by_the_stated_rule(name, tmp_path):
-    committed, side = data_paths(name, io.DATA_DIR)
+    committed, side = data_paths(name, io.paths().data)
     if not committed.is_file():
         pytest.skip(f"no committed data/{name}.npz yet (run `make figures`)")
     meta = json.loads(side.read_text())
@@ -40,7 +40,7 @@ def test_committed_data_regenerate_by_the_stated_rule(name, tmp_path):
     path, computed = run(cfg, tmp_path, progress=False)
     assert computed
     verdicts = {}
-    for old, new in ((committed, path), (world_path(name, io.DATA_DIR), world_path(name, tmp_path))):
+    for old, new in ((committed, path), (world_path(name, io.paths().data), world_path(name, tmp_path))):
         verdicts[old.name] = compare_npz(old, new, old.name)
         status, text = file_verdict(verdicts[old.name])
         assert status != "differs", f"{old.name}: {text}"

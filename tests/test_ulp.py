@@ -28,7 +28,7 @@ import bbn.agents.klucb_agents as klucb_agents
 import bbn.agents.planners as planners
 from bbn.agents import CONVENTIONS, INDICES, REGISTRY, convention_overrides, make_config
 from bbn.agents.base import CountModel
-from bbn.engine.runner import run_experiment
+from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world import kernels
 from bbn.world.schedules import SingleChange
 
@@ -85,8 +85,8 @@ def _run(name: str, profile: str, tie_tol: float | None = None):
     kw = convention_overrides(profile, name)
     if tie_tol is not None:
         kw["tie_tol"] = tie_tol
-    res = run_experiment([(name, make_config(name, **kw))], n_runs=N_RUNS, n_steps=N_STEPS, seed=3,
-                         schedule=SingleChange(step=CHANGE), eval_every=20, progress=False, keep_agents=True)
+    res = run_experiment([(name, make_config(name, **kw))], RunSpec(n_runs=N_RUNS, n_steps=N_STEPS, seed=3,
+                         schedule=SingleChange(step=CHANGE), eval_every=20, progress=False, keep_agents=True))
     agent = res.meta["final"][0][0]
     return res, agent
 

@@ -17,19 +17,40 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shlex
 import sys
-from dataclasses import replace
 from pathlib import Path
-from typing import Sequence
+from typing import Literal, Sequence, get_args, get_origin
 
 from . import io
 
 __all__ = ["main", "run_folder"]
 
-#: The settings `run` accepts, as its help shows them (the config checks the name itself;
-#: tests/test_startup.py checks this text against `bbn.engine.experiments.EXPERIMENTS`).
-_EXPERIMENTS_HELP = "stationary, single-change or periodic-change (the paper's settings i, ii and iii)"
+#: `run`'s flag of each `ExperimentConfig` field whose flag is not ``--field-name`` ("experiment": the
+#: positional argument); the errors of the lower layers name fields, `_flag_names` maps them to these.
+_FLAGS = {"name": "experiment", "n_runs": "--runs", "n_steps": "--steps", "world_file": "--world",
+          "overrides": "--set", "out": "--out"}
+#: Fields that are not options of `run` (a list of world files is a config or Python setting).
+_NOT_OPTIONS = ("world_files",)
+#: What an option's help adds to its field's docstring.
+_NOTES = {
+    "world_file": "a relative path is read from the working directory, like --out and --root (not from --root)",
+    "overrides": "AGENT.PARAM=VALUE; repeatable",
+    "conventions": "an explicit --set still wins",
+}
+
+
+def _flag(field: str) -> str:
+    return _FLAGS.get(field, "--" + field.replace("_", "-"))
+
+
+def _flag_names(message: str) -> str:
+    """`message` with each backquoted config field (```n_steps```) written as `run`'s flag (```--steps```)."""
+    from .engine.config import ExperimentConfig
+
+    known = {f: _flag(f) for f in ExperimentConfig.__dataclass_fields__ if f not in _NOT_OPTIONS} | {"out": "--out"}
+    return re.sub(r"`([a-z_]+)(?=[` ])", lambda m: "`" + known.get(m.group(1), m.group(1)), message)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,16 +62,16 @@ class _UsageError(Exception):
     pass
 
 
-def _int_at_least(low: int, what: str):
-    """An argparse type: an integer >= `low`, else an error naming the flag (`what`: its description)."""
+def _int_at_least(low: int | None, what: str):
+    """An argparse type: an integer (>= `low` unless None), else an error naming the flag (`what`: its description)."""
     def for_flag(flag: str):
         def parse(text: str) -> int:
             try:
                 v = int(text)
             except ValueError:
                 v = None
-            if v is None or v < low:
-                raise argparse.ArgumentTypeError(f"`{flag}` must be a {what}; got {text!r}")
+            if v is None or (low is not None and v < low):
+                raise argparse.ArgumentTypeError(f"`{flag}` must be {what}; got {text!r}")
             return v
 
         return parse
@@ -58,8 +79,8 @@ def _int_at_least(low: int, what: str):
     return for_flag
 
 
-_positive_int = _int_at_least(1, "positive integer")
-_seed = _int_at_least(0, "non-negative integer")
+_integer = _int_at_least(None, "an integer")  # the config checks the range (its error names the field)
+_seed = _int_at_least(0, "a non-negative integer")
 
 
 def _path(flag: str):
@@ -81,6 +102,54 @@ def _cells(text: str) -> tuple[int, ...]:
     return cells
 
 
+def _shown_default(value) -> str:
+    """A field's default as the help shows it."""
+    if value is None or value == ():
+        return "none"
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, tuple):
+        return " ".join(str(v) for v in value)
+    return str(value)
+
+
+def _add_config_options(r: argparse.ArgumentParser) -> None:
+    """`run`'s arguments, one per `ExperimentConfig` field (`bbn.engine.config.config_fields`: name,
+    type, default, docstring); every option defaults to None, "not given", so that `--quick` and the
+    config's own defaults apply under it."""
+    from .engine.config import EXPERIMENTS, ExperimentConfig, config_fields
+
+    for name, kind, default, doc in config_fields(ExperimentConfig):
+        if name in _NOT_OPTIONS:
+            continue
+        flag, note = _flag(name), _NOTES.get(name)
+        text = (doc.rstrip(".") + (f"; {note}" if note else "")).replace("%", "%%")
+        if name == "name":
+            r.add_argument(flag, help=f"{text}: {', '.join(EXPERIMENTS)}")
+            continue
+        text += f" (default: {_shown_default(default)})"
+        kw: dict = {"dest": name, "default": None, "help": text}
+        if kind is bool:
+            kw["action"] = "store_true"
+        elif kind is int:
+            kw.update(type=(_seed if name == "seed" else _integer)(flag), metavar="N")
+        elif get_origin(kind) is Literal:
+            kw["choices"] = get_args(kind)
+        elif name == "agents":
+            kw.update(nargs="+", metavar="NAME")
+        elif name == "red":
+            kw.update(type=_cells, metavar="CELLS")
+        elif name == "overrides":
+            kw.update(action="append", metavar="AGENT.PARAM=VALUE")
+        elif name == "conventions":
+            from .agents import CONVENTIONS
+
+            kw["metavar"] = "{" + ",".join(CONVENTIONS) + "}"
+        else:  # a file name
+            kw.update(type=_path(flag), metavar="FILE.npz")
+        r.add_argument(flag, **kw)
+
+
 def _build_parser() -> _Parser:
     from .pipeline import add_arguments  # the step names only: no step module loads
 
@@ -88,22 +157,7 @@ def _build_parser() -> _Parser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     r = sub.add_parser("run", help="run an experiment and write <experiment>.npz and .json (see --out)")
-    r.add_argument("experiment", help=_EXPERIMENTS_HELP)
-    r.add_argument("--agents", nargs="+", metavar="NAME", help="agents to run (default: all)")
-    r.add_argument("--runs", type=_positive_int("--runs"), help="independent runs (default 20)")
-    r.add_argument("--steps", type=_positive_int("--steps"), help="steps per run (default 3000)")
-    r.add_argument("--seed", type=_seed("--seed"), default=0, help="root seed (default 0)")
-    r.add_argument("--world", type=_path("--world"), metavar="FILE.npz",
-                   help="a world file instead of the generated grid world; a relative path is read from the "
-                   "working directory, like --out and --root (not from --root)")
-    r.add_argument("--world-per-run", action="store_true", help="give each run its own generated world")
-    r.add_argument("--red", type=_cells, metavar="CELLS", help="cells the changes touch, e.g. 6,7,8,12")
-    r.add_argument("--change-mode", choices=("derange-actions", "swap-states"), help="single-change mode")
-    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="AGENT.PARAM=VALUE",
-                   help="override an agent parameter (repeatable)")
-    r.add_argument("--conventions", default="default", metavar="{default,re23}",
-                   help="convention profile of the baselines: default, or re23 (the independent replication's "
-                   "code); an explicit --set still wins")
+    _add_config_options(r)
     r.add_argument("--out", type=_path("--out"), metavar="DIR",
                    help="output directory (default: the committed data/ of the project root when it holds this "
                    "very config, reused and never rewritten; else build/quick/data for the plain --quick preset, "
@@ -111,7 +165,8 @@ def _build_parser() -> _Parser:
     r.add_argument("--root", type=_path("--root"), metavar="DIR", help="project root (default: $BBN_ROOT, else the "
                    "repository holding the current directory, else the current directory)")
     r.add_argument("--force", action="store_true", help="recompute even if cached data match the config")
-    r.add_argument("--quick", action="store_true", help="few runs and steps (smoke test)")
+    r.add_argument("--quick", action="store_true", help="the quick preset (smoke test): "
+                   f"{', '.join(f'{_flag(k)} {v}' for k, v in _quick().items())}; options given explicitly still win")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
     d = sub.add_parser("data", help="run the data steps every notebook reads (make data), cached")
@@ -127,6 +182,12 @@ def _build_parser() -> _Parser:
 
     sub.add_parser("agents", help="list agents with their parameters, defaults and meanings")
     return p
+
+
+def _quick() -> dict:
+    from .engine.config import QUICK
+
+    return QUICK
 
 
 def run_folder(cfg, root: Path) -> Path:
@@ -145,26 +206,42 @@ def _root_origin(args: argparse.Namespace) -> str:
     """How the user chose the project root, for a message: the flag, the variable, or neither."""
     if args.root is not None:
         return f"`--root` {shlex.quote(args.root)}"
+    root = shlex.quote(str(io.paths().root))
     if os.environ.get(io.ROOT_ENV, "").strip():
-        return f"the project root {shlex.quote(str(io.ROOT))} (from ${io.ROOT_ENV})"
-    return f"the project root {shlex.quote(str(io.ROOT))} (found from the working directory)"
+        return f"the project root {root} (from ${io.ROOT_ENV})"
+    return f"the project root {root} (found from the working directory)"
+
+
+def _config(args: argparse.Namespace):
+    """The `ExperimentConfig` of `run`'s arguments: the options given, over the `--quick` preset,
+    over the config's defaults."""
+    from .engine.config import QUICK, ExperimentConfig, config_fields, parse_override
+
+    given = {name: getattr(args, name) for name, *_ in config_fields(ExperimentConfig)
+             if name not in _NOT_OPTIONS and getattr(args, name, None) is not None}
+    given["name"] = args.experiment
+    if "agents" in given:
+        given["agents"] = tuple(given["agents"])
+    agents = given.get("agents", ExperimentConfig.__dataclass_fields__["agents"].default)
+    if "overrides" in given:
+        given["overrides"] = tuple(parse_override(o, agents) for o in given["overrides"])
+    return ExperimentConfig(**{**(QUICK if args.quick else {}), **given})
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    origin = _root_origin(args)  # before --root is applied: set_root also sets $BBN_ROOT
+    try:
+        return _run(args)
+    except ValueError as exc:  # the lower layers name config fields; the user gave flags
+        raise ValueError(_flag_names(str(exc))) from None
+
+
+def _run(args: argparse.Namespace) -> int:
+    origin = _root_origin(args)  # before --root is applied: set_root sets $BBN_ROOT
     if args.root is not None:
         io.set_root(args.root)  # first: the folders below, and the sidecar's git commit, are the given root's
-    from .agents import ALL_AGENTS
-    from .engine.experiments import QUICK, ExperimentConfig, _cached, check_memory, data_paths, parse_override, run
+    from .engine.experiments import _cached, check_memory, data_paths, run
 
-    agents = tuple(args.agents) if args.agents else ALL_AGENTS
-    overrides = tuple(parse_override(o, agents) for o in args.overrides)
-    cfg = ExperimentConfig(name=args.experiment, agents=agents, seed=args.seed, overrides=overrides,
-                           world_file=args.world, world_per_run=args.world_per_run, conventions=args.conventions)
-    if args.quick:
-        cfg = replace(cfg, **QUICK)
-    changes = {"n_runs": args.runs, "n_steps": args.steps, "red": args.red, "change_mode": args.change_mode}
-    cfg = replace(cfg, **{k: v for k, v in changes.items() if v is not None})
+    cfg = _config(args)
     if cfg.world_file:
         from .world.mdp import load_world
 
@@ -174,15 +251,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
                              f"the working directory, {shlex.quote(os.getcwd())})")
         load_world(world)  # fail before any work on a malformed world
     check_memory(cfg)  # a too-large request fails before any folder is made
+    paths = io.paths()
     if args.out is not None:
         out = io.check_writable(Path(args.out), "--out")
     else:
-        if not args.force and _cached(cfg, io.DATA_DIR, warn=False):  # the committed result: reused, not rewritten
+        if not args.force and _cached(cfg, paths.data, warn=False):  # the committed result: reused, not rewritten
             if not args.quiet:
-                print(f"up to date (same config hash): {data_paths(cfg.name, io.DATA_DIR)[0]}")
+                print(f"up to date (same config hash): {data_paths(cfg.name, paths.data)[0]}")
             return 0
         try:
-            out = io.check_writable(run_folder(cfg, io.ROOT), named=f"{origin}: its folder")
+            out = io.check_writable(run_folder(cfg, paths.root), named=f"{origin}: its folder")
         except ValueError as exc:
             raise ValueError(f"{exc}; choose another folder with `--out DIR`") from None
     path, computed = run(cfg, out, force=args.force, progress=None if not args.quiet else False)

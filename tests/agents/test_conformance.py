@@ -20,7 +20,7 @@ import pytest
 from bbn.agents import REGISTRY, make_agent
 from bbn.agents.base import field_ranges, parse_range
 from bbn.agents.slots import SLOT_AGENTS
-from bbn.engine.runner import run_experiment
+from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.mdp import TabularMDP
 from bbn.world.slots import make_large_gridworld
 
@@ -36,7 +36,7 @@ def random_world(seed: int = 0, n_states: int = S, n_actions: int = A) -> Tabula
 
 
 def _run(name, world, **kw):
-    return run_experiment([(name, None)], world=world, progress=False, measure=False, **kw)
+    return run_experiment([(name, None)], RunSpec(world=world, progress=False, measure=False, **kw))
 
 
 def _agent(res):
@@ -172,12 +172,12 @@ def test_per_run_parameters_batch_equals_each_run_alone(name, conventions):
     assert per_run, "no numeric field takes per-run values"
     w, runs = random_world(4, n_states=14 if name == "rmax" else S), [0, 1, 0]  # R-Max re23: noisy cell 13
     cfg = REGISTRY[name].config(**{**base, **per_run})
-    batch = run_experiment([(name, cfg)], world=w, progress=False, measure=False, n_runs=3, runs=runs,
-                           n_steps=120, seed=3)
+    batch = run_experiment([(name, cfg)], RunSpec(world=w, progress=False, measure=False, n_runs=3, runs=runs,
+                           n_steps=120, seed=3))
     for j, r in enumerate(runs):
         alone_cfg = REGISTRY[name].config(**{**base, **{k: v[j] for k, v in per_run.items()}})
-        alone = run_experiment([(name, alone_cfg)], world=w, progress=False, measure=False, n_runs=1, runs=[r],
-                               n_steps=120, seed=3)
+        alone = run_experiment([(name, alone_cfg)], RunSpec(world=w, progress=False, measure=False, n_runs=1, runs=[r],
+                               n_steps=120, seed=3))
         assert np.array_equal(batch.reward_ext[:, j], alone.reward_ext[:, 0]), j
         assert np.array_equal(batch.reward_int[:, j], alone.reward_int[:, 0]), j
 
@@ -265,7 +265,7 @@ def test_a_model_free_toy_agent_passes_check_agent_and_gets_nan_model_measures(m
     check_agent(TOY)
     check_agent(TOY, ToyConfig(step_size=(0.5, 0.2, 0.9)))  # per-run values, one per run of the batch
     monkeypatch.setitem(REGISTRY, "toy", TOY)
-    res = run_experiment([("toy", None), ("bbn", None)], n_runs=2, n_steps=40, eval_every=10, progress=False)
+    res = run_experiment([("toy", None), ("bbn", None)], RunSpec(n_runs=2, n_steps=40, eval_every=10, progress=False))
     assert np.isnan(res.transition_error_l1[0]).all() and np.isnan(res.policy_value_error[0]).all()
     assert np.isfinite(res.transition_error_l1[1]).all() and np.isfinite(res.reward_ext).all()
     assert (res.reward_int[0] != 0).any()

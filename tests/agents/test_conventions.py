@@ -9,7 +9,7 @@ import pytest
 from bbn.agents import CONVENTIONS, convention_overrides, make_agent, make_config
 from bbn.cli import main
 from bbn.engine.experiments import ExperimentConfig, parse_override
-from bbn.engine.runner import run_experiment
+from bbn.engine.runner import RunSpec, run_experiment
 
 
 def _step(agent, s, a, r, s_next, t=0):
@@ -107,9 +107,9 @@ def test_beb_informative_prior_is_the_true_p_and_runs_stay_independent(grid_worl
     agent = make_agent("beb", cfg, 1, 25, 5)
     agent.set_true_model(grid_world.P[None])
     np.testing.assert_allclose(agent._prior_f.reshape(25, 5, 25), 2.0 * grid_world.P)
-    batch = run_experiment([("beb", cfg)], n_runs=3, n_steps=120, world=grid_world, progress=False)
-    alone = run_experiment([("beb", cfg)], runs=[2], n_steps=120, world=grid_world, progress=False)
-    again = run_experiment([("beb", cfg)], n_runs=3, n_steps=120, world=grid_world, progress=False)
+    batch = run_experiment([("beb", cfg)], RunSpec(n_runs=3, n_steps=120, world=grid_world, progress=False))
+    alone = run_experiment([("beb", cfg)], RunSpec(runs=[2], n_steps=120, world=grid_world, progress=False))
+    again = run_experiment([("beb", cfg)], RunSpec(n_runs=3, n_steps=120, world=grid_world, progress=False))
     np.testing.assert_array_equal(batch.reward_ext[:, 2], alone.reward_ext[:, 0])
     np.testing.assert_array_equal(batch.reward_ext, again.reward_ext)
 

@@ -18,7 +18,7 @@ from bbn.agents.klucb_agents import (
 )
 from bbn.agents.equations import argmax_random, ucb_index
 from bbn.agents.klucb import scalar_klucb_reference
-from bbn.engine.runner import run_experiment
+from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.schedules import PeriodicChange, SingleChange, Stationary
 
 LO, HI = DEFAULT_Q_BOUNDS
@@ -72,7 +72,7 @@ def test_the_quality_the_index_sees_stays_in_the_a_priori_interval(name, schedul
             self._index = lambda q, n_s, n_sa, C: (seen.append(q.copy()), inner(q, n_s, n_sa, C))[1]
 
     monkeypatch.setitem(REGISTRY, "spy", AgentSpec(type(cfg), Spy, "records the index input"))
-    run_experiment([("spy", cfg)], n_runs=3, schedule=schedule, **QUICK)
+    run_experiment([("spy", cfg)], RunSpec(n_runs=3, schedule=schedule, **QUICK))
     lo, hi = q_interval(cfg.gamma, 25, reading=getattr(cfg, "reading", None), delta=getattr(cfg, "delta", None))
     q = np.stack(seen)
     assert len(seen) == QUICK["n_steps"] and lo <= q.min() and q.max() <= hi
@@ -255,9 +255,9 @@ def test_agents_run_with_finite_outputs_and_batch_independence(schedule):
               ("bbn-klucb", make_config("bbn-klucb", q_map="state-range", klucb_c=3.0)),
               ("bbn-ns-klucb", make_config("bbn-ns-klucb", reading="discounted-ucb"))]
     kw = dict(schedule=schedule, seed=4, **QUICK)
-    batch = run_experiment(agents, n_runs=3, **kw)
+    batch = run_experiment(agents, RunSpec(n_runs=3, **kw))
     for arr in (batch.reward_ext, batch.reward_int, batch.transition_error_l1, batch.policy_value_error):
         assert np.isfinite(arr).all()
-    alone = run_experiment(agents, n_runs=3, runs=[2], **kw)
+    alone = run_experiment(agents, RunSpec(n_runs=3, runs=[2], **kw))
     assert np.array_equal(batch.reward_ext[:, 2], alone.reward_ext[:, 0])
     assert np.array_equal(batch.transition_error_l1[:, 2], alone.transition_error_l1[:, 0])

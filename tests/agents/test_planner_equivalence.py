@@ -21,7 +21,7 @@ import bbn.agents.planning as planning
 from bbn.agents import CONVENTIONS, convention_overrides, make_config
 from bbn.agents.planners import PolicyIteration, value_iteration
 from bbn.agents.planning import PlanningAgent
-from bbn.engine.runner import run_experiment
+from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.mdp import policy_iteration
 from bbn.world.schedules import SingleChange
 
@@ -45,7 +45,7 @@ def _models(name: str, n_steps: int, n_runs: int = 3) -> list[tuple[np.ndarray, 
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(PlanningAgent, "_plan", record)
-        run_experiment([(name, None)], n_runs=n_runs, n_steps=n_steps, seed=3, progress=False, measure=False)
+        run_experiment([(name, None)], RunSpec(n_runs=n_runs, n_steps=n_steps, seed=3, progress=False, measure=False))
     return out
 
 
@@ -66,8 +66,8 @@ def test_planner_is_policy_iteration(name, convention):
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(PlanningAgent, "_plan", checked)
-        run_experiment([(name, _config(name, convention))], n_runs=4, n_steps=300, seed=1,
-                       progress=False, measure=False)
+        run_experiment([(name, _config(name, convention))], RunSpec(n_runs=4, n_steps=300, seed=1,
+                       progress=False, measure=False))
     assert seen["steps"] == 300 and seen["switches"] > 0  # the policies did change along the way
 
 
@@ -111,8 +111,8 @@ def test_gamma_per_run_equals_each_run_alone():
 
 @pytest.mark.parametrize("planner", ["policy-iteration", "value-iteration"])
 def test_agent_plans_with_a_gamma_array_as_with_the_scalar(planner):
-    res = run_experiment([("rmax", make_config("rmax", planner=planner))], n_runs=3, n_steps=60, seed=2,
-                         progress=False, measure=False, keep_agents=True)
+    res = run_experiment([("rmax", make_config("rmax", planner=planner))], RunSpec(n_runs=3, n_steps=60, seed=2,
+                         progress=False, measure=False, keep_agents=True))
     agent = res.meta["final"][0][0]
     twin = copy.deepcopy(agent)
     cfg = copy.copy(twin.config)
@@ -129,9 +129,9 @@ def _trajectory(name: str, profile: str, seed: int, reference: bool):
         if reference:
             mp.setattr(planning, "PolicyIteration", reference_planners.PolicyIteration)
             mp.setattr(planning, "value_iteration", reference_planners.value_iteration)
-        res = run_experiment([(name, make_config(name, **convention_overrides(profile, name)))], n_runs=4,
+        res = run_experiment([(name, make_config(name, **convention_overrides(profile, name)))], RunSpec(n_runs=4,
                              n_steps=400, seed=seed, schedule=SingleChange(step=200), eval_every=20,
-                             progress=False, keep_agents=True)
+                             progress=False, keep_agents=True))
     return res, res.meta["final"][0][0]
 
 

@@ -10,7 +10,7 @@ from bbn.agents import make_agent, make_config
 from bbn.agents.equations import zeta_from_counts
 from bbn.world.gridworld import GridConfig, intended_cell, make_gridworld, reachable_cells
 from bbn.world.mdp import value_iteration
-from bbn.engine.runner import run_experiment
+from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.schedules import PeriodicChange
 from bbn.agents.base import CountModel
 from bbn.world.slots import SlotWorld, first_occurrence, grid_successors, make_large_gridworld
@@ -154,8 +154,8 @@ def test_slot_bbn_is_the_dense_bbn_on_the_same_world(config):
     dense, _ = make_gridworld(0)
     slot = SlotWorld.from_dense(dense)
     kw = dict(n_runs=3, n_steps=400, seed=2, **QUICK)
-    a = run_experiment([("bbn", config)], world=slot, **kw)
-    b = run_experiment([("bbn", config)], world=dense, **kw)
+    a = run_experiment([("bbn", config)], RunSpec(world=slot, **kw))
+    b = run_experiment([("bbn", config)], RunSpec(world=dense, **kw))
     assert np.array_equal(a.reward_ext, b.reward_ext)  # same draws -> the same trajectory
     np.testing.assert_allclose(a.reward_int, b.reward_int, rtol=0, atol=1e-12)
     sa, da = a.meta["final"][0][0], b.meta["final"][0][0]
@@ -170,8 +170,8 @@ def test_slot_bbn_is_the_dense_bbn_on_the_same_world(config):
 def test_slot_bbn_on_a_world_where_slots_are_all_states():
     w = full_world(4)
     kw = dict(n_runs=2, n_steps=300, seed=1, **QUICK)
-    a = run_experiment([("bbn", None)], world=w, **kw)
-    b = run_experiment([("bbn", None)], world=w.to_dense(), **kw)
+    a = run_experiment([("bbn", None)], RunSpec(world=w, **kw))
+    b = run_experiment([("bbn", None)], RunSpec(world=w.to_dense(), **kw))
     assert np.array_equal(a.reward_ext, b.reward_ext)
     np.testing.assert_allclose(a.meta["final"][0][0].Q, b.meta["final"][0][0].Q, rtol=0, atol=1e-11)
 
@@ -208,7 +208,7 @@ def test_slot_zeta_rmax_follows_the_dense_equations_on_the_same_transitions():
 
 def test_slot_zeta_rmax_zeta_and_planning():
     w = make_large_gridworld(6, 6, seed=5)
-    res = run_experiment([("zeta-rmax", None)], world=w, n_runs=2, n_steps=500, seed=0, **QUICK)
+    res = run_experiment([("zeta-rmax", None)], RunSpec(world=w, n_runs=2, n_steps=500, seed=0, **QUICK))
     agent = res.meta["final"][0][0]
     assert isinstance(agent, SparseZetaRMaxAgent) and agent.config.planner == "value-iteration"
     cfg = agent.config
@@ -231,8 +231,8 @@ def test_slot_zeta_rmax_zeta_and_planning():
 
 
 def test_large_world_runs_fast_with_finite_outputs(world_100):
-    res = run_experiment([("bbn", None), ("zeta-rmax", None)], world=world_100, n_runs=2, n_steps=40, seed=0,
-                         **QUICK)
+    res = run_experiment([("bbn", None), ("zeta-rmax", None)], RunSpec(world=world_100, n_runs=2, n_steps=40, seed=0,
+                         **QUICK))
     assert res.reward_ext.shape == (2, 2, 40) and res.meta["n_states"] == 10_000
     assert np.isfinite(res.reward_ext).all() and np.isfinite(res.reward_int).all()
     for agent, _ in res.meta["final"]:
@@ -251,8 +251,8 @@ def test_slot_agent_memory_is_linear_in_states():
 def test_run_i_of_a_batch_equals_run_i_alone_on_a_slot_world():
     w = make_large_gridworld(8, 8, seed=3)
     agents = [("bbn", None), ("zeta-rmax", None)]
-    batch = run_experiment(agents, world=w, n_runs=4, n_steps=150, seed=7, progress=False, measure=False)
-    alone = run_experiment(agents, world=w, n_runs=4, runs=[2], n_steps=150, seed=7, progress=False, measure=False)
+    batch = run_experiment(agents, RunSpec(world=w, n_runs=4, n_steps=150, seed=7, progress=False, measure=False))
+    alone = run_experiment(agents, RunSpec(world=w, n_runs=4, runs=[2], n_steps=150, seed=7, progress=False, measure=False))
     assert np.array_equal(batch.reward_ext[:, 2], alone.reward_ext[:, 0])
     assert np.array_equal(batch.reward_int[:, 2], alone.reward_int[:, 0])
 
@@ -261,17 +261,17 @@ def test_unsupported_slot_runs_are_rejected():
     w = make_large_gridworld(5, 5, seed=0)
     kw = dict(n_runs=1, n_steps=5, progress=False)
     with pytest.raises(ValueError, match="`measure`"):
-        run_experiment([("bbn", None)], world=w, **kw)
+        run_experiment([("bbn", None)], RunSpec(world=w, **kw))
     with pytest.raises(ValueError, match="`schedule`"):
-        run_experiment([("bbn", None)], world=w, measure=False, schedule=PeriodicChange(period=2), **kw)
+        run_experiment([("bbn", None)], RunSpec(world=w, measure=False, schedule=PeriodicChange(period=2), **kw))
     with pytest.raises(ValueError, match="`world_per_run`"):
-        run_experiment([("bbn", None)], world=w, measure=False, world_per_run=True, **kw)
+        run_experiment([("bbn", None)], RunSpec(world=w, measure=False, world_per_run=True, **kw))
     with pytest.raises(ValueError, match="no slot-world implementation"):
-        run_experiment([("beb", None)], world=w, measure=False, **kw)
+        run_experiment([("beb", None)], RunSpec(world=w, measure=False, **kw))
     with pytest.raises(ValueError, match="`planner`"):
-        run_experiment([("zeta-rmax", make_config("zeta-rmax"))], world=w, measure=False, **kw)
+        run_experiment([("zeta-rmax", make_config("zeta-rmax"))], RunSpec(world=w, measure=False, **kw))
     with pytest.raises(TypeError, match="`config`"):
-        run_experiment([("bbn", make_config("bbn-ns"))], world=w, measure=False, **kw)
+        run_experiment([("bbn", make_config("bbn-ns"))], RunSpec(world=w, measure=False, **kw))
     with pytest.raises(TypeError, match="`succ`"):
         SparseBBNAgent(make_config("bbn"), 1, 25, 5)  # the dense constructor's arguments
 

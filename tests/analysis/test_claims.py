@@ -260,14 +260,14 @@ def test_markdown_is_deterministic_and_states_the_rule_first(tmp_path):
 
 
 def test_committed_claims_match_committed_data(tmp_path):
-    missing = [e for e in EXPERIMENTS if not (io.DATA_DIR / f"{e}.npz").is_file()]
+    missing = [e for e in EXPERIMENTS if not (io.paths().data / f"{e}.npz").is_file()]
     if missing:
         pytest.skip(f"data/ has no experiment file for {', '.join(missing)} yet (run the notebooks or `make data`)")
-    committed = io.ROOT / "paper" / "claims.md"
+    committed = io.paths().root / "paper" / "claims.md"
     assert committed.is_file(), "paper/claims.md is missing: execute notebooks/04_statistics.ipynb"
     for e in EXPERIMENTS:  # the sidecar exists and names its config: the markdown quotes it
-        assert json.loads((io.DATA_DIR / f"{e}.json").read_text())["config_hash"]
-    text = markdown.write_claims_markdown(io.DATA_DIR, tmp_path / "claims.md")
+        assert json.loads((io.paths().data / f"{e}.json").read_text())["config_hash"]
+    text = markdown.write_claims_markdown(io.paths().data, tmp_path / "claims.md")
     assert (tmp_path / "claims.md").read_text() == text
     assert text == committed.read_text(), (
         "paper/claims.md does not match data/: re-execute notebooks/04_statistics.ipynb")

@@ -25,7 +25,7 @@ FIGURE_PATH = (0, 5, 10, 15, 16, 17, 18, 19, 14)  # the optimal path of Lopes et
 
 @pytest.mark.parametrize("i", range(1, 11))
 def test_re23_worlds_load_with_their_meaning(i):
-    m = load_world(crossval.RE23_DIR / f"Stationary_-1_{i}.npz")
+    m = load_world(crossval.re23_dir() / f"Stationary_-1_{i}.npz")
     assert (m.n_states, m.n_actions, m.start, m.horizon) == (25, 5, 0, 30)
     expected_R = np.zeros(25)
     expected_R[[6, 7, 8, 12]], expected_R[14] = -1.0, 1.0
@@ -50,7 +50,7 @@ def test_re23_parameters_are_read_from_its_results_file():
 
 def _cum_reward(variant, tmp_path_factory, agents=crossval.BASELINES):
     cfg = crossval.crossval_config(variant)
-    committed = io.DATA_DIR / "crossval" / variant
+    committed = io.paths().data / "crossval" / variant
     if _cached(cfg, committed, summarise):
         out = committed
     else:  # runs of one agent are bit-identical to its runs among the five (agent order independence)

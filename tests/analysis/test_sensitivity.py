@@ -121,7 +121,7 @@ def test_re23_worlds_are_in_the_repository_and_fit_the_schedules():
 
     grid = GridConfig()
     for f in se.RE23_WORLD_FILES:
-        w = load_world(io.ROOT / f)
+        w = load_world(io.paths().root / f)
         assert w.P.shape == (25, 5, 25) and (w.start, w.horizon) == (0, 30)
         assert np.array_equal(w.R, np.where(np.isin(np.arange(25), grid.gray), -1.0, 0.0) + (np.arange(25) == 14))
         for s in range(25):  # the grid's moves: support on the reachable cells, intended move most likely
@@ -135,7 +135,7 @@ def test_re23_worlds_are_in_the_repository_and_fit_the_schedules():
 def test_world_files_run_i_on_file_i_mod_n(tmp_path):
     from bbn import io
     from bbn.world.mdp import load_world
-    from bbn.engine.runner import run_experiment
+    from bbn.engine.runner import RunSpec, run_experiment
 
     files = se.RE23_WORLD_FILES[:2]
     cfg = ExperimentConfig("periodic-change", agents=("bbn", "zeta-rmax"), n_runs=3, n_steps=120, period=40,
@@ -145,11 +145,11 @@ def test_world_files_run_i_on_file_i_mod_n(tmp_path):
     assert "world_files[i mod 2]" in meta["world"]
     assert se.config_from_meta(meta) == cfg
     # run 2 is on the first file: the same numbers as run 2 computed alone on that world
-    w0 = load_world(io.ROOT / files[0])
+    w0 = load_world(io.paths().root / files[0])
     from dataclasses import replace as dc_replace
     from bbn.world.gridworld import GridConfig
-    alone = run_experiment(cfg.agent_configs(), n_runs=3, n_steps=120, schedule=cfg.schedule(), eval_every=40,
-                           world=dc_replace(w0, layout=GridConfig().layout), runs=[2])
+    alone = run_experiment(cfg.agent_configs(), RunSpec(n_runs=3, n_steps=120, schedule=cfg.schedule(), eval_every=40,
+                           world=dc_replace(w0, layout=GridConfig().layout), runs=[2]))
     assert np.array_equal(alone.reward_ext[:, 0], a["reward_ext"][:, 2])
     assert np.array_equal(alone.transition_error_l1[:, 0], a["transition_error_l1"][:, 2])
     with pytest.raises(ValueError, match="world_files"):

@@ -9,7 +9,7 @@ import pytest
 from bbn.analysis import robustness, sweeps
 from bbn.report import figures
 from bbn.agents import make_config
-from bbn.engine.runner import run_experiment
+from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.schedules import SingleChange
 from bbn.analysis.sweeps import (
     GRIDS,
@@ -95,8 +95,8 @@ def test_a_cell_is_one_run_experiment_call_reduced_to_summary_metrics():
     _, cfg = sw.cells()[1]
     metrics, wall = run_cell(cfg)
     assert set(metrics) == set(METRICS) and wall > 0
-    res = run_experiment([("bbn", make_config("bbn", C=2.5, gamma=0.95))], n_runs=2, n_steps=60,
-                         schedule=SingleChange(step=30), progress=False)
+    res = run_experiment([("bbn", make_config("bbn", C=2.5, gamma=0.95))], RunSpec(n_runs=2, n_steps=60,
+                         schedule=SingleChange(step=30), progress=False))
     r, l1 = res.reward_ext[0], res.transition_error_l1[0]
     np.testing.assert_array_equal(metrics["cum_reward_final"], r.sum(axis=1))
     np.testing.assert_array_equal(metrics["l1_final"], l1[:, -1])
@@ -286,7 +286,7 @@ def test_notebook_contract(name):
 
     from bbn import io
 
-    nb = nbformat.read(io.ROOT / "notebooks" / name, as_version=4)
+    nb = nbformat.read(io.paths().root / "notebooks" / name, as_version=4)
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert "parameters" in code[0].metadata.get("tags", [])
     assert code[0].source.strip() == "QUICK = False\nOUT = None"

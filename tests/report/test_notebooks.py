@@ -12,7 +12,7 @@ import pytest
 from bbn import io
 from bbn.report import notebooks
 
-NOTEBOOKS = sorted((io.ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+NOTEBOOKS = sorted((io.paths().root / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 
 #: The figures each notebook must write (notebooks not listed: no error is enough).
 FIGURES = {
@@ -42,13 +42,13 @@ def _state(path):
 
 def _project_files(path):
     """The notebook and the project files it would write without `out` (none may change)."""
-    return [path, *(io.DATA_DIR / n for n in DATA.get(path.stem, [])),
-            *(io.FIGURES_DIR / f"{s}.{e}" for s in FIGURES.get(path.stem, []) for e in ("png", "pdf"))]
+    return [path, *(io.paths().data / n for n in DATA.get(path.stem, [])),
+            *(io.paths().figures / f"{s}.{e}" for s in FIGURES.get(path.stem, []) for e in ("png", "pdf"))]
 
 
 def _make_figures(root):
     """``make figures`` in quick mode into `root`, through the same targets as the main job."""
-    cmd = ["make", "--no-print-directory", "-C", str(io.ROOT), "figures", "QUICK=1", f"OUT={root}",
+    cmd = ["make", "--no-print-directory", "-C", str(io.paths().root), "figures", "QUICK=1", f"OUT={root}",
            "NO_VENV=1", f"PY={sys.executable}", "JOBS=2"]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
 
@@ -83,7 +83,7 @@ def test_notebook_runs_in_quick_mode(path, executed):
     tmp_path, before, proc, error = executed
     if error is not None:
         pytest.fail(error, pytrace=False)
-    assert f"{path.relative_to(io.ROOT).as_posix()}:" in proc.stdout  # executed, with its wall time
+    assert f"{path.relative_to(io.paths().root).as_posix()}:" in proc.stdout  # executed, with its wall time
     nb = nbformat.read(tmp_path / "notebooks" / path.name, as_version=4)
     assert not [o for c in nb.cells for o in c.get("outputs", []) if o.output_type == "error"]
     written = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file())
@@ -152,8 +152,8 @@ def test_stable_drops_timestamps_and_the_injected_cell():
 
 
 def test_quick_runs_never_default_to_the_project_folders():
-    assert notebooks.output_dirs(True, None) == io.output_dirs(notebooks.QUICK_OUT)
-    assert notebooks.output_dirs(False, None) == (io.DATA_DIR, io.FIGURES_DIR)
+    assert notebooks.output_dirs(True, None) == io.output_dirs(io.paths().quick)
+    assert notebooks.output_dirs(False, None) == (io.paths().data, io.paths().figures)
 
 
 def test_cli_reports_the_failing_cell_in_one_line(tmp_path, capsys):

@@ -81,7 +81,7 @@ def test_derangement_has_no_fixed_point():
 
 def test_single_change_permutes_actions_of_red_cells_only(grid_world):
     P = grid_world.P.copy()
-    SingleChange().apply(P, 900, np.random.default_rng(0), grid_world.layout)
+    SingleChange(step=900).apply(P, 900, np.random.default_rng(0), grid_world.layout)
     for s in range(25):
         if s in (6, 7, 8, 12):
             assert not np.allclose(P[s], grid_world.P[s])
@@ -94,7 +94,7 @@ def test_single_change_permutes_actions_of_red_cells_only(grid_world):
     np.testing.assert_allclose(P.sum(axis=2), 1.0)
 
 
-@pytest.mark.parametrize("schedule", [PeriodicChange(), SingleChange(mode="swap-states")])
+@pytest.mark.parametrize("schedule", [PeriodicChange(period=200), SingleChange(step=900, mode="swap-states")])
 def test_swaps_keep_rows_distributions_in_the_relative_frame(grid_world, schedule):
     P = grid_world.P.copy()
     rng = np.random.default_rng(1)
@@ -112,13 +112,13 @@ def test_swaps_keep_rows_distributions_in_the_relative_frame(grid_world, schedul
 
 def test_relative_swap_rejects_border_cells(grid_world):
     with pytest.raises(ValueError, match="`red`"):
-        PeriodicChange(cells=(0, 6)).apply(grid_world.P.copy(), 200, np.random.default_rng(0), grid_world.layout)
+        PeriodicChange(period=200, cells=(0, 6)).apply(grid_world.P.copy(), 200, np.random.default_rng(0), grid_world.layout)
 
 
 def test_periodic_change_steps():
-    assert PeriodicChange().change_steps(1000) == [200, 400, 600, 800]
-    assert SingleChange().change_steps(3000) == [900]
-    assert SingleChange().change_steps(500) == []
+    assert PeriodicChange(period=200).change_steps(1000) == [200, 400, 600, 800]
+    assert SingleChange(step=900).change_steps(3000) == [900]
+    assert SingleChange(step=900).change_steps(500) == []
 
 
 def test_tabular_mdp_validation():

@@ -36,7 +36,9 @@ from .stats import bootstrap_ci_mean_diff, permutation_test_mean_diff
 from ..agents import make_config
 
 __all__ = [
-    "RE23_DIR",
+    "re23_dir",
+    "RE23_RUNS",
+    "RE23_STEPS",
     "RE23_WORLD",
     "BASELINES",
     "TOLERANCE_FRACTION",
@@ -59,11 +61,16 @@ __all__ = [
     "write_markdown",
 ]
 
-#: Re23's worlds and results, copied into the repository (see its README.md).
-RE23_DIR = io.DATA_DIR / "external" / "re23"
 #: The world of the comparison, relative to the repository root (portable in the config hash).
 RE23_WORLD = "data/external/re23/Stationary_-1_1.npz"
-RESULTS_FILE = RE23_DIR / "results_Stationary_-1_1.json"
+#: Re23's own runs per agent and steps per run (its results file): the size of our side of the comparison.
+RE23_RUNS, RE23_STEPS = 20, 3000
+
+
+def re23_dir() -> Path:
+    """Re23's worlds and results, copied into the repository (see its README.md): under the
+    project's data folder (`bbn.io.paths`, resolved now)."""
+    return io.paths().data / "external" / "re23"
 #: Our five baselines, in the order of the tables.
 BASELINES = ("zeta-rmax", "zeta-eb", "rmax", "beb", "epsilon-greedy")
 TOLERANCE_FRACTION = 0.10
@@ -88,9 +95,11 @@ _GROUPS: dict[str, tuple[str, ...]] = {
 VARIANTS = ("re23", "default", *(f"only-{g}" for g in _GROUPS))
 
 
-def re23_results(path: Path = RESULTS_FILE) -> dict[str, Any]:
-    """The results file of Re23's own code (settings, metrics, per-agent runs)."""
-    return json.loads(Path(path).read_text())
+def re23_results(path: Path | None = None) -> dict[str, Any]:
+    """The results file of Re23's own code (settings, metrics, per-agent runs; default: its
+    Stationary_-1_1 results in `re23_dir`)."""
+    path = re23_dir() / "results_Stationary_-1_1.json" if path is None else Path(path)
+    return json.loads(path.read_text())
 
 
 #: Re23 parameter name -> our field, per agent (everything else is a convention or is equal).
@@ -147,7 +156,7 @@ def _variant_overrides(variant: str) -> tuple[str, tuple[tuple[str, str, Any], .
     return "default", tuple(extra)
 
 
-def crossval_config(variant: str = "re23", *, n_runs: int = 20, n_steps: int = 3000, seed: int = 0) -> ExperimentConfig:
+def crossval_config(variant: str = "re23", *, n_runs: int = RE23_RUNS, n_steps: int = RE23_STEPS, seed: int = 0) -> ExperimentConfig:
     """The experiment of one variant: our five baselines on Stationary_-1_1 with Re23's parameters."""
     conventions, extra = _variant_overrides(variant)
     return ExperimentConfig(
@@ -156,13 +165,18 @@ def crossval_config(variant: str = "re23", *, n_runs: int = 20, n_steps: int = 3
     )
 
 
+def _crossval_dir(data_dir: str | Path | None) -> Path:
+    """`data_dir`, by default the project's ``data/crossval`` (resolved now)."""
+    return io.paths().data / "crossval" if data_dir is None else Path(data_dir)
+
+
 def run_variant(
-    variant: str, data_dir: str | Path = io.DATA_DIR / "crossval", *, n_runs: int = 20, n_steps: int = 3000,
+    variant: str, data_dir: str | Path | None = None, *, n_runs: int = RE23_RUNS, n_steps: int = RE23_STEPS,
     progress: bool | None = False,
 ) -> dict[str, np.ndarray]:
     """Run (or reuse from ``<data_dir>/<variant>/``) one variant; cumulative reward per agent (runs,)."""
     cfg = crossval_config(variant, n_runs=n_runs, n_steps=n_steps)
-    out = Path(data_dir) / variant
+    out = _crossval_dir(data_dir) / variant
     run(cfg, out, progress=progress, summarise=summarise)  # per-run metrics are all it needs
     return cum_rewards(load(cfg.name, out)[0], BASELINES)
 
@@ -201,8 +215,8 @@ def compare_with_re23(
 
 
 def compare_variants(
-    variants: Sequence[str] = VARIANTS, data_dir: str | Path = io.DATA_DIR / "crossval", *, n_runs: int = 20,
-    n_steps: int = 3000, n_resamples: int = 10_000,
+    variants: Sequence[str] = VARIANTS, data_dir: str | Path | None = None, *, n_runs: int = RE23_RUNS,
+    n_steps: int = RE23_STEPS, n_resamples: int = 10_000,
 ) -> pd.DataFrame:
     """`compare_with_re23` for each variant, stacked with a ``variant`` index level."""
     re23 = re23_cum_reward()
@@ -215,7 +229,7 @@ LABELS = {"zeta-rmax": "zeta-R-Max", "zeta-eb": "zeta-EB", "rmax": "R-Max", "beb
 
 
 def verdict_markdown(
-    table: pd.DataFrame, *, n_runs: int = 20, n_steps: int = 3000, tails: dict[str, pd.DataFrame] | None = None
+    table: pd.DataFrame, *, n_runs: int = RE23_RUNS, n_steps: int = RE23_STEPS, tails: dict[str, pd.DataFrame] | None = None
 ) -> str:
     """The verdict tables as markdown: one per full profile, then each convention alone, the
     difference to Re23 per variant, and the `tail_check` of each agent that still differs."""
@@ -323,8 +337,8 @@ def compute(data_dir: str | Path, quick: bool = False) -> pd.DataFrame:
 
 
 def tail_check(
-    agent: str = "rmax", data_dir: str | Path = io.DATA_DIR / "crossval", *, n_runs: int = 100,
-    n_steps: int = 3000, first: int = 20, low: float = 1000.0, n_resamples: int = 10_000,
+    agent: str = "rmax", data_dir: str | Path | None = None, *, n_runs: int = 100,
+    n_steps: int = RE23_STEPS, first: int = 20, low: float = 1000.0, n_resamples: int = 10_000,
 ) -> pd.DataFrame:
     """More runs of one agent under the re23 profile, to see whether a difference is in the bulk
     of the run distribution or in a few poor runs.
@@ -334,7 +348,7 @@ def tail_check(
     median, SE, the share of runs below `low`, and the rule's verdict against Re23."""
     cfg = replace(crossval_config("re23", n_runs=n_runs, n_steps=n_steps), agents=(agent,),
                   overrides=tuple(o for o in crossval_config("re23").overrides if o[0] == agent))
-    out = Path(data_dir) / f"re23-{agent}-{n_runs}runs"
+    out = _crossval_dir(data_dir) / f"re23-{agent}-{n_runs}runs"
     run(cfg, out, progress=False, summarise=summarise)
     ours = cum_rewards(load(cfg.name, out)[0], (agent,))[agent]
     re23_all = re23_cum_reward()
@@ -355,6 +369,6 @@ def tail_check(
 
 def write_markdown(text: str, root: Path | None) -> Path:
     """Write the verdict tables to ``paper/crossval.md`` (or ``<root>/crossval.md`` for quick runs)."""
-    path = io.ROOT / "paper" / "crossval.md" if root is None else Path(root) / "crossval.md"
+    path = io.paths().paper / "crossval.md" if root is None else Path(root) / "crossval.md"
     io.atomic_write_text(path, text)
     return path

@@ -76,9 +76,9 @@ class SweepResult:
         return out
 
 
-def sweep_paths(name: str, data_dir: Path = io.DATA_DIR) -> tuple[Path, Path]:
-    """``(<data_dir>/sweeps/<name>.npz, .json)``."""
-    d = Path(data_dir) / "sweeps"
+def sweep_paths(name: str, data_dir: Path | None = None) -> tuple[Path, Path]:
+    """``(<data_dir>/sweeps/<name>.npz, .json)`` (default: the project's data folder, resolved now)."""
+    d = (io.paths().data if data_dir is None else Path(data_dir)) / "sweeps"
     return d / f"{name}.npz", d / f"{name}.json"
 
 
@@ -127,15 +127,16 @@ def _world_arrays(sw: Sweep) -> dict[str, np.ndarray]:
     return worlds_arrays(worlds, np.array(runs)) if sw.world_per_run else world_arrays(worlds[0])
 
 
-def load_sweep(sweep: Sweep, data_dir: Path = io.DATA_DIR) -> SweepResult:
-    """The stored result of `sweep` in `data_dir` (ValueError naming the file if missing, stale
-    or damaged)."""
+def load_sweep(sweep: Sweep, data_dir: Path | None = None) -> SweepResult:
+    """The stored result of `sweep` in `data_dir` (default: the project's data folder, resolved
+    now; ValueError naming the file if missing, stale or damaged)."""
+    data_dir = io.paths().data if data_dir is None else Path(data_dir)
     npz, side = sweep_paths(sweep.name, data_dir)
     try:
         arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash(sweep)})
     except io.UnverifiedResult as exc:
         raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.analysis.sweeps"
-                         f"{'' if Path(data_dir).resolve() == io.DATA_DIR.resolve() else f' --out {shlex.quote(str(data_dir))}'}`") from None
+                         f"{'' if data_dir.resolve() == io.paths().data.resolve() else f' --out {shlex.quote(str(data_dir))}'}`") from None
     return _from_arrays(arrays, sweep, meta)
 
 

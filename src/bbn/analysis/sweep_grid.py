@@ -18,6 +18,9 @@ from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig
 
 __all__ = ["GRIDS", "Sweep", "default_sweeps"]
 
+#: The experiment defaults a sweep shares with `ExperimentConfig` (their one source).
+_DEFAULT = {f.name: f.default for f in fields(ExperimentConfig)}
+
 
 GRIDS: dict[str, tuple[tuple[str, tuple[Any, ...]], ...]] = {
     "bbn": (("C", (0.625, 1.25, 2.5, 5.0, 10.0, 20.0, 40.0)), ("gamma", (0.8, 0.9, 0.95, 0.975, 0.9875))),
@@ -53,19 +56,19 @@ class Sweep:
     """A registered agent name."""
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
     """(parameter, values) pairs, one or two (a dict is accepted and converted)."""
-    n_runs: int = 20
+    n_runs: int = _DEFAULT["n_runs"]
     """Runs per cell."""
-    n_steps: int = 3000
+    n_steps: int = _DEFAULT["n_steps"]
     """Steps per run."""
-    seed: int = 0
+    seed: int = _DEFAULT["seed"]
     """Root seed, shared by every cell (common random numbers)."""
-    change_step: int = 900
+    change_step: int = _DEFAULT["change_step"]
     """Single change: the step before which the world changes."""
-    period: int = 200
+    period: int = _DEFAULT["period"]
     """Periodic change: steps between two swaps."""
     fixed: tuple[tuple[str, Any], ...] = ()
     """Other (parameter, value) settings of the agent, the same in every cell."""
-    world_per_run: bool = False
+    world_per_run: bool = _DEFAULT["world_per_run"]
     """Each run on its own generated world."""
 
     def __post_init__(self) -> None:

@@ -141,7 +141,7 @@ def _progress(total: int, enabled: bool | None):
 
 def run_sweeps(
     sweeps: Iterable[Sweep],
-    data_dir: Path = io.DATA_DIR,
+    data_dir: Path | None = None,
     *,
     jobs: int = 1,
     force: bool = False,
@@ -159,7 +159,7 @@ def run_sweeps(
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs == 0:
         raise ValueError(f"`jobs` must be a non-zero integer (-1: all cores); got {jobs!r}")
     sweeps = list(sweeps)
-    data_dir = io.check_writable(Path(data_dir))
+    data_dir = io.check_writable(io.paths().data if data_dir is None else Path(data_dir))
     results: list[SweepResult | None] = [None] * len(sweeps)
     todo: list[int] = []
     for k, sw in enumerate(sweeps):
@@ -272,7 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = Parser(prog="python -m bbn.analysis.sweeps", description=__doc__.splitlines()[0])
     p.add_argument("--jobs", type=int, default=1, help="parallel jobs (joblib n_jobs; -1: all cores; default 1)")
     p.add_argument("--quick", action="store_true", help="2 x 2 grids, few runs and steps (smoke test)")
-    p.add_argument("--out", type=_nonempty, default=str(io.DATA_DIR), metavar="DIR",
+    p.add_argument("--out", type=_nonempty, default=None, metavar="DIR",
                    help="data directory; files go to DIR/sweeps/ (default data/)")
     p.add_argument("--backend", default=None, metavar="NAME",
                    help="joblib backend: loky (default), threading, multiprocessing, or a registered one")
@@ -286,7 +286,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sweeps = default_sweeps(args.quick)
         t0 = time.perf_counter()
         with joblib.parallel_config(backend=args.backend) if args.backend else nullcontext():
-            results = run_sweeps(sweeps, Path(args.out), jobs=args.jobs, force=args.force,
+            results = run_sweeps(sweeps, None if args.out is None else Path(args.out), jobs=args.jobs, force=args.force,
                                  progress=False if args.quiet else None)
         wall = time.perf_counter() - t0
     except ValueError as exc:

@@ -1,6 +1,7 @@
-"""The paper's three experiments as plain data, and their data files.
+"""The paper's three experiments, computed, and their data files.
 
-An experiment is an `ExperimentConfig` (frozen, hashable into a cache key); `run`
+An experiment is an `ExperimentConfig` (`bbn.engine.config`: frozen, hashable into a cache
+key, the one source of the experiment defaults; re-exported here); `run`
 computes it with the one run loop and writes ``<out>/<name>.npz`` (arrays shaped
 (agent, run, step)) plus ``<out>/<name>.json`` (the config, its hash, the root seed,
 package versions, git commit, wall time, and the content hash of the arrays).  Data
@@ -12,186 +13,26 @@ one-line warning naming the file (`bbn.io.read_result`).
 
 from __future__ import annotations
 
+import shlex
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable, Literal, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from .. import io
-from ..agents import ALL_AGENTS, CONVENTIONS, REGISTRY, convention_overrides, implementations, make_config
-from ..agents.base import check_run_lengths
-from ..world.gridworld import GridConfig
+from ..world.gridworld import MOVES, GridConfig
 from ..world.mdp import load_world, world_arrays, worlds_arrays
-from .runner import RunResult, run_experiment
-from ..world.schedules import PeriodicChange, Schedule, SingleChange, Stationary
-from ..world.gridworld import MOVES
-import hashlib
-import shlex
+from .config import (EXPERIMENTS, QUICK, SETTINGS, ExperimentConfig, config_fields,  # noqa: F401  (re-exported)
+                     parse_override, resolve_world_file, resolve_world_files_entry)
+from .runner import RunResult, RunSpec, run_experiment
 
 __all__ = [
     "compute",
-    "EXPERIMENTS", "ExperimentConfig", "QUICK", "run", "load", "parse_override", "data_paths", "world_path",
+    "EXPERIMENTS", "SETTINGS", "ExperimentConfig", "QUICK", "config_fields", "run", "load", "parse_override", "data_paths", "world_path",
     "resolve_world_file", "summary_id", "estimate_memory", "estimate_output_size", "check_memory", "check_resources",
 ]
-
-EXPERIMENTS = ("stationary", "single-change", "periodic-change")
-
-#: The quick preset (tests and smoke runs): few runs and steps, changes moved inside the run.
-QUICK = {"n_runs": 3, "n_steps": 300, "change_step": 150, "period": 100}
-
-
-@dataclass(frozen=True)
-class ExperimentConfig:
-    """One experiment: a setting, its agents and every parameter that decides its numbers."""
-
-    name: Literal["stationary", "single-change", "periodic-change"]
-    """Setting i, ii or iii of the paper's section 5."""
-    agents: tuple[str, ...] = ALL_AGENTS
-    """Registered agent names."""
-    n_runs: int = 20
-    """Independent runs (the paper: 20)."""
-    n_steps: int = 3000
-    """Steps per run (Lopes12: 2500, its replication: 3000; the BBN paper does not say)."""
-    seed: int = 0
-    """Root seed of the experiment."""
-    world_per_run: bool = False
-    """Each run on its own generated world instead of one shared world."""
-    world_file: str | None = None
-    """A world ``.npz`` to use instead of the generated grid world."""
-    world_files: tuple[str, ...] | None = None
-    """World ``.npz`` files, one per run: run i uses file ``i mod len(world_files)``. Relative paths
-    are relative to the repository root (`bbn.io.ROOT`). A file without a grid layout gets the
-    generated grid's layout (its red cells and frame of relative moves) when it has as many states."""
-    change_step: int = 900
-    """Single change: the step before which the world changes."""
-    change_mode: Literal["derange-actions", "swap-states"] = "derange-actions"
-    """Single change: how the red cells change (see `bbn.world.schedules.SingleChange`)."""
-    period: int = 200
-    """Periodic change: steps between two swaps."""
-    red: tuple[int, ...] | None = None
-    """Cells the changes touch (None: the gray cells)."""
-    eval_every: int = 10
-    """Steps between two measurements of the policy value error."""
-    overrides: tuple[tuple[str, str, Any], ...] = ()
-    """(agent, parameter, value) settings applied on top of the agent defaults."""
-    conventions: str = "default"
-    """Named convention profile (`bbn.agents.CONVENTIONS`): "default" or "re23" (the independent
-    replication's conventions).  Applied on top of the agent defaults, under `overrides`."""
-
-    def __post_init__(self) -> None:
-        if self.name not in EXPERIMENTS:
-            raise ValueError(f"`experiment` must be one of {', '.join(EXPERIMENTS)}; got {self.name!r}")
-        for a in self.agents:
-            if a not in REGISTRY:
-                raise ValueError(f"`--agents`: unknown agent {a!r} (known: {', '.join(REGISTRY)})")
-        if len(set(self.agents)) != len(self.agents):
-            raise ValueError("`--agents` lists an agent twice")
-        for name in ("n_runs", "n_steps", "change_step", "period", "eval_every", "seed"):
-            v = getattr(self, name)
-            lowest = 0 if name == "seed" else 1
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lowest:
-                flag = {"n_runs": "--runs", "n_steps": "--steps", "seed": "--seed"}.get(name, name)
-                kind = "a non-negative" if name == "seed" else "a positive"
-                raise ValueError(f"`{flag}` must be {kind} integer; got {v!r}")
-        if self.red is not None and len(set(self.red)) != len(self.red):
-            raise ValueError(f"`--red` lists a cell twice; got {','.join(str(c) for c in self.red)}")
-        if self.world_file is not None and not str(self.world_file).strip():
-            raise ValueError("`--world` must not be empty")
-        if self.world_files is not None:
-            if not self.world_files or self.world_file is not None or self.world_per_run:
-                raise ValueError("`world_files` must be a non-empty list, without `--world` or `--world-per-run`")
-            object.__setattr__(self, "world_files", tuple(str(f) for f in self.world_files))
-        if self.conventions not in CONVENTIONS:
-            raise ValueError(f"`--conventions` must be one of {', '.join(CONVENTIONS)}; got {self.conventions!r}")
-        for agent, param, _ in self.overrides:
-            if agent not in self.agents:
-                raise ValueError(f"`--set {agent}.{param}`: agent {agent!r} is not among --agents")
-        for a, c in self.agent_configs():  # validates every override; per-run values: one per run
-            try:
-                check_run_lengths(c, self.n_runs, REGISTRY[a].agent_cls.SCALAR_ONLY)
-            except ValueError as exc:
-                raise ValueError(f"agent {a}: {exc}") from None
-
-    def agent_configs(self) -> list[tuple[str, Any]]:
-        """(name, config) of each agent: its defaults, the `conventions` profile, then the overrides."""
-        out = []
-        for a in self.agents:
-            kw = {**convention_overrides(self.conventions, a), **{p: v for ag, p, v in self.overrides if ag == a}}
-            out.append((a, make_config(a, **kw)))
-        return out
-
-    def schedule(self) -> Schedule:
-        red = None if self.red is None else tuple(self.red)
-        if self.name == "stationary":
-            return Stationary()
-        if self.name == "single-change":
-            return SingleChange(step=self.change_step, mode=self.change_mode, cells=red)
-        return PeriodicChange(period=self.period, cells=red)
-
-    def quick(self) -> "ExperimentConfig":
-        """The same experiment in the quick preset (`QUICK`)."""
-        return replace(self, **QUICK)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["agent_configs"] = {a: asdict(c) for a, c in self.agent_configs()}
-        return d
-
-    def source_hash(self, pkg: str | Path | None = None) -> str:
-        """The engine hash of this experiment (`bbn.io.source_hash`): the code `compute` can run,
-        i.e. the import closure of this module, and the modules of its agents' classes and bandit
-        indices (`bbn.agents.implementations`), also when registered from outside the package.
-        `pkg`: a copy of the package to hash instead (tests)."""
-        code = [o for a, c in self.agent_configs() for o in implementations(a, c)]
-        return io.source_hash([__name__], code, pkg)
-
-    def hash(self) -> str:
-        """Cache key: SHA-256 of the canonical JSON of `to_dict` (agent defaults included) and,
-        with a `world_file` or `world_files`, of the SHA-256 of each file's bytes (its content, not its path)."""
-        d = self.to_dict()
-        if self.world_file is not None:
-            d["world_sha256"] = io.file_sha256(resolve_world_file(self.world_file))
-        if self.world_files:
-            d["world_files_sha256"] = [io.file_sha256(f if Path(f).is_absolute() else io.ROOT / f, "world_files")
-                                       for f in self.world_files]
-        return hashlib.sha256(io.canonical_json(d).encode()).hexdigest()[:16]
-
-
-def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
-    """Parse ``AGENT.PARAM=VALUE`` into a typed (agent, param, value) (ValueError naming `--set`)."""
-    if "=" not in text or "." not in text.split("=", 1)[0]:
-        raise ValueError(f"`--set` expects AGENT.PARAM=VALUE; got {text!r}")
-    key, raw = text.split("=", 1)
-    agent, param = key.split(".", 1)
-    if agent not in REGISTRY:
-        raise ValueError(f"`--set {key}`: unknown agent {agent!r}")
-    known = {f.name: f for f in fields(REGISTRY[agent].config_cls)}
-    if param not in known:
-        raise ValueError(f"`--set {key}`: {agent} has no parameter {param!r} (known: {', '.join(sorted(known))})")
-    default = known[param].default
-    try:
-        if default is None:  # an optional number (e.g. rmax.m_noisy): "none" or a float
-            value = None if raw.lower() == "none" else float(raw)
-        elif isinstance(default, tuple):  # cell indices, comma-separated (e.g. rmax.noisy_cells)
-            value = tuple(int(c) for c in raw.split(",") if c.strip())
-        elif isinstance(default, bool):
-            if raw.lower() not in ("true", "false", "1", "0"):
-                raise ValueError
-            value: Any = raw.lower() in ("true", "1")
-        elif isinstance(default, int):
-            value = int(raw)
-        elif isinstance(default, float):
-            value = float(raw)
-        else:
-            value = raw
-    except ValueError:
-        kind = {"int": "an integer", "float": "a number", "bool": "true or false", "tuple": "comma-separated integers",
-                "NoneType": "a number or none"}.get(type(default).__name__, type(default).__name__)
-        raise ValueError(f"`--set {key}`: expected {kind} (one value for every run), got {raw!r}") from None
-    return agent, param, value
-
 
 def data_paths(name: str, out: Path) -> tuple[Path, Path]:
     return Path(out) / f"{name}.npz", Path(out) / f"{name}.json"
@@ -202,15 +43,6 @@ def world_path(name: str, out: Path) -> Path:
     them (`bbn.world.mdp.save_world`, or `save_worlds` with one world per run), so any result can be
     rerun from its own files: ``--world <name>.world.npz``, or ``load_world(path, run=i)``."""
     return Path(out) / f"{name}.world.npz"
-
-
-def resolve_world_file(path: str) -> Path:
-    """A world file as given; a relative path that does not exist from the working directory is
-    read from the repository root (so configs can name ``data/external/...`` portably)."""
-    p = Path(path)
-    if not p.is_absolute() and not p.exists() and (io.ROOT / p).exists():
-        return io.ROOT / p
-    return p
 
 
 def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None) -> str | None:
@@ -266,7 +98,7 @@ def estimate_memory(cfg: ExperimentConfig, n_states: int | None = None, n_action
 def check_memory(cfg: ExperimentConfig) -> None:
     """`estimate_memory` against `bbn.io.available_memory` (ValueError, one line with the estimate)."""
     io.check_memory(estimate_memory(cfg), f"{cfg.n_runs} runs x {cfg.n_steps} steps of {len(cfg.agents)} agent(s)",
-                    "use fewer --runs, --steps or --agents")
+                    "use fewer `n_runs`, `n_steps` or `agents`")
 
 
 def check_resources(cfg: ExperimentConfig, out: Path) -> None:
@@ -287,35 +119,25 @@ def compute(
     x runs, run indices ``0..R-1`` per cell and the swept fields as per-run values; each run's
     numbers depend only on (root seed, agent, run index, its parameters)."""
     if runs is not None and len(runs) != cfg.n_runs:
-        raise ValueError(f"`runs` must hold one run index per run ({cfg.n_runs}); got {len(runs)}")
+        raise ValueError(f"`runs` must hold one run index per run (`n_runs` {cfg.n_runs}); got {len(runs)}")
     world = load_world(resolve_world_file(cfg.world_file)) if cfg.world_file else None
     grid = GridConfig(red=None if cfg.red is None else tuple(cfg.red))
     worlds = None
     if cfg.world_files:
-        worlds = [load_world(f if Path(f).is_absolute() else io.ROOT / f) for f in cfg.world_files]
+        worlds = [load_world(resolve_world_files_entry(f)) for f in cfg.world_files]
         worlds = [replace(w, layout=grid.layout) if w.layout is None and w.n_states == grid.layout.n_states
                   else w for w in worlds]
     t0 = time.perf_counter()
-    res = run_experiment(
-        cfg.agent_configs(),
-        n_runs=cfg.n_runs,
-        n_steps=cfg.n_steps,
-        seed=cfg.seed,
-        schedule=cfg.schedule(),
-        world=world,
-        world_per_run=cfg.world_per_run,
-        grid=grid,
-        eval_every=cfg.eval_every,
-        progress=progress,
-        worlds=worlds,
-        runs=runs,
-    )
+    spec = RunSpec(n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed, schedule=cfg.schedule(), world=world,
+                   world_per_run=cfg.world_per_run, grid=grid, eval_every=cfg.eval_every, progress=progress,
+                   worlds=worlds, runs=runs)
+    res = run_experiment(cfg.agent_configs(), spec)
     wall = time.perf_counter() - t0
     return res, wall
 
 
 def run(
-    cfg: ExperimentConfig, out: Path = io.DATA_DIR, *, force: bool = False, progress: bool | None = None,
+    cfg: ExperimentConfig, out: Path | None = None, *, force: bool = False, progress: bool | None = None,
     summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
 ) -> tuple[Path, bool]:
     """Compute `cfg` (unless cached) and write its data file and sidecar.
@@ -323,9 +145,10 @@ def run(
     `summarise`: keep ``summarise(arrays)`` instead of the per-step arrays (a derived study that
     needs only per-run metrics, e.g. `bbn.analysis.claims.summarise`); the sidecar records it (`summary_id`)
     and a cached file is reused only by a call with the same function and source.
+    `out`: the folder (default: the project's data folder, ``bbn.io.paths().data``, resolved now).
     Returns the path of the ``.npz`` and whether it was computed (False: reused).
     """
-    out = io.check_writable(Path(out))
+    out = io.check_writable(io.paths().data if out is None else Path(out), "out")
     npz, side = data_paths(cfg.name, out)
     if not force and _cached(cfg, out, summarise):
         return npz, False
@@ -333,7 +156,7 @@ def run(
     config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below
     res, wall = compute(cfg, progress=progress)
     if cfg.world_file and cfg.hash() != config_hash:
-        raise ValueError(f"`--world` {cfg.world_file} changed while the experiment ran: nothing was written")
+        raise ValueError(f"`world_file` {cfg.world_file} changed while the experiment ran: nothing was written")
     arrays = res.arrays() if summarise is None else summarise(res.arrays())
     meta = {
         "experiment": cfg.name,
@@ -362,14 +185,17 @@ def run(
     return npz, True
 
 
-def load(name: str, out: Path = io.DATA_DIR) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Verified arrays and sidecar of experiment `name` in `out` (`bbn.io.read_result`).
+def load(name: str, out: Path | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Verified arrays and sidecar of experiment `name` in `out` (`bbn.io.read_result`; default:
+    the project's data folder, ``bbn.io.paths().data``, resolved now).
 
     Raises ValueError naming the file and the remedy when the data or the sidecar are
     missing, or the arrays do not reproduce the sidecar's array hash.
     """
+    data = io.paths().data
+    out = data if out is None else Path(out)
     npz, side = data_paths(name, out)
-    if Path(out).resolve() == io.DATA_DIR.resolve():  # the committed data: only the data steps write them
+    if out.resolve() == data.resolve():  # the committed data: only the data steps write them
         make = remake = "`python -m bbn data experiments` (or `make data`)"
     else:  # paths quoted for a shell
         make = f"`python -m bbn run {name} --out {shlex.quote(str(out))}`"

@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Sequence
 
 import numpy as np
@@ -26,8 +26,9 @@ from ..world.mdp import ArrayWorld, TabularMDP, expected_reward, policy_evaluati
 from ..world.schedules import Schedule, Stationary
 from ..world.slots import SlotWorld
 from ..agents.slots import check_slot_run, make_world_agent
+from .config import ExperimentConfig
 
-__all__ = ["seed_sequence", "run_experiment", "RunResult", "STREAMS", "worlds_for_runs"]
+__all__ = ["seed_sequence", "run_experiment", "RunResult", "RunSpec", "STREAMS", "worlds_for_runs"]
 
 #: Stream codes of the keyed seed sequences.
 STREAMS = {"world": 0, "env": 1, "changes": 2, "agent": 3, "agent-draws": 4}
@@ -99,7 +100,7 @@ def worlds_for_runs(
     share their states, actions, start, horizon and layout)."""
     if worlds is not None:
         if world is not None or world_per_run:
-            raise ValueError("`worlds` cannot be combined with `--world` or `--world-per-run`")
+            raise ValueError("`worlds` cannot be combined with `world` or `world_per_run`")
         worlds = list(worlds)
         if not worlds:
             raise ValueError("`worlds` must hold at least one world")
@@ -110,7 +111,7 @@ def worlds_for_runs(
         return [worlds[int(r) % len(worlds)] for r in runs], [0] * len(runs)
     if world is not None:
         if world_per_run:
-            raise ValueError("`world_per_run` cannot be combined with a given `--world` file")
+            raise ValueError("`world_per_run` cannot be combined with a given `world`")
         return [world] * len(runs), [0] * len(runs)
     if not world_per_run:
         mdp, n = make_gridworld(_rng(seed_sequence(seed, "world", 0)), grid)
@@ -129,64 +130,78 @@ def _progress(total: int, enabled: bool, desc: str):
     return tqdm(total=total, desc=desc, unit="step", leave=False, mininterval=0.5)
 
 
-def run_experiment(
-    agents: Sequence[tuple[str, AgentConfig | None]],
-    *,
-    n_runs: int = 20,
-    n_steps: int = 3000,
-    seed: int = 0,
-    schedule: Schedule = Stationary(),
-    world: TabularMDP | SlotWorld | None = None,
-    world_per_run: bool = False,
-    grid: GridConfig = GridConfig(),
-    eval_every: int = 10,
-    worlds: Sequence[TabularMDP] | None = None,
-    eval_gamma: float = 0.95,
-    runs: Sequence[int] | None = None,
-    progress: bool | None = None,
-    keep_agents: bool = False,
-    measure: bool = True,
-) -> RunResult:
+#: The experiment defaults the run loop shares with `ExperimentConfig` (their one source).
+_DEFAULT = {f.name: f.default for f in fields(ExperimentConfig)}
+
+
+@dataclass(frozen=True, eq=False)
+class RunSpec:
+    """How the one run loop runs (`run_experiment`): the sizes, the seed and the schedule of an
+    experiment, its world(s), and the engine-only options.  The sizes and the seed default to
+    `ExperimentConfig`'s; `bbn.engine.experiments.compute` builds a spec from a config."""
+
+    n_runs: int = _DEFAULT["n_runs"]
+    """Runs ``0..n_runs-1`` (or the explicit `runs`)."""
+    n_steps: int = _DEFAULT["n_steps"]
+    """Steps per run."""
+    seed: int = _DEFAULT["seed"]
+    """The root seed of the experiment."""
+    schedule: Schedule = Stationary()
+    """When and how the true world changes."""
+    world: TabularMDP | SlotWorld | None = None
+    """A given world for every run; by default one grid world is generated from `seed` (or one per
+    run with `world_per_run`).  A `bbn.world.slots.SlotWorld` (successor slots, for large worlds)
+    runs the slot implementations of the agents (`bbn.agents.slots.SLOT_AGENTS`, same names and
+    random streams as their dense twins); it must be stationary and run with ``measure=False``."""
+    world_per_run: bool = _DEFAULT["world_per_run"]
+    """Each run on its own generated world."""
+    grid: GridConfig = GridConfig()
+    """The generated grid world's configuration."""
+    eval_every: int = _DEFAULT["eval_every"]
+    """The policy value error is measured after every `eval_every` steps."""
+    worlds: Sequence[TabularMDP] | None = None
+    """A list of given worlds instead: run ``r`` uses ``worlds[r % len(worlds)]``."""
+    eval_gamma: float = 0.95
+    """Discount of the policy value error (the paper's gamma)."""
+    runs: Sequence[int] | None = None
+    """Explicit run indices (e.g. ``[7]`` computes run 7 alone)."""
+    progress: bool | None = None
+    """A tqdm bar; default: on when stderr is a terminal."""
+    keep_agents: bool = False
+    """Keep the final agents and true models in ``meta`` (for tests)."""
+    measure: bool = True
+    """Compute the transition and policy value errors (False: rewards only, for the benchmark of
+    the agents themselves)."""
+
+
+def run_experiment(agents: Sequence[tuple[str, AgentConfig | None]], spec: RunSpec = RunSpec()) -> RunResult:
     """Run every agent on every run and return per-step arrays (agent, run, step; see `RunResult`).
 
     Parameters
     ----------
     agents : (name, config) pairs; ``config=None`` means the registered defaults.
-    n_runs, n_steps : runs ``0..n_runs-1`` (or the explicit `runs`), steps per run.
-    seed : the root seed of the experiment.
-    schedule : when and how the true world changes.
-    world : a given world for every run; by default one grid world is generated from
-        `seed` (or one per run with `world_per_run`).  A `bbn.world.slots.SlotWorld` (successor
-        slots, for large worlds) runs the slot implementations of the agents
-        (`bbn.agents.slots.SLOT_AGENTS`, same names and random streams as their dense twins);
-        it must be stationary and run with ``measure=False``.
-    worlds : a list of given worlds instead: run ``r`` uses ``worlds[r % len(worlds)]``.
-    eval_every : the policy value error is measured after every `eval_every` steps.
-    eval_gamma : discount of the policy value error (the paper's gamma).
-    runs : explicit run indices (e.g. ``[7]`` computes run 7 alone).
-    progress : a tqdm bar; default: on when stderr is a terminal.
-    keep_agents : keep the final agents and true models in ``meta`` (for tests).
-    measure : compute the transition and policy value errors (False: rewards only, for
-        the benchmark of the agents themselves).
+    spec : the sizes, seed, schedule, world(s) and options of the run (`RunSpec`).
     """
+    n_runs, n_steps, eval_every, runs = spec.n_runs, spec.n_steps, spec.eval_every, spec.runs
+    schedule, world, world_per_run, measure = spec.schedule, spec.world, spec.world_per_run, spec.measure
     run_ids = _run_indices(n_runs, n_steps, eval_every, runs)
     T = int(n_steps)
     if isinstance(world, SlotWorld):  # the slot layout's limits, checked before any work
         check_slot_run(world, n_changes=len(schedule.change_steps(T)), world_per_run=world_per_run, measure=measure)
-    worlds, n_draws = worlds_for_runs(list(run_ids), seed, world=world, world_per_run=world_per_run, grid=grid,
-                                      worlds=worlds)
-    plan = _Plan(worlds, n_draws, run_ids, T, seed, schedule, eval_every, eval_gamma)
+    worlds, n_draws = worlds_for_runs(list(run_ids), spec.seed, world=world, world_per_run=world_per_run,
+                                      grid=spec.grid, worlds=spec.worlds)
+    plan = _Plan(worlds, n_draws, run_ids, T, spec.seed, schedule, eval_every, spec.eval_gamma)
     res = plan.empty_result([n for n, _ in agents])
-    bar = _progress(len(agents) * T, sys.stderr.isatty() if progress is None else progress, schedule.name)
+    bar = _progress(len(agents) * T, sys.stderr.isatty() if spec.progress is None else spec.progress, schedule.name)
     kept: list[tuple[Any, np.ndarray]] = []
     t0 = time.perf_counter()
     for k, (name, config) in enumerate(agents):
         agent, truth = _run_agent(plan, k, name, config, res, measure, bar)
-        if keep_agents:
+        if spec.keep_agents:
             kept.append((agent, truth.P))
     if bar is not None:
         bar.close()
-    res.meta = plan.meta(time.perf_counter() - t0, kept if keep_agents else None)
+    res.meta = plan.meta(time.perf_counter() - t0, kept if spec.keep_agents else None)
     return res
 
 
@@ -208,11 +223,11 @@ def _run_agent(plan: _Plan, k: int, name: str, config: AgentConfig | None, res: 
 
 
 def _run_indices(n_runs: int, n_steps: int, eval_every: int, runs: Sequence[int] | None) -> np.ndarray:
-    """The run indices of the batch, after checking the sizes (ValueError naming the option)."""
+    """The run indices of the batch, after checking the sizes (ValueError naming the field)."""
     if int(n_runs) != n_runs or n_runs < 1:
-        raise ValueError(f"`runs` must be a positive integer; got {n_runs}")
+        raise ValueError(f"`n_runs` must be a positive integer; got {n_runs}")
     if int(n_steps) != n_steps or n_steps < 1:
-        raise ValueError(f"`steps` must be a positive integer; got {n_steps}")
+        raise ValueError(f"`n_steps` must be a positive integer; got {n_steps}")
     if int(eval_every) != eval_every or eval_every < 1:
         raise ValueError(f"`eval_every` must be a positive integer; got {eval_every}")
     return np.arange(n_runs) if runs is None else np.asarray(runs, dtype=int)

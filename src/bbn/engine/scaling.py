@@ -17,7 +17,7 @@ import scipy.stats
 from ..agents.slots import array_bytes
 from ..world.mdp import TabularMDP
 from ..world.slots import SlotWorld, make_large_gridworld
-from .runner import run_experiment
+from .runner import RunSpec, run_experiment
 
 __all__ = ["time_per_agent_step", "StepRule", "Series", "ScalingTimings", "scaling_sweep", "LogLogFit", "loglog_slope"]
 
@@ -53,8 +53,8 @@ def time_per_agent_step(
 
     def wall(steps: int) -> float:
         t0 = time.perf_counter()
-        res = run_experiment([(agent, config)], n_runs=n_runs, n_steps=steps, seed=seed, world=world,
-                             progress=False, measure=False, keep_agents=record is not None)
+        res = run_experiment([(agent, config)], RunSpec(n_runs=n_runs, n_steps=steps, seed=seed, world=world,
+                             progress=False, measure=False, keep_agents=record is not None))
         elapsed = time.perf_counter() - t0
         if record is not None and steps == n_steps:
             record["agent"] = res.meta["final"][0][0]

@@ -1,9 +1,10 @@
 """Files: atomic writes, verified result files, project paths, hashes, resources.
 
-Every path the package writes by default is resolved from the project root
-(`ROOT`, see `find_root`): the ``BBN_ROOT`` environment variable (or the CLI's
+Every path the package writes by default is resolved, when it is used, from the project
+root (`paths`, see `find_root`): the ``BBN_ROOT`` environment variable (or the CLI's
 ``--root``), else the repository holding the current directory, else the current
-directory.  Never from where the package is installed (site-packages).
+directory.  Never from where the package is installed (site-packages), and never frozen
+at import: no module holds a path of its own.
 
 A *result* is one ``.npz`` of arrays plus its JSON sidecar.  `write_result` records
 a content hash of the arrays (`arrays_hash`) in the sidecar and writes the pair
@@ -22,11 +23,12 @@ this module holds the project paths and re-exports every public name, so
 
 from __future__ import annotations
 
+import functools
 import os
 import shlex
-import subprocess
 import tempfile
 from pathlib import Path
+from typing import NamedTuple
 
 from .files import (ARRAYS_HASH_KEY, _atomic, _tmp_write, arrays_hash, atomic_write_bytes,  # noqa: F401
                     atomic_write_npz, atomic_write_text, canonical_json, file_sha256, warn)
@@ -38,10 +40,8 @@ from .results import (EXTRA_HASH_KEY, DamagedResult, MissingResult, StaleResult,
 from .source import import_closure, normalised_source, source_hash  # noqa: F401
 
 __all__ = [
-    "ROOT",
-    "DATA_DIR",
-    "FIGURES_DIR",
-    "PAPER_DIR",
+    "Paths",
+    "paths",
     "ROOT_ENV",
     "find_root",
     "set_root",
@@ -51,7 +51,6 @@ __all__ = [
     "source_hash",
     "import_closure",
     "normalised_source",
-    "QUICK_ROOT",
     "file_sha256",
     "arrays_hash",
     "ARRAYS_HASH_KEY",
@@ -104,39 +103,76 @@ def find_root(start: str | Path | None = None, environ: dict[str, str] | None = 
     return here
 
 
+class Paths(NamedTuple):
+    """The project's folders, all under `root`."""
+
+    root: Path
+    """The project root (`find_root`)."""
+    data: Path
+    """The committed data, ``root/data`` (only the data steps write it)."""
+    figures: Path
+    """The committed figures, ``root/figures``."""
+    paper: Path
+    """The generated tables, ``root/paper``."""
+    build: Path
+    """Everything else a run writes, ``root/build``."""
+    quick: Path
+    """The quick preset's data, figures and notebooks (`python -m bbn data --quick`), ``root/build/quick``."""
+
+
+@functools.lru_cache(maxsize=None)
+def _paths_at(root: Path) -> Paths:
+    return Paths(root, root / "data", root / "figures", root / "paper", root / "build", root / "build" / "quick")
+
+
+@functools.lru_cache(maxsize=None)
+def _found(explicit: str, cwd: Path) -> Path:
+    return find_root(cwd, environ={ROOT_ENV: explicit})
+
+
+def paths(root: str | Path | None = None) -> Paths:
+    """The project's folders (`Paths`), resolved now: under `root`, or by default under the root
+    `find_root` gives for the current ``$BBN_ROOT`` and working directory (cached on both, so a
+    change of either is seen; ``paths.cache_clear()`` forgets the cache).
+
+    >>> paths("/srv/bbn").data.as_posix()
+    '/srv/bbn/data'
+    """
+    if root is not None:
+        return _paths_at(Path(root).expanduser().resolve())
+    return _paths_at(_found(os.environ.get(ROOT_ENV, "").strip(), Path.cwd()))
+
+
+def _cache_clear() -> None:
+    _paths_at.cache_clear()
+    _found.cache_clear()
+
+
+paths.cache_clear = _cache_clear  # type: ignore[attr-defined]
+
+
 def set_root(root: str | Path) -> Path:
-    """Make `root` the project root: `ROOT`, `DATA_DIR`, `FIGURES_DIR`, `PAPER_DIR` and
-    ``$BBN_ROOT`` (so notebook kernels started from here inherit it).  Code that read
-    the old values at import (default arguments) keeps them: pass paths explicitly there."""
-    global ROOT, DATA_DIR, FIGURES_DIR, PAPER_DIR
-    ROOT = Path(root).expanduser().resolve()
-    DATA_DIR, FIGURES_DIR, PAPER_DIR = ROOT / "data", ROOT / "figures", ROOT / "paper"
-    os.environ[ROOT_ENV] = str(ROOT)
-    return ROOT
-
-
-#: The project root, resolved once at import by `find_root` (`set_root` changes it).
-ROOT = find_root()
-DATA_DIR = ROOT / "data"
-FIGURES_DIR = ROOT / "figures"
-PAPER_DIR = ROOT / "paper"
-
-#: The folder of the quick preset's data, figures and notebooks (`python -m bbn data --quick`).
-QUICK_ROOT = ROOT / "build" / "quick"
+    """Make `root` the project root of this process and of the processes it starts (notebook
+    kernels inherit it): sets ``$BBN_ROOT``, which `paths` reads when it is called.  No module
+    state changes, so nothing resolved earlier needs to be rebound.  Returns the resolved root."""
+    resolved = Path(root).expanduser().resolve()
+    os.environ[ROOT_ENV] = str(resolved)
+    paths.cache_clear()
+    return resolved
 
 
 def git_commit(root: str | Path | None = None) -> str:
-    """HEAD commit of the repository at `root` (default `ROOT`, the project root resolved above);
+    """HEAD commit of the repository at `root` (default: the project root, `paths`);
     ``unknown`` when `root` is not the top folder of a git repository.  Whether the code differs
     from it is `code_state`'s ``code_dirty`` (a sidecar records both, `provenance`)."""
-    return code_state(ROOT if root is None else root)["git_commit"] or "unknown"
+    return code_state(paths().root if root is None else root)["git_commit"] or "unknown"
 
 
 def provenance(root: str | Path | None = None) -> dict:
     """What a sidecar records of the code and machine that made it (`bbn.io.resources.provenance`):
-    ``versions``, ``git_commit`` and ``code_dirty`` of `root` (default `ROOT`; None outside a git
+    ``versions``, ``git_commit`` and ``code_dirty`` of `root` (default: the project root; None outside a git
     checkout) and ``platform``."""
-    return _provenance(ROOT if root is None else root)
+    return _provenance(paths().root if root is None else root)
 
 
 
@@ -163,9 +199,9 @@ def nonempty_path(text: str, option: str = "--out") -> Path:
 
 
 def output_dirs(out: str | Path | None = None) -> tuple[Path, Path]:
-    """``(data_dir, figures_dir)``: the project's `DATA_DIR` and `FIGURES_DIR` when `out` is None,
-    else ``out/data`` and ``out/figures`` (quick runs and tests write there)."""
+    """``(data_dir, figures_dir)``: the project's ``paths().data`` and ``paths().figures`` when `out`
+    is None, else ``out/data`` and ``out/figures`` (quick runs and tests write there)."""
     if out is None:
-        return DATA_DIR, FIGURES_DIR
+        return paths().data, paths().figures
     out = Path(out)
     return out / "data", out / "figures"

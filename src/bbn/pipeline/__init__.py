@@ -41,7 +41,7 @@ from typing import Any, Callable, Sequence
 from .. import io
 from .cache import require_fresh
 
-__all__ = ["STEPS", "Step", "QUICK_ROOT", "default_data_dir", "ensure", "require", "run_steps",
+__all__ = ["STEPS", "Step", "default_data_dir", "ensure", "require", "run_steps",
            "CensusConfig", "world_census", "ScalingConfig", "run_scaling", "load_scaling", "scaling_tables",
            "KLUCB_AGENTS", "main"]
 
@@ -63,14 +63,10 @@ def __dir__() -> list[str]:
     return sorted({*globals(), *_LAZY})
 
 
-#: Where quick runs go when no folder is given (``build/`` is not committed).
-QUICK_ROOT = io.QUICK_ROOT
-
-
 def default_data_dir(quick: bool) -> Path:
     """The project's ``data/``, or ``build/quick/data`` for the quick preset (quick numbers
-    never overwrite the committed ones)."""
-    return QUICK_ROOT / "data" if quick else io.DATA_DIR
+    never overwrite the committed ones; ``build/`` is not committed), resolved now (`bbn.io.paths`)."""
+    return io.paths().quick / "data" if quick else io.paths().data
 
 
 # --- the steps -------------------------------------------------------------------------------------
@@ -133,7 +129,7 @@ def ensure(name: str, data_dir: Path | None = None, *, quick: bool = False, forc
 def _shown(summary: str) -> str:
     """A step's summary with the project's folder left out of its paths (``data/...``), so that a
     notebook printing it reads the same on every machine."""
-    return summary.replace(f"{io.ROOT}{os.sep}", "")
+    return summary.replace(f"{io.paths().root}{os.sep}", "")
 
 
 def require(name: str, data_dir: Path, *, quick: bool = False) -> None:

@@ -37,7 +37,7 @@ from ..agents import ALL_AGENTS, REGISTRY  # noqa: E402
 from ..agents.planners import kernels  # noqa: E402
 from ..agents.planning import PlanningAgent  # noqa: E402
 from ..engine.experiments import EXPERIMENTS, ExperimentConfig  # noqa: E402
-from ..engine.runner import run_experiment  # noqa: E402
+from ..engine.runner import RunSpec, run_experiment  # noqa: E402
 from ..analysis.sweeps import GRIDS, Sweep, run_batch
 
 __all__ = ["agent_steps_per_second", "experiment_wall_time", "scratch_copy", "bench_figures", "main"]
@@ -63,7 +63,7 @@ def _timed(name: str, n_runs: int, n_steps: int, repeat: int) -> tuple[float, fl
         PlanningAgent._plan = timed_plan
         try:
             t0 = time.perf_counter()
-            run_experiment([(name, None)], n_runs=n_runs, n_steps=n_steps, seed=0, progress=False, measure=False)
+            run_experiment([(name, None)], RunSpec(n_runs=n_runs, n_steps=n_steps, seed=0, progress=False, measure=False))
             wall = time.perf_counter() - t0
         finally:
             PlanningAgent._plan = plan
@@ -91,8 +91,8 @@ def experiment_wall_time(name: str, repeat: int = 1) -> float:
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
-        run_experiment(cfg.agent_configs(), n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed,
-                       schedule=cfg.schedule(), eval_every=cfg.eval_every, progress=False)
+        run_experiment(cfg.agent_configs(), RunSpec(n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed,
+                       schedule=cfg.schedule(), eval_every=cfg.eval_every, progress=False))
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -123,7 +123,7 @@ def _met(ok: bool) -> str:
 
 def scratch_copy(dest: Path) -> Path:
     """Copy the repository's tracked files into `dest`, without the generated data (data/external stays)."""
-    root = io.ROOT
+    root = io.paths().root
     listed = subprocess.run(["git", "-C", str(root), "ls-files", "-z"], capture_output=True, check=True).stdout
     for rel in filter(None, listed.decode().split("\0")):
         if rel.startswith("data/") and not rel.startswith("data/external/"):

@@ -34,7 +34,6 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from .. import io
-from ..io import QUICK_ROOT
 from .. import _default_interrupt
 from concurrent.futures import ThreadPoolExecutor
 import copy
@@ -42,12 +41,10 @@ import signal
 import threading
 
 __all__ = [
-    "execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "QUICK_OUT", "main", "read_notebook",
+    "execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "main", "read_notebook",
     "check_outputs",
 ]
 
-#: Where quick runs go when no `out` is given (``build/`` is not committed).
-QUICK_OUT = QUICK_ROOT
 #: Tag of the cell holding the defaults, and of the cell that overrides them.
 PARAMETERS_TAG = "parameters"
 INJECTED_TAG = "injected-parameters"
@@ -55,17 +52,17 @@ _KERNEL_NAME = "bbn-this-interpreter"
 
 
 def output_root(quick: bool, out: str | Path | None) -> Path | None:
-    """The output folder of a run: `out`; `QUICK_OUT` for a quick run without `out`;
-    None (the project's own folders) otherwise."""
+    """The output folder of a run: `out`; ``bbn.io.paths().quick`` for a quick run without `out`
+    (``build/`` is not committed); None (the project's own folders) otherwise."""
     if out is not None:
         return Path(out)
-    return QUICK_OUT if quick else None
+    return io.paths().quick if quick else None
 
 
 def output_dirs(quick: bool, out: str | Path | None) -> tuple[Path, Path]:
     """``(data_dir, figures_dir)`` a notebook writes to (`bbn.io.output_dirs` of `output_root`).
 
-    >>> output_dirs(False, None) == (io.DATA_DIR, io.FIGURES_DIR)
+    >>> output_dirs(False, None) == (io.paths().data, io.paths().figures)
     True
     >>> output_dirs(False, "/tmp/x")[1].as_posix()
     '/tmp/x/figures'

@@ -17,7 +17,7 @@ import numpy as np
 from .gridworld import from_relative, to_relative
 from .mdp import GridLayout
 
-__all__ = ["Stationary", "SingleChange", "PeriodicChange", "Schedule", "random_derangement", "SCHEDULES"]
+__all__ = ["Stationary", "SingleChange", "PeriodicChange", "Schedule", "random_derangement"]
 
 
 def random_derangement(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -81,7 +81,9 @@ class SingleChange:
     transition distributions associated to the gray states").
     """
 
-    step: int = 900
+    step: int
+    """The step before which the world changes (the experiment's `change_step`: no default here,
+    the experiment config holds it)."""
     mode: Literal["derange-actions", "swap-states"] = "derange-actions"
     cells: tuple[int, ...] | None = None
     frame: Literal["relative", "absolute"] = "relative"
@@ -119,7 +121,8 @@ class PeriodicChange:
     """A change every `period` steps (setting iii: 200): the distributions of two
     uniformly chosen distinct red cells are swapped (frame of relative moves by default)."""
 
-    period: int = 200
+    period: int
+    """Steps between two swaps (the experiment's `period`: no default here, the experiment config holds it)."""
     cells: tuple[int, ...] | None = None
     frame: Literal["relative", "absolute"] = "relative"
     name: str = "periodic-change"
@@ -140,10 +143,3 @@ class PeriodicChange:
 
 
 Schedule = Stationary | SingleChange | PeriodicChange
-
-#: The paper's three settings, by experiment name.
-SCHEDULES: dict[str, Schedule] = {
-    "stationary": Stationary(),
-    "single-change": SingleChange(),
-    "periodic-change": PeriodicChange(),
-}
