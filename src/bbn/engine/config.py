@@ -15,7 +15,7 @@ import ast
 import hashlib
 import inspect
 import textwrap
-from dataclasses import MISSING, asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Literal, get_type_hints
 
@@ -186,7 +186,7 @@ def config_fields(cls: type = ExperimentConfig) -> list[tuple[str, Any, Any, str
         if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(after, ast.Expr)
                 and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str)):
             docs[node.target.id] = " ".join(after.value.value.split())
-    return [(f.name, hints[f.name], f.default if f.default is not MISSING else MISSING, docs.get(f.name, ""))
+    return [(f.name, hints[f.name], f.default, docs.get(f.name, ""))
             for f in fields(cls)]
 
 
