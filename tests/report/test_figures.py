@@ -52,7 +52,7 @@ def test_l1_panels_carry_the_final_values_with_their_cis():
 
 @pytest.fixture(scope="module")
 def primary():
-    data, _ = cl.load_data(io.DATA_DIR)
+    data, _ = cl.load_data(io.paths().data)
     return cl.decide_claims(data, secondary_metrics=False, n_resamples=99)
 
 

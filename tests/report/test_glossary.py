@@ -10,7 +10,7 @@ from bbn.analysis import crossval
 from bbn.analysis.verdicts import BASELINES, N_RESAMPLES, VERDICT_RULE
 from bbn.report import markdown
 
-GLOSSARY = (io.ROOT / "paper" / "glossary.md").read_text()
+GLOSSARY = (io.paths().paper / "glossary.md").read_text()
 TERMS = ["MDE", "A12", "AUC", "Brown–Forsythe", "derange", "slot layout", "engine hash", "Holm", "CI", "L1", "UCB",
          "KL-UCB", "BBN", "BBN-ns", "ζ-R-Max", "ζ-EB", "R-Max", "BEB", "ε-greedy", "BCa", "SD, SE", "d/SD", "MDP",
          "Re23", "Lopes12", "local spread / local ratio", "between-agent gap", "equivalence margin", "config hash",
