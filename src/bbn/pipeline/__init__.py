@@ -25,6 +25,9 @@ step                    what it writes (under the data folder)                  
 ``c-map``               ``c-map/C-<value>/*.npz``: BBN at every C of the grid   08
 ``crossval``            ``crossval/<variant>/*.npz``: the baselines against     09
                         the independent replication's code
+``stability``           ``stability/{seeds,worlds}/*.npz`` and                  04
+                        ``stability/verdicts.npz``: every claim decided again
+                        on 10 seed blocks of the runs and on 10 other worlds
 ======================  =====================================================  ==========
 """
 
@@ -41,7 +44,7 @@ from .. import io
 from .cache import require_fresh
 from .scaling import ScalingConfig, _scaling, load_scaling, run_scaling, scaling_tables  # noqa: F401
 from .steps import (KLUCB_AGENTS, CensusConfig, SpeedConfig, _c_map, _census, _crossval,  # noqa: F401
-                    _experiments, _klucb, _sensitivity, _sweeps, world_census)
+                    _experiments, _klucb, _sensitivity, _stability, _sweeps, world_census)
 
 __all__ = ["STEPS", "Step", "QUICK_ROOT", "default_data_dir", "ensure", "require", "run_steps",
            "CensusConfig", "world_census", "ScalingConfig", "run_scaling", "load_scaling", "scaling_tables",
@@ -83,6 +86,8 @@ STEPS: dict[str, Step] = {s.name: s for s in (
          _c_map, needs=("experiments",)),
     Step("crossval", "the baselines on the replication's world, under its conventions and ours",
          "09_cross_validation", _crossval),
+    Step("stability", "every claim decided again on 10 seed blocks of the runs and on 10 other worlds",
+         "04_statistics", _stability, needs=("experiments",)),
 )}
 
 

@@ -70,6 +70,10 @@ def _is_fresh(name: str, data_dir: Path, quick: bool) -> bool:
         from ..analysis.sweeps import _verified, default_sweeps
 
         return all(_verified(sw, data_dir, warn=False) is not None for sw in default_sweeps(quick))
+    if name == "stability":
+        from ..analysis.stability import StabilityConfig, is_current
+
+        return is_current(data_dir, StabilityConfig.quick() if quick else StabilityConfig())
     raise ValueError(f"`require` does not know how to check step {name!r}")
 
 

@@ -138,3 +138,16 @@ def _crossval(data_dir: Path, quick: bool, force: bool, jobs: int, progress: boo
     verdicts = table.loc["re23", "verdict"]
     return (f"{data_dir / 'crossval'}: under the re23 profile {int((verdicts == 'agrees').sum())} of "
             f"{len(verdicts)} baselines agree with the replication's code")
+
+
+# --- stability of the verdicts ----------------------------------------------------------------------
+def _stability(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    from ..analysis.stability import StabilityConfig, compute_stability
+
+    require_fresh("experiments", data_dir, quick=quick)
+    cfg = StabilityConfig.quick() if quick else StabilityConfig()
+    table = compute_stability(data_dir, cfg, n_jobs=1 if quick else max(jobs, 1), force=force)
+    times = table.groupby("study", sort=False)["wall_s"].sum()
+    parts = ", ".join(f"{study} {t:.1f} s" for study, t in times.items())
+    return (f"{data_dir / 'stability'}: {cfg.n_seeds} seed blocks and {cfg.n_worlds} worlds, {len(table)} parts "
+            f"({int(table['computed'].sum())} computed now); wall time {parts}")
