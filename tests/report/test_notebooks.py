@@ -24,7 +24,7 @@ FIGURES = {
                            "fig2_bottom_policy_value_error"],
 }
 FIGURES.update({
-    "04_statistics": ["claims_forest"],
+    "04_statistics": ["claims_forest", "claims_stability"],
     "05_kl_ucb": ["kl_ucb_stationary", "kl_ucb_single-change", "kl_ucb_periodic-change"],
     "06_sensitivity": ["sweep_bbn", "sweep_bbn-ns", "sweep_zeta-rmax", "sweep_zeta-eb"],
     "07_scaling": ["scaling"],
@@ -69,7 +69,7 @@ def test_make_figures_runs_data_steps_first_and_then_does_nothing_when_up_to_dat
         pytest.fail(error, pytrace=False)
     out = proc.stdout
     assert out.index("-m bbn data") < out.index("-m bbn.report.notebooks")  # the data steps run before any notebook
-    for step in ("census", "experiments", "kl-ucb", "sweeps", "scaling", "sensitivity"):
+    for step in ("census", "experiments", "kl-ucb", "sweeps", "scaling", "sensitivity", "stability"):
         assert f"[{step}]" in out, step
     again = _make_figures(root)
     assert again.returncode == 0, again.stderr
