@@ -180,6 +180,8 @@ def min_detectable_effect(
     --------
     >>> round(min_detectable_effect(20, 20), 2)
     0.91
+    >>> round(min_detectable_effect(200, 200), 2)
+    0.28
     """
     n_a = _int_in(n_a, "n_a", 2, 10**9)
     n_b = _int_in(n_b, "n_b", 2, 10**9)
@@ -193,7 +195,10 @@ def min_detectable_effect(
 
     def gap(d: float) -> float:
         nc = d * scale
-        return stats.nct.sf(tcrit, df, nc) + stats.nct.cdf(-tcrit, df, nc) - power
+        lower = stats.nct.cdf(-tcrit, df, nc)
+        if not np.isfinite(lower):  # SciPy's nct.cdf is NaN deep in its left tail (e.g. 200 vs 200 runs, nc = 10)
+            lower = stats.nct.sf(tcrit, df, -nc)  # the same probability by symmetry, from the other tail
+        return stats.nct.sf(tcrit, df, nc) + lower - power
 
     hi = 1.0
     while gap(hi) < 0:
