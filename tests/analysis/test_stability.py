@@ -8,7 +8,10 @@ import pandas as pd
 import pytest
 
 from bbn import cli, io, pipeline
+from scipy.stats import norm
+
 from bbn.analysis import claims as cl
+from bbn.analysis import stats
 from bbn.analysis import stability as sb
 from bbn.analysis import stability_tables as st
 from bbn.analysis.sensitivity import config_from_meta
@@ -94,6 +97,13 @@ def test_stability_tables_from_hand_made_verdicts():
     prim = stab.primary()
     assert list(prim.index) == ["C1", "C2"] and prim.loc["C1", "seeds_k"] == 7 and prim.loc["C2", "worlds"] == "I 10"
     assert stab.fragile_claims() == ("C1",)
+
+
+def test_the_mde_of_the_pooled_runs_is_defined():
+    # SciPy's noncentral t cdf is NaN deep in its left tail at 200 vs 200 runs: the pooled check needs it
+    mde = stats.min_detectable_effect(200, 200)
+    assert abs(mde - (norm.ppf(0.975) + norm.ppf(0.8)) * np.sqrt(2 / 200)) < 0.005  # the normal approximation
+    assert stats.min_detectable_effect(20, 20) == pytest.approx(0.9091, abs=1e-4)
 
 
 def test_config_is_validated():

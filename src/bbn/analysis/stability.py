@@ -22,16 +22,21 @@ Design and cost.  A run's numbers depend only on (root seed, agent, run index), 
 study is one batch of 200 runs per agent and experiment (`seeds_config`), and its block 0 is
 bit for bit the published runs: this is checked each time the verdicts are decided
 (`decide_stability`) and makes the published verdicts the block-0 verdicts.  Root seeds 1..10
-with the world file fixed would give equally independent runs but cost ten batches of 20 runs,
-and a batch of 200 runs took only 5.5 to 9.6 times as long as a batch of 20 (measured per
-agent, on the machine of the README's timings).  The world study is one batch as well: the worlds are written once as files
-(``stability/worlds/drawn/``) and run r of the batch runs on world ``r mod n_worlds`` (the
-engine's `world_files`), so each world gets 20 run indices; these runs use root seed 1, so
-their random numbers are independent of the published runs and of the seed study.  Only the
-agents the claims use run (bbn-ns only in the non-stationary settings); the policy value
-error, which no claim uses, is measured once at the end instead of every 10 steps (a third of
-the planning agents' time); only the per-run metrics are kept (`bbn.analysis.claims.summarise`),
-and the worlds are not copied beside each file (the configs name them).
+with the world file fixed would give equally independent runs but cost ten batches of 20 runs
+per agent and experiment, and a batch of 200 runs took only 5.5 to 9.6 times as long as a
+batch of 20 (measured per agent on 600 steps).  Recomputing block 0 costs a tenth of the seed
+study and buys that check.  The world study is one batch as well: the worlds are written once
+as files (``stability/worlds/drawn/``) and run r of the batch runs on world ``r mod n_worlds``
+(the engine's `world_files`), so each world gets 20 run indices; these runs use root seed 1,
+so their random numbers are independent of the published runs and of the seed study.  Only
+the agents the claims use run (bbn-ns only in the non-stationary settings).  The policy value
+error, which no claim uses, is measured once at the end instead of every 10 steps (this saved
+14 % (zeta-R-Max) to 47 % (BBN) of an agent's time at 200 runs), and it is the only measure
+the block-0 check leaves out.  Only the per-run metrics are kept
+(`bbn.analysis.claims.summarise`), and the worlds are not copied beside each file: the
+configs name them (root seed 0's world, or the world files, whose bytes their hash covers).
+The six batches, then the decisions (one per block, one per world, the pooled one), run on
+``n_jobs`` processes.
 """
 
 from __future__ import annotations
@@ -205,7 +210,9 @@ def _run_summarised(cfg: ExperimentConfig, out: Path, force: bool) -> tuple[bool
     out.mkdir(parents=True, exist_ok=True)
     check_resources(cfg, out)
     config_hash = cfg.hash()
+    cpu = time.process_time()
     res, wall = compute(cfg, progress=False)
+    cpu = time.process_time() - cpu  # beside the wall time: the machine may be shared
     if cfg.hash() != config_hash:
         raise ValueError(f"a world file of {cfg.name} changed while the study ran: nothing was written")
     arrays = cl.summarise(res.arrays())
@@ -216,7 +223,7 @@ def _run_summarised(cfg: ExperimentConfig, out: Path, force: bool) -> tuple[bool
             "arrays": {k: list(v.shape) for k, v in arrays.items()},
             "array_layout": "per-run metrics (agent, run) of bbn.analysis.claims.summarise",
             "summary": summary_id(cl.summarise), "versions": io.package_versions(), "git_commit": io.git_commit(),
-            "wall_time_s": round(wall, 3)}
+            "wall_time_s": round(wall, 3), "cpu_time_s": round(cpu, 3)}
     io.write_result(*data_paths(cfg.name, out), arrays, meta)
     return True, wall
 
@@ -278,13 +285,15 @@ def _check_block0(primary: Mapping[str, np.ndarray], seeds: Mapping[str, np.ndar
 
 
 def _decide(data: Mapping[str, Mapping[str, np.ndarray]], study: str, index: int, n_resamples: int,
-            primary_only: bool = False) -> pd.DataFrame:
+            primary_only: bool = False) -> tuple[pd.DataFrame, float]:
+    """The decided parts of one block (or world, or the pooled blocks) and the CPU time it took."""
+    cpu = time.process_time()
     results = cl.decide_claims(data, n_resamples=n_resamples, secondary_variants=not primary_only,
                                secondary_metrics=not primary_only)
     df = cl.parts_table(results)
     df.insert(0, "study", study)
     df.insert(1, "index", index)
-    return df[list(_COLUMNS)]
+    return df[list(_COLUMNS)], time.process_time() - cpu
 
 
 def decide_stability(data_dir: Path, cfg: StabilityConfig = StabilityConfig(), *, n_jobs: int = 1,
@@ -313,14 +322,15 @@ def decide_stability(data_dir: Path, cfg: StabilityConfig = StabilityConfig(), *
             index = i if blocks else cfg.world_seeds()[i]
             tasks.append(delayed(_decide)(data, study, index, cfg.n_resamples))
     tasks.append(delayed(_decide)(seeds, "pooled", 0, cfg.n_resamples, True))
-    frames = list(Parallel(n_jobs=n_jobs)(tasks)) if n_jobs != 1 else [t[0](*t[1], **t[2]) for t in tasks]
-    long = pd.concat(frames, ignore_index=True)
+    done = list(Parallel(n_jobs=n_jobs)(tasks)) if n_jobs != 1 else [t[0](*t[1], **t[2]) for t in tasks]
+    long = pd.concat([df for df, _ in done], ignore_index=True)
     arrays = {c: (long[c].to_numpy(dtype=float) if c in ("diff", "p_holm") else
                   long[c].to_numpy(dtype=np.int64) if c == "index" else long[c].to_numpy(dtype=str)) for c in _COLUMNS}
     wall = time.perf_counter() - t0
     meta = {"config": asdict(cfg), "config_hash": _key(cfg, inputs), "source_hash": io.source_hash(), "inputs": inputs,
             "array_layout": "one row per decided part: " + ", ".join(_COLUMNS), "versions": io.package_versions(),
-            "git_commit": io.git_commit(), "wall_time_s": round(wall, 3)}
+            "git_commit": io.git_commit(), "wall_time_s": round(wall, 3),
+            "cpu_time_s": round(sum(c for _, c in done), 3)}
     io.write_result(npz, side, arrays, meta)
     return True, wall
 

@@ -161,14 +161,15 @@ def seed_fragile_claims(data_dir: Path) -> tuple[str, ...] | None:
 
 
 def study_costs(data_dir: Path) -> pd.DataFrame:
-    """The recorded wall time of each part of the study in `data_dir`: one row per (study, experiment)
-    batch (its runs and agents) and one for the verdicts; seconds as measured when it was computed."""
+    """The recorded wall and CPU time of each part of the study in `data_dir`: one row per (study,
+    experiment) batch (its runs and agents) and one for the verdicts (CPU: summed over the decisions,
+    which may run in parallel); seconds as measured when it was computed."""
     rows = []
     for study in STUDIES:
         for name in EXPERIMENTS:
             _, meta = load(name, study_dir(data_dir, study))
             cfg = meta["config"]
-            rows.append((study, name, cfg["n_runs"], len(cfg["agents"]), meta["wall_time_s"]))
+            rows.append((study, name, cfg["n_runs"], len(cfg["agents"]), meta["wall_time_s"], meta.get("cpu_time_s")))
     _, meta = io.read_result(*verdict_paths(Path(data_dir)))
-    rows.append(("verdicts", "all", None, None, meta["wall_time_s"]))
-    return pd.DataFrame(rows, columns=["part", "experiment", "runs", "agents", "wall_s"])
+    rows.append(("verdicts", "all", None, None, meta["wall_time_s"], meta.get("cpu_time_s")))
+    return pd.DataFrame(rows, columns=["part", "experiment", "runs", "agents", "wall_s", "cpu_s"])
