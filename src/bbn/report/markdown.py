@@ -147,7 +147,8 @@ def _fragile_rule(stability: Stability) -> str:
     n = stability.config.n_seeds
     k_min = min(k for k in range(n + 1) if not is_fragile(k, n))
     return (f"A published verdict is **seed-fragile** when fewer than {k_min} of the {n} seed blocks "
-            f"({FRAGILE_SHARE:.0%}) give it: another draw of the runs would then likely change it.")
+            f"({FRAGILE_SHARE:.0%}) give it: more than one draw of the runs in {round(1 / (1 - FRAGILE_SHARE))} then "
+            "gives another verdict.")
 
 
 def _fragile_definition(stability: Stability) -> str:
