@@ -17,6 +17,7 @@ export PYTHONHASHSEED := 0
 #var                     folders (QUICK=1 without OUT: build/quick); spaces are fine, ':' is not
 #var JOBS=2              processes of the data steps and notebooks running at once (default 2)
 #var TEST_JOBS=auto      pytest-xdist workers of `make test` (auto: one per core; 0: serial, no xdist)
+#var VERIFY_OUT=DIR      the scratch folder `make verify` regenerates everything into (default build/verify)
 #var NO_VENV=1 PY=PATH   use the interpreter PATH as it is instead of .venv (no environment check)
 
 # The interpreter: PYTHON=python3.12 (a name on PATH or a path), else the newest of Python 3.13, 3.12,
@@ -103,8 +104,8 @@ VERIFY_OUT ?= build/verify
 verify: ## regenerate everything into build/verify (VERIFY_OUT=DIR) and compare it with the committed results
 	@if [[ -z "$(strip $(VERIFY_OUT))" || "$$(realpath -m "$(VERIFY_OUT)")" == "$$(realpath .)" ]]; then \
 		echo "VERIFY_OUT must name a scratch folder, not the repository" >&2; exit 2; fi
-	@$(MAKE) --no-print-directory figures OUT=$(VERIFY_OUT) QUICK=
-	$(PY) -m bbn.report.verify --compare . $(VERIFY_OUT)
+	@$(MAKE) --no-print-directory figures OUT="$(VERIFY_OUT)" QUICK=
+	$(PY) -m bbn.report.verify --compare . "$(VERIFY_OUT)"
 
 # The suite runs on TEST_JOBS pytest-xdist workers (auto: one per core), a test module per worker
 # (its module-scoped fixtures, such as the quick `make figures`, are built once).  TEST_JOBS=0: serial.

@@ -47,7 +47,7 @@ def test_the_copy_hashes_like_the_package(pkg):
 
 @pytest.mark.parametrize("module, old, new", [
     ("engine/runner.py", '"""The one run loop', '"""The single run loop'),  # a module docstring
-    ("engine/experiments.py", '"""Setting i, ii or iii of the paper\'s section 5."""', '"""The setting."""'),  # a field's
+    ("engine/config.py", '"""Setting i, ii or iii of the paper\'s section 5."""', '"""The setting."""'),  # a field's
     ("agents/planners.py", '"""(Q, sweeps): value iteration', '"""(Q, sweeps): plain value iteration'),  # a function's
     ("engine/runner.py", "\n\n", "\n\n# a new comment\n\n"),
     ("agents/planners.py", "  # evaluations, solves", "  # counts of evaluations and solves"),

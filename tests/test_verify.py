@@ -233,12 +233,13 @@ def test_make_verify_regenerates_into_the_scratch_folder_only(tmp_path):
     def make(*args):
         return subprocess.run(["make", "--no-print-directory", *args], cwd=REPO, capture_output=True, text=True)
 
-    plan = make("-n", "verify", f"VERIFY_OUT={tmp_path}")
+    scratch = tmp_path / "a scratch folder"  # paths with spaces are quoted
+    plan = make("-n", "verify", f"VERIFY_OUT={scratch}")
     assert plan.returncode == 0, plan.stderr
-    assert f"figures OUT={tmp_path}" in plan.stdout
-    assert re.search(rf"-m bbn data +--out {tmp_path}/data", plan.stdout)  # the data, then the notebooks:
-    assert re.search(rf"-m bbn.report.notebooks +--out {tmp_path} --jobs", plan.stdout)
-    assert plan.stdout.rstrip().endswith(f"-m bbn.report.verify --compare . {tmp_path}")
+    assert f'figures OUT="{scratch}"' in plan.stdout
+    assert re.search(rf'-m bbn data +--out "{scratch}/data"', plan.stdout)  # the data, then the notebooks:
+    assert re.search(rf'-m bbn.report.notebooks +--out "{scratch}" --jobs', plan.stdout)
+    assert plan.stdout.rstrip().endswith(f'-m bbn.report.verify --compare . "{scratch}"')
     for out in ("", ".", str(REPO) + "/"):  # never the committed data/, figures/ and paper/
         refused = make("verify", f"VERIFY_OUT={out}")
         assert refused.returncode == 2 and "VERIFY_OUT must name a scratch folder" in refused.stderr

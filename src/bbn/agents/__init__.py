@@ -171,20 +171,25 @@ def convention_overrides(profile: str, name: str) -> dict[str, Any]:
 ENTRY_POINT_GROUP = "bbn.agents"
 
 
+#: Modules of this package that register nothing and are imported only when used: the planners'
+#: compiled kernels (`bbn.agents.planners` imports them on first use; numba takes a second to load).
+NOT_DISCOVERED = ("compiled",)
+
+
 def discover() -> list[str]:
     """Import every module of this package and load every ``bbn.agents`` entry point, so that the
     `register` and `register_index` lines they hold run; returns what was loaded, in order.
 
     Runs once when the package is imported (below); a second call imports nothing new (Python
     keeps imported modules) and only runs again the entry points that name a function.  The
-    modules are imported in name order (those whose name starts with ``_`` are skipped); an
+    modules are imported in name order (those whose name starts with ``_``, and `NOT_DISCOVERED`, are skipped); an
     entry point that fails to load raises ImportError naming it (a half-registered extension
     would otherwise fail later, far from its cause).
     """
     loaded = []
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         name = f"{__name__}.{info.name}"
-        if not info.name.startswith("_"):
+        if not info.name.startswith("_") and info.name not in NOT_DISCOVERED:
             importlib.import_module(name)
             loaded.append(name)
     for ep in sorted(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):

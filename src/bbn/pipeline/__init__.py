@@ -25,6 +25,9 @@ step                    what it writes (under the data folder)                  
 ``c-map``               ``c-map/C-<value>/*.npz``: BBN at every C of the grid   08
 ``crossval``            ``crossval/<variant>/*.npz``: the baselines against     09
                         the independent replication's code
+``stability``           ``stability/{seeds,worlds}/*.npz`` and                  04
+                        ``stability/verdicts.npz``: every claim decided again
+                        on 10 seed blocks of the runs and on 10 other worlds
 ======================  =====================================================  ==========
 """
 
@@ -101,6 +104,8 @@ STEPS: dict[str, Step] = {s.name: s for s in (
          "steps:_c_map", needs=("experiments",)),
     Step("crossval", "the baselines on the replication's world, under its conventions and ours",
          "09_cross_validation", "steps:_crossval"),
+    Step("stability", "every claim decided again on 10 seed blocks of the runs and on 10 other worlds",
+         "04_statistics", "steps:_stability", needs=("experiments",)),
 )}
 
 
