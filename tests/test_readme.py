@@ -27,7 +27,7 @@ def test_every_file_a_readme_table_names_exists():
     rows = [line for line in README.splitlines() if line.startswith("|") and not set(line) <= set("|-: ")]
     assert len(rows) > 20  # the claims, commands and benchmark tables
     named = [(row, name) for row in rows for name in _named_files(row)]
-    assert any(name == "environment.txt" for _, name in named)  # the check sees the commands table
+    assert any(name == "paper/claims.md" for _, name in named)  # the check sees the results table
     missing = [name for _, name in named if not (REPO / name).exists()]
     assert not missing, f"README tables name files that do not exist: {missing}"
 
@@ -56,9 +56,27 @@ def test_the_crossval_tables_are_those_of_the_generated_report():
     tail = generated.find("\n## ", head + 5)
     wanted = [r for r in rows if generated.index(r) < (tail if tail > 0 else len(generated))]
     assert wanted
-    for text in (README, (REPO / "paper" / "reproduction.md").read_text()):
-        for row in wanted:  # the re23 and default tables, row for row
-            assert row in text, row
+    report = (REPO / "paper" / "reproduction.md").read_text()
+    for row in wanted:  # the re23 and default tables, row for row
+        assert row in report, row
+
+
+def test_the_verdict_table_is_the_one_the_data_give():
+    """Every verdict the README quotes, its seed stability and its seed-fragile mark, are generated
+    from the committed data (`bbn.report.readme.verdict_table`)."""
+    from bbn.report.readme import verdict_table
+
+    table = verdict_table(REPO / "data")
+    assert table in README, "the README's verdict table differs: paste `python -m bbn.report.readme`"
+    assert "seed-fragile" in README
+
+
+def test_the_first_screen_names_the_commands_and_the_verdicts():
+    first = "\n".join(README.splitlines()[:60])
+    for text in ("make clean-data && make figures", "make verify", "make test", "Reproduces", "redraws",
+                 "## The verdicts"):
+        assert text in first, text
+    assert len(README.splitlines()) <= 160
 
 
 def test_the_machine_of_the_timings_is_named():

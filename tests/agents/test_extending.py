@@ -1,7 +1,7 @@
-"""The README's "Extending" promise: a new index or agent is one module with its registration
+"""The "Extending" promise of paper/engineering.md (the README links it): a new index or agent is one module with its registration
 lines, found without editing any list, and then runs through the CLI and the experiments unchanged.
 
-The recipe is checked as a stranger would use it: the README's own module is written into a copy
+The recipe is checked as a stranger would use it: the document's own module is written into a copy
 of `src/` and run by a new Python process (nothing of this test process is registered there)."""
 
 import json
@@ -30,15 +30,15 @@ REPO = Path(__file__).resolve().parents[2]
 
 # -- the README's recipe, in a fresh process --------------------------------------------------------
 def _readme_block(first_line: str) -> str:
-    """The code block of the README's Extending section that starts with `first_line`, dedented."""
-    readme = (REPO / "README.md").read_text()
+    """The code block of the Extending section (paper/engineering.md) that starts with `first_line`, dedented."""
+    readme = (REPO / "paper" / "engineering.md").read_text()
     section = readme[readme.index("## Extending"):]
     section = section[:section.index("\n## ", 5)]
     for block in re.findall(r"```\w*\n(.*?)```", section, flags=re.S):
         code = textwrap.dedent(block)
         if code.startswith(first_line):
             return code
-    raise AssertionError(f"no code block starting with {first_line!r} in the README's Extending section")
+    raise AssertionError(f"no code block starting with {first_line!r} in the Extending section of paper/engineering.md")
 
 
 def _copy_tree(tmp_path: Path) -> Path:
