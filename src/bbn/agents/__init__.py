@@ -16,7 +16,7 @@ import importlib
 import importlib.metadata
 import pkgutil
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, Callable, cast
 
 from .base import AgentConfig, CountModel, describe_config
 from .bbn import BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, INDICES, register_index
@@ -135,7 +135,8 @@ def make_agent(name: str, config: AgentConfig | None, n_runs: int, n_states: int
     """Build agent `name` for `n_runs` runs (its default config when `config` is None)."""
     spec = _spec(name)
     cfg = spec.config() if config is None else config
-    return spec.agent_cls(cfg, n_runs, n_states, n_actions)
+    # a registered agent takes its config first, unlike the protocol's constructor
+    return cast(Callable[..., Agent], spec.agent_cls)(cfg, n_runs, n_states, n_actions)
 
 
 #: Named convention profiles: agent -> {field: value}, applied under explicit overrides.

@@ -18,7 +18,7 @@ import functools
 import math
 import typing
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, cast
 
 import numpy as np
 
@@ -168,7 +168,7 @@ class AgentConfig:
         """Raise ValueError naming the offending field."""
 
     def __post_init__(self) -> None:
-        hints, ranges = _hints(type(self))
+        hints, ranges = _hints(cast(type, type(self)))  # cast: mypy takes a dataclass for unhashable
         for f in fields(self):
             value = getattr(self, f.name)
             _check_field(f.name, hints.get(f.name), value, ranges.get(f.name))
@@ -190,7 +190,7 @@ def _numeric_kind(hint: Any) -> type | None:
 
 def per_run_fields(config: AgentConfig) -> dict[str, tuple[Any, ...]]:
     """The numeric fields of `config` that hold one value per run (name -> values)."""
-    hints, _ = _hints(type(config))
+    hints, _ = _hints(cast(type, type(config)))
     return {f.name: getattr(config, f.name) for f in fields(config)
             if _numeric_kind(hints.get(f.name)) is not None and isinstance(getattr(config, f.name), tuple)}
 
@@ -272,12 +272,12 @@ class CountModel(Agent):
         Agent.__init__(self, n_runs, n_states, n_actions)
         R, S, A = self.n_runs, self.n_states, self.n_actions
         self.succ = None if succ is None else _successor_table(succ, S)
-        K = S if succ is None else self.succ.shape[1]
+        K = S if succ is None else cast(np.ndarray, self.succ).shape[1]
         self.n_slots = K
         self.n_sas = np.zeros((R, S, A, K))
         self.n_sa = np.zeros((R, S, A))
         self.sum_r = np.zeros((R, S, A))
-        self.p_hat = np.full((R, S, A, S), 1.0 / S) if succ is None else _uniform_over_slots(self.succ, R, A)
+        self.p_hat = np.full((R, S, A, S), 1.0 / S) if succ is None else _uniform_over_slots(cast(np.ndarray, self.succ), R, A)
         self.r_hat = np.zeros((R, S, A))
         self.internal_reward = np.zeros(R)
         self.last_slot = np.zeros(R, dtype=np.intp)  # the slot of each run's last arrival

@@ -14,7 +14,7 @@ quality and index of eq. (6).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, ClassVar, Literal
+from typing import TYPE_CHECKING, Callable, ClassVar, Literal
 
 import numpy as np
 
@@ -111,6 +111,21 @@ class BBNArrays:
     the per-pair arrays of eq. 5 and 7, the action choice of eq. 5, the update of eq. 7 and the
     Bellman backup.  Mixed in before the count model (`bbn.agents.base.CountModel`, either
     layout), which provides the counts and the layout's ``expectation`` and ``successor_values``."""
+
+    if TYPE_CHECKING:  # what the count model provides (`bbn.agents.base.CountModel`)
+        n_runs: int
+        n_slots: int
+        n_sa: np.ndarray
+        p_hat: np.ndarray
+        _runs: np.ndarray
+        _n_sas_f: np.ndarray
+        _n_sa_f: np.ndarray
+        _sum_r_f: np.ndarray
+        _r_hat_f: np.ndarray
+
+        def observe(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s_next: np.ndarray) -> np.ndarray: ...
+        def expectation(self, model: np.ndarray, V: np.ndarray) -> np.ndarray: ...
+        def successor_values(self, V: np.ndarray, f: np.ndarray) -> np.ndarray: ...
 
     @classmethod
     def check_config(cls, config: BBNConfig) -> None:
@@ -226,6 +241,13 @@ class BBNNSAgent(BBNAgent):
       network: discounted counts, discounted mean rewards and a discounted next-state model, Q
       of eq. 5 built from them, index ``Q + C sqrt(log n_d(s) / n_d(s,a))``.
     """
+
+    # the arrays of the reading in use (set by its constructor)
+    r_last: np.ndarray  # AsWritten, Recursive
+    q_snap: np.ndarray
+    n_disc: np.ndarray  # DiscountedUCB
+    p_disc: np.ndarray
+    mean_disc: np.ndarray
 
     def __init__(self, config: BBNNSConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(config, n_runs, n_states, n_actions)

@@ -82,7 +82,7 @@ def decay(value: np.ndarray, delta: float, dt: np.ndarray) -> np.ndarray:
     return value * np.power(delta, dt)
 
 
-def loo_log_losses(counts: np.ndarray, prior: float) -> tuple[np.ndarray, np.ndarray]:
+def loo_log_losses(counts: np.ndarray, prior: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Leave-one-out log-loss of the count model, for each outcome (Lopes12, as read by Re23).
 
     A sample with outcome ``j`` is predicted by the model refit without it:
@@ -139,7 +139,7 @@ def zeta_from_counts(
     return np.where(n > k, np.maximum(z, floor), initial)
 
 
-def rmax_reward(r_hat: np.ndarray, n_sa: np.ndarray, m: float, r_max: float = 1.0) -> np.ndarray:
+def rmax_reward(r_hat: np.ndarray, n_sa: np.ndarray, m: float | np.ndarray, r_max: float = 1.0) -> np.ndarray:
     """Planning reward of R-Max, eq. (3): ``r_max`` until ``n(s, a) >= m``, then ``r_hat``.
 
     >>> rmax_reward(np.array([0.2, 0.2]), np.array([1, 5]), m=5)

@@ -146,8 +146,8 @@ def klucb_q_index(
     n_sa: np.ndarray,
     C: float,
     *,
-    q_low: float = DEFAULT_Q_BOUNDS[0],
-    q_high: float = DEFAULT_Q_BOUNDS[1],
+    q_low: float | np.ndarray = DEFAULT_Q_BOUNDS[0],
+    q_high: float | np.ndarray = DEFAULT_Q_BOUNDS[1],
     c: float = 0.0,
     q_map: str = "bounds",
     range_pad: float = 0.5,
@@ -192,7 +192,7 @@ def klucb_q_index(
     return np.where(degenerate & (n_sa > 0), q, index)
 
 
-def _q_interval(q: np.ndarray, n_sa: np.ndarray, q_map: str, q_low: float, q_high: float,
+def _q_interval(q: np.ndarray, n_sa: np.ndarray, q_map: str, q_low: float | np.ndarray, q_high: float | np.ndarray,
                 range_pad: float) -> tuple[np.ndarray, np.ndarray]:
     """``(lo, width)`` of the interval `klucb_q_index` maps Q onto [0, 1] with (`q_map`)."""
     if q_map == "bounds":
@@ -275,6 +275,8 @@ def bind_index(
         return fn
     reading = getattr(config, "reading", None)
     per_run = per_run_fields(config)
+    lo: float | np.ndarray  # one interval, or one per run (n_runs, 1)
+    hi: float | np.ndarray
     if not per_run:
         lo, hi = q_interval(config.gamma, n_states, config.r_min, config.r_max, reading=reading,
                             delta=getattr(config, "delta", None))

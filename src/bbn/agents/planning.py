@@ -148,6 +148,7 @@ class PlanningAgent(CountModel):
 
 class _ZetaAgent(PlanningAgent):
     has_internal_reward: ClassVar[bool] = True  # internal_reward records zeta of the visited pair
+    config: _ZetaConfig
 
     def __init__(self, config: _ZetaConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         R, S, A = n_runs, n_states, n_actions
@@ -211,7 +212,7 @@ class RMaxAgent(PlanningAgent):
                 if max(config.noisy_cells, default=-1) >= n_states:
                     raise ValueError(f"`noisy_cells` {config.noisy_cells} do not fit a world of {n_states} states")
                 m[:, list(config.noisy_cells)] = run_values(config.m_noisy, n_runs, 2)
-            self._m = m
+            self._m: float | np.ndarray = m
         else:
             self._m = config.m if config.m_noisy is None else config.m_of_state(n_states)  # (S, 1) per state
         super().__init__(config, n_runs, n_states, n_actions)
@@ -222,6 +223,8 @@ class RMaxAgent(PlanningAgent):
 
 class BEBAgent(PlanningAgent):
     """BEB: empirical reward plus beta / (1 + n0 + n(s,a))."""
+
+    config: BEBConfig
 
     def __init__(self, config: BEBConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(config, n_runs, n_states, n_actions)
@@ -235,12 +238,12 @@ class BEBAgent(PlanningAgent):
                              np.broadcast_to(n0, (n_runs, n_states * n_actions * n_states)).reshape(shape).copy())
 
     @property
-    def needs_rngs(self) -> bool:
+    def needs_rngs(self) -> bool:  # type: ignore[override]  # per config; the run loop only reads it
         """Whether the run loop must call `set_rngs` (posterior draws need gamma variates)."""
         return self.config.model == "posterior-draw"
 
     @property
-    def needs_true_model(self) -> bool:
+    def needs_true_model(self) -> bool:  # type: ignore[override]  # per config; the run loop only reads it
         """Whether the run loop must call `set_true_model` (the informative prior)."""
         return self.config.prior_shape == "informative"
 

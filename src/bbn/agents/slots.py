@@ -21,7 +21,7 @@ draws exactly the random numbers its dense twin draws on ``world.to_dense()``:
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar, cast
 
 import numpy as np
 
@@ -65,7 +65,7 @@ class SlotModel(CountModel):
         # the Bellman expectation sum_k p[r,s,a,k] V[r, succ[s,k]] as one sparse (R*S*A, R*S)
         # matrix-vector product; the column indices are fixed, the data are the model's slots
         idx = np.int32 if R * S < 2**31 else np.int64
-        cols = (self._row0[:, None, None, None] + self.succ[None, :, None, :]).astype(idx)
+        cols = (self._row0[:, None, None, None] + cast(np.ndarray, self.succ)[None, :, None, :]).astype(idx)
         self._cols = np.broadcast_to(cols, (R, S, A, K)).reshape(-1).copy()
         self._indptr = np.arange(0, R * S * A * K + 1, K, dtype=idx)
         self._matrices: dict[int, Any] = {}  # data address of a model array -> its sparse matrix
@@ -152,7 +152,7 @@ class SparseZetaRMaxAgent(SlotModel):
         super().__init__(n_runs, succ, n_actions)
         self.config = config
         R, S, A, K = self.n_runs, self.n_states, self.n_actions, self.n_slots
-        is_self = self.succ == np.arange(S)[:, None]
+        is_self = cast(np.ndarray, self.succ) == np.arange(S)[:, None]
         if not is_self.any(axis=1).all():
             raise ValueError("`succ`: every state must be one of its own successors (untried pairs are self-loops)")
         self.zeta = np.full((R, S, A), float(config.zeta_initial))
@@ -217,13 +217,13 @@ class SparseZetaRMaxAgent(SlotModel):
         self.vi_sweeps += 1 + most
         self.Q = Q
 
-    def _run_matrix(self, r: int):
+    def _run_matrix(self, r: int | np.integer):
         """The (S*A, S) sparse matrix of run `r`'s planning model (shares `p_plan[r]`)."""
         if self._run_matrices is None:
             import scipy.sparse
 
             S, A, K = self.n_states, self.n_actions, self.n_slots
-            cols = np.broadcast_to(self.succ[:, None, :], (S, A, K)).reshape(-1).astype(np.int32)
+            cols = np.broadcast_to(cast(np.ndarray, self.succ)[:, None, :], (S, A, K)).reshape(-1).astype(np.int32)
             indptr = np.arange(0, S * A * K + 1, K, dtype=np.int32)
             self._run_matrices = []
             for i in range(self.n_runs):
@@ -254,7 +254,8 @@ def make_slot_agent(name: str, config: Any, n_runs: int, world: SlotWorld):
     cfg = spec.config() if config is None else config
     # the slot BBN shares the dense BBN's arrays (per-run values included); the others take scalars
     check_run_lengths(cfg, n_runs, unsupported=() if isinstance(cfg, BBNConfig) else tuple(per_run_fields(cfg)))
-    return spec.agent_cls(cfg, n_runs, world.succ, world.n_actions)
+    # a registered agent takes its config first, unlike the protocol's constructor
+    return cast(Callable[..., Any], spec.agent_cls)(cfg, n_runs, world.succ, world.n_actions)
 
 
 def make_world_agent(name: str, config: Any, n_runs: int, world: TabularMDP | SlotWorld):

@@ -22,7 +22,7 @@ AssertionError with a message naming the agent and what failed:
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import numpy as np
 
@@ -188,7 +188,7 @@ def _check_per_run(spec: Any, cfg: AgentConfig, world: tuple[np.ndarray, np.ndar
         return
     runs = [0, 1, 0]
     try:
-        batch_cfg = dataclasses.replace(cfg, **values)
+        batch_cfg = dataclasses.replace(cfg, **cast(dict[str, Any], values))  # fields of any type
     except ValueError:  # cross-field checks: one field at a time
         for key, vals in values.items():
             _compare_per_run(spec, cfg, {key: vals}, world, runs, T, seed, where)
@@ -198,7 +198,7 @@ def _check_per_run(spec: Any, cfg: AgentConfig, world: tuple[np.ndarray, np.ndar
 
 def _compare_per_run(spec: Any, cfg: AgentConfig, values: dict[str, tuple], world: tuple[np.ndarray, np.ndarray],
                      runs: list[int], T: int, seed: int, where: str, batch_cfg: AgentConfig | None = None) -> None:
-    batch_cfg = dataclasses.replace(cfg, **values) if batch_cfg is None else batch_cfg
+    batch_cfg = dataclasses.replace(cfg, **cast(dict[str, Any], values)) if batch_cfg is None else batch_cfg
     batch = _trace(spec.agent_cls, batch_cfg, world, runs, T, seed, where)
     for j, r in enumerate(runs):
         alone_cfg = dataclasses.replace(cfg, **{k: v[j] for k, v in values.items()})
@@ -209,7 +209,7 @@ def _compare_per_run(spec: Any, cfg: AgentConfig, values: dict[str, tuple], worl
 
 def _per_run_values(spec: Any, cfg: AgentConfig) -> dict[str, tuple]:
     """Three valid values (the config's first) of every numeric field the agent takes per run."""
-    hints, _ = _hints(type(cfg))
+    hints, _ = _hints(cast(type, type(cfg)))  # cast: mypy takes a dataclass for unhashable
     skip = set(spec.agent_cls.SCALAR_ONLY) | set(cfg.SCALAR_FIELDS)
     out = {}
     for f in dataclasses.fields(cfg):
