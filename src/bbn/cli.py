@@ -21,7 +21,7 @@ import re
 import shlex
 import sys
 from pathlib import Path
-from typing import Literal, Sequence, get_args, get_origin
+from typing import Literal, NoReturn, Sequence, get_args, get_origin
 
 from . import io
 
@@ -54,7 +54,7 @@ def _flag_names(message: str) -> str:
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+    def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse prints usage too)
         raise _UsageError(message)
 
 

@@ -131,7 +131,7 @@ ALTERNATIVES: tuple[Alternative, ...] = (
 )
 
 #: Every baseline under Re23's conventions (the profile ``ExperimentConfig.conventions = "re23"``).
-RE23_BASELINES = dict(
+RE23_BASELINES: dict[str, Any] = dict(
     label="re23-baselines", axis="Z the baselines' conventions",
     description="zeta-R-Max, zeta-EB and epsilon-greedy under the convention profile of Re23's code "
     "(`conventions='re23'`, see paper/interpretation.md)",

@@ -29,7 +29,7 @@ import warnings
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -77,7 +77,8 @@ def metric_values(arrays: Mapping[str, np.ndarray], metric: str) -> dict[str, np
         if stored is not None:  # a summary file (`summarise`): the per-run values themselves
             x = np.asarray(stored[k], dtype=float)
         else:
-            x = METRICS[base].fn(arrays["reward_ext"][k], arrays["transition_error_l1"][k], changes)
+            fn = cast(Callable[..., np.ndarray], METRICS[base].fn)  # a base metric (not a spread) has one
+            x = fn(arrays["reward_ext"][k], arrays["transition_error_l1"][k], changes)
         out[a] = np.abs(x - np.median(x)) if m.spread_of else x
     return out
 
@@ -117,7 +118,7 @@ def _defined(metric: str, arrays: Mapping[str, np.ndarray]) -> bool:
 def per_run_metrics(arrays: Mapping[str, np.ndarray], metrics: Sequence[str] | None = None) -> pd.DataFrame:
     """Long table (agent, run, metric, value) of the metrics defined for this experiment."""
     names = [m for m in (metrics or METRICS) if _defined(m, arrays)]
-    rows = []
+    rows: list[dict[str, Any]] = []
     for name in names:
         for agent, x in metric_values(arrays, name).items():
             rows.extend({"agent": agent, "run": r, "metric": name, "value": float(v)} for r, v in enumerate(x))
@@ -191,7 +192,7 @@ def comparison_table(
     n_resamples: int = N_RESAMPLES,
 ) -> pd.DataFrame:
     """Every family: experiment x metric x variant against `baselines` (one row per baseline)."""
-    frames = []
+    frames: list[pd.DataFrame] = []
     for exp, arrays in data.items():
         for metric in metrics or METRICS:
             if not _defined(metric, arrays):
@@ -268,7 +269,7 @@ def decide_claims(
     out = []
     for c in claims:
         variants = c.variants if secondary_variants else c.variants[:1]
-        metric_sets = [(c.parts, None)]
+        metric_sets: list[tuple[tuple[Part, ...], str | None]] = [(c.parts, None)]
         if secondary_metrics:
             metric_sets += [(_replace_metric(c.parts, m), m) for m in c.secondary_metrics]
         for vi, variant in enumerate(variants):

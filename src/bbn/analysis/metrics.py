@@ -60,7 +60,7 @@ class Metric:
         return self.better == "higher"
 
 
-def change_windows(change_steps: Sequence[int], n_steps: int, width: int = WINDOW_AFTER_CHANGE) -> list[tuple[int, int]]:
+def change_windows(change_steps: Sequence[int] | np.ndarray, n_steps: int, width: int = WINDOW_AFTER_CHANGE) -> list[tuple[int, int]]:
     """``[(start, stop), ...]``: the window after each change, cut at the next change and at the end.
 
     >>> change_windows([900], 3000)

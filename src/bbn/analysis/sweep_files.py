@@ -17,7 +17,7 @@ from __future__ import annotations
 import shlex
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,6 +28,9 @@ from ..world.gridworld import GridConfig
 from ..world.mdp import world_arrays, worlds_arrays
 
 __all__ = ["METRICS", "SweepResult", "sweep_paths", "load_sweep"]
+
+if TYPE_CHECKING:  # for the annotations only (sweep_grid does not import this module)
+    from .sweep_grid import Sweep
 
 
 #: Summary metrics kept per cell and run (names, meanings and functions: `bbn.analysis.metrics.METRICS`).

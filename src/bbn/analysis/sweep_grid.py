@@ -8,7 +8,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 from dataclasses import dataclass, fields, replace
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig
 __all__ = ["GRIDS", "Sweep", "default_sweeps"]
 
 #: The experiment defaults a sweep shares with `ExperimentConfig` (their one source).
-_DEFAULT = {f.name: f.default for f in fields(ExperimentConfig)}
+_DEFAULT: dict[str, Any] = {f.name: f.default for f in fields(ExperimentConfig)}
 
 
 GRIDS: dict[str, tuple[tuple[str, tuple[Any, ...]], ...]] = {
@@ -107,8 +107,9 @@ class Sweep:
     def cell_config(self, values: Sequence[Any]) -> ExperimentConfig:
         """The experiment of the cell with parameter `values` (one per swept parameter)."""
         settings = [*self.fixed, *zip(self.params, values)]
+        # cast: the experiment is a plain str here; ExperimentConfig checks it names a setting
         return ExperimentConfig(
-            name=self.experiment, agents=(self.agent,), n_runs=self.n_runs, n_steps=self.n_steps,
+            name=cast(Any, self.experiment), agents=(self.agent,), n_runs=self.n_runs, n_steps=self.n_steps,
             seed=self.seed, change_step=self.change_step, period=self.period, world_per_run=self.world_per_run,
             overrides=tuple((self.agent, p, v) for p, v in settings),
         )
@@ -134,8 +135,8 @@ class Sweep:
             cell_vals = [vals[idx[a]] for idx in idxs]
             same = all(v == cell_vals[0] and type(v) is type(cell_vals[0]) for v in cell_vals)
             settings.append((p, cell_vals[0] if same else tuple(v for v in cell_vals for _ in range(R))))
-        cfg = ExperimentConfig(
-            name=self.experiment, agents=(self.agent,), n_runs=R * len(idxs), n_steps=self.n_steps,
+        cfg = ExperimentConfig(  # cast: as in `cell_config`
+            name=cast(Any, self.experiment), agents=(self.agent,), n_runs=R * len(idxs), n_steps=self.n_steps,
             seed=self.seed, change_step=self.change_step, period=self.period, world_per_run=self.world_per_run,
             overrides=tuple((self.agent, p, v) for p, v in settings),
         )
@@ -176,8 +177,8 @@ def default_sweeps(quick: bool = False, *, seed: int = 0) -> list[Sweep]:
         for agent in ("zeta-eb", "zeta-rmax", "bbn", "bbn-ns"):  # slowest first: better load balance
             grid = GRIDS[agent]
             if quick:
-                d = Sweep(experiment, agent, grid).default_index()
-                grid = tuple((p, vals[di:di + 2]) for (p, vals), di in zip(grid, d))
+                d = Sweep(experiment, agent, grid).default_index()  # every default is in its grid
+                grid = tuple((p, vals[cast(int, di):cast(int, di) + 2]) for (p, vals), di in zip(grid, d))
             sw = Sweep(experiment, agent, grid, seed=seed)
             out.append(sw.quick() if quick else sw)
     return out

@@ -54,7 +54,7 @@ import time
 import warnings
 from contextlib import nullcontext
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, NoReturn, Sequence, cast
 
 import joblib
 import numpy as np
@@ -99,7 +99,7 @@ def _metrics(res: Any, runs: slice) -> dict[str, np.ndarray]:
     """`METRICS` of the runs `runs` of the (single-agent) result `res`, each ``(R,)``."""
     curves = (res.reward_ext[0, runs], res.transition_error_l1[0, runs], res.change_steps,
               res.policy_value_error[0, runs])
-    return {name: REGISTRY_METRICS[name].fn(*curves) for name in METRICS}
+    return {name: cast(Callable[..., np.ndarray], REGISTRY_METRICS[name].fn)(*curves) for name in METRICS}
 
 
 def run_batch(sweep: Sweep, idxs: Sequence[tuple[int, ...]]) -> tuple[list[dict[str, np.ndarray]], float]:
@@ -184,7 +184,7 @@ def run_sweeps(
             pending[k] -= len(idxs)
             if pending[k] == 0:
                 results[k] = SweepResult(sw, per_run, walls, meta={"cells_wall_time_s": round(float(walls.sum()), 3)})
-                _save(results[k], data_dir)
+                _save(cast(SweepResult, results[k]), data_dir)
                 del partial[k]
             if bar is not None:
                 bar.update(len(idxs))
@@ -265,7 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _default_interrupt()
 
     class Parser(argparse.ArgumentParser):
-        def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+        def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse prints usage too)
             print(f"bbn.analysis.sweeps: error: {message}", file=sys.stderr)
             raise SystemExit(2)
 

@@ -17,7 +17,7 @@ import inspect
 import textwrap
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import Any, Callable, Literal, get_type_hints
+from typing import Any, Callable, Literal, cast, get_type_hints
 
 import numpy as np
 
@@ -58,7 +58,7 @@ SETTINGS: dict[str, Callable[["ExperimentConfig"], Schedule]] = {
 EXPERIMENTS = tuple(SETTINGS)
 
 #: The quick preset (tests and smoke runs): few runs and steps, changes moved inside the run.
-QUICK = {"n_runs": 3, "n_steps": 300, "change_step": 150, "period": 100}
+QUICK: dict[str, Any] = {"n_runs": 3, "n_steps": 300, "change_step": 150, "period": 100}
 
 
 @dataclass(frozen=True)
@@ -180,7 +180,7 @@ def config_fields(cls: type = ExperimentConfig) -> list[tuple[str, Any, Any, str
     resolved (`typing.get_type_hints`), the default `dataclasses.MISSING` for a required field,
     and the docstring below the field, on one line (read from the source with `ast`)."""
     hints = get_type_hints(cls)
-    body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
+    body = cast(ast.ClassDef, ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0]).body
     docs = {}
     for node, after in zip(body, body[1:]):
         if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(after, ast.Expr)
@@ -204,13 +204,13 @@ def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
     default = known[param].default
     try:
         if default is None:  # an optional number (e.g. rmax.m_noisy): "none" or a float
-            value = None if raw.lower() == "none" else float(raw)
+            value: Any = None if raw.lower() == "none" else float(raw)
         elif isinstance(default, tuple):  # cell indices, comma-separated (e.g. rmax.noisy_cells)
             value = tuple(int(c) for c in raw.split(",") if c.strip())
         elif isinstance(default, bool):
             if raw.lower() not in ("true", "false", "1", "0"):
                 raise ValueError
-            value: Any = raw.lower() in ("true", "1")
+            value = raw.lower() in ("true", "1")
         elif isinstance(default, int):
             value = int(raw)
         elif isinstance(default, float):

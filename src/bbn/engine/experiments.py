@@ -108,7 +108,7 @@ def check_resources(cfg: ExperimentConfig, out: Path) -> None:
 
 
 def compute(
-    cfg: ExperimentConfig, *, progress: bool | None = None, runs: Sequence[int] | None = None,
+    cfg: ExperimentConfig, *, progress: bool | None = None, runs: Sequence[int] | np.ndarray | None = None,
 ) -> tuple[RunResult, float]:
     """The one way to compute a configuration: its world(s), schedule and agents through
     `bbn.engine.runner.run_experiment`.  Returns the result and its wall time in seconds

@@ -131,7 +131,7 @@ def _progress(total: int, enabled: bool, desc: str):
 
 
 #: The experiment defaults the run loop shares with `ExperimentConfig` (their one source).
-_DEFAULT = {f.name: f.default for f in fields(ExperimentConfig)}
+_DEFAULT: dict[str, Any] = {f.name: f.default for f in fields(ExperimentConfig)}
 
 
 @dataclass(frozen=True, eq=False)

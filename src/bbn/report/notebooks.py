@@ -40,7 +40,7 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
 from .. import _default_interrupt, io
 
@@ -319,7 +319,7 @@ def _write(nb, target: Path) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     class Parser(argparse.ArgumentParser):
-        def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+        def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse prints usage too)
             print(f"bbn.report.notebooks: error: {message}", file=sys.stderr)
             raise SystemExit(2)
 
