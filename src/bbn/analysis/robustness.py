@@ -4,7 +4,7 @@ by the rule `ROBUSTNESS_RULE`, stated in notebook 06 before the numbers."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Mapping, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -51,7 +51,7 @@ def robustness_table(results: Sequence[SweepResult], metric: str = "cum_reward_f
         axis_spreads = {}
         for k in range(2):  # along one parameter, the other at its default, within the block
             if k < m.ndim and None not in d:
-                line = _local_block(r.sweep, m)[tuple(slice(None) if j == k else min(d[j], 1) for j in range(m.ndim))]
+                line = _local_block(r.sweep, m)[tuple(slice(None) if j == k else min(cast(int, d[j]), 1) for j in range(m.ndim))]
                 axis_spreads[f"spread_p{k + 1}"] = float(np.ptp(line))
             else:
                 axis_spreads[f"spread_p{k + 1}"] = np.nan

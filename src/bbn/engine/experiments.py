@@ -17,7 +17,7 @@ import shlex
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Sequence, cast
 
 import numpy as np
 
@@ -86,7 +86,7 @@ def estimate_output_size(cfg: ExperimentConfig) -> int:
 def estimate_memory(cfg: ExperimentConfig, n_states: int | None = None, n_actions: int | None = None) -> int:
     """Bytes a run of `cfg` allocates: the recorded arrays, plus for one agent at a time its
     runs x states x actions x states model arrays and its random draws (runs x steps x actions)."""
-    S, A = (n_states, n_actions) if n_states is not None else _shape(cfg)
+    S, A = cast(tuple[int, int], (n_states, n_actions)) if n_states is not None else _shape(cfg)  # both or neither
     R, T = cfg.n_runs, cfg.n_steps
     per_agent = []
     for _, c in cfg.agent_configs():
@@ -169,7 +169,7 @@ def run(
         "world_sha256": io.file_sha256(resolve_world_file(cfg.world_file)) if cfg.world_file else None,
         "world_draws": res.meta["world_draws"],
         "arrays": {k: list(v.shape) for k, v in arrays.items()},
-        "array_layout": (f"per-run metrics (agent, run) of {summary_id(summarise).split(':')[0]}" if summarise else
+        "array_layout": (f"per-run metrics (agent, run) of {cast(str, summary_id(summarise)).split(':')[0]}" if summarise else
                          "(agent, run, step); policy_value_error: (agent, run, eval), measured after eval_steps"),
         "summary": summary_id(summarise),
         **io.provenance(),  # versions, git_commit, code_dirty, platform

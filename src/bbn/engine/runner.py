@@ -16,7 +16,7 @@ import sys
 import time
 import zlib
 from dataclasses import dataclass, field, fields
-from typing import Any, Sequence
+from typing import Any, Sequence, cast, overload
 
 import numpy as np
 
@@ -90,10 +90,21 @@ class RunResult:
         }
 
 
+# for the checker: without a given world, every world is a generated (dense) one
+@overload
 def worlds_for_runs(
-    runs: Sequence[int], seed: int, *, world: TabularMDP | None, world_per_run: bool, grid: GridConfig,
+    runs: Sequence[int], seed: int, *, world: None, world_per_run: bool, grid: GridConfig,
     worlds: Sequence[TabularMDP] | None = None,
-) -> tuple[list[TabularMDP], list[int]]:
+) -> tuple[list[TabularMDP], list[int]]: ...
+@overload
+def worlds_for_runs(
+    runs: Sequence[int], seed: int, *, world: TabularMDP | SlotWorld | None, world_per_run: bool, grid: GridConfig,
+    worlds: Sequence[TabularMDP] | None = None,
+) -> tuple[list[TabularMDP | SlotWorld], list[int]]: ...
+def worlds_for_runs(
+    runs: Sequence[int], seed: int, *, world: TabularMDP | SlotWorld | None, world_per_run: bool, grid: GridConfig,
+    worlds: Sequence[TabularMDP] | None = None,
+) -> tuple[list[TabularMDP] | list[TabularMDP | SlotWorld], list[int]]:
     """The world of each run and the number of draws it took (0 for a given world).
 
     `worlds`: a given list of worlds; run ``r`` uses ``worlds[r % len(worlds)]`` (they must
@@ -163,7 +174,7 @@ class RunSpec:
     """A list of given worlds instead: run ``r`` uses ``worlds[r % len(worlds)]``."""
     eval_gamma: float = 0.95
     """Discount of the policy value error (the paper's gamma)."""
-    runs: Sequence[int] | None = None
+    runs: Sequence[int] | np.ndarray | None = None
     """Explicit run indices (e.g. ``[7]`` computes run 7 alone)."""
     progress: bool | None = None
     """A tqdm bar; default: on when stderr is a terminal."""
@@ -222,7 +233,7 @@ def _run_agent(plan: _Plan, k: int, name: str, config: AgentConfig | None, res: 
     return agent, truth
 
 
-def _run_indices(n_runs: int, n_steps: int, eval_every: int, runs: Sequence[int] | None) -> np.ndarray:
+def _run_indices(n_runs: int, n_steps: int, eval_every: int, runs: Sequence[int] | np.ndarray | None) -> np.ndarray:
     """The run indices of the batch, after checking the sizes (ValueError naming the field)."""
     if int(n_runs) != n_runs or n_runs < 1:
         raise ValueError(f"`n_runs` must be a positive integer; got {n_runs}")
@@ -238,7 +249,7 @@ class _Plan:
     the change and evaluation steps.  ``world`` (the first run's) carries the layout: its
     `cumulative` and `next_state` serve the whole batch (the runs' worlds share it)."""
 
-    def __init__(self, worlds: list[ArrayWorld], n_draws: list[int], run_ids: np.ndarray, T: int, seed: int,
+    def __init__(self, worlds: Sequence[TabularMDP | SlotWorld], n_draws: list[int], run_ids: np.ndarray, T: int, seed: int,
                  schedule: Schedule, eval_every: int, eval_gamma: float) -> None:
         self.worlds, self.n_draws, self.world = worlds, n_draws, worlds[0]
         self.base_P = np.stack([w.P for w in worlds])  # (R, S, A, K): K = S dense, the K slots of a SlotWorld
@@ -342,7 +353,7 @@ class _Measures(_NoMeasures):
         self.r_sa = expected_reward(P, self.plan.R_state)
         _, v_star = policy_iteration(self.r_sa, P, gamma)  # exact V* of the current world
         self.v_star0 = v_star[:, self.plan.start]
-        p_hat, _ = self.agent.learned_model()
+        p_hat, _ = cast(tuple[np.ndarray, np.ndarray], self.agent.learned_model())  # not None: `_run_agent` checked
         self.err = np.abs(p_hat - P).sum(axis=-1)  # (R, S, A) L1 error of each pair
         self._err_f = self.err.reshape(-1)
 
@@ -350,14 +361,14 @@ class _Measures(_NoMeasures):
         """After step `t`: only the rows `changed_rows` of the learned model changed (None: any)."""
         plan, agent = self.plan, self.agent
         rows = agent.changed_rows
-        p_hat_f = agent.learned_model()[0].reshape(self._P_f.shape)
+        p_hat_f = cast(tuple[np.ndarray, np.ndarray], agent.learned_model())[0].reshape(self._P_f.shape)
         if rows is None:
             self._err_f[:] = np.abs(p_hat_f - self._P_f).sum(axis=1)
         else:
             self._err_f[rows] = np.abs(p_hat_f[rows] - self._P_f[rows]).sum(axis=1)
         self.l1[:, t] = self.err.reshape(plan.n_runs, -1).mean(axis=1)
         if self._e < len(plan.eval_steps) and t + 1 == plan.eval_steps[self._e]:
-            p_hat, r_hat = agent.learned_model()
+            p_hat, r_hat = cast(tuple[np.ndarray, np.ndarray], agent.learned_model())
             P, gamma = self.truth.P, plan.eval_gamma
             self._pi_eval, _ = policy_iteration(r_hat, p_hat, gamma, policy0=self._pi_eval)  # learned MDP
             v_pi = policy_evaluation(self.r_sa, P, self._pi_eval, gamma)  # ... evaluated in the true one

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import numpy as np
 import scipy.stats
@@ -171,7 +171,7 @@ def scaling_sweep(
                     continue
                 steps[i, r, j] = x.steps.steps(S, n_runs)
                 rec: dict[str, Any] = {}
-                times[i, r, j] = time_per_agent_step(x.agent, dense if x.dense else world, n_runs, steps[i, r, j],
+                times[i, r, j] = time_per_agent_step(x.agent, cast(TabularMDP, dense) if x.dense else world, n_runs, steps[i, r, j],
                                                      repeats, seed=seed, record=rec)
                 agent = rec["agent"]
                 if hasattr(agent, "run_sweeps"):
