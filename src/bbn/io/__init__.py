@@ -28,7 +28,7 @@ import os
 import shlex
 import tempfile
 from pathlib import Path
-from typing import NamedTuple
+from typing import Mapping, NamedTuple
 
 from .files import (ARRAYS_HASH_KEY, _atomic, _tmp_write, arrays_hash, atomic_write_bytes,  # noqa: F401
                     atomic_write_npz, atomic_write_text, canonical_json, file_sha256, warn)
@@ -83,7 +83,7 @@ __all__ = [
 ROOT_ENV = "BBN_ROOT"
 
 
-def find_root(start: str | Path | None = None, environ: dict[str, str] | None = None) -> Path:
+def find_root(start: str | Path | None = None, environ: Mapping[str, str] | None = None) -> Path:
     """The project root: ``$BBN_ROOT`` if set; else the nearest folder at or above
     `start` (default: the current directory) holding both ``pyproject.toml`` and
     ``data/`` (a checkout of this repository); else `start` itself.
@@ -157,7 +157,7 @@ def set_root(root: str | Path) -> Path:
     state changes, so nothing resolved earlier needs to be rebound.  Returns the resolved root."""
     resolved = Path(root).expanduser().resolve()
     os.environ[ROOT_ENV] = str(resolved)
-    paths.cache_clear()
+    paths.cache_clear()  # type: ignore[attr-defined]  # set above
     return resolved
 
 

@@ -9,7 +9,7 @@ import os
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, cast
 
 import numpy as np
 
@@ -44,7 +44,7 @@ def _atomic(path: Path, write) -> None:
 
 def atomic_write_npz(path: Path, **arrays: np.ndarray) -> None:
     """``np.savez_compressed`` to a temporary file, then rename: never a partial file."""
-    _atomic(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+    _atomic(Path(path), lambda fh: np.savez_compressed(fh, **cast(dict[str, Any], arrays)))  # no `allow_pickle` key
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

@@ -13,7 +13,7 @@ import json
 import os
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterator, Mapping, cast
 
 try:  # POSIX advisory locks; elsewhere the array hash alone guards the pairs
     import fcntl
@@ -170,7 +170,7 @@ def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndar
             targets = [npz.parent / name for name in extra] + [npz, side]
             for name, a in extra.items():
                 tmps.append(_tmp_write(npz.parent / name, lambda fh, a=a: np.savez_compressed(fh, **a)))
-            tmps.append(_tmp_write(npz, lambda fh: np.savez_compressed(fh, **arrays)))
+            tmps.append(_tmp_write(npz, lambda fh: np.savez_compressed(fh, **cast(dict[str, Any], arrays))))
             tmps.append(_tmp_write(side, lambda fh: fh.write(text.encode())))
             for tmp, target in zip(tmps, targets):  # a reader holds the shared lock: it sees old or new
                 os.replace(tmp, target)

@@ -54,6 +54,7 @@ def _package_dir(pkg: str | Path | None) -> Path:
 def _module_file(name: str, pkg: Path) -> Path | None:
     """The source file of module `name`: under `pkg` for the package's own modules, else the
     file of the imported module (None: no source file, e.g. a notebook's ``__main__``)."""
+    path: str | Path | None
     if name == PACKAGE or name.startswith(PACKAGE + "."):
         rel = Path(*name.split(".")[1:])
         for path in (pkg / rel / "__init__.py", (pkg / rel).with_suffix(".py")):

@@ -13,6 +13,7 @@ imported from it, so that the test's perturbation reaches every caller.
 from __future__ import annotations
 
 import math
+from typing import Any, Callable
 
 import numpy as np
 
@@ -25,7 +26,7 @@ __all__ = ["KERNELS", "solve", "matvec"]
 try:
     from numpy.linalg import _umath_linalg
 
-    _GUFUNC_SOLVE = _umath_linalg.solve
+    _GUFUNC_SOLVE: Callable[..., Any] | None = _umath_linalg.solve
 except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
     _GUFUNC_SOLVE = None
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
@@ -309,13 +310,13 @@ def _layout_arrays(mdp: TabularMDP) -> dict[str, np.ndarray]:
             "noisy": np.array(L.noisy, dtype=int), "red": np.array(L.red, dtype=int)}
 
 
-def world_arrays(mdp: TabularMDP, **extra: np.ndarray) -> dict[str, np.ndarray]:
+def world_arrays(mdp: TabularMDP, **extra: np.ndarray) -> dict[str, Any]:  # arrays and NumPy scalars
     """The arrays of a world file (``P``, ``R``, ``start``, ``horizon``, the layout, `extra`)."""
     return {"P": mdp.P, "R": mdp.R, "start": np.int64(mdp.start), "horizon": np.int64(mdp.horizon),
             **_layout_arrays(mdp), **extra}
 
 
-def worlds_arrays(mdps: list[TabularMDP], runs: np.ndarray) -> dict[str, np.ndarray]:
+def worlds_arrays(mdps: list[TabularMDP], runs: np.ndarray) -> dict[str, Any]:  # arrays and NumPy scalars
     """The arrays of a file of several runs' worlds: ``P`` (n, S, A, S), ``R`` (n, S), ``runs`` (n,)
     and the shared ``start``, ``horizon`` and layout (read one back with ``load_world(path, run=i)``)."""
     first = mdps[0]
@@ -382,7 +383,7 @@ def load_world(path: str | Path, run: int | None = None) -> TabularMDP:
             if v.ndim != 1 or (v.size and v.dtype.kind not in "iu"):
                 raise ValueError(f"`--world` {path}: `{k}` must be a 1-d array of integers; got {v.dtype} {v.shape}")
         cells = {k: tuple(int(c) for c in arrays.get(k, ())) for k in ("goal", "gray", "noisy", "red")}
-        layout = GridLayout(tuple(int(x) for x in arrays["grid_shape"]), **cells)
+        layout = GridLayout(cast(tuple[int, int], tuple(int(x) for x in arrays["grid_shape"])), **cells)
     try:
         return TabularMDP(P=P, R=R, start=start, horizon=horizon, layout=layout)
     except ValueError as exc:
