@@ -10,7 +10,7 @@ import platform
 import shlex
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from .. import io
 
@@ -74,8 +74,9 @@ def _is_fresh(name: str, data_dir: Path, quick: bool) -> bool:
     from ..engine.experiments import EXPERIMENTS, ExperimentConfig, _cached
 
     if name == "experiments":
-        return all(_cached(ExperimentConfig(n).quick() if quick else ExperimentConfig(n), data_dir, warn=False)
-                   for n in EXPERIMENTS)
+        return all(_cached(ExperimentConfig(cast(Any, n)).quick() if quick else ExperimentConfig(cast(Any, n)),
+                           data_dir, warn=False)
+                   for n in EXPERIMENTS)  # cast: the settings' names, as plain strs
     if name == "sweeps":
         from ..analysis.sweeps import _verified, default_sweeps
 

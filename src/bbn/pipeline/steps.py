@@ -68,6 +68,7 @@ def _experiments(data_dir: Path, quick: bool, force: bool, jobs: int, progress: 
     from ..engine.experiments import EXPERIMENTS, ExperimentConfig, run
 
     done = []
+    name: Any  # a str: ExperimentConfig checks it names a setting
     for name in names or EXPERIMENTS:
         cfg = ExperimentConfig(name) if agents is None else ExperimentConfig(name, agents=agents)
         cfg = cfg.quick() if quick else cfg

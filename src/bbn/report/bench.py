@@ -29,6 +29,7 @@ import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import IO, Any, cast  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -60,13 +61,13 @@ def _timed(name: str, n_runs: int, n_steps: int, repeat: int) -> tuple[float, fl
             plan(self)
             spent[0] += time.perf_counter() - t
 
-        PlanningAgent._plan = timed_plan
+        PlanningAgent._plan = timed_plan  # type: ignore[method-assign]  # timed, restored below
         try:
             t0 = time.perf_counter()
             run_experiment([(name, None)], RunSpec(n_runs=n_runs, n_steps=n_steps, seed=0, progress=False, measure=False))
             wall = time.perf_counter() - t0
         finally:
-            PlanningAgent._plan = plan
+            PlanningAgent._plan = plan  # type: ignore[method-assign]  # restored
         if wall < best:
             best, share = wall, spent[0] / wall
     return n_runs * n_steps / best, share
@@ -87,7 +88,7 @@ def compile_times(python: str = sys.executable) -> tuple[float, float]:
 
 def experiment_wall_time(name: str, repeat: int = 1) -> float:
     """Best-of-`repeat` wall time of experiment `name` with its default config (no cache)."""
-    cfg = ExperimentConfig(name)
+    cfg = ExperimentConfig(cast(Any, name))  # a str; ExperimentConfig checks it names a setting
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -145,7 +146,7 @@ def bench_figures(python: str = sys.executable, jobs: int = 2) -> int:
         proc = subprocess.Popen(["make", "--no-print-directory", "-C", str(repo), "figures", "NO_VENV=1",
                                  f"PY={python}", f"JOBS={jobs}"], stdout=subprocess.PIPE, text=True)
         lines = []
-        for line in proc.stdout:  # shown as it comes (the data steps' bars go to stderr as usual)
+        for line in cast(IO[str], proc.stdout):  # (PIPE) shown as it comes (the data steps' bars go to stderr as usual)
             print(f"  | {line}", end="", flush=True)
             lines.append(line)
         proc.wait()

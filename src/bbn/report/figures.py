@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -56,7 +56,7 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
     items = [(r, pr) for r in results if r.role in roles for pr in r.parts]
     has_c8 = c8 is not None and not c8.empty
     with style():
-        n8 = len(c8) if has_c8 else 0
+        n8 = len(cast(Any, c8)) if has_c8 else 0  # has_c8: not None
         fig = Figure(figsize=(8.6, 0.26 * len(items) + 0.2 * n8 + 2.2 + (0.9 if has_c8 else 0.0)))
         grid = fig.add_gridspec(2 if has_c8 else 1, 1, height_ratios=[len(items) + 2, n8 + 3] if has_c8 else [1])
         ax = fig.add_subplot(grid[0])

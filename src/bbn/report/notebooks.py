@@ -40,7 +40,7 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, NoReturn, Sequence
+from typing import Any, NoReturn, Sequence, cast
 
 from .. import _default_interrupt, io
 
@@ -143,7 +143,7 @@ def _kernel_manager(sockets: Path | None = None):
                               metadata={"supported_encryption": ["curve"]})  # as ipykernel's own kernelspec
 
     usable = sockets is not None and zmq.has("ipc") and len(str(sockets)) < 90  # a socket path has <= 107 bytes
-    ipc = dict(transport="ipc", ip=str(Path(sockets) / "kernel")) if usable else {}
+    ipc = dict(transport="ipc", ip=str(Path(cast(Path, sockets)) / "kernel")) if usable else {}  # usable: not None
     return AsyncKernelManager(
         kernel_name=_KERNEL_NAME,
         kernel_spec_manager=ThisInterpreter(),

@@ -27,7 +27,7 @@ from __future__ import annotations
 import io as _stdio
 import os
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -128,7 +128,7 @@ def curve_band(
     return line
 
 
-def mark_changes(ax: Axes, change_steps: Sequence[int]) -> Line2D | None:
+def mark_changes(ax: Axes, change_steps: Sequence[int] | np.ndarray) -> Line2D | None:
     """Mark every change of the world: a dashed vertical line at each step count in
     `change_steps` (the world changes after that many steps) and a triangle on top.
 
@@ -272,14 +272,15 @@ def curves_figure(
         n = len(measures)
         fig = Figure(figsize=(w * n + (1.6 if legend == "right" else 0.0), h + (0.55 if legend == "below" else 0.0)),
                      layout="constrained")
-        fig.get_layout_engine().set(wspace=0.06)  # tick labels of neighbouring panels must not touch
+        # the constrained engine's `set` takes wspace (cast: the base class's does not)
+        cast(Any, fig.get_layout_engine()).set(wspace=0.06)  # tick labels of neighbouring panels must not touch
         axes = fig.subplots(1, n, squeeze=False, sharey=len(set(measures)) == 1)[0]  # same measure: same scale
         handles: dict[str, Line2D] = {}
         markers: dict[str, Line2D] = {}  # the change marker goes last
         for i, (ax, measure, group) in enumerate(zip(axes, measures, groups)):
             for line in PANELS[measure](ax, arrays, group):
-                (markers if line.get_label().startswith("world change") else handles).setdefault(
-                    line.get_label(), line)
+                (markers if cast(str, line.get_label()).startswith("world change") else handles).setdefault(
+                    cast(str, line.get_label()), line)  # our labels are strs
             if titles is not None and titles[i]:
                 ax.set_title(titles[i], loc="left", pad=10)  # room for the change markers
         handles.update(markers)
@@ -306,7 +307,7 @@ def _panel_groups(measures: Sequence[str], agents: Sequence[str] | Sequence[Sequ
         raise ValueError(f"`titles` must have one entry per panel ({len(measures)}); got {len(titles)}")
     if legend not in ("below", "right"):
         raise ValueError(f"`legend` must be 'below' or 'right'; got {legend!r}")
-    return measures, groups
+    return measures, cast(list[list[str]], groups)  # lists of names either way
 
 
 def _shared_legend(fig: Figure, handles: list[Line2D], n_panels: int, legend: str) -> None:

@@ -3,7 +3,7 @@ the optimal greedy path and V*.  Drawn in the palette and style of `bbn.report.p
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Sequence, cast
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -101,7 +101,7 @@ def _backgrounds(ax: Axes, layout, V: np.ndarray | None, cmap: str):
     S = rows * cols
     if V is not None:
         image = ax.imshow(V.reshape(rows, cols), cmap=cmap, origin="upper", interpolation="nearest", zorder=0)
-        rgba = image.cmap(image.norm(V))
+        rgba = cast(np.ndarray, image.cmap(image.norm(V)))  # an array in, an (S, 4) array out
         return image, (0.299 * rgba[:, 0] + 0.587 * rgba[:, 1] + 0.114 * rgba[:, 2]) < 0.5
     gray, noisy = set(layout.gray), set(layout.noisy)
     dark = np.zeros(S, dtype=bool)  # cells drawn dark: their marks are white
