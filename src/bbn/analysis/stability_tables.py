@@ -164,7 +164,7 @@ def study_costs(data_dir: Path) -> pd.DataFrame:
     """The recorded wall and CPU time of each part of the study in `data_dir`: one row per (study,
     experiment) batch (its runs and agents) and one for the verdicts (CPU: summed over the decisions,
     which may run in parallel); seconds as measured when it was computed."""
-    rows = []
+    rows: list[tuple[str, str, int | None, int | None, float, float | None]] = []
     for study in STUDIES:
         for name in EXPERIMENTS:
             _, meta = load(name, study_dir(data_dir, study))

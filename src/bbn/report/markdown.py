@@ -147,7 +147,7 @@ def _verdicts_section(results: Sequence[ClaimResult], robustness: tuple[str, str
     L = ["", "## Verdicts", ""]
     agree = _seed_agreement(stability)
     extra = lambda r: [agree[(r.claim.id, r.role)]] if agree else []  # noqa: E731
-    head = [f"seed blocks giving it (of {stability.config.n_seeds})"] if agree else []
+    head = [f"seed blocks giving it (of {stability.config.n_seeds})"] if agree and stability is not None else []
     prim = [r for r in results if r.role == "primary"]
     rows = [[r.claim.id, r.claim.setting, f"\"{r.claim.quote}\"", r.claim.test, _key_stats(r), f"**{r.verdict}**",
              *extra(r)] for r in prim]
@@ -155,7 +155,7 @@ def _verdicts_section(results: Sequence[ClaimResult], robustness: tuple[str, str
                  ROBUSTNESS_CLAIM.test, robustness[1], f"**{robustness[0]}**", *(["-"] if agree else [])])
     L += _md_table(["claim", "setting", "paper's words", "test", "key statistics (d = BBN - baseline, 95% BCa CI, "
                     "Holm p)", "verdict", *head], rows)
-    if agree:
+    if agree and stability is not None:
         L += ["", _fragile_definition(stability)]
     L += ["", "## Secondary rows (bbn-ns, other metrics)", ""]
     L += _md_table(["claim", "row", "metric", "parts", "verdict", *head],

@@ -4,6 +4,7 @@ pyplot; save with `bbn.report.plots.save_figure`)."""
 
 from __future__ import annotations
 
+from matplotlib.artist import Artist
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -95,8 +96,8 @@ def stability_figure(stab: Stability) -> Figure:
                 ax_s.get_yticklabels()[y].set_fontweight("bold")
                 for ax in (ax_s, ax_w):
                     ax.axhline(y - 0.5, color="0.6", lw=0.6)
-        handles = [Patch(facecolor=VERDICT_COLORS[v], edgecolor="white", label=f"{VERDICT_CODES[v]}: {v}")
-                   for v in VERDICTS]
+        handles: list[Artist] = [Patch(facecolor=VERDICT_COLORS[v], edgecolor="white",
+                                       label=f"{VERDICT_CODES[v]}: {v}") for v in VERDICTS]
         handles += [Patch(facecolor="white", edgecolor="black", lw=1.6, label="published verdict"),
                     Line2D([], [], ls="none", marker="s", color="0.7", mec="black", mew=0.5,
                            label=f"verdict of all {cfg.n_seeds} blocks pooled"),
