@@ -203,7 +203,7 @@ def test_a_kill_between_the_two_renames_is_caught_on_reuse(tmp_path, capsys, mon
 def test_a_failure_inside_the_writer_keeps_the_old_pair(good_result, capsys, monkeypatch, exc, which):
     out_dir, npz, original = good_result
     before = {p: p.read_bytes() for p in (npz, npz.with_suffix(".json"))}
-    real, calls = io.results._tmp_write, []
+    real, calls = io.results.tmp_write, []
 
     def tmp_write(path, write):
         calls.append(path)
@@ -214,7 +214,7 @@ def test_a_failure_inside_the_writer_keeps_the_old_pair(good_result, capsys, mon
             return real(path, failing)
         return real(path, write)
 
-    monkeypatch.setattr(io.results, "_tmp_write", tmp_write)  # what write_result calls
+    monkeypatch.setattr(io.results, "tmp_write", tmp_write)  # what write_result calls
     rc, out, err = run_tiny(capsys, out_dir, "--seed", "3")
     if isinstance(exc, OSError):
         line = one_line(err)

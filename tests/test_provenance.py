@@ -11,7 +11,7 @@ import pytest
 
 from bbn import io
 from bbn.engine.experiments import ExperimentConfig, run
-from bbn.pipeline.cache import _meta
+from bbn.pipeline.cache import step_meta
 
 GIT_ENV = {"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@example.org", "GIT_COMMITTER_NAME": "t",
            "GIT_COMMITTER_EMAIL": "t@example.org", "GIT_CONFIG_GLOBAL": os.devnull, "GIT_CONFIG_SYSTEM": os.devnull}
@@ -125,6 +125,6 @@ def test_experiment_sidecars_record_platform_and_code_state(tmp_path):
 
 def test_pipeline_sidecars_record_platform_and_code_state():
     cfg = ExperimentConfig("stationary", agents=("bbn",), n_runs=2, n_steps=20)
-    meta = _meta(cfg, 1.0)
+    meta = step_meta(cfg, 1.0)
     assert {k: meta[k] for k in ("git_commit", "code_dirty")} == _expected_code_state()
     assert meta["versions"] == io.package_versions() and meta["platform"] == io.platform_info()

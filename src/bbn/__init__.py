@@ -15,7 +15,7 @@ import threading
 __version__ = "0.1.0"
 
 
-def _exit_on_interrupt(prog: str) -> None:
+def exit_on_interrupt(prog: str) -> None:
     """Until the command's `main` restores the default handler: Ctrl-C (while the heavy
     modules load) prints one line and exits 130 (nothing has been written yet)."""
     def handler(signum, frame):  # noqa: ARG001
@@ -26,7 +26,7 @@ def _exit_on_interrupt(prog: str) -> None:
     signal.signal(signal.SIGINT, handler)
 
 
-def _default_interrupt() -> None:
+def default_interrupt() -> None:
     """Ctrl-C raises KeyboardInterrupt again (for the commands' own handling)."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -139,7 +139,7 @@ def _per_run_values(name, conventions="default"):
     """(base config kwargs, {field: 3 per-run values}) for agent `name`: every numeric field the
     agent takes per run, at its default and two other valid values."""
     from bbn.agents import CONVENTIONS
-    from bbn.agents.base import _numeric_kind
+    from bbn.agents.base import numeric_kind
 
     spec = REGISTRY[name]
     base = dict(VARIANTS[conventions]) if conventions in VARIANTS else dict(CONVENTIONS[conventions].get(name, {}))
@@ -148,7 +148,7 @@ def _per_run_values(name, conventions="default"):
     scalar_only = spec.agent_cls.SCALAR_ONLY
     out = {}
     for f in fields(cfg):
-        kind, d = _numeric_kind(hints[f.name]), getattr(cfg, f.name)
+        kind, d = numeric_kind(hints[f.name]), getattr(cfg, f.name)
         if kind is None or f.name in scalar_only or f.name in cfg.SCALAR_FIELDS or d is None:
             continue
         vals = (d, max(1, d // 2), d + 3) if kind is int else ((d, 0.9 * d, 0.97 * d) if d else (d, 0.1, 0.2))

@@ -59,7 +59,7 @@ def field_ranges(cls: type) -> dict[str, str]:
 
 
 @functools.lru_cache(maxsize=None)
-def _hints(cls: type) -> tuple[dict[str, Any], dict[str, str]]:
+def field_hints(cls: type) -> tuple[dict[str, Any], dict[str, str]]:
     return typing.get_type_hints(cls), field_ranges(cls)
 
 
@@ -168,11 +168,11 @@ class AgentConfig:
         """Raise ValueError naming the offending field."""
 
     def __post_init__(self) -> None:
-        hints, ranges = _hints(type(self))
+        hints, ranges = field_hints(type(self))
         for f in fields(self):
             value = getattr(self, f.name)
             _check_field(f.name, hints.get(f.name), value, ranges.get(f.name))
-            kind = _numeric_kind(hints.get(f.name))
+            kind = numeric_kind(hints.get(f.name))
             if f.name in self.SCALAR_FIELDS and isinstance(value, (tuple, list, np.ndarray)):
                 raise ValueError(f"`{f.name}` must be a single number (per-run values are not supported)")
             if kind is not None and isinstance(value, (tuple, list, np.ndarray)):
@@ -180,7 +180,7 @@ class AgentConfig:
         self.validate()
 
 
-def _numeric_kind(hint: Any) -> type | None:
+def numeric_kind(hint: Any) -> type | None:
     """``int`` or ``float`` for a numeric field (``Optional`` included), else None."""
     args = typing.get_args(hint)
     if type(None) in args and len(args) == 2:
@@ -190,9 +190,9 @@ def _numeric_kind(hint: Any) -> type | None:
 
 def per_run_fields(config: AgentConfig) -> dict[str, tuple[Any, ...]]:
     """The numeric fields of `config` that hold one value per run (name -> values)."""
-    hints, _ = _hints(type(config))
+    hints, _ = field_hints(type(config))
     return {f.name: getattr(config, f.name) for f in fields(config)
-            if _numeric_kind(hints.get(f.name)) is not None and isinstance(getattr(config, f.name), tuple)}
+            if numeric_kind(hints.get(f.name)) is not None and isinstance(getattr(config, f.name), tuple)}
 
 
 def check_run_lengths(config: AgentConfig, n_runs: int, unsupported: tuple[str, ...] = ()) -> None:
@@ -217,19 +217,19 @@ def run_values(value: Any, n_runs: int, trailing: int = 0) -> Any:
     return arr.reshape((n_runs,) + (1,) * trailing)
 
 
-def _check_open_unit(name: str, value: Any) -> None:
+def check_open_unit(name: str, value: Any) -> None:
     bad = [v for v in np.ravel(value) if not 0.0 < v < 1.0]
     if bad:
         raise ValueError(f"`{name}` must be in (0, 1); got {bad[0]}")
 
 
-def _check_nonneg(name: str, value: Any) -> None:
+def check_nonneg(name: str, value: Any) -> None:
     bad = [v for v in np.ravel(value) if not v >= 0.0]
     if bad:
         raise ValueError(f"`{name}` must be >= 0; got {bad[0]}")
 
 
-def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+def check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise ValueError(f"`{name}` must be one of {', '.join(choices)}; got {value!r}")
 
@@ -271,7 +271,7 @@ class CountModel(Agent):
     def __init__(self, n_runs: int, n_states: int, n_actions: int, succ: np.ndarray | None = None) -> None:
         Agent.__init__(self, n_runs, n_states, n_actions)
         R, S, A = self.n_runs, self.n_states, self.n_actions
-        self.succ = None if succ is None else _successor_table(succ, S)
+        self.succ = None if succ is None else successor_table(succ, S)
         K = S if succ is None else self.succ.shape[1]
         self.n_slots = K
         self.n_sas = np.zeros((R, S, A, K))
@@ -339,7 +339,7 @@ class CountModel(Agent):
         return self.p_hat, self.r_hat
 
 
-def _successor_table(succ: np.ndarray, S: int | None = None) -> np.ndarray:
+def successor_table(succ: np.ndarray, S: int | None = None) -> np.ndarray:
     """`succ` as an (S, K) intp array of states (TypeError naming it otherwise)."""
     if np.ndim(succ) != 2 or (S is not None and np.shape(succ)[0] != S):
         raise TypeError("`succ` must be the (S, K) successor table of a bbn.world.slots.SlotWorld "

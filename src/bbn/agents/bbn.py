@@ -19,7 +19,7 @@ from typing import Callable, ClassVar, Literal
 import numpy as np
 
 from .equations import argmax_random, entropy_from_counts, ucb_index
-from .base import AgentConfig, CountModel, _check_choice, _check_nonneg, _check_open_unit, check_run_lengths, run_values
+from .base import AgentConfig, CountModel, check_choice, check_nonneg, check_open_unit, check_run_lengths, run_values
 
 __all__ = ["BBNConfig", "BBNNSConfig", "BBNAgent", "BBNNSAgent", "INDICES", "register_index", "resolve_index",
            "READINGS"]
@@ -75,11 +75,11 @@ class BBNConfig(AgentConfig):
     }
 
     def validate(self) -> None:
-        _check_open_unit("gamma", self.gamma)
-        _check_nonneg("C", self.C)
-        _check_choice("backup", self.backup, ("sync", "converge", "visited"))
-        _check_choice("internal", self.internal, ("mean", "sum"))
-        _check_choice("external", self.external, ("mean", "sum"))
+        check_open_unit("gamma", self.gamma)
+        check_nonneg("C", self.C)
+        check_choice("backup", self.backup, ("sync", "converge", "visited"))
+        check_choice("internal", self.internal, ("mean", "sum"))
+        check_choice("external", self.external, ("mean", "sum"))
         # `index` is resolved when the agent is built or its config checked (`resolve_index`)
         if not np.all(np.asarray(self.converge_tol) > 0):
             raise ValueError(f"`converge_tol` must be > 0; got {self.converge_tol}")
@@ -102,8 +102,8 @@ class BBNNSConfig(BBNConfig):
 
     def validate(self) -> None:
         super().validate()
-        _check_open_unit("delta", self.delta)
-        _check_choice("reading", self.reading, ("as-written", "recursive", "discounted-ucb"))
+        check_open_unit("delta", self.delta)
+        check_choice("reading", self.reading, ("as-written", "recursive", "discounted-ucb"))
 
 
 class BBNArrays:

@@ -57,7 +57,7 @@ from typing import Callable, ClassVar, Literal
 import numpy as np
 
 from .klucb import klucb_index
-from .base import AgentConfig, _check_choice, _check_nonneg, per_run_fields, run_values
+from .base import AgentConfig, check_choice, check_nonneg, per_run_fields, run_values
 from .bbn import BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, register_index, resolve_index
 
 __all__ = [
@@ -237,9 +237,9 @@ class KLUCBFields(AgentConfig):
 
     def validate(self) -> None:
         super().validate()  # the BBN config next in the MRO
-        _check_choice("q_map", self.q_map, ("bounds", "state-range"))
-        _check_nonneg("klucb_c", self.klucb_c)
-        _check_nonneg("range_pad", self.range_pad)
+        check_choice("q_map", self.q_map, ("bounds", "state-range"))
+        check_nonneg("klucb_c", self.klucb_c)
+        check_nonneg("range_pad", self.range_pad)
         if not np.all(np.asarray(self.r_max) > np.asarray(self.r_min)):
             raise ValueError(f"`r_max` must be > `r_min`; got r_min={self.r_min}, r_max={self.r_max}")
 

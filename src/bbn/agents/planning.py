@@ -32,7 +32,7 @@ from .equations import (
 )
 from .base import CountModel, check_run_lengths, run_values
 from .planning_config import (BEBConfig, EpsilonGreedyConfig, PlanningConfig, RMaxConfig,  # noqa: F401
-                              ZetaEBConfig, ZetaRMaxConfig, _ZetaConfig)
+                              ZetaEBConfig, ZetaRMaxConfig, ZetaConfig)
 from .planners import PolicyIteration, value_iteration
 
 __all__ = [
@@ -149,7 +149,7 @@ class PlanningAgent(CountModel):
 class _ZetaAgent(PlanningAgent):
     has_internal_reward: ClassVar[bool] = True  # internal_reward records zeta of the visited pair
 
-    def __init__(self, config: _ZetaConfig, n_runs: int, n_states: int, n_actions: int) -> None:
+    def __init__(self, config: ZetaConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         R, S, A = n_runs, n_states, n_actions
         z0 = run_values(config.zeta_initial, R, 2)
         self.zeta = np.full((R, S, A), float(z0) if np.ndim(z0) == 0 else z0)

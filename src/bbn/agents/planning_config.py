@@ -39,7 +39,7 @@ class PlanningConfig(AgentConfig):
 
 
 @dataclass(frozen=True)
-class _ZetaConfig(PlanningConfig):
+class ZetaConfig(PlanningConfig):
     k: int = 10
     alpha: float = 0.3
     prior: float = 0.01
@@ -62,7 +62,7 @@ class _ZetaConfig(PlanningConfig):
 
 
 @dataclass(frozen=True)
-class ZetaRMaxConfig(_ZetaConfig):
+class ZetaRMaxConfig(ZetaConfig):
     m: float = 0.9
     FIELD_DOCS: ClassVar[dict[str, str]] = {
         "m": "R_max is used while zeta >= m (BBN paper: 0.9 'as in [1]'; Re23 fitted 2)",
@@ -71,7 +71,7 @@ class ZetaRMaxConfig(_ZetaConfig):
 
 
 @dataclass(frozen=True)
-class ZetaEBConfig(_ZetaConfig):
+class ZetaEBConfig(ZetaConfig):
     alpha: float = 0.1
     beta: float = 3.0
     FIELD_DOCS: ClassVar[dict[str, str]] = {

@@ -28,7 +28,7 @@ import numpy as np
 from ..world.mdp import TabularMDP
 from ..world.slots import SlotWorld
 from . import AgentSpec, make_agent
-from .base import CountModel, _successor_table, check_run_lengths, per_run_fields
+from .base import CountModel, successor_table, check_run_lengths, per_run_fields
 from .bbn import BBNArrays, BBNConfig
 from .equations import argmax_random, zeta_from_counts, zeta_rmax_reward
 from .planning import ZetaRMaxConfig
@@ -59,7 +59,7 @@ class SlotModel(CountModel):
     """
 
     def __init__(self, n_runs: int, succ: np.ndarray, n_actions: int) -> None:
-        succ = _successor_table(succ)
+        succ = successor_table(succ)
         super().__init__(n_runs, succ.shape[0], n_actions, succ=succ)
         R, S, A, K = self.n_runs, self.n_states, self.n_actions, self.n_slots
         # the Bellman expectation sum_k p[r,s,a,k] V[r, succ[s,k]] as one sparse (R*S*A, R*S)

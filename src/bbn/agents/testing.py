@@ -27,7 +27,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import REGISTRY, AgentSpec
-from .base import AgentConfig, _hints, _numeric_kind, per_run_fields
+from .base import AgentConfig, field_hints, numeric_kind, per_run_fields
 from .protocol import Agent
 
 __all__ = ["check_agent", "tiny_world"]
@@ -102,8 +102,8 @@ def _trace(cls: type, cfg: AgentConfig, world: tuple[np.ndarray, np.ndarray], ru
            seed: int, where: str) -> dict[str, np.ndarray]:
     """Run `cls` on `world` for the run indices `runs` (each run's draws keyed by its index) and
     check the protocol at every step; returns per-run, per-step arrays (run axis first)."""
-    P, R_state = world
-    S, A = R_state.size, P.shape[1]
+    P, state_rewards = world
+    S, A = state_rewards.size, P.shape[1]
     R = len(runs)
     agent = cls(cfg, R, S, A)
     _require((agent.n_runs, agent.n_states, agent.n_actions) == (R, S, A), where,
@@ -127,7 +127,7 @@ def _trace(cls: type, cfg: AgentConfig, world: tuple[np.ndarray, np.ndarray], ru
                  and ((a >= 0) & (a < A)).all(), where,
                  f"act must return an (R,) integer array in [0, {A}); got {_describe(a)} at step {t}")
         s_next = np.minimum((cum[s, a] <= e[t][:, None]).sum(axis=1), S - 1)
-        r = R_state[s_next]
+        r = state_rewards[s_next]
         _require(agent.update(s.copy(), a, r, s_next, t) is None, where, "update must return None")
         ir = np.asarray(agent.internal_reward, dtype=float)
         _require(ir.ndim == 0 or ir.shape == (R,), where, f"internal_reward must be a number or (R,); got {ir.shape}")
@@ -209,11 +209,11 @@ def _compare_per_run(spec: Any, cfg: AgentConfig, values: dict[str, tuple], worl
 
 def _per_run_values(spec: Any, cfg: AgentConfig) -> dict[str, tuple]:
     """Three valid values (the config's first) of every numeric field the agent takes per run."""
-    hints, _ = _hints(type(cfg))
+    hints, _ = field_hints(type(cfg))
     skip = set(spec.agent_cls.SCALAR_ONLY) | set(cfg.SCALAR_FIELDS)
     out = {}
     for f in dataclasses.fields(cfg):
-        kind, d = _numeric_kind(hints.get(f.name)), getattr(cfg, f.name)
+        kind, d = numeric_kind(hints.get(f.name)), getattr(cfg, f.name)
         if kind is None or f.name in skip or d is None or isinstance(d, tuple):
             continue
         vals = (d, max(1, d // 2), d + 3) if kind is int else ((d, 0.9 * d, 0.97 * d) if d else (d, 0.1, 0.2))

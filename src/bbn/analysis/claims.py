@@ -316,7 +316,7 @@ def robustness_from_sweeps(files: Sequence[Path]) -> tuple[str, str] | None:
 # --- tables ---------------------------------------------------------------------------------------
 
 
-def _expects(part: Part) -> str:
+def expected_text(part: Part) -> str:
     m = METRICS[part.metric]
     if part.relation == "not worse":
         return "not worse"
@@ -332,7 +332,7 @@ def parts_table(results: Sequence[ClaimResult]) -> pd.DataFrame:
             row = pr.row
             rows.append({
                 "claim": r.claim.id, "role": r.role, "variant": pr.variant, "metric": pr.part.metric,
-                "baseline": pr.part.baseline, "expects": _expects(pr.part),
+                "baseline": pr.part.baseline, "expects": expected_text(pr.part),
                 "mean_bbn": row["mean_a"], "mean_baseline": row["mean_b"], "diff": row["diff"],
                 "ci_low": row["ci_low"], "ci_high": row["ci_high"], "mde": row["mde"],
                 "p_holm": row["p"], "a12": row["a12"], "sd_bbn": row["sd_a"], "sd_baseline": row["sd_b"],
@@ -346,11 +346,11 @@ def claims_table(results: Sequence[ClaimResult]) -> pd.DataFrame:
     return pd.DataFrame([{
         "claim": r.claim.id, "setting": r.claim.setting, "role": r.role, "variant": r.variant,
         "metric": r.metric, "verdict": r.verdict,
-        "parts": _parts_summary(r),
+        "parts": parts_summary(r),
     } for r in results])
 
 
-def _parts_summary(r: ClaimResult) -> str:
+def parts_summary(r: ClaimResult) -> str:
     several = len({p.part.metric for p in r.parts}) > 1
     return ", ".join((f"{p.part.metric} vs " if several else "") + f"{p.part.baseline}: {p.verdict}" for p in r.parts)
 

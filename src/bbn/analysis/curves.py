@@ -29,7 +29,7 @@ def _runs_steps(x: np.ndarray, name: str) -> np.ndarray:
     return arr
 
 
-def _int_in(value: int, name: str, low: int, high: int) -> int:
+def check_int_in(value: int, name: str, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise ValueError(f"`{name}` must be an integer")
     if not low <= value <= high:
@@ -54,15 +54,15 @@ def cumulative_at(reward: np.ndarray, t: int) -> np.ndarray:
     numpy.ndarray, shape (runs,)
     """
     r = _runs_steps(reward, "reward")
-    t = _int_in(t, "t", 1, r.shape[1])
+    t = check_int_in(t, "t", 1, r.shape[1])
     return r[:, :t].sum(axis=1)
 
 
 def window_sum(reward: np.ndarray, start: int, stop: int) -> np.ndarray:
     """Sum of ``reward[:, start:stop]`` per run (``0 <= start < stop <= steps``)."""
     r = _runs_steps(reward, "reward")
-    start = _int_in(start, "start", 0, r.shape[1] - 1)
-    stop = _int_in(stop, "stop", start + 1, r.shape[1])
+    start = check_int_in(start, "start", 0, r.shape[1] - 1)
+    stop = check_int_in(stop, "stop", start + 1, r.shape[1])
     return r[:, start:stop].sum(axis=1)
 
 
@@ -89,15 +89,15 @@ def area_under_curve(
     v = _runs_steps(values, "values")
     n = v.shape[1]
     stop = n if stop is None else stop
-    start = _int_in(start, "start", 0, n - 1)
-    stop = _int_in(stop, "stop", start + 1, n)
+    start = check_int_in(start, "start", 0, n - 1)
+    stop = check_int_in(stop, "stop", start + 1, n)
     return v[:, start:stop].mean(axis=1)
 
 
 def final_value(values: np.ndarray, last: int = 1) -> np.ndarray:
     """Mean of the last ``last`` steps of each run (``1 <= last <= steps``)."""
     v = _runs_steps(values, "values")
-    last = _int_in(last, "last", 1, v.shape[1])
+    last = check_int_in(last, "last", 1, v.shape[1])
     return v[:, -last:].mean(axis=1)
 
 
@@ -157,8 +157,8 @@ def time_to_recover(
     """
     e = _runs_steps(error, "error")
     n = e.shape[1]
-    baseline_window = _int_in(baseline_window, "baseline_window", 1, n - 1)
-    change_step = _int_in(change_step, "change_step", baseline_window, n - 1)
+    baseline_window = check_int_in(baseline_window, "baseline_window", 1, n - 1)
+    change_step = check_int_in(change_step, "change_step", baseline_window, n - 1)
     if not np.isfinite(margin) or margin < 0:
         raise ValueError("`margin` must be a finite number >= 0")
     level = e[:, change_step - baseline_window : change_step].mean(axis=1)

@@ -214,7 +214,7 @@ def verdict_table(long: pd.DataFrame) -> pd.DataFrame:
     return wide.loc[keys, order]
 
 
-def _cell(long: pd.DataFrame, alt: str, claim: str, variant: str) -> tuple[str, bool]:
+def verdict_cell(long: pd.DataFrame, alt: str, claim: str, variant: str) -> tuple[str, bool]:
     sub = long[(long["alternative"] == alt) & (long["claim"] == claim) & (long["variant"] == variant)]
     codes = "".join(VERDICT_CODES[v] for v in sub["verdict"])
     return f"{sub['claim_verdict'].iloc[0]} ({codes})", bool(sub["affected"].iloc[0])

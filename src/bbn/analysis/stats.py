@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, stats
 
-from .curves import (RecoveryResult, _int_in, area_under_curve, cumulative_at,  # noqa: F401
+from .curves import (RecoveryResult, check_int_in, area_under_curve, cumulative_at,  # noqa: F401
                      final_value, time_to_recover, window_sum)
 
 __all__ = [
@@ -82,7 +82,7 @@ def permutation_test_mean_diff(
     (diff, p) : tuple of float
     """
     a, b = _sample(a, "a", 1), _sample(b, "b", 1)
-    n_resamples = _int_in(n_resamples, "n_resamples", 1, 10**9)
+    n_resamples = check_int_in(n_resamples, "n_resamples", 1, 10**9)
     res = stats.permutation_test(
         (a, b), _mean_diff, permutation_type="independent", vectorized=True,
         n_resamples=n_resamples, alternative="two-sided",
@@ -113,7 +113,7 @@ def bootstrap_ci_mean_diff(
     a, b = _sample(a, "a"), _sample(b, "b")
     if not 0 < confidence < 1:
         raise ValueError("`confidence` must be in (0, 1)")
-    n_resamples = _int_in(n_resamples, "n_resamples", 1, 10**9)
+    n_resamples = check_int_in(n_resamples, "n_resamples", 1, 10**9)
     if method not in ("BCa", "percentile", "basic"):
         raise ValueError("`method` must be 'BCa', 'percentile' or 'basic'")
     if np.ptp(a) == 0 and np.ptp(b) == 0:
@@ -181,8 +181,8 @@ def min_detectable_effect(
     >>> round(min_detectable_effect(20, 20), 2)
     0.91
     """
-    n_a = _int_in(n_a, "n_a", 2, 10**9)
-    n_b = _int_in(n_b, "n_b", 2, 10**9)
+    n_a = check_int_in(n_a, "n_a", 2, 10**9)
+    n_b = check_int_in(n_b, "n_b", 2, 10**9)
     if not 0 < alpha < 1:
         raise ValueError("`alpha` must be in (0, 1)")
     if not alpha < power < 1:
@@ -256,7 +256,7 @@ def compare_family(
         raise ValueError("`samples` must contain at least one key besides `reference`")
     if isinstance(seed, np.random.Generator):
         seed = int(seed.integers(2**63))
-    seed = _int_in(seed, "seed", 0, 2**128)
+    seed = check_int_in(seed, "seed", 0, 2**128)
     rows = []
     for name in baselines:
         ss = np.random.SeedSequence([seed, zlib.crc32(str(name).encode())])

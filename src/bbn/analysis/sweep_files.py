@@ -82,7 +82,7 @@ def sweep_paths(name: str, data_dir: Path | None = None) -> tuple[Path, Path]:
     return d / f"{name}.npz", d / f"{name}.json"
 
 
-def _source_hash(sweep: Sweep) -> str:
+def sweep_source_hash(sweep: Sweep) -> str:
     """The engine hash of `sweep` (`bbn.io.source_hash`): the import closure of `bbn.analysis.sweeps`,
     which computes every cell (`run_cell`; this module included), and the code of its agent."""
     agent = implementations(sweep.agent, make_config(sweep.agent, **dict(sweep.fixed)))
@@ -92,11 +92,11 @@ def _source_hash(sweep: Sweep) -> str:
 def _verified(sweep: Sweep, data_dir: Path, *, warn: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
     """Arrays and sidecar of `sweep` in `data_dir` when they are a verified, up-to-date result;
     None otherwise (`bbn.io.verified`: a damaged result also prints a one-line warning)."""
-    expect = {"config_hash": sweep.hash(), "source_hash": _source_hash(sweep)}
+    expect = {"config_hash": sweep.hash(), "source_hash": sweep_source_hash(sweep)}
     return io.verified(*sweep_paths(sweep.name, data_dir), expect, warn_damaged=warn)
 
 
-def _save(result: SweepResult, data_dir: Path) -> Path:
+def save_sweep(result: SweepResult, data_dir: Path) -> Path:
     sw = result.sweep
     npz, side = sweep_paths(sw.name, data_dir)
     meta = {
@@ -104,7 +104,7 @@ def _save(result: SweepResult, data_dir: Path) -> Path:
         "sweep": sw.to_dict(),
         "name": sw.name,
         "config_hash": sw.hash(),
-        "source_hash": _source_hash(sw),
+        "source_hash": sweep_source_hash(sw),
         "root_seed": sw.seed,
         "agent_config": asdict(make_config(sw.agent, **dict(sw.fixed))),
         "default_index": list(sw.default_index()),
@@ -116,11 +116,11 @@ def _save(result: SweepResult, data_dir: Path) -> Path:
         **io.provenance(),  # versions, git_commit, code_dirty, platform
     }
     meta["world_saved"] = npz.with_suffix(".world.npz").name
-    io.write_result(npz, side, result.arrays(), meta, extra={meta["world_saved"]: _world_arrays(sw)})
+    io.write_result(npz, side, result.arrays(), meta, extra={meta["world_saved"]: sweep_world_arrays(sw)})
     return npz
 
 
-def _world_arrays(sw: Sweep) -> dict[str, np.ndarray]:
+def sweep_world_arrays(sw: Sweep) -> dict[str, np.ndarray]:
     """The world(s) every cell of `sw` ran on, stored beside its data (as `bbn.engine.experiments.run` does)."""
     runs = list(range(sw.n_runs))
     worlds, _ = worlds_for_runs(runs, sw.seed, world=None, world_per_run=sw.world_per_run, grid=GridConfig())
@@ -133,14 +133,14 @@ def load_sweep(sweep: Sweep, data_dir: Path | None = None) -> SweepResult:
     data_dir = io.paths().data if data_dir is None else Path(data_dir)
     npz, side = sweep_paths(sweep.name, data_dir)
     try:
-        arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": _source_hash(sweep)})
+        arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": sweep_source_hash(sweep)})
     except io.UnverifiedResult as exc:
         raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.analysis.sweeps"
                          f"{'' if data_dir.resolve() == io.paths().data.resolve() else f' --out {shlex.quote(str(data_dir))}'}`") from None
-    return _from_arrays(arrays, sweep, meta)
+    return sweep_from_arrays(arrays, sweep, meta)
 
 
-def _from_arrays(arrays: dict[str, np.ndarray], sweep: Sweep, meta: dict[str, Any]) -> SweepResult:
+def sweep_from_arrays(arrays: dict[str, np.ndarray], sweep: Sweep, meta: dict[str, Any]) -> SweepResult:
     missing = [m for m in (*METRICS, "cell_wall_time_s") if m not in arrays]
     if missing:
         raise ValueError(f"sweep `{sweep.name}`: its data file lacks the array {missing[0]!r}")

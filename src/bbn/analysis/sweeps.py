@@ -43,9 +43,9 @@ any backend registered in that process (loky, threading, multiprocessing; dask o
 from __future__ import annotations
 
 if __name__ == "__main__":  # python -m bbn.analysis.sweeps: Ctrl-C while the imports below load
-    from .. import _exit_on_interrupt
+    from .. import exit_on_interrupt
 
-    _exit_on_interrupt("bbn.analysis.sweeps")
+    exit_on_interrupt("bbn.analysis.sweeps")
 
 import argparse
 import os
@@ -61,13 +61,13 @@ import numpy as np
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
-from .. import _default_interrupt, io
+from .. import default_interrupt, io
 from ..agents import REGISTRY
-from ..engine.experiments import ExperimentConfig, _shape, compute, estimate_memory
+from ..engine.experiments import ExperimentConfig, world_shape, compute, estimate_memory
 from .metrics import METRICS as REGISTRY_METRICS
 from .sweep_grid import GRIDS, Sweep, default_sweeps  # noqa: F401  (the grids live there)
-from .sweep_files import (METRICS, SweepResult, _from_arrays, _save, _source_hash,  # noqa: F401
-                          _verified, _world_arrays, load_sweep, sweep_paths)
+from .sweep_files import (METRICS, SweepResult, sweep_from_arrays, save_sweep, sweep_source_hash,  # noqa: F401
+                          _verified, sweep_world_arrays, load_sweep, sweep_paths)
 
 __all__ = [
     "METRICS",
@@ -126,7 +126,7 @@ def load_sweep_file(npz: str | Path) -> SweepResult:
         raise ValueError(f"{exc}; recompute it with `python -m bbn.analysis.sweeps --force`") from None
     d = meta["sweep"]
     sweep = Sweep(**{**d, "grid": [(p, tuple(v)) for p, v in d["grid"]], "fixed": [tuple(kv) for kv in d["fixed"]]})
-    return _from_arrays(arrays, sweep, meta)
+    return sweep_from_arrays(arrays, sweep, meta)
 
 
 # -- running ----------------------------------------------------------------------------------
@@ -165,7 +165,7 @@ def run_sweeps(
     for k, sw in enumerate(sweeps):
         got = None if force else _verified(sw, data_dir)
         if got is not None:
-            results[k] = _from_arrays(got[0], sw, got[1])
+            results[k] = sweep_from_arrays(got[0], sw, got[1])
         else:
             todo.append(k)
     if not todo:
@@ -184,7 +184,7 @@ def run_sweeps(
             pending[k] -= len(idxs)
             if pending[k] == 0:
                 results[k] = SweepResult(sw, per_run, walls, meta={"cells_wall_time_s": round(float(walls.sum()), 3)})
-                _save(results[k], data_dir)
+                save_sweep(results[k], data_dir)
                 del partial[k]
             if bar is not None:
                 bar.update(len(idxs))
@@ -232,7 +232,7 @@ def _chunks(sweeps: Sequence[Sweep], todo: Sequence[int], jobs: int) -> list[tup
             groups.setdefault(tuple(idx[a] for a in axes), []).append(idx)
         for cells in groups.values():
             cfg, _ = sw.batch_config(cells)
-            by_memory = -(-estimate_memory(cfg, *_shape(cfg)) * workers // io.available_memory())
+            by_memory = -(-estimate_memory(cfg, *world_shape(cfg)) * workers // io.available_memory())
             n = min(len(cells), max(1, -(-per_sweep // len(groups)), by_memory))
             out += [(k, [tuple(int(i) for i in c) for c in part]) for part in np.array_split(np.array(cells), n)]
     return out
@@ -244,7 +244,7 @@ def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int,
     in ``data_dir/sweeps`` for the files (ValueError, one line with the estimate)."""
     workers = _workers(jobs, len(tasks))
     cfgs = [every[k].batch_config(idxs)[0] for k, idxs in tasks]
-    S, A = _shape(cfgs[0])  # sweeps run on the generated grid world
+    S, A = world_shape(cfgs[0])  # sweeps run on the generated grid world
     batch = max(estimate_memory(cfg, S, A) for cfg in cfgs)
     io.check_memory(batch * workers, f"{len(tasks)} sweep batches on {workers} worker(s)", "use fewer --jobs")
     size = sum(8 * int(np.prod(sw.shape)) * (sw.n_runs + 2) * len(METRICS) + 4096 for sw in sweeps)
@@ -262,7 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m bbn.analysis.sweeps``: run the default sweeps; prints the wall time.
 
     Bad input or a failed write: one line, exit 2; Ctrl-C: one line, exit 130."""
-    _default_interrupt()
+    default_interrupt()
 
     class Parser(argparse.ArgumentParser):
         def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)

@@ -61,7 +61,7 @@ def _cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None,
     return io.verified(*data_paths(cfg.name, out), expect, warn_damaged=warn) is not None
 
 
-def _shape(cfg: ExperimentConfig) -> tuple[int, int]:
+def world_shape(cfg: ExperimentConfig) -> tuple[int, int]:
     """(states, actions) of the experiment's world."""
     if cfg.world_file:
         w = load_world(cfg.world_file)
@@ -86,7 +86,7 @@ def estimate_output_size(cfg: ExperimentConfig) -> int:
 def estimate_memory(cfg: ExperimentConfig, n_states: int | None = None, n_actions: int | None = None) -> int:
     """Bytes a run of `cfg` allocates: the recorded arrays, plus for one agent at a time its
     runs x states x actions x states model arrays and its random draws (runs x steps x actions)."""
-    S, A = (n_states, n_actions) if n_states is not None else _shape(cfg)
+    S, A = (n_states, n_actions) if n_states is not None else world_shape(cfg)
     R, T = cfg.n_runs, cfg.n_steps
     per_agent = []
     for _, c in cfg.agent_configs():

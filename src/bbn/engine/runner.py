@@ -190,7 +190,7 @@ def run_experiment(agents: Sequence[tuple[str, AgentConfig | None]], spec: RunSp
         check_slot_run(world, n_changes=len(schedule.change_steps(T)), world_per_run=world_per_run, measure=measure)
     worlds, n_draws = worlds_for_runs(list(run_ids), spec.seed, world=world, world_per_run=world_per_run,
                                       grid=spec.grid, worlds=spec.worlds)
-    plan = _Plan(worlds, n_draws, run_ids, T, spec.seed, schedule, eval_every, spec.eval_gamma)
+    plan = RunPlan(worlds, n_draws, run_ids, T, spec.seed, schedule, eval_every, spec.eval_gamma)
     res = plan.empty_result([n for n, _ in agents])
     bar = _progress(len(agents) * T, sys.stderr.isatty() if spec.progress is None else spec.progress, schedule.name)
     kept: list[tuple[Any, np.ndarray]] = []
@@ -205,7 +205,7 @@ def run_experiment(agents: Sequence[tuple[str, AgentConfig | None]], spec: RunSp
     return res
 
 
-def _run_agent(plan: _Plan, k: int, name: str, config: AgentConfig | None, res: RunResult, measure: bool,
+def _run_agent(plan: RunPlan, k: int, name: str, config: AgentConfig | None, res: RunResult, measure: bool,
                bar: Any) -> tuple[Agent, _TrueWorlds]:
     """Agent `k` of `res` (`name`, `config`) over every run and step; its arrays are filled in `res`."""
     agent = _build_agent(plan, name, config)
@@ -233,7 +233,7 @@ def _run_indices(n_runs: int, n_steps: int, eval_every: int, runs: Sequence[int]
     return np.arange(n_runs) if runs is None else np.asarray(runs, dtype=int)
 
 
-class _Plan:
+class RunPlan:
     """What every agent of one experiment shares: the runs' true worlds as one batch, the steps,
     the change and evaluation steps.  ``world`` (the first run's) carries the layout: its
     `cumulative` and `next_state` serve the whole batch (the runs' worlds share it)."""
@@ -242,7 +242,7 @@ class _Plan:
                  schedule: Schedule, eval_every: int, eval_gamma: float) -> None:
         self.worlds, self.n_draws, self.world = worlds, n_draws, worlds[0]
         self.base_P = np.stack([w.P for w in worlds])  # (R, S, A, K): K = S dense, the K slots of a SlotWorld
-        self.R_state = np.stack([w.R for w in worlds])  # (R, S)
+        self.state_rewards = np.stack([w.R for w in worlds])  # (R, S)
         self.start, self.horizon, self.layout = self.world.start, self.world.horizon, self.world.layout
         self.n_runs, self.n_states, self.n_actions, _ = self.base_P.shape
         self.run_ids, self.T, self.seed, self.schedule = run_ids, T, seed, schedule
@@ -268,7 +268,7 @@ class _Plan:
                          eval_steps=self.eval_steps, change_steps=np.array(self.changes, dtype=int), runs=self.run_ids)
 
 
-def _build_agent(plan: _Plan, name: str, config: AgentConfig | None) -> Agent:
+def _build_agent(plan: RunPlan, name: str, config: AgentConfig | None) -> Agent:
     """Agent `name` in the layout of the plan's world, with the extras it declares it needs
     (`bbn.agents.protocol.Agent`: every capability has a default, so nothing is probed)."""
     agent: Agent = make_world_agent(name, config, plan.n_runs, plan.world)
@@ -283,7 +283,7 @@ class _Streams:
     """The keyed random numbers of one agent's runs: environment uniforms ``env_u (T, R)``, the
     agent's uniforms ``agent_u (T, R, n_uniforms)`` and one change generator per run."""
 
-    def __init__(self, plan: _Plan, name: str, agent: Agent) -> None:
+    def __init__(self, plan: RunPlan, name: str, agent: Agent) -> None:
         seed, T, run_ids = plan.seed, plan.T, plan.run_ids
         n_u = agent.n_uniforms
         self.env_u = np.stack([_rng(seed_sequence(seed, "env", r)).random(T) for r in run_ids], axis=1)
@@ -295,7 +295,7 @@ class _Streams:
 class _TrueWorlds:
     """One agent's copy of the runs' true worlds (the schedule changes it) and its sampler."""
 
-    def __init__(self, plan: _Plan) -> None:
+    def __init__(self, plan: RunPlan) -> None:
         self.plan = plan
         self.P = plan.base_P.copy()
         self.cum = plan.world.cumulative(self.P)
@@ -328,7 +328,7 @@ class _Measures(_NoMeasures):
     """The transition error (every step) and policy value error (every `eval_every` steps) of one
     agent against the current true worlds (dense layout), written into `l1 (R, T)` and `pve (R, n_evals)`."""
 
-    def __init__(self, plan: _Plan, agent: Agent, truth: _TrueWorlds, l1: np.ndarray, pve: np.ndarray) -> None:
+    def __init__(self, plan: RunPlan, agent: Agent, truth: _TrueWorlds, l1: np.ndarray, pve: np.ndarray) -> None:
         self.plan, self.agent, self.truth, self.l1, self.pve = plan, agent, truth, l1, pve
         R, S, A = plan.n_runs, plan.n_states, plan.n_actions
         self._P_f = truth.P.reshape(R * S * A, S)  # a view: follows the schedule's changes
@@ -339,7 +339,7 @@ class _Measures(_NoMeasures):
     def refresh(self) -> None:
         """V* and the per-pair L1 errors of the current true worlds (at the start and after a change)."""
         P, gamma = self.truth.P, self.plan.eval_gamma
-        self.r_sa = expected_reward(P, self.plan.R_state)
+        self.r_sa = expected_reward(P, self.plan.state_rewards)
         _, v_star = policy_iteration(self.r_sa, P, gamma)  # exact V* of the current world
         self.v_star0 = v_star[:, self.plan.start]
         p_hat, _ = self.agent.learned_model()
@@ -365,10 +365,10 @@ class _Measures(_NoMeasures):
             self._e += 1
 
 
-def _loop(plan: _Plan, agent: Agent, truth: _TrueWorlds, measures: _NoMeasures, streams: _Streams,
+def _loop(plan: RunPlan, agent: Agent, truth: _TrueWorlds, measures: _NoMeasures, streams: _Streams,
           rew: np.ndarray, rint: np.ndarray, bar: Any) -> None:
     """The steps of one agent, every run at once; rewards into `rew`, `rint` (R, T)."""
-    runs, change_set, horizon, R_state = np.arange(plan.n_runs), set(plan.changes), plan.horizon, plan.R_state
+    runs, change_set, horizon, state_rewards = np.arange(plan.n_runs), set(plan.changes), plan.horizon, plan.state_rewards
     act, update, step, record = agent.act, agent.update, truth.step, measures.record  # bound once: per-step cost
     agent_u, env_u = streams.agent_u, streams.env_u
     s = np.full(plan.n_runs, plan.start, dtype=np.intp)
@@ -378,7 +378,7 @@ def _loop(plan: _Plan, agent: Agent, truth: _TrueWorlds, measures: _NoMeasures, 
             measures.refresh()
         a = act(s, agent_u[t], t)  # 1. act
         s_next = step(s, a, env_u[t])  # 2. the world moves
-        r = R_state[runs, s_next]  # reward on arrival
+        r = state_rewards[runs, s_next]  # reward on arrival
         update(s, a, r, s_next, t)  # 3. learn and plan
         rew[:, t] = r
         rint[:, t] = agent.internal_reward

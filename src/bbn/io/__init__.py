@@ -30,7 +30,7 @@ import tempfile
 from pathlib import Path
 from typing import NamedTuple
 
-from .files import (ARRAYS_HASH_KEY, _atomic, _tmp_write, arrays_hash, atomic_write_bytes,  # noqa: F401
+from .files import (ARRAYS_HASH_KEY, arrays_hash, atomic_write_bytes,  # noqa: F401
                     atomic_write_npz, atomic_write_text, canonical_json, file_sha256, warn)
 from .resources import (CODE_PATHS, available_memory, check_memory, check_room, code_state,  # noqa: F401
                         format_bytes, package_versions, platform_info)

@@ -13,7 +13,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-def _tmp_write(path: Path, write) -> Path:
+def tmp_write(path: Path, write) -> Path:
     """`write(fh)` into a new temporary file beside `path` (flushed to disk, the umask's
     permissions): the first half of every atomic write here; the caller renames it."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -34,7 +34,7 @@ def _tmp_write(path: Path, write) -> Path:
 def _atomic(path: Path, write) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_write(path, write)
+    tmp = tmp_write(path, write)
     try:
         os.replace(tmp, path)  # atomic on POSIX: readers see the old file or the new one
     except BaseException:

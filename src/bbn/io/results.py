@@ -22,7 +22,7 @@ except ImportError:  # pragma: no cover
 
 import numpy as np
 
-from .files import ARRAYS_HASH_KEY, _tmp_write, arrays_hash, warn
+from .files import ARRAYS_HASH_KEY, tmp_write, arrays_hash, warn
 
 class UnverifiedResult(ValueError):
     """A result file that cannot be used as it is; ``path`` names it, ``reason`` says why."""
@@ -169,9 +169,9 @@ def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndar
         with result_lock(npz.parent):
             targets = [npz.parent / name for name in extra] + [npz, side]
             for name, a in extra.items():
-                tmps.append(_tmp_write(npz.parent / name, lambda fh, a=a: np.savez_compressed(fh, **a)))
-            tmps.append(_tmp_write(npz, lambda fh: np.savez_compressed(fh, **arrays)))
-            tmps.append(_tmp_write(side, lambda fh: fh.write(text.encode())))
+                tmps.append(tmp_write(npz.parent / name, lambda fh, a=a: np.savez_compressed(fh, **a)))
+            tmps.append(tmp_write(npz, lambda fh: np.savez_compressed(fh, **arrays)))
+            tmps.append(tmp_write(side, lambda fh: fh.write(text.encode())))
             for tmp, target in zip(tmps, targets):  # a reader holds the shared lock: it sees old or new
                 os.replace(tmp, target)
     except OSError as exc:

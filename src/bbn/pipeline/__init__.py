@@ -79,7 +79,7 @@ class Step:
     what: str
     notebook: str
     target: str = field(repr=False)
-    """``module:function`` of `fn` in this package (``steps:_census``), imported when the step runs."""
+    """``module:function`` of `fn` in this package (``steps:census_step``), imported when the step runs."""
     needs: tuple[str, ...] = ()
     """Steps whose data this one reads."""
 
@@ -90,17 +90,17 @@ class Step:
 
 
 STEPS: dict[str, Step] = {s.name: s for s in (
-    Step("census", "share of generated worlds with the figure's optimal path", "00_world", "steps:_census"),
-    Step("experiments", "the paper's three experiments, all agents", "01-04", "steps:_experiments"),
-    Step("kl-ucb", "UCB against KL-UCB in the three settings, and their speed", "05_kl_ucb", "steps:_klucb"),
-    Step("sweeps", "hyper-parameter sweeps of BBN, BBN-ns, zeta-R-Max and zeta-EB", "06_sensitivity", "steps:_sweeps"),
-    Step("scaling", "wall time per agent-step against the number of states", "07_scaling", "scaling:_scaling"),
+    Step("census", "share of generated worlds with the figure's optimal path", "00_world", "steps:census_step"),
+    Step("experiments", "the paper's three experiments, all agents", "01-04", "steps:experiments_step"),
+    Step("kl-ucb", "UCB against KL-UCB in the three settings, and their speed", "05_kl_ucb", "steps:klucb_step"),
+    Step("sweeps", "hyper-parameter sweeps of BBN, BBN-ns, zeta-R-Max and zeta-EB", "06_sensitivity", "steps:sweeps_step"),
+    Step("scaling", "wall time per agent-step against the number of states", "07_scaling", "scaling:scaling_step"),
     Step("sensitivity", "the three experiments under each interpretation alternative", "08_interpretations",
-         "steps:_sensitivity", needs=("experiments",)),
+         "steps:sensitivity_step", needs=("experiments",)),
     Step("c-map", "BBN at every C of the sweep grid, for the claims x C verdict map", "08_interpretations",
-         "steps:_c_map", needs=("experiments",)),
+         "steps:c_map_step", needs=("experiments",)),
     Step("crossval", "the baselines on the replication's world, under its conventions and ours",
-         "09_cross_validation", "steps:_crossval"),
+         "09_cross_validation", "steps:crossval_step"),
 )}
 
 

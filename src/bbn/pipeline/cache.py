@@ -15,11 +15,11 @@ from typing import Any
 from .. import io
 
 
-def _config_hash(cfg: Any) -> str:
+def step_config_hash(cfg: Any) -> str:
     return hashlib.sha256(io.canonical_json(asdict(cfg)).encode()).hexdigest()[:16]
 
 
-def _source_hash(cfg: Any) -> str:
+def step_source_hash(cfg: Any) -> str:
     """The engine hash of a data step's result (`bbn.io.source_hash`): the module defining its config
     computes it (`steps` or `scaling`, with their import closure), with the agents it names."""
     from ..agents import implementations
@@ -46,13 +46,13 @@ def _fresh(side: Path, cfg: Any) -> dict[str, Any] | None:
     if not isinstance(meta, dict) or meta.get("content_sha256") != _content_hash(meta):
         io.warn(f"{side} does not match its content hash (damaged or edited): recomputing it")
         return None
-    if meta.get("config_hash") != _config_hash(cfg) or meta.get("source_hash") != _source_hash(cfg):
+    if meta.get("config_hash") != step_config_hash(cfg) or meta.get("source_hash") != step_source_hash(cfg):
         return None
     return meta
 
 
-def _meta(cfg: Any, wall: float, **extra: Any) -> dict[str, Any]:
-    return {"config": asdict(cfg), "config_hash": _config_hash(cfg), "source_hash": _source_hash(cfg),
+def step_meta(cfg: Any, wall: float, **extra: Any) -> dict[str, Any]:
+    return {"config": asdict(cfg), "config_hash": step_config_hash(cfg), "source_hash": step_source_hash(cfg),
             **io.provenance(), "wall_time_s": round(wall, 3),
             **extra}
 
@@ -64,7 +64,7 @@ def _write_json(path: Path, obj: dict[str, Any]) -> None:
                          + "\n")
 
 
-def _machine() -> dict[str, Any]:
+def machine_info() -> dict[str, Any]:
     return {"processor": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
             "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "load_average": list(os.getloadavg())}
 

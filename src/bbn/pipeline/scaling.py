@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from .. import io
-from .cache import _config_hash, _machine, _meta, _source_hash
+from .cache import step_config_hash, machine_info, step_meta, step_source_hash
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ def run_scaling(cfg: ScalingConfig, out: Path, *, force: bool = False, progress:
     from ..engine.scaling import loglog_slope, scaling_sweep
 
     npz, side = Path(out) / "scaling.npz", Path(out) / "scaling.json"
-    if not force and io.verified(npz, side, {"config_hash": _config_hash(cfg), "source_hash": _source_hash(cfg)}):
+    if not force and io.verified(npz, side, {"config_hash": step_config_hash(cfg), "source_hash": step_source_hash(cfg)}):
         return npz, False
     load_before = os.getloadavg()[0]
     t = scaling_sweep(cfg.sides, cfg.series(), cfg.runs, cfg.repeats, world_seed=cfg.world_seed, seed=cfg.seed,
@@ -85,8 +85,8 @@ def run_scaling(cfg: ScalingConfig, out: Path, *, force: bool = False, progress:
                 fits.append(loglog_slope(S[sl], times[sl]))
     arrays = {**t.arrays(), "fit_keys": np.array(keys), "fit_slope": np.array([f.slope for f in fits]),
               "fit_low": np.array([f.low for f in fits]), "fit_high": np.array([f.high for f in fits])}
-    machine = _machine() | {"load_average_before": load_before}
-    meta = json.loads(json.dumps(_meta(cfg, t.wall_time_s, machine=machine, fits={k: asdict(f) for k, f in zip(keys, fits)},
+    machine = machine_info() | {"load_average_before": load_before}
+    meta = json.loads(json.dumps(step_meta(cfg, t.wall_time_s, machine=machine, fits={k: asdict(f) for k, f in zip(keys, fits)},
                                        what="seconds per agent-step, times[series, runs, sizes, repeats]"), default=str))
     io.write_result(npz, side, arrays, meta)
     return npz, True
@@ -125,7 +125,7 @@ def scaling_tables(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
             "slopes": slopes.round(3), "memory_mb": memory.round(2), "diagnostics": diagnostics.round(2)}
 
 
-def _scaling(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def scaling_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # recorded; numpy's pool is set at its import
     cfg = ScalingConfig.quick() if quick else ScalingConfig()
     progress = sys.stderr.isatty() if progress is None else progress

@@ -12,7 +12,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import stats
 
-from .cache import _fresh, _machine, _meta, _write_json, require_fresh
+from .cache import _fresh, machine_info, step_meta, _write_json, require_fresh
 
 
 # --- census ----------------------------------------------------------------------------------------
@@ -47,14 +47,14 @@ def world_census(cfg: CensusConfig) -> dict[str, Any]:
             "reference": "Chartouny, Nadal & Khamassi (ReScience C, 2024): 24.7% of 5000 worlds"}
 
 
-def _census(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def census_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     cfg = CensusConfig(n_worlds=200 if quick else 2000)
     path = data_dir / "world_census.json"
     if not force and _fresh(path, cfg) is not None:
         return f"up to date: {path}"
     t0 = time.perf_counter()
     census = world_census(cfg)
-    _write_json(path, {**census, **_meta(cfg, time.perf_counter() - t0)})
+    _write_json(path, {**census, **step_meta(cfg, time.perf_counter() - t0)})
     return f"wrote {path} ({census['n_on_path']} of {cfg.n_worlds} worlds on the path)"
 
 
@@ -63,7 +63,7 @@ def _census(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool 
 KLUCB_AGENTS = ("bbn", "bbn-klucb", "bbn-ns", "bbn-ns-klucb")
 
 
-def _experiments(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None,
+def experiments_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None,
                  agents: tuple[str, ...] | None = None, names: Sequence[str] | None = None) -> str:
     from ..engine.experiments import EXPERIMENTS, ExperimentConfig, run
 
@@ -76,8 +76,8 @@ def _experiments(data_dir: Path, quick: bool, force: bool, jobs: int, progress: 
     return "; ".join(done)
 
 
-def _klucb(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
-    text = _experiments(data_dir / "kl-ucb", quick, force, jobs, progress, agents=KLUCB_AGENTS)
+def klucb_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    text = experiments_step(data_dir / "kl-ucb", quick, force, jobs, progress, agents=KLUCB_AGENTS)
     return text + "; " + _klucb_speed(data_dir / "kl-ucb", quick, force)
 
 
@@ -100,13 +100,13 @@ def _klucb_speed(out: Path, quick: bool, force: bool) -> str:
         return f"up to date: {path}"
     t0 = time.perf_counter()
     speed = {a: agent_steps_per_second(a, cfg.n_runs, cfg.n_steps, cfg.repeat) for a in cfg.agents}
-    _write_json(path, {"agent_steps_per_second": speed, "machine": _machine(),
-                       **_meta(cfg, time.perf_counter() - t0)})
+    _write_json(path, {"agent_steps_per_second": speed, "machine": machine_info(),
+                       **step_meta(cfg, time.perf_counter() - t0)})
     return f"wrote {path}"
 
 
 # --- sweeps and sensitivity ------------------------------------------------------------------------
-def _sweeps(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def sweeps_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     from ..analysis.sweeps import default_sweeps, run_sweeps
 
     results = run_sweeps(default_sweeps(quick), data_dir, jobs=1 if quick else jobs, force=force,
@@ -115,7 +115,7 @@ def _sweeps(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool 
     return f"{len(results)} sweeps in {data_dir / 'sweeps'} ({n} computed now)"
 
 
-def _sensitivity(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def sensitivity_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     from ..analysis.sensitivity import run_alternatives
 
     require_fresh("experiments", data_dir, quick=quick)
@@ -123,7 +123,7 @@ def _sensitivity(data_dir: Path, quick: bool, force: bool, jobs: int, progress: 
     return f"{len(table)} experiments in {data_dir / 'sensitivity'} ({int(table['computed'].sum())} computed now)"
 
 
-def _c_map(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def c_map_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     from ..analysis.sensitivity import compute_c_map
 
     require_fresh("experiments", data_dir, quick=quick)
@@ -131,7 +131,7 @@ def _c_map(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool |
     return f"{len(table)} experiments in {data_dir / 'c-map'} ({int(table['computed'].sum())} computed now)"
 
 
-def _crossval(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def crossval_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     from ..analysis.crossval import compute
 
     table = compute(data_dir / "crossval", quick=quick)

@@ -21,12 +21,12 @@ from scipy import stats as st
 from ..analysis import crossval
 from ..analysis.claims import PENDING, VERDICTS, ClaimResult
 from ..analysis.metrics import METRICS
-from ..analysis.sensitivity import _cell
+from ..analysis.sensitivity import verdict_cell
 from ..analysis.robustness import VERDICT_METRICS
 from ..analysis.sweeps import SweepResult
 from ..engine.experiments import EXPERIMENTS
 from .plots import agent_style, style
-from .style import _wrap
+from .style import wrap_text
 
 __all__ = ["VERDICT_COLORS", "FOREST_MARKS", "forest_figure", "verdict_grid_figure", "c_map_figure", "plot_heatmap", "heatmap_figure",
            "crossval_figure", "scaling_figure"]
@@ -161,7 +161,7 @@ def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
         img = np.ones((len(keys), len(labels), 4))
         for i, (claim, variant) in enumerate(keys):
             for j, lab in enumerate(labels):
-                text, affected = _cell(long, lab, claim, variant)
+                text, affected = verdict_cell(long, lab, claim, variant)
                 verdict, codes = text.split(" (")
                 img[i, j] = to_rgba(VERDICT_COLORS[verdict], 1.0 if affected else 0.25)
                 ax.text(j, i, codes.rstrip(")"), ha="center", va="center", fontsize=6.5, color=_ink(img[i, j]),
@@ -188,7 +188,7 @@ def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
         text = ("Cell text: the verdict of each part of the claim, one letter per part, in the order of "
                 "paper/claims.md: S supported, N not supported, I inconclusive, C contradicted (e.g. C7's NNINNS: "
                 "reward spread vs ζ-R-Max N, vs ζ-EB N, vs ε-greedy I; L1 spread N, N, S).\n" + "\n".join(key))
-        note.text(0.0, 1.0, _wrap(text, fig.get_figwidth() - 1.0, chars_per_inch=15.5), transform=note.transAxes,
+        note.text(0.0, 1.0, wrap_text(text, fig.get_figwidth() - 1.0, chars_per_inch=15.5), transform=note.transAxes,
                   va="top", ha="left", fontsize=7, linespacing=1.4)
         fig.tight_layout()
     return fig
@@ -343,7 +343,7 @@ def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
             ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1,
                       title="log-log slope [95% CI]: all sizes; 3 largest sizes", title_fontsize=8.5)
         axes[0].set_ylabel("wall time per agent-step (µs)")
-        fig.suptitle(_wrap(title, fig.get_figwidth(), chars_per_inch=10.5), fontsize=11.5)
+        fig.suptitle(wrap_text(title, fig.get_figwidth(), chars_per_inch=10.5), fontsize=11.5)
     return fig
 
 

@@ -14,11 +14,11 @@ import pandas as pd
 from .. import io
 from ..analysis import stats
 from ..analysis.claims import (BASELINES, CLAIMS, METRICS, N_RESAMPLES, RECOVERY_BASELINE, RECOVERY_MARGIN,
-                               ROBUSTNESS_CLAIM, VARIANTS, VERDICT_RULE, ClaimResult, _expects, _parts_summary,
+                               ROBUSTNESS_CLAIM, VARIANTS, VERDICT_RULE, ClaimResult, expected_text, parts_summary,
                                decide_claims, decide_robustness, load_data)
 from ..analysis.robustness import ROBUSTNESS_RULE, VERDICT_METRICS
 from ..analysis.sensitivity import (ALTERNATIVES, C8_YARDSTICKS, DEFAULT, JOINT_CLAIMS, PENDING_ALTERNATIVES,
-                                    VERDICT_CODES, Alternative, _cell, decide_c8, joint_answer, joint_table)
+                                    VERDICT_CODES, Alternative, verdict_cell, decide_c8, joint_answer, joint_table)
 
 __all__ = ["claims_markdown", "write_claims_markdown", "sensitivity_markdown", "write_sensitivity_markdown",
            "c_map_markdown", "write_c_map_markdown"]
@@ -141,7 +141,7 @@ def _verdicts_section(results: Sequence[ClaimResult], robustness: tuple[str, str
                     "Holm p)", "verdict"], rows)
     L += ["", "## Secondary rows (bbn-ns, other metrics)", ""]
     L += _md_table(["claim", "row", "metric", "parts", "verdict"],
-                   [[r.claim.id, r.role, f"`{r.metric}`", _parts_summary(r), r.verdict] for r in results if r.role != "primary"])
+                   [[r.claim.id, r.role, f"`{r.metric}`", parts_summary(r), r.verdict] for r in results if r.role != "primary"])
     return L
 
 
@@ -152,7 +152,7 @@ def _claim_parts_section(c, rs: Sequence[ClaimResult], data: Mapping[str, Mappin
     for r in rs:
         for pr in r.parts:
             m, row = METRICS[pr.part.metric], pr.row
-            rows.append([r.role, pr.variant, f"`{m.name}`", pr.part.baseline, _expects(pr.part),
+            rows.append([r.role, pr.variant, f"`{m.name}`", pr.part.baseline, expected_text(pr.part),
                          _f(row["mean_a"], m.fmt), _f(row["mean_b"], m.fmt),
                          _f(row["sd_a"], m.fmt), _f(row["sd_b"], m.fmt), _f(row["diff"], m.fmt),
                          f"[{_f(row['ci_low'], m.fmt)}, {_f(row['ci_high'], m.fmt)}]", _f(row["mde"], m.fmt),
@@ -244,7 +244,7 @@ def sensitivity_markdown(long: pd.DataFrame, alternatives: Sequence[Alternative]
     for claim, variant in keys:
         row = [claim, variant]
         for lab in labels:
-            text, affected = _cell(long, lab, claim, variant)
+            text, affected = verdict_cell(long, lab, claim, variant)
             row.append(text if affected else "-")
         rows.append(row)
     if robustness is not None:
@@ -253,9 +253,9 @@ def sensitivity_markdown(long: pd.DataFrame, alternatives: Sequence[Alternative]
     L += ["", "## Changed verdicts", ""]
     changes = []
     for claim, variant in keys:
-        default, _ = _cell(long, DEFAULT.label, claim, variant)
+        default, _ = verdict_cell(long, DEFAULT.label, claim, variant)
         for lab in labels[1:]:
-            text, affected = _cell(long, lab, claim, variant)
+            text, affected = verdict_cell(long, lab, claim, variant)
             if affected and text.split(" (")[0] != default.split(" (")[0]:
                 changes.append(f"- {claim} ({variant}), `{lab}`: {default.split(' (')[0]} -> {text.split(' (')[0]}")
     L += changes or ["None: every verdict is the same under every alternative."]
@@ -309,7 +309,7 @@ def c_map_markdown(long: pd.DataFrame) -> str:
           "`paper/claims.md`: S supported, N not supported, C contradicted, I inconclusive.", ""]
     keys = list(dict.fromkeys(zip(long["claim"], long["variant"])))
     L += _md_table(["claim", "BBN", *labels],
-                      [[c, v, *[_cell(long, lab, c, v)[0] for lab in labels]] for c, v in keys])
+                      [[c, v, *[verdict_cell(long, lab, c, v)[0] for lab in labels]] for c, v in keys])
     L += ["", "## Key statistics per part", "",
           "d = mean(BBN) - mean(baseline), the Holm-adjusted deciding p-value and the part verdict.", ""]
     L += _part_tables(long, keys, labels, labels[0], dash_unaffected=False)

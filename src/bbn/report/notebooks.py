@@ -26,9 +26,9 @@ rewrites identical files.
 from __future__ import annotations
 
 if __name__ == "__main__":  # python -m bbn.report.notebooks: Ctrl-C while the imports below load
-    from .. import _exit_on_interrupt
+    from .. import exit_on_interrupt
 
-    _exit_on_interrupt("bbn.report.notebooks")
+    exit_on_interrupt("bbn.report.notebooks")
 
 import argparse
 import copy
@@ -42,7 +42,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Sequence
 
-from .. import _default_interrupt, io
+from .. import default_interrupt, io
 
 __all__ = ["execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "main",
            "read_notebook", "check_outputs"]
@@ -335,7 +335,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (see the module docstring); returns the exit status."""
-    _default_interrupt()
+    default_interrupt()
     p = _parser()
     try:
         args = p.parse_args(argv)

@@ -39,7 +39,7 @@ from matplotlib.ticker import MaxNLocator
 from scipy import stats
 
 from .. import io
-from .style import (_CHANGE_COLOR, AGENT_STYLES, LABELS, OKABE_ITO, AgentStyle, _wrap,  # noqa: F401
+from .style import (CHANGE_COLOR, AGENT_STYLES, LABELS, OKABE_ITO, AgentStyle, wrap_text,  # noqa: F401
                     agent_style, style)
 
 __all__ = [
@@ -139,11 +139,11 @@ def mark_changes(ax: Axes, change_steps: Sequence[int]) -> Line2D | None:
         return None
     ax.grid(False, axis="x")  # vertical grid lines would read as more changes
     for c in change_steps:
-        ax.axvline(c, color=_CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, alpha=0.8, zorder=1)
+        ax.axvline(c, color=CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, alpha=0.8, zorder=1)
     ax.plot(change_steps, [1.0] * len(change_steps), linestyle="none", marker="v", markersize=6,
-            color=_CHANGE_COLOR, transform=ax.get_xaxis_transform(), clip_on=False, zorder=4)
+            color=CHANGE_COLOR, transform=ax.get_xaxis_transform(), clip_on=False, zorder=4)
     label = "world changes" if len(change_steps) > 1 else f"world change (after step {change_steps[0]})"
-    return Line2D([], [], color=_CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, marker="v", markersize=6,
+    return Line2D([], [], color=CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, marker="v", markersize=6,
                   label=label)
 
 
@@ -287,7 +287,7 @@ def curves_figure(
             for ax in axes[1:]:
                 ax.set_ylabel("")  # the shared axis is labelled once, on the left
         if suptitle:
-            fig.suptitle(_wrap(suptitle, fig.get_figwidth()), x=0.01, ha="left", fontsize=10.5)
+            fig.suptitle(wrap_text(suptitle, fig.get_figwidth()), x=0.01, ha="left", fontsize=10.5)
         _shared_legend(fig, list(handles.values()), n, legend)
     return fig
 

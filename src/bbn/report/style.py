@@ -87,7 +87,7 @@ LABELS = {
 }
 
 #: Colour of the change markers (neutral, never an agent colour).
-_CHANGE_COLOR = "#7F7F7F"
+CHANGE_COLOR = "#7F7F7F"
 
 _STYLE_RC = {
     "font.family": "DejaVu Sans",  # ships with matplotlib: the same glyphs on every machine
@@ -149,10 +149,10 @@ def agent_style(agent: str) -> AgentStyle:
     )
 
 
-def _wrap(text: str, width_inches: float, chars_per_inch: float = 11.5) -> str:
+def wrap_text(text: str, width_inches: float, chars_per_inch: float = 11.5) -> str:
     """Break each line of `text` so that it fits a figure `width_inches` wide (10.5 pt type).
 
-    >>> _wrap("aaaa bbbb cccc", 1.0)
+    >>> wrap_text("aaaa bbbb cccc", 1.0)
     'aaaa bbbb\\ncccc'
     """
     width = max(int(width_inches * chars_per_inch), 10)

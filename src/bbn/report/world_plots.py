@@ -12,7 +12,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
 from ..world.gridworld import MOVES, intended_cell
-from .style import _wrap, style
+from .style import wrap_text, style
 
 __all__ = ["world_panel", "world_figure"]
 
@@ -199,5 +199,5 @@ def world_figure(
                                   markeredgecolor="black", markersize=6, label="optimal action: stay"))
         fig.legend(handles=handles, loc="outside lower center", ncols=3, handlelength=1.6, columnspacing=1.2)
         if title:
-            fig.suptitle(_wrap(title, fig.get_figwidth()), x=0.01, ha="left", fontsize=10.5)
+            fig.suptitle(wrap_text(title, fig.get_figwidth()), x=0.01, ha="left", fontsize=10.5)
     return fig
