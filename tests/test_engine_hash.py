@@ -19,7 +19,7 @@ import pytest
 
 from bbn import io
 from bbn.agents import INDICES, REGISTRY, AgentSpec
-from bbn.engine.experiments import ExperimentConfig
+from bbn.engine.config import ExperimentConfig
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 

@@ -37,10 +37,10 @@ import pytest
 from bbn import cli, io
 from bbn.engine import experiments
 from bbn.report import notebooks
-from bbn.analysis import sweeps
+from bbn.analysis import sweep_files, sweeps
 from bbn.agents import REGISTRY, make_config
 from bbn.agents.base import field_ranges, parse_range
-from bbn.engine.experiments import ExperimentConfig
+from bbn.engine.config import ExperimentConfig
 
 TINY = ("--runs", "2", "--steps", "20", "--agents", "bbn")
 SRC = Path(io.__file__).resolve().parents[2]
@@ -137,13 +137,13 @@ def test_a_foreign_npz_beside_the_sidecar_is_not_reused(tmp_path, capsys):
 def test_a_damaged_sweep_file_is_recomputed_and_not_loaded(tmp_path, capsys):
     sw = sweeps.Sweep("stationary", "bbn", {"C": (5.0,)}, n_runs=2, n_steps=20)
     first = sweeps.run_sweeps([sw], tmp_path, progress=False)[0]
-    npz, side = sweeps.sweep_paths(sw.name, tmp_path)
+    npz, side = sweep_files.sweep_paths(sw.name, tmp_path)
     assert io.ARRAYS_HASH_KEY in json.loads(side.read_text())
     _flip(npz)
     with pytest.raises(ValueError, match=str(npz)):
         sweeps.load_sweep_file(npz)
     with pytest.raises(ValueError, match="no up-to-date data"):
-        sweeps.load_sweep(sw, tmp_path)
+        sweep_files.load_sweep(sw, tmp_path)
     capsys.readouterr()
     again = sweeps.run_sweeps([sw], tmp_path, progress=False)[0]
     assert again.computed and str(npz) in one_line(capsys.readouterr().err, "bbn: warning:")

@@ -126,3 +126,69 @@ def test_the_import_graph_has_no_cycle():
 def test_lazy_allowlist_has_no_stale_entries():
     used = {(module, m) for module, p in MODULES.items() for m, inner, _ in _imports(p) if inner}
     assert set(LAZY) <= used, sorted(set(LAZY) - used)
+
+
+#: Packages whose ``__init__`` is the public API of the package (it lists `__all__`).
+API_PACKAGES = ("bbn.agents", "bbn.io", "bbn.pipeline")
+
+
+def _from_imports(path: Path) -> list[tuple[str, str, int]]:
+    """(module, imported name, line) of every ``from ... import name`` in `path`, relative ones resolved."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.extend((mod, a.name, node.lineno) for a in node.names)
+    return out
+
+
+def test_no_module_imports_a_private_name_of_another():
+    """One public path per name.  A name another module of the package needs is public (no
+    leading underscore) and imported from the one module that defines it: no module re-exports
+    a name of another.  The one exception is a package whose ``__init__`` is its public API
+    (`API_PACKAGES`: ``bbn.agents``, ``bbn.io``, ``bbn.pipeline``, each with an ``__all__``):
+    outside the package, the names of its ``__all__`` are imported from the package, never from
+    the submodule that defines them; inside it, modules import from the defining submodule.
+    (``import bbn.x as m; m._y`` is not an import of ``_y`` and is not checked here.)"""
+    private = [f"{_module_name(p)}:{line} imports {mod}.{name}"
+               for p in MODULES.values() for mod, name, line in _from_imports(p)
+               if mod.split(".")[0] == "bbn" and name.startswith("_") and name != "__version__"]
+    assert not private, "\n".join(private)
+
+
+def test_names_of_a_package_api_are_imported_from_the_package():
+    import importlib
+
+    api = {pkg: set(importlib.import_module(pkg).__all__) for pkg in API_PACKAGES}
+    tests = Path(__file__).resolve().parent
+    found = []
+    for p in [*MODULES.values(), *sorted(tests.rglob("*.py"))]:
+        me = _module_name(p) if PKG in p.parents else "tests"
+        for mod, name, line in _from_imports(p) if PKG in p.parents else _test_imports(p):
+            for pkg, names in api.items():
+                if mod.startswith(pkg + ".") and name in names and not (me == pkg or me.startswith(pkg + ".")):
+                    found.append(f"{p.name}:{line} imports {name} from {mod}, not from {pkg}")
+    assert not found, "\n".join(found)
+
+
+def _test_imports(path: Path) -> list[tuple[str, str, int]]:
+    return [(n.module or "", a.name, n.lineno) for n in ast.walk(ast.parse(path.read_text()))
+            if isinstance(n, ast.ImportFrom) and n.level == 0 for a in n.names]
+
+
+def test_no_unused_import_is_silenced_without_a_reason():
+    """``noqa: F401`` keeps an unused import; a re-export has no place (see above), so every one
+    left must say why in its comment."""
+    bare = [f"{_module_name(p)}:{i}" for p in MODULES.values()
+            for i, line in enumerate(p.read_text().splitlines(), 1)
+            if "noqa: F401" in line and not line.split("noqa: F401", 1)[1].strip(" ()")]
+    silenced = [f"{_module_name(p)}:{i}: {line.strip()}" for p in MODULES.values()
+                for i, line in enumerate(p.read_text().splitlines(), 1) if "noqa: F401" in line]
+    assert not bare, "\n".join(bare)
+    assert not silenced, "\n".join(silenced)  # none is needed today

@@ -1,6 +1,7 @@
 """The data steps (`bbn.pipeline`, ``python -m bbn data``): caching, errors, the manifest."""
 
 import json
+from dataclasses import asdict
 
 import pytest
 
@@ -42,7 +43,7 @@ def test_census_and_scaling_are_cached_by_config_and_engine(tmp_path, capsys):
     arrays, meta = pipeline.load_scaling(d)
     tables = pipeline.scaling_tables(arrays)
     assert set(tables) == {"median_us", "us_per_1000_states", "slopes", "memory_mb", "diagnostics"}
-    assert meta["config"] == json.loads(json.dumps(pipeline.asdict(pipeline.ScalingConfig.quick())))
+    assert meta["config"] == json.loads(json.dumps(asdict(pipeline.ScalingConfig.quick())))
 
 
 def test_steps_are_listed_in_dependency_order():

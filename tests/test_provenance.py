@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from bbn import io
-from bbn.engine.experiments import ExperimentConfig, run
+from bbn.engine.config import ExperimentConfig
+from bbn.engine.experiments import run
 from bbn.pipeline.cache import step_meta
 
 GIT_ENV = {"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@example.org", "GIT_COMMITTER_NAME": "t",

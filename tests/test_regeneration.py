@@ -23,7 +23,8 @@ import json
 import pytest
 
 from bbn import io
-from bbn.engine.experiments import EXPERIMENTS, ExperimentConfig, data_paths, run, world_path
+from bbn.engine.config import EXPERIMENTS, ExperimentConfig
+from bbn.engine.experiments import data_paths, run, world_path
 from bbn.report.compare import compare_npz, file_verdict
 
 pytestmark = pytest.mark.slow  # about a minute: not in the quick selection (`make test QUICK=1`)

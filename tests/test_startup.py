@@ -113,7 +113,7 @@ def test_the_child_sees_a_heavy_import():  # the check above can fail: a data st
 def test_help_lists_what_the_registries_hold(capsys):
     from bbn.agents import CONVENTIONS
     from bbn.cli import main
-    from bbn.engine.experiments import EXPERIMENTS
+    from bbn.engine.config import EXPERIMENTS
     from bbn.pipeline import STEPS
 
     with pytest.raises(SystemExit):

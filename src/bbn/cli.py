@@ -195,7 +195,7 @@ def run_folder(cfg, root: Path) -> Path:
     ``build/quick/data`` for the plain quick preset (the folder of ``python -m bbn data --quick``),
     else ``build/runs/<experiment>-<config hash>``.  Never the committed ``data/``, which only the
     data steps write (``run`` reuses a result there when it is of the same config)."""
-    from .engine.experiments import ExperimentConfig
+    from .engine.config import ExperimentConfig
 
     if cfg == ExperimentConfig(cfg.name).quick():
         return Path(root) / "build" / "quick" / "data"
@@ -239,7 +239,7 @@ def _run(args: argparse.Namespace) -> int:
     origin = _root_origin(args)  # before --root is applied: set_root sets $BBN_ROOT
     if args.root is not None:
         io.set_root(args.root)  # first: the folders below, and the sidecar's git commit, are the given root's
-    from .engine.experiments import _cached, check_memory, data_paths, run
+    from .engine.experiments import experiment_cached, check_memory, data_paths, run
 
     cfg = _config(args)
     if cfg.world_file:
@@ -255,7 +255,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.out is not None:
         out = io.check_writable(Path(args.out), "--out")
     else:
-        if not args.force and _cached(cfg, paths.data, warn=False):  # the committed result: reused, not rewritten
+        if not args.force and experiment_cached(cfg, paths.data, warn=False):  # the committed result: reused, not rewritten
             if not args.quiet:
                 print(f"up to date (same config hash): {data_paths(cfg.name, paths.data)[0]}")
             return 0

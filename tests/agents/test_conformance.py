@@ -209,8 +209,8 @@ import inspect  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from bbn.agents import Agent, AgentConfig, AgentSpec, CountModel, make_config, register  # noqa: E402
-from bbn.agents.bbn import INDICES, BBNAgent, BBNConfig, BBNNSAgent  # noqa: E402
+from bbn.agents import INDICES, Agent, AgentConfig, AgentSpec, CountModel, make_config, register  # noqa: E402
+from bbn.agents.bbn import BBNAgent, BBNConfig, BBNNSAgent  # noqa: E402
 from bbn.agents.equations import argmax_random  # noqa: E402
 from bbn.agents.testing import check_agent  # noqa: E402
 

@@ -8,7 +8,7 @@ import pytest
 
 from bbn.agents import CONVENTIONS, convention_overrides, make_agent, make_config
 from bbn.cli import main
-from bbn.engine.experiments import ExperimentConfig, parse_override
+from bbn.engine.config import ExperimentConfig, parse_override
 from bbn.engine.runner import RunSpec, run_experiment
 
 

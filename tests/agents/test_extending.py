@@ -22,7 +22,8 @@ from bbn.agents import INDICES, REGISTRY, AgentConfig, AgentSpec, CountModel, re
 from bbn.agents.bbn import BBNAgent, BBNConfig
 from bbn.cli import main
 from bbn.agents.equations import argmax_random
-from bbn.engine.experiments import QUICK, ExperimentConfig, load, run
+from bbn.engine.config import QUICK, ExperimentConfig
+from bbn.engine.experiments import load, run
 
 TOY_NAMES = ("bbn-greedy-toy", "uniform-toy")
 REPO = Path(__file__).resolve().parents[2]

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from bbn.analysis import claims as cl
+from bbn.analysis import verdicts
 from bbn import io
-from bbn.engine.experiments import EXPERIMENTS
+from bbn.engine.config import EXPERIMENTS
 from bbn.report import markdown
 
 AGENTS = ("bbn", "bbn-ns", "zeta-rmax", "zeta-eb", "epsilon-greedy")
@@ -221,7 +222,8 @@ def test_metric_needing_a_change_refuses_stationary():
 def test_robustness_pending_and_hook(tmp_path):
     assert cl.decide_robustness(tmp_path)[0] == cl.PENDING
     # an incomplete set of sweeps (one small sweep of one agent in one setting) is still pending
-    from bbn.analysis.sweeps import Sweep, run_sweeps
+    from bbn.analysis.sweep_grid import Sweep
+    from bbn.analysis.sweeps import run_sweeps
 
     run_sweeps([Sweep("stationary", "bbn", (("C", (1.0, 5.0)),), n_runs=2, n_steps=60)], tmp_path, progress=False)
     verdict, why = cl.decide_robustness(tmp_path)
@@ -254,7 +256,7 @@ def test_markdown_is_deterministic_and_states_the_rule_first(tmp_path):
     assert texts[0] == texts[1]
     t = texts[0]
     assert t.index("## Verdict rule") < t.index("## Verdicts") < t.index("## Every part")
-    for c in [*cl.CLAIMS, cl.ROBUSTNESS_CLAIM]:
+    for c in [*cl.CLAIMS, verdicts.ROBUSTNESS_CLAIM]:
         assert f"| {c.id} |" in t
     assert "pending (sweeps)" in t and str(tmp_path) not in t
 

@@ -9,7 +9,8 @@ import joblib
 import numpy as np
 import pytest
 
-from bbn.analysis.sweeps import default_sweeps, run_sweeps
+from bbn.analysis.sweep_grid import default_sweeps
+from bbn.analysis.sweeps import run_sweeps
 
 REPO = Path(__file__).resolve().parents[2]
 

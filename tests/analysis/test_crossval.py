@@ -16,7 +16,7 @@ import pytest
 from bbn.analysis import crossval
 from bbn import io
 from bbn.analysis.claims import summarise
-from bbn.engine.experiments import _cached, load, run
+from bbn.engine.experiments import experiment_cached, load, run
 from bbn.world.gridworld import follows_path, intended_cell, reachable_cells
 from bbn.world.mdp import load_world, policy_iteration
 
@@ -51,7 +51,7 @@ def test_re23_parameters_are_read_from_its_results_file():
 def _cum_reward(variant, tmp_path_factory, agents=crossval.BASELINES):
     cfg = crossval.crossval_config(variant)
     committed = io.paths().data / "crossval" / variant
-    if _cached(cfg, committed, summarise):
+    if experiment_cached(cfg, committed, summarise):
         out = committed
     else:  # runs of one agent are bit-identical to its runs among the five (agent order independence)
         cfg = replace(cfg, agents=agents, overrides=tuple(o for o in cfg.overrides if o[0] in agents))

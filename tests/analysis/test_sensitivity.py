@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 
 from bbn.analysis import claims as cl
+from bbn.analysis import alternatives, verdicts
 from bbn.analysis import sensitivity as se
 from bbn.report import figures, markdown
-from bbn.engine.experiments import EXPERIMENTS, ExperimentConfig, load, run
+from bbn.engine.config import EXPERIMENTS, ExperimentConfig
+from bbn.engine.experiments import load, run
 
 
 def test_alternatives_are_valid_plain_data():
@@ -30,9 +32,9 @@ def test_alternatives_are_valid_plain_data():
 
 
 def test_red_cells_must_be_interior():
-    assert se.check_interior((7, 11, 13, 17)) == (7, 11, 13, 17)
+    assert alternatives.check_interior((7, 11, 13, 17)) == (7, 11, 13, 17)
     with pytest.raises(ValueError, match="interior"):
-        se.check_interior((6, 10))  # 10 is on the left border
+        alternatives.check_interior((6, 10))  # 10 is on the left border
     with pytest.raises(ValueError, match="interior"):
         se.Alternative("bad", "N1", "border cells", ("periodic-change",), config=(("red", (0, 6)),))
     with pytest.raises(ValueError, match="config"):
@@ -86,7 +88,7 @@ def test_tiny_end_to_end(tmp_path):
     long = se.decide_alternatives(tmp_path, alts, n_resamples=99, n_jobs=1)
     wide = se.verdict_table(long)
     assert list(wide.columns) == ["default", "zeta-rmax-m2", "swap-states"]
-    assert set(np.unique(wide.to_numpy())) <= set(cl.VERDICTS)
+    assert set(np.unique(wide.to_numpy())) <= set(verdicts.VERDICTS)
     # the default column is exactly bbn.analysis.claims on the default data
     data = {n: load(n, tmp_path)[0] for n in EXPERIMENTS}
     ref = cl.decide_claims(data, secondary_metrics=False, n_resamples=99)
@@ -121,7 +123,7 @@ def test_re23_worlds_are_in_the_repository_and_fit_the_schedules():
     from bbn.world.mdp import load_world, value_iteration
 
     grid = GridConfig()
-    for f in se.RE23_WORLD_FILES:
+    for f in alternatives.RE23_WORLD_FILES:
         w = load_world(io.paths().root / f)
         assert w.P.shape == (25, 5, 25) and (w.start, w.horizon) == (0, 30)
         assert np.array_equal(w.R, np.where(np.isin(np.arange(25), grid.gray), -1.0, 0.0) + (np.arange(25) == 14))
@@ -138,7 +140,7 @@ def test_world_files_run_i_on_file_i_mod_n(tmp_path):
     from bbn.world.mdp import load_world
     from bbn.engine.runner import RunSpec, run_experiment
 
-    files = se.RE23_WORLD_FILES[:2]
+    files = alternatives.RE23_WORLD_FILES[:2]
     cfg = ExperimentConfig("periodic-change", agents=("bbn", "zeta-rmax"), n_runs=3, n_steps=120, period=40,
                            eval_every=40, world_files=files)
     run(cfg, tmp_path, progress=False)  # the files have no layout: the grid's (red cells, moves) is used
@@ -162,7 +164,7 @@ def test_world_files_run_i_on_file_i_mod_n(tmp_path):
 def test_new_alternatives():
     by = {a.label: a for a in se.ALTERNATIVES}
     cfg = se.alternative_config(ExperimentConfig("single-change"), by["re23-worlds"])
-    assert cfg.world_files == se.RE23_WORLD_FILES and len(cfg.world_files) == 10
+    assert cfg.world_files == alternatives.RE23_WORLD_FILES and len(cfg.world_files) == 10
     cfg = se.alternative_config(ExperimentConfig("stationary"), by["cr-sums"])
     confs = dict(cfg.agent_configs())
     for agent in ("bbn", "bbn-ns"):
@@ -171,7 +173,7 @@ def test_new_alternatives():
 
 
 def test_re23_baselines_alternative():
-    if "re23-baselines" in se.PENDING_ALTERNATIVES:
+    if "re23-baselines" in alternatives.PENDING_ALTERNATIVES:
         pytest.skip("pending: needs ExperimentConfig.conventions (the convention profiles)")
     alt = {a.label: a for a in se.ALTERNATIVES}["re23-baselines"]
     cfg = se.alternative_config(ExperimentConfig("stationary"), alt)
@@ -233,7 +235,8 @@ BASES = {"bbn": 0.0, "bbn-ns": 1.0, "zeta-rmax": 2.0, "zeta-eb": 3.0}
 def _synthetic_sweeps(monkeypatch, tmp_path, bbn_slope):
     """Every default sweep as a `SweepResult` whose cell means are ``BASES[agent]`` (bbn: plus
     ``bbn_slope * (i + j)``), 2 runs at +-0.01, served by `load_sweep_file` for stand-in files."""
-    from bbn.analysis.sweeps import SweepResult, default_sweeps
+    from bbn.analysis.sweep_files import SweepResult
+    from bbn.analysis.sweep_grid import default_sweeps
 
     results = {}
     (tmp_path / "sweeps").mkdir(exist_ok=True)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from bbn.analysis import stats
+from bbn.analysis import curves, stats
 
 A = np.array([1.0, 2.0, 3.0])
 B = np.array([0.0, 0.0, 0.0])
@@ -31,32 +31,32 @@ def test_bad_shape_names_parameter():
     with pytest.raises(ValueError, match=msg):
         stats.cumulative_at(np.ones(3), 1)
     with pytest.raises(ValueError, match="`values`"):
-        stats.final_value(np.ones((2, 2, 2)))
+        curves.final_value(np.ones((2, 2, 2)))
     with pytest.raises(ValueError, match="`error`.*finite"):
-        stats.time_to_recover(np.full((1, 5), np.nan), 2, baseline_window=1)
+        curves.time_to_recover(np.full((1, 5), np.nan), 2, baseline_window=1)
 
 
 def test_window_sum():
-    np.testing.assert_allclose(stats.window_sum(R, 1, 3), [5.0, 2.0])
-    np.testing.assert_allclose(stats.window_sum(R, 0, 1), [1.0, 0.0])
+    np.testing.assert_allclose(curves.window_sum(R, 1, 3), [5.0, 2.0])
+    np.testing.assert_allclose(curves.window_sum(R, 0, 1), [1.0, 0.0])
     with pytest.raises(ValueError, match="`stop`"):
-        stats.window_sum(R, 2, 2)
+        curves.window_sum(R, 2, 2)
     with pytest.raises(ValueError, match="`start`"):
-        stats.window_sum(R, 3, 4)
+        curves.window_sum(R, 3, 4)
 
 
 def test_area_under_curve_is_window_mean():
-    np.testing.assert_allclose(stats.area_under_curve(R), [2.0, 2.0 / 3.0])
-    np.testing.assert_allclose(stats.area_under_curve(R, 1, 3), [2.5, 1.0])
+    np.testing.assert_allclose(curves.area_under_curve(R), [2.0, 2.0 / 3.0])
+    np.testing.assert_allclose(curves.area_under_curve(R, 1, 3), [2.5, 1.0])
     with pytest.raises(ValueError, match="`stop`"):
-        stats.area_under_curve(R, 0, 4)
+        curves.area_under_curve(R, 0, 4)
 
 
 def test_final_value():
-    np.testing.assert_allclose(stats.final_value(R), [3.0, 1.0])
-    np.testing.assert_allclose(stats.final_value(R, last=2), [2.5, 1.0])
+    np.testing.assert_allclose(curves.final_value(R), [3.0, 1.0])
+    np.testing.assert_allclose(curves.final_value(R, last=2), [2.5, 1.0])
     with pytest.raises(ValueError, match="`last`"):
-        stats.final_value(R, last=0)
+        curves.final_value(R, last=0)
 
 
 def test_time_to_recover():
@@ -68,7 +68,7 @@ def test_time_to_recover():
             [2.0, 2.0, 2.08, 3.0, 2.05, 2.08],  # band is 1.05 * 2 = 2.1
         ]
     )
-    res = stats.time_to_recover(err, change_step=2, margin=0.05, baseline_window=2)
+    res = curves.time_to_recover(err, change_step=2, margin=0.05, baseline_window=2)
     np.testing.assert_array_equal(res.steps, [2, 0, 4, 2])
     np.testing.assert_array_equal(res.recovered, [True, True, False, True])
     np.testing.assert_allclose(res.threshold, [1.05, 1.05, 1.05, 2.1])
@@ -79,13 +79,13 @@ def test_time_to_recover():
 def test_time_to_recover_validation():
     err = np.ones((2, 10))
     with pytest.raises(ValueError, match="`change_step`"):
-        stats.time_to_recover(err, change_step=3, baseline_window=5)
+        curves.time_to_recover(err, change_step=3, baseline_window=5)
     with pytest.raises(ValueError, match="`change_step`"):
-        stats.time_to_recover(err, change_step=10, baseline_window=5)
+        curves.time_to_recover(err, change_step=10, baseline_window=5)
     with pytest.raises(ValueError, match="`margin`"):
-        stats.time_to_recover(err, change_step=5, margin=-0.1, baseline_window=5)
+        curves.time_to_recover(err, change_step=5, margin=-0.1, baseline_window=5)
     with pytest.raises(ValueError, match="`baseline_window`"):
-        stats.time_to_recover(err, change_step=5, baseline_window=0)
+        curves.time_to_recover(err, change_step=5, baseline_window=0)
 
 
 # ------------------------------------------------------------- comparisons

@@ -11,18 +11,9 @@ from bbn.report import figures
 from bbn.agents import make_config
 from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.schedules import SingleChange
-from bbn.analysis.sweeps import (
-    GRIDS,
-    METRICS,
-    Sweep,
-    SweepResult,
-    default_sweeps,
-    load_sweep,
-    run_batch,
-    run_cell,
-    run_sweeps,
-    sweep_paths,
-)
+from bbn.analysis.sweep_grid import GRIDS, Sweep, default_sweeps
+from bbn.analysis.sweep_files import SWEEP_METRICS, SweepResult, load_sweep, sweep_paths
+from bbn.analysis.sweeps import run_batch, run_cell, run_sweeps
 
 TINY = dict(n_runs=2, n_steps=60, change_step=30, period=20)
 
@@ -94,7 +85,7 @@ def test_a_cell_is_one_run_experiment_call_reduced_to_summary_metrics():
     sw = tiny_sweeps()[0]
     _, cfg = sw.cells()[1]
     metrics, wall = run_cell(cfg)
-    assert set(metrics) == set(METRICS) and wall > 0
+    assert set(metrics) == set(SWEEP_METRICS) and wall > 0
     res = run_experiment([("bbn", make_config("bbn", C=2.5, gamma=0.95))], RunSpec(n_runs=2, n_steps=60,
                          schedule=SingleChange(step=30), progress=False))
     r, l1 = res.reward_ext[0], res.transition_error_l1[0]
@@ -122,12 +113,12 @@ def test_the_cells_of_a_sweep_in_one_batch_equal_each_cell_computed_alone(agent,
     assert cfg.n_runs == 4 * sw.n_runs and list(runs) == [0, 1, 2] * 4
     for (idx, cell), metrics in zip(cells, batched):
         alone, _ = run_cell(cell)
-        for m in METRICS:
+        for m in SWEEP_METRICS:
             assert np.array_equal(metrics[m], alone[m]), (idx, m)
     chunk, _ = run_batch(sw, [cells[2][0], cells[1][0]])
-    for m in METRICS:
+    for m in SWEEP_METRICS:
         assert np.array_equal(chunk[0][m], batched[2][m]) and np.array_equal(chunk[1][m], batched[1][m])
-    assert not all(np.array_equal(batched[0][m], batched[3][m]) for m in METRICS)  # the cells differ
+    assert not all(np.array_equal(batched[0][m], batched[3][m]) for m in SWEEP_METRICS)  # the cells differ
 
 
 def test_sweeps_are_chunked_for_the_workers_and_by_the_fields_an_agent_takes_only_as_one_number(
@@ -144,7 +135,7 @@ def test_sweeps_are_chunked_for_the_workers_and_by_the_fields_an_agent_takes_onl
     (res,) = run_sweeps([sw], jobs=1, progress=False, data_dir=tmp_path)
     for idx, cell in sw.cells():
         alone, _ = run_cell(cell)
-        assert all(np.array_equal(res.per_run[m][idx], alone[m]) for m in METRICS), idx
+        assert all(np.array_equal(res.per_run[m][idx], alone[m]) for m in SWEEP_METRICS), idx
 
 
 # -- files, cache, parallel bit-identity ----------------------------------------------------------
@@ -207,7 +198,7 @@ def test_cli_prints_the_wall_time_and_honours_backend_and_jobs(tmp_path, monkeyp
 def _fake(experiment, agent, grid, means):
     sw = Sweep(experiment, agent, grid, n_runs=2)
     m = np.asarray(means, dtype=float)
-    per_run = {k: np.stack([m - 1.0, m + 1.0], axis=-1) for k in METRICS}  # mean m, sem 1
+    per_run = {k: np.stack([m - 1.0, m + 1.0], axis=-1) for k in SWEEP_METRICS}  # mean m, sem 1
     return SweepResult(sw, per_run, np.zeros(sw.shape))
 
 

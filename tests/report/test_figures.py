@@ -10,7 +10,7 @@ from matplotlib.colors import to_rgb, to_rgba
 
 from bbn import io
 from bbn.analysis import claims as cl
-from bbn.engine.experiments import EXPERIMENTS
+from bbn.engine.config import EXPERIMENTS
 from bbn.report import figures, plots
 
 
@@ -79,7 +79,7 @@ def test_forest_states_one_sign_convention_keys_its_marks_and_shows_c8(primary):
     items = [pr for r in primary if r.role == "primary" for pr in r.parts]
     dots = [line for line in ax.lines if line.get_marker() == "o"]
     for pr, dot in zip(items, dots):
-        better = pr.row["diff"] > 0 if cl.METRICS[pr.part.metric].higher_is_better else pr.row["diff"] < 0
+        better = pr.row["diff"] > 0 if cl.CLAIM_METRICS[pr.part.metric].higher_is_better else pr.row["diff"] < 0
         assert (dot.get_xdata()[0] > 0) == better, pr.part
     assert len(figures.forest_figure(primary).axes) == 1  # without C8 data
 

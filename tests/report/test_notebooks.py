@@ -218,3 +218,15 @@ def test_concurrent_executions_do_not_collide(tmp_path):
             nb = nbformat.read(tmp_path / f"o{k}" / "notebooks" / path.name, as_version=4)
             printed = nb.cells[-1].outputs[0]["text"].strip()
             assert printed == ("ipc" if zmq.has("ipc") else "tcp")
+
+
+def test_nbclient_records_its_interrupt_where_execute_notebook_looks():
+    """`execute_notebook` learns that nbclient's own SIGINT handler shut the kernel down from the
+    private attribute that handler sets (no public API says so): pinned to the installed nbclient."""
+    import inspect
+
+    from nbclient import NotebookClient
+
+    assert "self._async_cleanup_kernel_future = " in inspect.getsource(NotebookClient.async_setup_kernel)
+    client = NotebookClient(nbformat.v4.new_notebook())
+    assert getattr(client, "_async_cleanup_kernel_future", None) is None  # not set before a signal

@@ -288,13 +288,13 @@ def test_main_curves_figure_legend_keys_differ_in_grayscale():
 
 
 def test_heatmap_labels_are_print_sized_with_stated_colour_direction():
-    from bbn.analysis import sweeps
+    from bbn.analysis import sweep_files, sweep_grid
     from bbn.report import figures
 
-    wanted = [s for s in sweeps.default_sweeps() if s.agent == "bbn"]
-    if not all(sweeps.sweep_paths(s.name)[0].is_file() for s in wanted):
+    wanted = [s for s in sweep_grid.default_sweeps() if s.agent == "bbn"]
+    if not all(sweep_files.sweep_paths(s.name)[0].is_file() for s in wanted):
         pytest.skip("the committed sweeps are not in data/sweeps")
-    fig = figures.heatmap_figure([sweeps.load_sweep(s) for s in wanted], "bbn", title="BBN: C x gamma, zeta-eb")
+    fig = figures.heatmap_figure([sweep_files.load_sweep(s) for s in wanted], "bbn", title="BBN: C x gamma, zeta-eb")
     assert fig._suptitle.get_text() == "BBN: C x γ, zeta-eb"
     assert fig.get_figwidth() <= 7.5  # a page's text width: the sizes below are the printed sizes
     texts = [t for t in fig.findobj(matplotlib.text.Text) if t.get_text().strip()]

@@ -3,7 +3,8 @@
 import numpy as np
 
 from bbn.cli import main
-from bbn.engine.experiments import ExperimentConfig, run, world_path
+from bbn.engine.config import ExperimentConfig
+from bbn.engine.experiments import run, world_path
 from bbn.world.gridworld import GridConfig
 from bbn.world.mdp import load_world
 from bbn.engine.runner import RunSpec, run_experiment, worlds_for_runs

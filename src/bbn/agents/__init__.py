@@ -21,18 +21,8 @@ from typing import Any
 from .base import AgentConfig, CountModel, describe_config
 from .bbn import BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, INDICES, register_index
 from .klucb_agents import BBNKLUCBAgent, BBNKLUCBConfig, BBNNSKLUCBAgent, BBNNSKLUCBConfig
-from .planning import (
-    BEBAgent,
-    BEBConfig,
-    EpsilonGreedyAgent,
-    EpsilonGreedyConfig,
-    RMaxAgent,
-    RMaxConfig,
-    ZetaEBAgent,
-    ZetaEBConfig,
-    ZetaRMaxAgent,
-    ZetaRMaxConfig,
-)
+from .planning import BEBAgent, EpsilonGreedyAgent, RMaxAgent, ZetaEBAgent, ZetaRMaxAgent
+from .planning_config import BEBConfig, EpsilonGreedyConfig, RMaxConfig, ZetaEBConfig, ZetaRMaxConfig
 from .protocol import Agent
 
 __all__ = [

@@ -31,17 +31,10 @@ from .equations import (
     zeta_rmax_reward,
 )
 from .base import CountModel, check_run_lengths, run_values
-from .planning_config import (BEBConfig, EpsilonGreedyConfig, PlanningConfig, RMaxConfig,  # noqa: F401
-                              ZetaEBConfig, ZetaRMaxConfig, ZetaConfig)
+from .planning_config import BEBConfig, PlanningConfig, RMaxConfig, ZetaEBConfig, ZetaConfig
 from .planners import PolicyIteration, value_iteration
 
 __all__ = [
-    "PlanningConfig",
-    "ZetaRMaxConfig",
-    "ZetaEBConfig",
-    "RMaxConfig",
-    "BEBConfig",
-    "EpsilonGreedyConfig",
     "PlanningAgent",
     "ZetaRMaxAgent",
     "ZetaEBAgent",

@@ -31,7 +31,7 @@ from . import AgentSpec, make_agent
 from .base import CountModel, successor_table, check_run_lengths, per_run_fields
 from .bbn import BBNArrays, BBNConfig
 from .equations import argmax_random, zeta_from_counts, zeta_rmax_reward
-from .planning import ZetaRMaxConfig
+from .planning_config import ZetaRMaxConfig
 
 __all__ = ["SlotModel", "SparseBBNAgent", "SparseZetaRMaxAgent", "SLOT_AGENTS", "make_slot_agent", "make_world_agent",
            "array_bytes", "check_slot_run"]

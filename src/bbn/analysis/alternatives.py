@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any, Sequence
 
-from ..engine.experiments import EXPERIMENTS, ExperimentConfig
+from ..engine.config import EXPERIMENTS, ExperimentConfig
 from ..world.gridworld import MOVES, intended_cell
 
 __all__ = ["AGENTS", "GRID_SHAPE", "check_interior", "Alternative", "RE23_WORLD_FILES", "DEFAULT",

@@ -2,7 +2,7 @@
 
 Layout.  An experiment's arrays (`bbn.engine.experiments.load`) hold ``reward_ext`` and
 ``transition_error_l1`` shaped (agent, run, step).  `per_run_metrics` reduces them to
-one value per run (the summary metrics of `METRICS`), `comparison_table` compares a
+one value per run (the summary metrics of `CLAIM_METRICS`), `comparison_table` compares a
 BBN variant with each baseline on each metric (`bbn.analysis.stats.compare_family`, Holm within
 each family), and `decide_claims` applies `VERDICT_RULE` to the parts of each claim of
 `CLAIMS` (the claims and the rule, stated before any number, are `bbn.analysis.verdicts`).
@@ -35,34 +35,32 @@ import numpy as np
 import pandas as pd
 
 from . import stats
-from .metrics import METRICS as ALL_METRICS
+from .metrics import METRIC_REGISTRY
 from .metrics import (RECOVERY_BASELINE, RECOVERY_MARGIN, T_EARLY, WINDOW_AFTER_CHANGE, Metric,
                       change_windows)
-from ..engine.experiments import EXPERIMENTS, load
+from ..engine.config import EXPERIMENTS
+from ..engine.experiments import load
 from .robustness import robustness_from_files
-from .verdicts import (ALPHA, BASELINES, CLAIMS, N_RESAMPLES, N_RESAMPLES_QUICK, PENDING,  # noqa: F401
-                       POWER, PRIMARY_VARIANT, ROBUSTNESS_CLAIM, VARIANTS, VERDICT_RULE, VERDICTS,
-                       ClaimSpec, Part, Relation, combine_verdicts, part_verdict)
+from .verdicts import (ALPHA, BASELINES, CLAIMS, N_RESAMPLES, PENDING, POWER, VARIANTS, VERDICT_RULE, ClaimSpec,
+                       Part, combine_verdicts, part_verdict)
 
 __all__ = [
-    "ALPHA", "POWER", "N_RESAMPLES", "N_RESAMPLES_QUICK", "T_EARLY", "WINDOW_AFTER_CHANGE",
-    "RECOVERY_MARGIN", "RECOVERY_BASELINE", "BASELINES", "VARIANTS", "PRIMARY_VARIANT",
-    "VERDICTS", "PENDING", "VERDICT_RULE", "METRICS", "Metric", "Part", "ClaimSpec",
-    "CLAIMS", "ROBUSTNESS_CLAIM", "PartResult", "ClaimResult", "change_windows", "per_run_metrics",
-    "metric_values", "family_seed", "compare_metric", "comparison_table", "part_verdict",
-    "combine_verdicts", "decide_claims", "claims_table", "parts_table", "decide_robustness",
+    "CLAIM_METRICS",
+    "PartResult", "ClaimResult", "per_run_metrics",
+    "metric_values", "family_seed", "compare_metric", "comparison_table",
+    "decide_claims", "claims_table", "parts_table", "decide_robustness",
     "robustness_from_sweeps", "load_data",
 ]
 
 # --- metrics ------------------------------------------------------------------------------------
-#: The metrics of the claims: those of the registry `bbn.analysis.metrics.METRICS` that claims keep.
-METRICS: dict[str, Metric] = {name: m for name, m in ALL_METRICS.items() if m.in_claims}
+#: The metrics of the claims: those of the registry `bbn.analysis.metrics.METRIC_REGISTRY` that claims keep.
+CLAIM_METRICS: dict[str, Metric] = {name: m for name, m in METRIC_REGISTRY.items() if m.in_claims}
 
 
 def _metric(name: str) -> Metric:
-    if name not in METRICS:
-        raise ValueError(f"`metric` must be one of {', '.join(METRICS)}; got {name!r}")
-    return METRICS[name]
+    if name not in CLAIM_METRICS:
+        raise ValueError(f"`metric` must be one of {', '.join(CLAIM_METRICS)}; got {name!r}")
+    return CLAIM_METRICS[name]
 
 
 def metric_values(arrays: Mapping[str, np.ndarray], metric: str) -> dict[str, np.ndarray]:
@@ -77,7 +75,7 @@ def metric_values(arrays: Mapping[str, np.ndarray], metric: str) -> dict[str, np
         if stored is not None:  # a summary file (`summarise`): the per-run values themselves
             x = np.asarray(stored[k], dtype=float)
         else:
-            x = METRICS[base].fn(arrays["reward_ext"][k], arrays["transition_error_l1"][k], changes)
+            x = CLAIM_METRICS[base].fn(arrays["reward_ext"][k], arrays["transition_error_l1"][k], changes)
         out[a] = np.abs(x - np.median(x)) if m.spread_of else x
     return out
 
@@ -99,7 +97,7 @@ def summarise(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     ([[2.0, 1.0]], [2.0, 1.0])
     """
     out = {k: np.asarray(arrays[k]) for k in ("agents", "runs", "change_steps")}
-    for name, m in METRICS.items():
+    for name, m in CLAIM_METRICS.items():
         if m.spread_of is None and _defined(name, arrays):
             values = metric_values(arrays, name)
             out[SUMMARY_PREFIX + name] = np.stack([values[str(a)] for a in arrays["agents"]])
@@ -107,8 +105,8 @@ def summarise(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 def _defined(metric: str, arrays: Mapping[str, np.ndarray]) -> bool:
-    m = METRICS[metric]
-    base = METRICS[m.spread_of] if m.spread_of else m
+    m = CLAIM_METRICS[metric]
+    base = CLAIM_METRICS[m.spread_of] if m.spread_of else m
     if base.name == "recovery_time":
         return len(arrays["change_steps"]) == 1
     return base.settings == EXPERIMENTS or len(arrays["change_steps"]) > 0
@@ -116,7 +114,7 @@ def _defined(metric: str, arrays: Mapping[str, np.ndarray]) -> bool:
 
 def per_run_metrics(arrays: Mapping[str, np.ndarray], metrics: Sequence[str] | None = None) -> pd.DataFrame:
     """Long table (agent, run, metric, value) of the metrics defined for this experiment."""
-    names = [m for m in (metrics or METRICS) if _defined(m, arrays)]
+    names = [m for m in (metrics or CLAIM_METRICS) if _defined(m, arrays)]
     rows = []
     for name in names:
         for agent, x in metric_values(arrays, name).items():
@@ -193,7 +191,7 @@ def comparison_table(
     """Every family: experiment x metric x variant against `baselines` (one row per baseline)."""
     frames = []
     for exp, arrays in data.items():
-        for metric in metrics or METRICS:
+        for metric in metrics or CLAIM_METRICS:
             if not _defined(metric, arrays):
                 continue
             frames.extend(_family(exp, arrays, metric, v, baselines, n_resamples) for v in variants)
@@ -202,7 +200,7 @@ def comparison_table(
 
 def _family(exp: str, arrays: Mapping[str, np.ndarray], metric: str, variant: str,
             baselines: Sequence[str], n_resamples: int) -> pd.DataFrame:
-    m = METRICS[metric]
+    m = CLAIM_METRICS[metric]
     values = metric_values(arrays, metric)
     raw = metric_values(arrays, m.spread_of) if m.spread_of else None
     df = compare_metric(values, metric, variant, baselines=baselines, seed=family_seed(exp, metric, variant),
@@ -278,7 +276,7 @@ def decide_claims(
                 results = []
                 for p in parts:
                     row = family(c.setting, p.metric, variant).loc[p.baseline].to_dict()
-                    v = part_verdict(p.relation, higher_is_better=METRICS[p.metric].higher_is_better,
+                    v = part_verdict(p.relation, higher_is_better=CLAIM_METRICS[p.metric].higher_is_better,
                                      diff=row["diff"], ci_low=row["ci_low"], ci_high=row["ci_high"],
                                      p=row["p"], mde=row["mde"])
                     results.append(PartResult(p, variant, row, v))
@@ -317,7 +315,7 @@ def robustness_from_sweeps(files: Sequence[Path]) -> tuple[str, str] | None:
 
 
 def expected_text(part: Part) -> str:
-    m = METRICS[part.metric]
+    m = CLAIM_METRICS[part.metric]
     if part.relation == "not worse":
         return "not worse"
     up = m.higher_is_better == (part.relation == "better")

@@ -31,7 +31,8 @@ import pandas as pd
 from .. import io
 from ..agents import CONVENTIONS
 from .claims import SUMMARY_PREFIX, summarise
-from ..engine.experiments import ExperimentConfig, load, run
+from ..engine.config import ExperimentConfig
+from ..engine.experiments import load, run
 from .stats import bootstrap_ci_mean_diff, permutation_test_mean_diff
 from ..agents import make_config
 

@@ -1,7 +1,7 @@
 """The one registry of per-run metrics: name, label, unit, format, direction and function.
 
 Claims (`bbn.analysis.claims`), sweeps (`bbn.analysis.sweeps`), sensitivity and the figures
-(`bbn.report.figures`) take every name, label, format and direction from `METRICS`; a
+(`bbn.report.figures`) take every name, label, format and direction from `METRIC_REGISTRY`; a
 metric has one name everywhere, in data files (sweep arrays, the ``metric__<name>`` keys of
 `bbn.analysis.claims.summarise`) and in tables.  Each function maps one agent's curves to one
 value per run: ``fn(reward (runs, steps), l1 (runs, steps), changes (n,), pve (runs, evals))``.
@@ -14,10 +14,10 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 
-from ..engine.experiments import EXPERIMENTS
-from . import stats
+from ..engine.config import EXPERIMENTS
+from . import curves
 
-__all__ = ["Metric", "METRICS", "metric", "change_windows", "T_EARLY", "WINDOW_AFTER_CHANGE",
+__all__ = ["Metric", "METRIC_REGISTRY", "metric", "change_windows", "T_EARLY", "WINDOW_AFTER_CHANGE",
            "RECOVERY_MARGIN", "RECOVERY_BASELINE"]
 
 T_EARLY = 1000
@@ -82,7 +82,7 @@ def _windows(name: str, reward: np.ndarray, changes: np.ndarray) -> list[tuple[i
 
 
 def _reward_after_change(reward, l1, changes, pve=None):
-    return np.mean([stats.window_sum(reward, a, b) for a, b in _windows("reward_after_change", reward, changes)],
+    return np.mean([curves.window_sum(reward, a, b) for a, b in _windows("reward_after_change", reward, changes)],
                    axis=0)
 
 
@@ -90,39 +90,39 @@ def _l1_excess_after_change(reward, l1, changes, pve=None):
     windows = _windows("l1_excess_after_change", reward, changes)
     # pre-change level: the RECOVERY_BASELINE steps before the change, cut at the previous change
     starts = [max(a - RECOVERY_BASELINE, prev) for (a, _), prev in zip(windows, [0, *changes[:-1]])]
-    return np.mean([stats.area_under_curve(l1, a, b) - stats.area_under_curve(l1, int(s0), a)
+    return np.mean([curves.area_under_curve(l1, a, b) - curves.area_under_curve(l1, int(s0), a)
                     for (a, b), s0 in zip(windows, starts)], axis=0)
 
 
 def _recovery_time(reward, l1, changes, pve=None):
     _windows("recovery_time", reward, changes)
-    return stats.time_to_recover(l1, int(changes[0]), RECOVERY_MARGIN, RECOVERY_BASELINE).steps.astype(float)
+    return curves.time_to_recover(l1, int(changes[0]), RECOVERY_MARGIN, RECOVERY_BASELINE).steps.astype(float)
 
 
 def _policy_value_error_final(reward, l1, changes, pve=None):
     return pve[:, -1] if pve is not None and pve.shape[-1] else np.full(reward.shape[0], np.nan)
 
 
-METRICS: dict[str, Metric] = {m.name: m for m in (
+METRIC_REGISTRY: dict[str, Metric] = {m.name: m for m in (
     Metric("cum_reward_1000", "cumulative reward at t = 1000", "reward", ".1f", ".0f", "higher",
            f"sum of the rewards of steps 0..{T_EARLY - 1} (cut at the end of shorter runs)", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: stats.cumulative_at(reward, min(T_EARLY, reward.shape[1]))),
+           lambda reward, l1, changes, pve=None: curves.cumulative_at(reward, min(T_EARLY, reward.shape[1]))),
     Metric("cum_reward_final", "cumulative reward at the final step", "reward", ".1f", ".0f", "higher",
            "sum of the rewards of every step", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: stats.cumulative_at(reward, reward.shape[1])),
+           lambda reward, l1, changes, pve=None: curves.cumulative_at(reward, reward.shape[1])),
     Metric("cum_reward_auc", "AUC of the cumulative-reward curve", "reward", ".1f", ".0f", "higher",
            "mean over steps of the running cumulative reward (the area under the curve of the "
            "paper's left panels, divided by the number of steps)", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: stats.area_under_curve(np.cumsum(reward, axis=1))),
+           lambda reward, l1, changes, pve=None: curves.area_under_curve(np.cumsum(reward, axis=1))),
     Metric("reward_after_change", "reward in the window after a change", "reward", ".1f", ".0f", "higher",
            f"sum of the rewards in [c, c + W), W = {WINDOW_AFTER_CHANGE}, cut at the next change and at "
            "the end; the mean over the changes c (single change: [900, 1200))", _CHANGING, _reward_after_change),
     Metric("l1_final", "final L1 transition error", "", ".4f", ".2f", "lower",
            "average L1 transition error at the last step", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: stats.final_value(l1)),
+           lambda reward, l1, changes, pve=None: curves.final_value(l1)),
     Metric("l1_auc", "AUC of the L1 transition error", "", ".4f", ".2f", "lower",
            "mean over steps of the average L1 transition error", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: stats.area_under_curve(l1)),
+           lambda reward, l1, changes, pve=None: curves.area_under_curve(l1)),
     Metric("l1_excess_after_change", "excess L1 error after a change", "", ".4f", ".2f", "lower",
            f"mean L1 error in the window after a change minus its mean over the {RECOVERY_BASELINE} "
            "steps before it (cut at the previous change); the mean over the changes", _CHANGING,
@@ -130,7 +130,7 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     Metric("recovery_time", "time to recover (L1 error)", "steps", ".1f", ".0f", "lower",
            f"steps after the change until the L1 error is back within (1 + {RECOVERY_MARGIN}) x its mean "
            f"over the {RECOVERY_BASELINE} steps before the change and stays there "
-           "(`bbn.analysis.stats.time_to_recover`); runs that never recover count as the remaining run length",
+           "(`bbn.analysis.curves.time_to_recover`); runs that never recover count as the remaining run length",
            ("single-change",), _recovery_time),
     Metric("spread_cum_reward_final", "spread of the final cumulative reward", "reward", ".1f", ".0f", "lower",
            "|x - median(x)| of the final cumulative reward (Brown-Forsythe deviations)", EXPERIMENTS,
@@ -145,6 +145,6 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
 
 def metric(name: str) -> Metric:
     """The registered metric `name` (ValueError naming `metric` otherwise)."""
-    if name not in METRICS:
-        raise ValueError(f"`metric` must be one of {', '.join(METRICS)}; got {name!r}")
-    return METRICS[name]
+    if name not in METRIC_REGISTRY:
+        raise ValueError(f"`metric` must be one of {', '.join(METRIC_REGISTRY)}; got {name!r}")
+    return METRIC_REGISTRY[name]

@@ -9,8 +9,10 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from ..engine.experiments import EXPERIMENTS
-from .sweeps import GRIDS, Sweep, SweepResult, load_sweep_file
+from ..engine.config import EXPERIMENTS
+from .sweep_grid import GRIDS, Sweep
+from .sweep_files import SweepResult
+from .sweeps import load_sweep_file
 
 __all__ = ["robustness_table", "ROBUSTNESS_RULE", "VERDICT_METRICS", "NOISE_SEMS", "robustness_verdict",
            "robustness_from_files", "local_verdict"]

@@ -38,21 +38,21 @@ import pandas as pd
 
 from . import claims as cl
 from .. import io
-from ..engine.experiments import EXPERIMENTS, ExperimentConfig, data_paths, load, run
-from .alternatives import (AGENTS, ALTERNATIVES, C8_YARDSTICKS, DEFAULT, GRID_SHAPE,  # noqa: F401
-                           PENDING_ALTERNATIVES, RE23_BASELINES, RE23_WORLD_FILES, Alternative, check_interior)
+from ..engine.config import EXPERIMENTS, ExperimentConfig
+from ..engine.experiments import data_paths, load, run
+from .alternatives import AGENTS, ALTERNATIVES, C8_YARDSTICKS, DEFAULT, Alternative
 from .robustness import VERDICT_METRICS, local_verdict, robustness_table, robustness_verdict
-from .sweeps import GRIDS, load_sweep_file
+from .sweep_grid import GRIDS
+from .sweeps import load_sweep_file
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
 __all__ = [
-    "Alternative", "DEFAULT", "ALTERNATIVES", "AGENTS", "GRID_SHAPE", "VERDICT_CODES",
+    "VERDICT_CODES",
     "config_from_meta", "alternative_config", "alternative_dir", "jobs", "run_alternatives",
-    "decide_alternative", "decide_alternatives", "verdict_table", "check_interior",
-    "RE23_WORLD_FILES", "PENDING_ALTERNATIVES", "C_VALUES", "JOINT_CLAIMS", "c_map_variants", "c_map_config",
+    "decide_alternative", "decide_alternatives", "verdict_table", "C_VALUES", "JOINT_CLAIMS", "c_map_variants", "c_map_config",
     "c_map_dir", "compute_c_map", "c_map_data", "decide_c_map", "c_map_table", "joint_table", "joint_answer",
-    "C8_YARDSTICKS", "experiment_means", "decide_c8",
+    "experiment_means", "decide_c8",
 ]
 
 VERDICT_CODES = {"supported": "S", "not supported": "N", "contradicted": "C", "inconclusive": "I"}

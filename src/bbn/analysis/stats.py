@@ -24,14 +24,11 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, stats
 
-from .curves import (RecoveryResult, check_int_in, area_under_curve, cumulative_at,  # noqa: F401
-                     final_value, time_to_recover, window_sum)
+from .curves import check_int_in, cumulative_at
 
-__all__ = [
-    "RecoveryResult", "a12", "area_under_curve", "bootstrap_ci_mean_diff",
-    "brown_forsythe", "compare", "compare_family", "cumulative_at", "final_value",
-    "holm", "min_detectable_effect", "permutation_test_mean_diff",
-    "time_to_recover", "welch_t", "window_sum",
+__all__ = [ "a12", "bootstrap_ci_mean_diff",
+    "brown_forsythe", "compare", "compare_family",
+    "holm", "min_detectable_effect", "permutation_test_mean_diff", "welch_t",
 ]
 
 

@@ -1,7 +1,7 @@
 """Sweep results and their files: `SweepResult` and one verified ``.npz`` + sidecar per sweep.
 
 A sweep's file goes to ``<data_dir>/sweeps/<name>.npz`` (`sweep_paths`), written as one verified
-unit (`bbn.io.write_result`) with the world its cells ran on beside it; `_verified` is the cache
+unit (`bbn.io.write_result`) with the world its cells ran on beside it; `sweep_cached` is the cache
 check of `bbn.analysis.sweeps.run_sweeps` (same config hash and engine hash, arrays reproducing
 the sidecar's array hash).  The functions take a `bbn.analysis.sweeps.Sweep` (this module does not
 import it: sweeps imports this one).
@@ -27,11 +27,11 @@ from ..engine.runner import worlds_for_runs
 from ..world.gridworld import GridConfig
 from ..world.mdp import world_arrays, worlds_arrays
 
-__all__ = ["METRICS", "SweepResult", "sweep_paths", "load_sweep"]
+__all__ = ["SWEEP_METRICS", "SweepResult", "sweep_paths", "load_sweep"]
 
 
-#: Summary metrics kept per cell and run (names, meanings and functions: `bbn.analysis.metrics.METRICS`).
-METRICS: tuple[str, ...] = ("cum_reward_final", "l1_final", "cum_reward_auc", "l1_auc", "policy_value_error_final")
+#: Summary metrics kept per cell and run (names, meanings and functions: `bbn.analysis.metrics.METRIC_REGISTRY`).
+SWEEP_METRICS: tuple[str, ...] = ("cum_reward_final", "l1_final", "cum_reward_auc", "l1_auc", "policy_value_error_final")
 
 
 @dataclass
@@ -89,7 +89,7 @@ def sweep_source_hash(sweep: Sweep) -> str:
     return io.source_hash(["bbn.analysis.sweeps"], agent)
 
 
-def _verified(sweep: Sweep, data_dir: Path, *, warn: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+def sweep_cached(sweep: Sweep, data_dir: Path, *, warn: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
     """Arrays and sidecar of `sweep` in `data_dir` when they are a verified, up-to-date result;
     None otherwise (`bbn.io.verified`: a damaged result also prints a one-line warning)."""
     expect = {"config_hash": sweep.hash(), "source_hash": sweep_source_hash(sweep)}
@@ -111,7 +111,7 @@ def save_sweep(result: SweepResult, data_dir: Path) -> Path:
         "cells": [{"index": list(idx), "config_hash": cfg.hash(),
                    "values": {p: vals[i] for p, vals, i in zip(sw.params, sw.values, idx)}}
                   for idx, cfg in sw.cells()],
-        "metrics": METRICS,
+        "metrics": SWEEP_METRICS,
         "array_layout": "<metric>: grid shape + (run,); <metric>_mean: grid shape; values_i: grid axis i",
         **io.provenance(),  # versions, git_commit, code_dirty, platform
     }
@@ -141,7 +141,7 @@ def load_sweep(sweep: Sweep, data_dir: Path | None = None) -> SweepResult:
 
 
 def sweep_from_arrays(arrays: dict[str, np.ndarray], sweep: Sweep, meta: dict[str, Any]) -> SweepResult:
-    missing = [m for m in (*METRICS, "cell_wall_time_s") if m not in arrays]
+    missing = [m for m in (*SWEEP_METRICS, "cell_wall_time_s") if m not in arrays]
     if missing:
         raise ValueError(f"sweep `{sweep.name}`: its data file lacks the array {missing[0]!r}")
-    return SweepResult(sweep, {m: arrays[m] for m in METRICS}, arrays["cell_wall_time_s"], meta=meta, computed=False)
+    return SweepResult(sweep, {m: arrays[m] for m in SWEEP_METRICS}, arrays["cell_wall_time_s"], meta=meta, computed=False)

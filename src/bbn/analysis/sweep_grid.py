@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import io
 from ..agents import REGISTRY, make_config
-from ..engine.experiments import EXPERIMENTS, QUICK, ExperimentConfig
+from ..engine.config import EXPERIMENTS, QUICK, ExperimentConfig
 
 __all__ = ["GRIDS", "Sweep", "default_sweeps"]
 

@@ -3,7 +3,7 @@
 A `Sweep` is one experiment setting, one agent and a grid of one or two of its
 parameters (two give a heatmap).  It expands into independent *cells*, one
 `ExperimentConfig` per grid point (20 runs x 3000 steps by default) of which only
-summary metrics are kept (`METRICS`, per run and their mean).  The cells of a sweep
+summary metrics are kept (`SWEEP_METRICS`, per run and their mean).  The cells of a sweep
 run as one batch (`run_batch`: 35 cells x 20 runs = 700 runs advanced by the same
 numpy calls per step, the swept parameters as per-run values), split into chunks
 only when memory or ``--jobs`` ask for it; each cell's numbers are bit-identical to
@@ -63,30 +63,23 @@ from tqdm.auto import tqdm
 
 from .. import default_interrupt, io
 from ..agents import REGISTRY
-from ..engine.experiments import ExperimentConfig, world_shape, compute, estimate_memory
-from .metrics import METRICS as REGISTRY_METRICS
-from .sweep_grid import GRIDS, Sweep, default_sweeps  # noqa: F401  (the grids live there)
-from .sweep_files import (METRICS, SweepResult, sweep_from_arrays, save_sweep, sweep_source_hash,  # noqa: F401
-                          _verified, sweep_world_arrays, load_sweep, sweep_paths)
+from ..engine.config import ExperimentConfig
+from ..engine.experiments import world_shape, compute, estimate_memory
+from .metrics import METRIC_REGISTRY
+from .sweep_grid import Sweep, default_sweeps
+from .sweep_files import SWEEP_METRICS, SweepResult, sweep_from_arrays, save_sweep, sweep_cached
 
 __all__ = [
-    "METRICS",
-    "GRIDS",
-    "Sweep",
-    "SweepResult",
     "run_cell",
     "run_batch",
     "run_sweeps",
-    "default_sweeps",
-    "sweep_paths",
-    "load_sweep",
     "load_sweep_file",
     "main",
 ]
 
 
 def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
-    """Compute one cell: one `compute(cfg)` call, reduced to `METRICS` (each ``(R,)``).
+    """Compute one cell: one `compute(cfg)` call, reduced to `SWEEP_METRICS` (each ``(R,)``).
 
     The run is `bbn.engine.experiments.compute`, the path of every experiment; returns the
     metrics and the cell's wall time in seconds.
@@ -96,15 +89,15 @@ def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
 
 
 def _metrics(res: Any, runs: slice) -> dict[str, np.ndarray]:
-    """`METRICS` of the runs `runs` of the (single-agent) result `res`, each ``(R,)``."""
+    """`SWEEP_METRICS` of the runs `runs` of the (single-agent) result `res`, each ``(R,)``."""
     curves = (res.reward_ext[0, runs], res.transition_error_l1[0, runs], res.change_steps,
               res.policy_value_error[0, runs])
-    return {name: REGISTRY_METRICS[name].fn(*curves) for name in METRICS}
+    return {name: METRIC_REGISTRY[name].fn(*curves) for name in SWEEP_METRICS}
 
 
 def run_batch(sweep: Sweep, idxs: Sequence[tuple[int, ...]]) -> tuple[list[dict[str, np.ndarray]], float]:
     """Compute the cells at grid indices `idxs` of `sweep` as one batch (`Sweep.batch_config`):
-    one `compute` call, the path of every experiment.  Returns the `METRICS` of each cell (as
+    one `compute` call, the path of every experiment.  Returns the `SWEEP_METRICS` of each cell (as
     `run_cell` gives them, bit for bit) and the batch's wall time in seconds."""
     cfg, runs = sweep.batch_config(idxs)
     res, wall = compute(cfg, progress=False, runs=runs)
@@ -163,7 +156,7 @@ def run_sweeps(
     results: list[SweepResult | None] = [None] * len(sweeps)
     todo: list[int] = []
     for k, sw in enumerate(sweeps):
-        got = None if force else _verified(sw, data_dir)
+        got = None if force else sweep_cached(sw, data_dir)
         if got is not None:
             results[k] = sweep_from_arrays(got[0], sw, got[1])
         else:
@@ -203,10 +196,10 @@ def _store(partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]], k: int,
     """Put one batch's cells into sweep `k`'s arrays (``partial[k]``, created on first use); a
     cell's wall time is its share of the batch's."""
     if k not in partial:
-        partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in METRICS}, np.zeros(sw.shape))
+        partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in SWEEP_METRICS}, np.zeros(sw.shape))
     per_run, walls = partial[k]
     for idx, metrics in zip(idxs, cell_metrics):
-        for m in METRICS:
+        for m in SWEEP_METRICS:
             per_run[m][idx] = metrics[m]
         walls[idx] = wall / len(idxs)
     return per_run, walls
@@ -247,7 +240,7 @@ def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int,
     S, A = world_shape(cfgs[0])  # sweeps run on the generated grid world
     batch = max(estimate_memory(cfg, S, A) for cfg in cfgs)
     io.check_memory(batch * workers, f"{len(tasks)} sweep batches on {workers} worker(s)", "use fewer --jobs")
-    size = sum(8 * int(np.prod(sw.shape)) * (sw.n_runs + 2) * len(METRICS) + 4096 for sw in sweeps)
+    size = sum(8 * int(np.prod(sw.shape)) * (sw.n_runs + 2) * len(SWEEP_METRICS) + 4096 for sw in sweeps)
     io.check_room(data_dir, size)
 
 

@@ -24,14 +24,12 @@ import numpy as np
 from .. import io
 from ..world.gridworld import MOVES, GridConfig
 from ..world.mdp import load_world, world_arrays, worlds_arrays
-from .config import (EXPERIMENTS, QUICK, SETTINGS, ExperimentConfig, config_fields,  # noqa: F401  (re-exported)
-                     parse_override, resolve_world_file, resolve_world_files_entry)
+from .config import ExperimentConfig, resolve_world_file, resolve_world_files_entry
 from .runner import RunResult, RunSpec, run_experiment
 
 __all__ = [
-    "compute",
-    "EXPERIMENTS", "SETTINGS", "ExperimentConfig", "QUICK", "config_fields", "run", "load", "parse_override", "data_paths", "world_path",
-    "resolve_world_file", "summary_id", "estimate_memory", "estimate_output_size", "check_memory", "check_resources",
+    "compute", "run", "load", "data_paths", "world_path",
+    "summary_id", "estimate_memory", "estimate_output_size", "check_memory", "check_resources",
 ]
 
 def data_paths(name: str, out: Path) -> tuple[Path, Path]:
@@ -54,7 +52,7 @@ def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray
     return f"{summarise.__module__}.{summarise.__qualname__}:{io.source_hash([], [summarise])[:16]}"
 
 
-def _cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None, *, warn: bool = True) -> bool:
+def experiment_cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None, *, warn: bool = True) -> bool:
     """Whether `out` holds a verified result of `cfg` (a damaged one: False, and a warning that it
     will be recomputed unless `warn` is false, for a caller that only checks)."""
     expect = {"config_hash": cfg.hash(), "source_hash": cfg.source_hash(), "summary": summary_id(summarise)}
@@ -150,7 +148,7 @@ def run(
     """
     out = io.check_writable(io.paths().data if out is None else Path(out), "out")
     npz, side = data_paths(cfg.name, out)
-    if not force and _cached(cfg, out, summarise):
+    if not force and experiment_cached(cfg, out, summarise):
         return npz, False
     check_resources(cfg, out)
     config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below

@@ -30,14 +30,15 @@ import tempfile
 from pathlib import Path
 from typing import NamedTuple
 
-from .files import (ARRAYS_HASH_KEY, arrays_hash, atomic_write_bytes,  # noqa: F401
+from .files import (ARRAYS_HASH_KEY, arrays_hash, atomic_write_bytes,
                     atomic_write_npz, atomic_write_text, canonical_json, file_sha256, warn)
-from .resources import (CODE_PATHS, available_memory, check_memory, check_room, code_state,  # noqa: F401
+from .resources import (CODE_PATHS, available_memory, check_memory, check_room, code_state,
                         format_bytes, package_versions, platform_info)
 from .resources import provenance as _provenance
-from .results import (EXTRA_HASH_KEY, DamagedResult, MissingResult, StaleResult,  # noqa: F401
-                      UnverifiedResult, read_result, result_lock, verified, write_result)
-from .source import import_closure, normalised_source, source_hash  # noqa: F401
+from .results import (CONTENT_HASH_KEY, EXTRA_HASH_KEY, DamagedResult, MissingResult, StaleResult,
+                      UnverifiedResult, content_hash, read_json_result, read_result, result_lock, verified,
+                      write_json_result, write_result)
+from .source import import_closure, normalised_source, source_hash
 
 __all__ = [
     "Paths",
@@ -54,6 +55,7 @@ __all__ = [
     "file_sha256",
     "arrays_hash",
     "ARRAYS_HASH_KEY",
+    "EXTRA_HASH_KEY",
     "UnverifiedResult",
     "MissingResult",
     "StaleResult",
@@ -61,6 +63,10 @@ __all__ = [
     "read_result",
     "verified",
     "write_result",
+    "read_json_result",
+    "write_json_result",
+    "content_hash",
+    "CONTENT_HASH_KEY",
     "result_lock",
     "warn",
     "available_memory",

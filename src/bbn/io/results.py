@@ -3,12 +3,14 @@
 `write_result` records the arrays' content hash (`arrays_hash`) in the sidecar and writes the
 pair under an exclusive lock of the folder (all temporary files first, then the renames);
 `read_result` reads the pair under a shared lock and accepts it only when the arrays reproduce
-that hash (and the sidecar carries the expected config and engine hashes).  `verified` is the
-one cache check built on it.
+that hash (and the sidecar carries the expected config and engine hashes).  A small result can
+also be one JSON file alone that carries the hash of its own content (`write_json_result`,
+`read_json_result`).  `verified` is the one cache check of both kinds.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from contextlib import contextmanager
@@ -22,7 +24,7 @@ except ImportError:  # pragma: no cover
 
 import numpy as np
 
-from .files import ARRAYS_HASH_KEY, tmp_write, arrays_hash, warn
+from .files import ARRAYS_HASH_KEY, arrays_hash, atomic_write_text, canonical_json, tmp_write, warn
 
 class UnverifiedResult(ValueError):
     """A result file that cannot be used as it is; ``path`` names it, ``reason`` says why."""
@@ -128,12 +130,17 @@ def read_result(
     return arrays, meta
 
 
-def verified(npz: str | Path, side: str | Path, expect: Mapping[str, Any], *,
+def verified(npz: str | Path | None, side: str | Path, expect: Mapping[str, Any], *,
              warn_damaged: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
     """The one cache check: `read_result`'s arrays and sidecar when they are a verified result
     matching `expect`; None when missing or stale, and when damaged (then a one-line warning
-    naming the file, unless `warn_damaged` is false): the caller recomputes it."""
+    naming the file, unless `warn_damaged` is false): the caller recomputes it.
+
+    `npz` None: the result is the JSON file `side` alone (`read_json_result`); the arrays are then
+    ``{}``."""
     try:
+        if npz is None:
+            return {}, read_json_result(side, expect=expect)
         return read_result(npz, side, expect=expect)
     except (MissingResult, StaleResult):
         return None
@@ -141,6 +148,45 @@ def verified(npz: str | Path, side: str | Path, expect: Mapping[str, Any], *,
         if warn_damaged:
             warn(f"{exc}: recomputing it")
         return None
+
+
+#: Key of a JSON result's SHA-256 of its own content (`write_json_result`).
+CONTENT_HASH_KEY = "content_sha256"
+
+
+def content_hash(obj: Mapping[str, Any]) -> str:
+    """SHA-256 of the canonical JSON of `obj` without its `CONTENT_HASH_KEY`."""
+    body = {k: v for k, v in obj.items() if k != CONTENT_HASH_KEY}
+    return hashlib.sha256(canonical_json(body).encode()).hexdigest()
+
+
+def read_json_result(side: str | Path, expect: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The content of a JSON result written by `write_json_result`.
+
+    Raises `MissingResult` (no file), `DamagedResult` (not readable JSON, or its content does
+    not reproduce its recorded `CONTENT_HASH_KEY`) or `StaleResult` (a value differs from
+    `expect`); all name the file.
+    """
+    side = Path(side)
+    try:
+        meta = json.loads(side.read_text())
+    except FileNotFoundError:
+        raise MissingResult(side, "does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise DamagedResult(side, "is not readable JSON") from None
+    if not isinstance(meta, dict) or meta.get(CONTENT_HASH_KEY) != content_hash(meta):
+        raise DamagedResult(side, "does not match its content hash (damaged or edited)")
+    for key, want in (expect or {}).items():
+        if meta.get(key) != want:
+            raise StaleResult(side, f"was made with another {key.replace('_', ' ')} ({meta.get(key)!r})")
+    return meta
+
+
+def write_json_result(path: str | Path, obj: Mapping[str, Any]) -> None:
+    """Write a JSON result with the SHA-256 of its own content (checked by `read_json_result`)."""
+    obj = json.loads(json.dumps(obj, default=str))  # the values as they will be read back
+    atomic_write_text(Path(path), json.dumps({**obj, CONTENT_HASH_KEY: content_hash(obj)}, indent=2, sort_keys=True)
+                      + "\n")
 
 
 def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any],

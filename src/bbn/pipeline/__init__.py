@@ -34,7 +34,7 @@ import argparse
 import importlib
 import os
 import time
-from dataclasses import asdict, dataclass, field  # noqa: F401  (asdict: `pipeline.asdict(cfg)` in tests)
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 

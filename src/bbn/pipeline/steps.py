@@ -12,7 +12,8 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import stats
 
-from .cache import _fresh, machine_info, step_meta, _write_json, require_fresh
+from ..io import write_json_result
+from .cache import machine_info, require_fresh, step_cached, step_meta
 
 
 # --- census ----------------------------------------------------------------------------------------
@@ -50,11 +51,11 @@ def world_census(cfg: CensusConfig) -> dict[str, Any]:
 def census_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     cfg = CensusConfig(n_worlds=200 if quick else 2000)
     path = data_dir / "world_census.json"
-    if not force and _fresh(path, cfg) is not None:
+    if not force and step_cached(path, cfg) is not None:
         return f"up to date: {path}"
     t0 = time.perf_counter()
     census = world_census(cfg)
-    _write_json(path, {**census, **step_meta(cfg, time.perf_counter() - t0)})
+    write_json_result(path, {**census, **step_meta(cfg, time.perf_counter() - t0)})
     return f"wrote {path} ({census['n_on_path']} of {cfg.n_worlds} worlds on the path)"
 
 
@@ -65,7 +66,8 @@ KLUCB_AGENTS = ("bbn", "bbn-klucb", "bbn-ns", "bbn-ns-klucb")
 
 def experiments_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None,
                  agents: tuple[str, ...] | None = None, names: Sequence[str] | None = None) -> str:
-    from ..engine.experiments import EXPERIMENTS, ExperimentConfig, run
+    from ..engine.config import EXPERIMENTS, ExperimentConfig
+    from ..engine.experiments import run
 
     done = []
     for name in names or EXPERIMENTS:
@@ -96,18 +98,19 @@ def _klucb_speed(out: Path, quick: bool, force: bool) -> str:
 
     cfg = SpeedConfig(n_steps=100, repeat=1) if quick else SpeedConfig()
     path = out / "speed.json"
-    if not force and _fresh(path, cfg) is not None:
+    if not force and step_cached(path, cfg) is not None:
         return f"up to date: {path}"
     t0 = time.perf_counter()
     speed = {a: agent_steps_per_second(a, cfg.n_runs, cfg.n_steps, cfg.repeat) for a in cfg.agents}
-    _write_json(path, {"agent_steps_per_second": speed, "machine": machine_info(),
+    write_json_result(path, {"agent_steps_per_second": speed, "machine": machine_info(),
                        **step_meta(cfg, time.perf_counter() - t0)})
     return f"wrote {path}"
 
 
 # --- sweeps and sensitivity ------------------------------------------------------------------------
 def sweeps_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
-    from ..analysis.sweeps import default_sweeps, run_sweeps
+    from ..analysis.sweep_grid import default_sweeps
+    from ..analysis.sweeps import run_sweeps
 
     results = run_sweeps(default_sweeps(quick), data_dir, jobs=1 if quick else jobs, force=force,
                          progress=progress)

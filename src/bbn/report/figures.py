@@ -19,13 +19,14 @@ from matplotlib.ticker import NullFormatter
 from scipy import stats as st
 
 from ..analysis import crossval
-from ..analysis.claims import PENDING, VERDICTS, ClaimResult
-from ..analysis.metrics import METRICS
+from ..analysis.verdicts import PENDING, VERDICTS
+from ..analysis.claims import ClaimResult
+from ..analysis.metrics import METRIC_REGISTRY
 from ..analysis.sensitivity import verdict_cell
 from ..analysis.robustness import VERDICT_METRICS
-from ..analysis.sweeps import SweepResult
-from ..engine.experiments import EXPERIMENTS
-from .plots import agent_style, style
+from ..analysis.sweep_files import SweepResult
+from ..engine.config import EXPERIMENTS
+from .style import agent_style, style
 from .style import wrap_text
 
 __all__ = ["VERDICT_COLORS", "FOREST_MARKS", "forest_figure", "verdict_grid_figure", "c_map_figure", "plot_heatmap", "heatmap_figure",
@@ -61,7 +62,7 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
         grid = fig.add_gridspec(2 if has_c8 else 1, 1, height_ratios=[len(items) + 2, n8 + 3] if has_c8 else [1])
         ax = fig.add_subplot(grid[0])
         for y, (r, pr) in enumerate(items):
-            m, row = METRICS[pr.part.metric], pr.row
+            m, row = METRIC_REGISTRY[pr.part.metric], pr.row
             good = 1.0 if m.higher_is_better else -1.0
             sd = row["sd_pooled"] if row["sd_pooled"] > 0 else np.nan
             lo, hi = sorted((good * row["ci_low"] / sd, good * row["ci_high"] / sd))
@@ -254,7 +255,7 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
         for column, metric in zip(axes.T, metrics):
             means = [by_setting[e].mean(metric) for e in settings]
             vmin, vmax = min(float(m.min()) for m in means), max(float(m.max()) for m in means)
-            m = METRICS[metric]
+            m = METRIC_REGISTRY[metric]
             higher = m.higher_is_better
             fmt = "{:" + m.cell_fmt + "}"
             cmap = "viridis" if higher else "viridis_r"  # bright = good in every column

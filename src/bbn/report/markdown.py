@@ -12,13 +12,14 @@ import numpy as np
 import pandas as pd
 
 from .. import io
-from ..analysis import stats
-from ..analysis.claims import (BASELINES, CLAIMS, METRICS, N_RESAMPLES, RECOVERY_BASELINE, RECOVERY_MARGIN,
-                               ROBUSTNESS_CLAIM, VARIANTS, VERDICT_RULE, ClaimResult, expected_text, parts_summary,
-                               decide_claims, decide_robustness, load_data)
+from ..analysis import curves
+from ..analysis.verdicts import BASELINES, CLAIMS, N_RESAMPLES, ROBUSTNESS_CLAIM, VARIANTS, VERDICT_RULE
+from ..analysis.claims import (CLAIM_METRICS, ClaimResult, expected_text, parts_summary, decide_claims,
+                               decide_robustness, load_data)
+from ..analysis.metrics import RECOVERY_BASELINE, RECOVERY_MARGIN
 from ..analysis.robustness import ROBUSTNESS_RULE, VERDICT_METRICS
-from ..analysis.sensitivity import (ALTERNATIVES, C8_YARDSTICKS, DEFAULT, JOINT_CLAIMS, PENDING_ALTERNATIVES,
-                                    VERDICT_CODES, Alternative, verdict_cell, decide_c8, joint_answer, joint_table)
+from ..analysis.alternatives import ALTERNATIVES, C8_YARDSTICKS, DEFAULT, PENDING_ALTERNATIVES, Alternative
+from ..analysis.sensitivity import JOINT_CLAIMS, VERDICT_CODES, verdict_cell, decide_c8, joint_answer, joint_table
 
 __all__ = ["claims_markdown", "write_claims_markdown", "sensitivity_markdown", "write_sensitivity_markdown",
            "c_map_markdown", "write_c_map_markdown"]
@@ -51,7 +52,7 @@ def _key_stats(r: ClaimResult) -> str:
     bits = []
     several = len({p.part.metric for p in r.parts}) > 1
     for pr in r.parts:
-        m, row = METRICS[pr.part.metric], pr.row
+        m, row = CLAIM_METRICS[pr.part.metric], pr.row
         bits.append((f"{pr.part.metric} " if several else "") + f"vs {pr.part.baseline}: d = {_f(row['diff'], m.fmt)} "
                     f"[{_f(row['ci_low'], m.fmt)}, {_f(row['ci_high'], m.fmt)}], p = {_fp(row['p'])} "
                     f"({pr.verdict})")
@@ -80,7 +81,7 @@ def claims_markdown(
     L += _c8_dependence(c8)
     L += ["## Metrics (one value per run)", ""]
     L += _md_table(["metric", "definition", "better"],
-                   [[f"`{m.name}`", m.definition, "higher" if m.higher_is_better else "lower"] for m in METRICS.values()])
+                   [[f"`{m.name}`", m.definition, "higher" if m.higher_is_better else "lower"] for m in CLAIM_METRICS.values()])
     L += _verdicts_section(results, robustness)
     L += ["", "## Every part", ""]
     for c in CLAIMS:
@@ -100,7 +101,7 @@ def _c8_table(c8: pd.DataFrame) -> list[str]:
         ratios = [", ".join(_f(v, ".2f") for v in sub.loc[sub["metric"] == m, "local_ratio"]) for m in VERDICT_METRICS]
         rows.append([f"`{label}`", C8_YARDSTICKS[label][0], *ratios, sub["verdict"].iloc[0]])
     return _md_table(["yardstick", "the between-agent gap spans",
-                      *(f"local ratio, {METRICS[m].label} (stationary, single change, periodic change)"
+                      *(f"local ratio, {CLAIM_METRICS[m].label} (stationary, single change, periodic change)"
                         for m in VERDICT_METRICS), "C8"], rows)
 
 
@@ -151,7 +152,7 @@ def _claim_parts_section(c, rs: Sequence[ClaimResult], data: Mapping[str, Mappin
     rows = []
     for r in rs:
         for pr in r.parts:
-            m, row = METRICS[pr.part.metric], pr.row
+            m, row = CLAIM_METRICS[pr.part.metric], pr.row
             rows.append([r.role, pr.variant, f"`{m.name}`", pr.part.baseline, expected_text(pr.part),
                          _f(row["mean_a"], m.fmt), _f(row["mean_b"], m.fmt),
                          _f(row["sd_a"], m.fmt), _f(row["sd_b"], m.fmt), _f(row["diff"], m.fmt),
@@ -165,7 +166,7 @@ def _claim_parts_section(c, rs: Sequence[ClaimResult], data: Mapping[str, Mappin
         rec = []
         for a in (*VARIANTS, *BASELINES):
             k = agents.index(a)
-            res = stats.time_to_recover(arrays["transition_error_l1"][k], int(arrays["change_steps"][0]),
+            res = curves.time_to_recover(arrays["transition_error_l1"][k], int(arrays["change_steps"][0]),
                                         RECOVERY_MARGIN, RECOVERY_BASELINE)
             rec.append(f"{a} {int(res.recovered.sum())}/{res.recovered.size}")
         L += ["", "Runs that recovered (the others count as censored at the end of the run): " + ", ".join(rec) + "."]
@@ -195,7 +196,7 @@ def _part_tables(long: pd.DataFrame, keys, labels: Sequence[str], first_label: s
         first = sub[sub["alternative"] == first_label]
         rows = []
         for _, part in first.iterrows():
-            m = METRICS[part["metric"]]
+            m = CLAIM_METRICS[part["metric"]]
             row = [f"`{part['metric']}`", part["baseline"], part["expects"]]
             for lab in labels:
                 q = sub[(sub["alternative"] == lab) & (sub["metric"] == part["metric"])

@@ -231,7 +231,9 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
     except Exception as exc:  # CellExecutionError, CellTimeoutError, DeadKernelError, kernel start failures
         # Ctrl-C while a cell runs: nbclient's own SIGINT handler shuts the kernel down (it records
         # `_async_cleanup_kernel_future`), and the cell then fails with DeadKernelError or an
-        # AssertionError of the second cleanup; outside the event loop our handler saw it
+        # AssertionError of the second cleanup; outside the event loop our handler saw it.  No public
+        # API of nbclient says its handler fired (the handler is a closure in `async_setup_kernel`
+        # that only sets this attribute; no hook runs): a test pins the attribute to the version
         if interrupted() or getattr(client, "_async_cleanup_kernel_future", None) is not None:
             raise KeyboardInterrupt from None
         if target != path:  # keep the partial notebook next to the other outputs, for debugging

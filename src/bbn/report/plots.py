@@ -39,15 +39,9 @@ from matplotlib.ticker import MaxNLocator
 from scipy import stats
 
 from .. import io
-from .style import (CHANGE_COLOR, AGENT_STYLES, LABELS, OKABE_ITO, AgentStyle, wrap_text,  # noqa: F401
-                    agent_style, style)
+from .style import CHANGE_COLOR, LABELS, wrap_text, agent_style, style
 
 __all__ = [
-    "OKABE_ITO",
-    "AgentStyle",
-    "AGENT_STYLES",
-    "agent_style",
-    "style",
     "mean_band",
     "curve_band",
     "mark_changes",
@@ -59,7 +53,6 @@ __all__ = [
     "curves_figure",
     "final_summary",
     "save_figure",
-    "LABELS",
 ]
 
 #: Metadata that would otherwise carry dates and version strings into the files.
