@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 from matplotlib.colors import to_rgb
 from matplotlib.layout_engine import PlaceHolderLayoutEngine
 
-from bbn.report import plots, world_plots
+from bbn.report import plots, style, world_plots
 from bbn.agents import ALL_AGENTS, PAPER_AGENTS
 from bbn.world.mdp import TabularMDP, policy_iteration
 
@@ -38,7 +38,7 @@ def _arrays(n_agents=2, runs=3, steps=40, changes=(20,)):
 
 
 def test_every_registered_agent_has_a_fixed_style():
-    assert set(ALL_AGENTS) <= set(plots.AGENT_STYLES)
+    assert set(ALL_AGENTS) <= set(style.AGENT_STYLES)
     labels = {a: plots.agent_style(a).label for a in ALL_AGENTS}
     assert labels == {"bbn": "BBN", "bbn-ns": "BBN-ns", "zeta-rmax": "ζ-R-Max", "zeta-eb": "ζ-EB",
                       "epsilon-greedy": "ε-greedy", "rmax": "R-Max", "beb": "BEB"}
@@ -49,8 +49,8 @@ def test_every_registered_agent_has_a_fixed_style():
 def test_colours_are_distinct_and_from_okabe_ito():
     colours = [plots.agent_style(a).color for a in ALL_AGENTS]
     assert len(set(colours)) == len(colours)
-    assert set(colours) <= set(plots.OKABE_ITO.values())
-    assert plots.OKABE_ITO["yellow"] not in colours  # invisible on white
+    assert set(colours) <= set(style.OKABE_ITO.values())
+    assert style.OKABE_ITO["yellow"] not in colours  # invisible on white
     rgb = np.array([to_rgb(c) for c in colours])
     gaps = np.linalg.norm(rgb[:, None] - rgb[None], axis=-1)[np.triu_indices(len(colours), 1)]
     assert gaps.min() > 0.15
@@ -65,7 +65,7 @@ def test_unknown_agents_get_a_deterministic_fallback():
     a, b = plots.agent_style("bbn-toy"), plots.agent_style("bbn-toy")
     assert a == b and a.label == "BBN-toy" and plots.agent_style("bbn-ns-toy").label == "BBN-ns-toy"
     assert plots.agent_style("my-agent").label == "my-agent"
-    assert a.color not in {s.color for s in plots.AGENT_STYLES.values()}
+    assert a.color not in {s.color for s in style.AGENT_STYLES.values()}
     with pytest.raises(TypeError, match="`agent`"):
         plots.agent_style(3)
 
