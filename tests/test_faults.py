@@ -37,10 +37,10 @@ import pytest
 from bbn import cli, io
 from bbn.engine import experiments
 from bbn.report import notebooks
-from bbn.analysis import sweeps
+from bbn.analysis import sweep_files, sweeps
 from bbn.agents import REGISTRY, make_config
 from bbn.agents.base import field_ranges, parse_range
-from bbn.engine.experiments import ExperimentConfig
+from bbn.engine.config import ExperimentConfig
 
 TINY = ("--runs", "2", "--steps", "20", "--agents", "bbn")
 SRC = Path(io.__file__).resolve().parents[2]
@@ -137,13 +137,13 @@ def test_a_foreign_npz_beside_the_sidecar_is_not_reused(tmp_path, capsys):
 def test_a_damaged_sweep_file_is_recomputed_and_not_loaded(tmp_path, capsys):
     sw = sweeps.Sweep("stationary", "bbn", {"C": (5.0,)}, n_runs=2, n_steps=20)
     first = sweeps.run_sweeps([sw], tmp_path, progress=False)[0]
-    npz, side = sweeps.sweep_paths(sw.name, tmp_path)
+    npz, side = sweep_files.sweep_paths(sw.name, tmp_path)
     assert io.ARRAYS_HASH_KEY in json.loads(side.read_text())
     _flip(npz)
     with pytest.raises(ValueError, match=str(npz)):
         sweeps.load_sweep_file(npz)
     with pytest.raises(ValueError, match="no up-to-date data"):
-        sweeps.load_sweep(sw, tmp_path)
+        sweep_files.load_sweep(sw, tmp_path)
     capsys.readouterr()
     again = sweeps.run_sweeps([sw], tmp_path, progress=False)[0]
     assert again.computed and str(npz) in one_line(capsys.readouterr().err, "bbn: warning:")
@@ -203,7 +203,7 @@ def test_a_kill_between_the_two_renames_is_caught_on_reuse(tmp_path, capsys, mon
 def test_a_failure_inside_the_writer_keeps_the_old_pair(good_result, capsys, monkeypatch, exc, which):
     out_dir, npz, original = good_result
     before = {p: p.read_bytes() for p in (npz, npz.with_suffix(".json"))}
-    real, calls = io.results._tmp_write, []
+    real, calls = io.results.tmp_write, []
 
     def tmp_write(path, write):
         calls.append(path)
@@ -214,7 +214,7 @@ def test_a_failure_inside_the_writer_keeps_the_old_pair(good_result, capsys, mon
             return real(path, failing)
         return real(path, write)
 
-    monkeypatch.setattr(io.results, "_tmp_write", tmp_write)  # what write_result calls
+    monkeypatch.setattr(io.results, "tmp_write", tmp_write)  # what write_result calls
     rc, out, err = run_tiny(capsys, out_dir, "--seed", "3")
     if isinstance(exc, OSError):
         line = one_line(err)

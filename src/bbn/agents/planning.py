@@ -31,17 +31,10 @@ from .equations import (
     zeta_rmax_reward,
 )
 from .base import CountModel, check_run_lengths, run_values
-from .planning_config import (BEBConfig, EpsilonGreedyConfig, PlanningConfig, RMaxConfig,  # noqa: F401
-                              ZetaEBConfig, ZetaRMaxConfig, _ZetaConfig)
+from .planning_config import BEBConfig, PlanningConfig, RMaxConfig, ZetaEBConfig, ZetaConfig
 from .planners import PolicyIteration, value_iteration
 
 __all__ = [
-    "PlanningConfig",
-    "ZetaRMaxConfig",
-    "ZetaEBConfig",
-    "RMaxConfig",
-    "BEBConfig",
-    "EpsilonGreedyConfig",
     "PlanningAgent",
     "ZetaRMaxAgent",
     "ZetaEBAgent",
@@ -148,9 +141,9 @@ class PlanningAgent(CountModel):
 
 class _ZetaAgent(PlanningAgent):
     has_internal_reward: ClassVar[bool] = True  # internal_reward records zeta of the visited pair
-    config: _ZetaConfig
+    config: ZetaConfig
 
-    def __init__(self, config: _ZetaConfig, n_runs: int, n_states: int, n_actions: int) -> None:
+    def __init__(self, config: ZetaConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         R, S, A = n_runs, n_states, n_actions
         z0 = run_values(config.zeta_initial, R, 2)
         self.zeta = np.full((R, S, A), float(z0) if np.ndim(z0) == 0 else z0)

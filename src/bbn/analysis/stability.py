@@ -53,12 +53,13 @@ from joblib import Parallel, delayed
 
 from . import claims as cl
 from .. import io
-from ..engine.experiments import (EXPERIMENTS, ExperimentConfig, _cached, check_resources, compute, data_paths,
-                                  load, summary_id)
+from ..engine.config import EXPERIMENTS, ExperimentConfig
+from ..engine.experiments import check_resources, compute, data_paths, experiment_cached, load, summary_id
 from ..engine.runner import worlds_for_runs
 from ..world.gridworld import GridConfig
 from ..world.mdp import save_world, world_arrays
 from .sensitivity import VERDICT_CODES, c_map_variants, config_from_meta
+from .verdicts import N_RESAMPLES_QUICK
 
 __all__ = ["STUDIES", "FRAGILE_SHARE", "StabilityConfig", "study_agents", "seeds_config", "worlds_config",
            "stability_dir", "study_dir", "verdict_paths", "write_worlds", "compute_stability", "decide_stability",
@@ -94,7 +95,7 @@ class StabilityConfig:
     @classmethod
     def quick(cls) -> "StabilityConfig":
         """The quick preset (tests and smoke runs): three blocks, three worlds, few resamples."""
-        return cls(n_seeds=3, n_worlds=3, n_resamples=cl.N_RESAMPLES_QUICK)
+        return cls(n_seeds=3, n_worlds=3, n_resamples=N_RESAMPLES_QUICK)
 
     def world_seeds(self) -> tuple[int, ...]:
         return tuple(range(self.first_world_seed, self.first_world_seed + self.n_worlds))
@@ -207,7 +208,7 @@ def _run_summarised(cfg: ExperimentConfig, out: Path, force: bool) -> tuple[bool
     """`bbn.engine.experiments.run` with ``summarise=bbn.analysis.claims.summarise``, without a copy of
     the worlds beside the data (the config names them: root seed 0's world, or the world files, whose
     bytes its hash covers).  Returns (computed, wall time in s)."""
-    if not force and _cached(cfg, out, cl.summarise):
+    if not force and experiment_cached(cfg, out, cl.summarise):
         return False, 0.0
     out.mkdir(parents=True, exist_ok=True)
     check_resources(cfg, out)
@@ -346,7 +347,7 @@ def is_current(data_dir: Path, cfg: StabilityConfig) -> bool:
     """Whether both studies and their verdicts in `data_dir` are up to date for `cfg` and the primary data."""
     try:
         todo = _configs(Path(data_dir), cfg, write=False)
-        if not all(_cached(c, out, cl.summarise, warn=False) for _, c, out in todo):
+        if not all(experiment_cached(c, out, cl.summarise, warn=False) for _, c, out in todo):
             return False
         expect = {"config_hash": _key(cfg, _inputs(Path(data_dir), cfg)), "source_hash": verdicts_source_hash()}
     except ValueError:  # missing or stale primary data or study files

@@ -23,10 +23,11 @@ from typing import Any, Sequence
 import pandas as pd
 
 from .. import io
-from ..engine.experiments import EXPERIMENTS, load
-from .claims import VERDICTS
+from ..engine.config import EXPERIMENTS
+from ..engine.experiments import load
 from .sensitivity import VERDICT_CODES
 from .stability import FRAGILE_SHARE, STUDIES, StabilityConfig, study_dir, verdict_paths
+from .verdicts import VERDICTS
 
 __all__ = ["KEY", "CLAIM_PART", "distribution", "is_fragile", "verdict_units", "agreement", "Stability",
            "load_stability", "seed_fragile_claims", "study_costs"]

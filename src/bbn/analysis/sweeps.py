@@ -3,7 +3,7 @@
 A `Sweep` is one experiment setting, one agent and a grid of one or two of its
 parameters (two give a heatmap).  It expands into independent *cells*, one
 `ExperimentConfig` per grid point (20 runs x 3000 steps by default) of which only
-summary metrics are kept (`METRICS`, per run and their mean).  The cells of a sweep
+summary metrics are kept (`SWEEP_METRICS`, per run and their mean).  The cells of a sweep
 run as one batch (`run_batch`: 35 cells x 20 runs = 700 runs advanced by the same
 numpy calls per step, the swept parameters as per-run values), split into chunks
 only when memory or ``--jobs`` ask for it; each cell's numbers are bit-identical to
@@ -43,9 +43,9 @@ any backend registered in that process (loky, threading, multiprocessing; dask o
 from __future__ import annotations
 
 if __name__ == "__main__":  # python -m bbn.analysis.sweeps: Ctrl-C while the imports below load
-    from .. import _exit_on_interrupt
+    from .. import exit_on_interrupt
 
-    _exit_on_interrupt("bbn.analysis.sweeps")
+    exit_on_interrupt("bbn.analysis.sweeps")
 
 import argparse
 import os
@@ -61,32 +61,25 @@ import numpy as np
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
-from .. import _default_interrupt, io
+from .. import default_interrupt, io
 from ..agents import REGISTRY
-from ..engine.experiments import ExperimentConfig, _shape, compute, estimate_memory
-from .metrics import METRICS as REGISTRY_METRICS
-from .sweep_grid import GRIDS, Sweep, default_sweeps  # noqa: F401  (the grids live there)
-from .sweep_files import (METRICS, SweepResult, _from_arrays, _save, _source_hash,  # noqa: F401
-                          _verified, _world_arrays, load_sweep, sweep_paths)
+from ..engine.config import ExperimentConfig
+from ..engine.experiments import world_shape, compute, estimate_memory
+from .metrics import METRIC_REGISTRY
+from .sweep_grid import Sweep, default_sweeps
+from .sweep_files import SWEEP_METRICS, SweepResult, sweep_from_arrays, save_sweep, sweep_cached
 
 __all__ = [
-    "METRICS",
-    "GRIDS",
-    "Sweep",
-    "SweepResult",
     "run_cell",
     "run_batch",
     "run_sweeps",
-    "default_sweeps",
-    "sweep_paths",
-    "load_sweep",
     "load_sweep_file",
     "main",
 ]
 
 
 def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
-    """Compute one cell: one `compute(cfg)` call, reduced to `METRICS` (each ``(R,)``).
+    """Compute one cell: one `compute(cfg)` call, reduced to `SWEEP_METRICS` (each ``(R,)``).
 
     The run is `bbn.engine.experiments.compute`, the path of every experiment; returns the
     metrics and the cell's wall time in seconds.
@@ -96,15 +89,15 @@ def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
 
 
 def _metrics(res: Any, runs: slice) -> dict[str, np.ndarray]:
-    """`METRICS` of the runs `runs` of the (single-agent) result `res`, each ``(R,)``."""
+    """`SWEEP_METRICS` of the runs `runs` of the (single-agent) result `res`, each ``(R,)``."""
     curves = (res.reward_ext[0, runs], res.transition_error_l1[0, runs], res.change_steps,
               res.policy_value_error[0, runs])
-    return {name: cast(Callable[..., np.ndarray], REGISTRY_METRICS[name].fn)(*curves) for name in METRICS}
+    return {name: cast(Callable[..., np.ndarray], METRIC_REGISTRY[name].fn)(*curves) for name in SWEEP_METRICS}
 
 
 def run_batch(sweep: Sweep, idxs: Sequence[tuple[int, ...]]) -> tuple[list[dict[str, np.ndarray]], float]:
     """Compute the cells at grid indices `idxs` of `sweep` as one batch (`Sweep.batch_config`):
-    one `compute` call, the path of every experiment.  Returns the `METRICS` of each cell (as
+    one `compute` call, the path of every experiment.  Returns the `SWEEP_METRICS` of each cell (as
     `run_cell` gives them, bit for bit) and the batch's wall time in seconds."""
     cfg, runs = sweep.batch_config(idxs)
     res, wall = compute(cfg, progress=False, runs=runs)
@@ -126,7 +119,7 @@ def load_sweep_file(npz: str | Path) -> SweepResult:
         raise ValueError(f"{exc}; recompute it with `python -m bbn.analysis.sweeps --force`") from None
     d = meta["sweep"]
     sweep = Sweep(**{**d, "grid": [(p, tuple(v)) for p, v in d["grid"]], "fixed": [tuple(kv) for kv in d["fixed"]]})
-    return _from_arrays(arrays, sweep, meta)
+    return sweep_from_arrays(arrays, sweep, meta)
 
 
 # -- running ----------------------------------------------------------------------------------
@@ -163,9 +156,9 @@ def run_sweeps(
     results: list[SweepResult | None] = [None] * len(sweeps)
     todo: list[int] = []
     for k, sw in enumerate(sweeps):
-        got = None if force else _verified(sw, data_dir)
+        got = None if force else sweep_cached(sw, data_dir)
         if got is not None:
-            results[k] = _from_arrays(got[0], sw, got[1])
+            results[k] = sweep_from_arrays(got[0], sw, got[1])
         else:
             todo.append(k)
     if not todo:
@@ -184,7 +177,7 @@ def run_sweeps(
             pending[k] -= len(idxs)
             if pending[k] == 0:
                 results[k] = SweepResult(sw, per_run, walls, meta={"cells_wall_time_s": round(float(walls.sum()), 3)})
-                _save(cast(SweepResult, results[k]), data_dir)
+                save_sweep(cast(SweepResult, results[k]), data_dir)
                 del partial[k]
             if bar is not None:
                 bar.update(len(idxs))
@@ -203,10 +196,10 @@ def _store(partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]], k: int,
     """Put one batch's cells into sweep `k`'s arrays (``partial[k]``, created on first use); a
     cell's wall time is its share of the batch's."""
     if k not in partial:
-        partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in METRICS}, np.zeros(sw.shape))
+        partial[k] = ({m: np.zeros(sw.shape + (sw.n_runs,)) for m in SWEEP_METRICS}, np.zeros(sw.shape))
     per_run, walls = partial[k]
     for idx, metrics in zip(idxs, cell_metrics):
-        for m in METRICS:
+        for m in SWEEP_METRICS:
             per_run[m][idx] = metrics[m]
         walls[idx] = wall / len(idxs)
     return per_run, walls
@@ -232,7 +225,7 @@ def _chunks(sweeps: Sequence[Sweep], todo: Sequence[int], jobs: int) -> list[tup
             groups.setdefault(tuple(idx[a] for a in axes), []).append(idx)
         for cells in groups.values():
             cfg, _ = sw.batch_config(cells)
-            by_memory = -(-estimate_memory(cfg, *_shape(cfg)) * workers // io.available_memory())
+            by_memory = -(-estimate_memory(cfg, *world_shape(cfg)) * workers // io.available_memory())
             n = min(len(cells), max(1, -(-per_sweep // len(groups)), by_memory))
             out += [(k, [tuple(int(i) for i in c) for c in part]) for part in np.array_split(np.array(cells), n)]
     return out
@@ -244,10 +237,10 @@ def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int,
     in ``data_dir/sweeps`` for the files (ValueError, one line with the estimate)."""
     workers = _workers(jobs, len(tasks))
     cfgs = [every[k].batch_config(idxs)[0] for k, idxs in tasks]
-    S, A = _shape(cfgs[0])  # sweeps run on the generated grid world
+    S, A = world_shape(cfgs[0])  # sweeps run on the generated grid world
     batch = max(estimate_memory(cfg, S, A) for cfg in cfgs)
     io.check_memory(batch * workers, f"{len(tasks)} sweep batches on {workers} worker(s)", "use fewer --jobs")
-    size = sum(8 * int(np.prod(sw.shape)) * (sw.n_runs + 2) * len(METRICS) + 4096 for sw in sweeps)
+    size = sum(8 * int(np.prod(sw.shape)) * (sw.n_runs + 2) * len(SWEEP_METRICS) + 4096 for sw in sweeps)
     io.check_room(data_dir, size)
 
 
@@ -262,7 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m bbn.analysis.sweeps``: run the default sweeps; prints the wall time.
 
     Bad input or a failed write: one line, exit 2; Ctrl-C: one line, exit 130."""
-    _default_interrupt()
+    default_interrupt()
 
     class Parser(argparse.ArgumentParser):
         def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse prints usage too)

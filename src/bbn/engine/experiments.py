@@ -24,14 +24,12 @@ import numpy as np
 from .. import io
 from ..world.gridworld import MOVES, GridConfig
 from ..world.mdp import load_world, world_arrays, worlds_arrays
-from .config import (EXPERIMENTS, QUICK, SETTINGS, ExperimentConfig, config_fields,  # noqa: F401  (re-exported)
-                     parse_override, resolve_world_file, resolve_world_files_entry)
+from .config import ExperimentConfig, resolve_world_file, resolve_world_files_entry
 from .runner import RunResult, RunSpec, run_experiment
 
 __all__ = [
-    "compute",
-    "EXPERIMENTS", "SETTINGS", "ExperimentConfig", "QUICK", "config_fields", "run", "load", "parse_override", "data_paths", "world_path",
-    "resolve_world_file", "summary_id", "estimate_memory", "estimate_output_size", "check_memory", "check_resources",
+    "compute", "run", "load", "data_paths", "world_path",
+    "summary_id", "estimate_memory", "estimate_output_size", "check_memory", "check_resources",
 ]
 
 def data_paths(name: str, out: Path) -> tuple[Path, Path]:
@@ -54,14 +52,14 @@ def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray
     return f"{summarise.__module__}.{summarise.__qualname__}:{io.source_hash([], [summarise])[:16]}"
 
 
-def _cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None, *, warn: bool = True) -> bool:
+def experiment_cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None, *, warn: bool = True) -> bool:
     """Whether `out` holds a verified result of `cfg` (a damaged one: False, and a warning that it
     will be recomputed unless `warn` is false, for a caller that only checks)."""
     expect = {"config_hash": cfg.hash(), "source_hash": cfg.source_hash(), "summary": summary_id(summarise)}
     return io.verified(*data_paths(cfg.name, out), expect, warn_damaged=warn) is not None
 
 
-def _shape(cfg: ExperimentConfig) -> tuple[int, int]:
+def world_shape(cfg: ExperimentConfig) -> tuple[int, int]:
     """(states, actions) of the experiment's world."""
     if cfg.world_file:
         w = load_world(cfg.world_file)
@@ -86,7 +84,7 @@ def estimate_output_size(cfg: ExperimentConfig) -> int:
 def estimate_memory(cfg: ExperimentConfig, n_states: int | None = None, n_actions: int | None = None) -> int:
     """Bytes a run of `cfg` allocates: the recorded arrays, plus for one agent at a time its
     runs x states x actions x states model arrays and its random draws (runs x steps x actions)."""
-    S, A = cast(tuple[int, int], (n_states, n_actions)) if n_states is not None else _shape(cfg)  # both or neither
+    S, A = cast(tuple[int, int], (n_states, n_actions)) if n_states is not None else world_shape(cfg)  # both or neither
     R, T = cfg.n_runs, cfg.n_steps
     per_agent = []
     for _, c in cfg.agent_configs():
@@ -150,7 +148,7 @@ def run(
     """
     out = io.check_writable(io.paths().data if out is None else Path(out), "out")
     npz, side = data_paths(cfg.name, out)
-    if not force and _cached(cfg, out, summarise):
+    if not force and experiment_cached(cfg, out, summarise):
         return npz, False
     check_resources(cfg, out)
     config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below

@@ -4,7 +4,6 @@ the config and engine hashes every result records, and the freshness check of a 
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import platform
 import shlex
@@ -15,11 +14,11 @@ from typing import Any, cast
 from .. import io
 
 
-def _config_hash(cfg: Any) -> str:
+def step_config_hash(cfg: Any) -> str:
     return hashlib.sha256(io.canonical_json(asdict(cfg)).encode()).hexdigest()[:16]
 
 
-def _source_hash(cfg: Any) -> str:
+def step_source_hash(cfg: Any) -> str:
     """The engine hash of a data step's result (`bbn.io.source_hash`): the module defining its config
     computes it (`steps` or `scaling`, with their import closure), with the agents it names."""
     from ..agents import implementations
@@ -28,59 +27,39 @@ def _source_hash(cfg: Any) -> str:
     return io.source_hash([type(cfg).__module__], code)
 
 
-def _content_hash(obj: dict[str, Any]) -> str:
-    body = {k: v for k, v in obj.items() if k != "content_sha256"}
-    return hashlib.sha256(io.canonical_json(body).encode()).hexdigest()
-
-
-def _fresh(side: Path, cfg: Any) -> dict[str, Any] | None:
+def step_cached(side: Path, cfg: Any) -> dict[str, Any] | None:
     """The JSON result's content when it is intact (its recorded content hash matches) and records
-    `cfg`'s hash and the current engine; else None (a damaged file also gets a one-line warning)."""
-    try:
-        meta = json.loads(side.read_text())
-    except FileNotFoundError:
-        return None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        io.warn(f"{side} is not readable JSON: recomputing it")
-        return None
-    if not isinstance(meta, dict) or meta.get("content_sha256") != _content_hash(meta):
-        io.warn(f"{side} does not match its content hash (damaged or edited): recomputing it")
-        return None
-    if meta.get("config_hash") != _config_hash(cfg) or meta.get("source_hash") != _source_hash(cfg):
-        return None
-    return meta
+    `cfg`'s hash and the current engine; else None (`bbn.io.verified`: a damaged file also gets a
+    one-line warning)."""
+    got = io.verified(None, side, {"config_hash": step_config_hash(cfg), "source_hash": step_source_hash(cfg)})
+    return None if got is None else got[1]
 
 
-def _meta(cfg: Any, wall: float, **extra: Any) -> dict[str, Any]:
-    return {"config": asdict(cfg), "config_hash": _config_hash(cfg), "source_hash": _source_hash(cfg),
+def step_meta(cfg: Any, wall: float, **extra: Any) -> dict[str, Any]:
+    return {"config": asdict(cfg), "config_hash": step_config_hash(cfg), "source_hash": step_source_hash(cfg),
             **io.provenance(), "wall_time_s": round(wall, 3),
             **extra}
 
 
-def _write_json(path: Path, obj: dict[str, Any]) -> None:
-    """Write a JSON result with the SHA-256 of its own content (checked by `_fresh` on reuse)."""
-    obj = json.loads(json.dumps(obj, default=str))  # the values as they will be read back
-    io.atomic_write_text(path, json.dumps({**obj, "content_sha256": _content_hash(obj)}, indent=2, sort_keys=True)
-                         + "\n")
-
-
-def _machine() -> dict[str, Any]:
+def machine_info() -> dict[str, Any]:
     return {"processor": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
             "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "load_average": list(os.getloadavg())}
 
 
 def _is_fresh(name: str, data_dir: Path, quick: bool) -> bool:
     """Whether step `name`'s data exist in `data_dir` and match the current config and engine."""
-    from ..engine.experiments import EXPERIMENTS, ExperimentConfig, _cached
+    from ..engine.config import EXPERIMENTS, ExperimentConfig
+    from ..engine.experiments import experiment_cached
 
     if name == "experiments":
-        return all(_cached(ExperimentConfig(cast(Any, n)).quick() if quick else ExperimentConfig(cast(Any, n)),
+        return all(experiment_cached(ExperimentConfig(cast(Any, n)).quick() if quick else ExperimentConfig(cast(Any, n)),
                            data_dir, warn=False)
                    for n in EXPERIMENTS)  # cast: the settings' names, as plain strs
     if name == "sweeps":
-        from ..analysis.sweeps import _verified, default_sweeps
+        from ..analysis.sweep_files import sweep_cached
+        from ..analysis.sweep_grid import default_sweeps
 
-        return all(_verified(sw, data_dir, warn=False) is not None for sw in default_sweeps(quick))
+        return all(sweep_cached(sw, data_dir, warn=False) is not None for sw in default_sweeps(quick))
     if name == "stability":
         from ..analysis.stability import StabilityConfig, is_current
 

@@ -12,7 +12,8 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import stats
 
-from .cache import _fresh, _machine, _meta, _write_json, require_fresh
+from ..io import write_json_result
+from .cache import machine_info, require_fresh, step_cached, step_meta
 
 
 # --- census ----------------------------------------------------------------------------------------
@@ -47,14 +48,14 @@ def world_census(cfg: CensusConfig) -> dict[str, Any]:
             "reference": "Chartouny, Nadal & Khamassi (ReScience C, 2024): 24.7% of 5000 worlds"}
 
 
-def _census(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def census_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     cfg = CensusConfig(n_worlds=200 if quick else 2000)
     path = data_dir / "world_census.json"
-    if not force and _fresh(path, cfg) is not None:
+    if not force and step_cached(path, cfg) is not None:
         return f"up to date: {path}"
     t0 = time.perf_counter()
     census = world_census(cfg)
-    _write_json(path, {**census, **_meta(cfg, time.perf_counter() - t0)})
+    write_json_result(path, {**census, **step_meta(cfg, time.perf_counter() - t0)})
     return f"wrote {path} ({census['n_on_path']} of {cfg.n_worlds} worlds on the path)"
 
 
@@ -63,9 +64,10 @@ def _census(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool 
 KLUCB_AGENTS = ("bbn", "bbn-klucb", "bbn-ns", "bbn-ns-klucb")
 
 
-def _experiments(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None,
+def experiments_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None,
                  agents: tuple[str, ...] | None = None, names: Sequence[str] | None = None) -> str:
-    from ..engine.experiments import EXPERIMENTS, ExperimentConfig, run
+    from ..engine.config import EXPERIMENTS, ExperimentConfig
+    from ..engine.experiments import run
 
     done = []
     name: Any  # a str: ExperimentConfig checks it names a setting
@@ -77,8 +79,8 @@ def _experiments(data_dir: Path, quick: bool, force: bool, jobs: int, progress: 
     return "; ".join(done)
 
 
-def _klucb(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
-    text = _experiments(data_dir / "kl-ucb", quick, force, jobs, progress, agents=KLUCB_AGENTS)
+def klucb_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    text = experiments_step(data_dir / "kl-ucb", quick, force, jobs, progress, agents=KLUCB_AGENTS)
     return text + "; " + _klucb_speed(data_dir / "kl-ucb", quick, force)
 
 
@@ -97,18 +99,19 @@ def _klucb_speed(out: Path, quick: bool, force: bool) -> str:
 
     cfg = SpeedConfig(n_steps=100, repeat=1) if quick else SpeedConfig()
     path = out / "speed.json"
-    if not force and _fresh(path, cfg) is not None:
+    if not force and step_cached(path, cfg) is not None:
         return f"up to date: {path}"
     t0 = time.perf_counter()
     speed = {a: agent_steps_per_second(a, cfg.n_runs, cfg.n_steps, cfg.repeat) for a in cfg.agents}
-    _write_json(path, {"agent_steps_per_second": speed, "machine": _machine(),
-                       **_meta(cfg, time.perf_counter() - t0)})
+    write_json_result(path, {"agent_steps_per_second": speed, "machine": machine_info(),
+                       **step_meta(cfg, time.perf_counter() - t0)})
     return f"wrote {path}"
 
 
 # --- sweeps and sensitivity ------------------------------------------------------------------------
-def _sweeps(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
-    from ..analysis.sweeps import default_sweeps, run_sweeps
+def sweeps_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+    from ..analysis.sweep_grid import default_sweeps
+    from ..analysis.sweeps import run_sweeps
 
     results = run_sweeps(default_sweeps(quick), data_dir, jobs=1 if quick else jobs, force=force,
                          progress=progress)
@@ -116,7 +119,7 @@ def _sweeps(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool 
     return f"{len(results)} sweeps in {data_dir / 'sweeps'} ({n} computed now)"
 
 
-def _sensitivity(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def sensitivity_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     from ..analysis.sensitivity import run_alternatives
 
     require_fresh("experiments", data_dir, quick=quick)
@@ -124,7 +127,7 @@ def _sensitivity(data_dir: Path, quick: bool, force: bool, jobs: int, progress: 
     return f"{len(table)} experiments in {data_dir / 'sensitivity'} ({int(table['computed'].sum())} computed now)"
 
 
-def _c_map(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def c_map_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     from ..analysis.sensitivity import compute_c_map
 
     require_fresh("experiments", data_dir, quick=quick)
@@ -132,7 +135,7 @@ def _c_map(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool |
     return f"{len(table)} experiments in {data_dir / 'c-map'} ({int(table['computed'].sum())} computed now)"
 
 
-def _crossval(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def crossval_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     from ..analysis.crossval import compute
 
     table = compute(data_dir / "crossval", quick=quick)
@@ -142,7 +145,7 @@ def _crossval(data_dir: Path, quick: bool, force: bool, jobs: int, progress: boo
 
 
 # --- stability of the verdicts ----------------------------------------------------------------------
-def _stability(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
+def stability_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
     from ..analysis.stability import StabilityConfig, compute_stability
 
     require_fresh("experiments", data_dir, quick=quick)

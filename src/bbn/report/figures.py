@@ -19,14 +19,15 @@ from matplotlib.ticker import NullFormatter
 from scipy import stats as st
 
 from ..analysis import crossval
-from ..analysis.claims import PENDING, VERDICTS, ClaimResult
-from ..analysis.metrics import METRICS
-from ..analysis.sensitivity import _cell
+from ..analysis.verdicts import PENDING, VERDICTS
+from ..analysis.claims import ClaimResult
+from ..analysis.metrics import METRIC_REGISTRY
+from ..analysis.sensitivity import verdict_cell
 from ..analysis.robustness import VERDICT_METRICS
-from ..analysis.sweeps import SweepResult
-from ..engine.experiments import EXPERIMENTS
-from .plots import agent_style, style
-from .style import _wrap
+from ..analysis.sweep_files import SweepResult
+from ..engine.config import EXPERIMENTS
+from .style import agent_style, style
+from .style import wrap_text
 
 __all__ = ["VERDICT_COLORS", "FOREST_MARKS", "forest_figure", "verdict_grid_figure", "c_map_figure", "plot_heatmap", "heatmap_figure",
            "crossval_figure", "scaling_figure"]
@@ -61,7 +62,7 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
         grid = fig.add_gridspec(2 if has_c8 else 1, 1, height_ratios=[len(items) + 2, n8 + 3] if has_c8 else [1])
         ax = fig.add_subplot(grid[0])
         for y, (r, pr) in enumerate(items):
-            m, row = METRICS[pr.part.metric], pr.row
+            m, row = METRIC_REGISTRY[pr.part.metric], pr.row
             good = 1.0 if m.higher_is_better else -1.0
             sd = row["sd_pooled"] if row["sd_pooled"] > 0 else np.nan
             lo, hi = sorted((good * row["ci_low"] / sd, good * row["ci_high"] / sd))
@@ -161,7 +162,7 @@ def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
         img = np.ones((len(keys), len(labels), 4))
         for i, (claim, variant) in enumerate(keys):
             for j, lab in enumerate(labels):
-                text, affected = _cell(long, lab, claim, variant)
+                text, affected = verdict_cell(long, lab, claim, variant)
                 verdict, codes = text.split(" (")
                 img[i, j] = to_rgba(VERDICT_COLORS[verdict], 1.0 if affected else 0.25)
                 ax.text(j, i, codes.rstrip(")"), ha="center", va="center", fontsize=6.5, color=_ink(img[i, j]),
@@ -188,7 +189,7 @@ def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
         text = ("Cell text: the verdict of each part of the claim, one letter per part, in the order of "
                 "paper/claims.md: S supported, N not supported, I inconclusive, C contradicted (e.g. C7's NNINNS: "
                 "reward spread vs ζ-R-Max N, vs ζ-EB N, vs ε-greedy I; L1 spread N, N, S).\n" + "\n".join(key))
-        note.text(0.0, 1.0, _wrap(text, fig.get_figwidth() - 1.0, chars_per_inch=15.5), transform=note.transAxes,
+        note.text(0.0, 1.0, wrap_text(text, fig.get_figwidth() - 1.0, chars_per_inch=15.5), transform=note.transAxes,
                   va="top", ha="left", fontsize=7, linespacing=1.4)
         fig.tight_layout()
     return fig
@@ -254,7 +255,7 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
         for column, metric in zip(axes.T, metrics):
             means = [by_setting[e].mean(metric) for e in settings]
             vmin, vmax = min(float(m.min()) for m in means), max(float(m.max()) for m in means)
-            m = METRICS[metric]
+            m = METRIC_REGISTRY[metric]
             higher = m.higher_is_better
             fmt = "{:" + m.cell_fmt + "}"
             cmap = "viridis" if higher else "viridis_r"  # bright = good in every column
@@ -343,7 +344,7 @@ def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
             ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1,
                       title="log-log slope [95% CI]: all sizes; 3 largest sizes", title_fontsize=8.5)
         axes[0].set_ylabel("wall time per agent-step (µs)")
-        fig.suptitle(_wrap(title, fig.get_figwidth(), chars_per_inch=10.5), fontsize=11.5)
+        fig.suptitle(wrap_text(title, fig.get_figwidth(), chars_per_inch=10.5), fontsize=11.5)
     return fig
 
 

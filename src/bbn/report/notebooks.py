@@ -26,9 +26,9 @@ rewrites identical files.
 from __future__ import annotations
 
 if __name__ == "__main__":  # python -m bbn.report.notebooks: Ctrl-C while the imports below load
-    from .. import _exit_on_interrupt
+    from .. import exit_on_interrupt
 
-    _exit_on_interrupt("bbn.report.notebooks")
+    exit_on_interrupt("bbn.report.notebooks")
 
 import argparse
 import copy
@@ -42,7 +42,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, NoReturn, Sequence, cast
 
-from .. import _default_interrupt, io
+from .. import default_interrupt, io
 
 __all__ = ["execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "main",
            "read_notebook", "check_outputs"]
@@ -231,7 +231,9 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
     except Exception as exc:  # CellExecutionError, CellTimeoutError, DeadKernelError, kernel start failures
         # Ctrl-C while a cell runs: nbclient's own SIGINT handler shuts the kernel down (it records
         # `_async_cleanup_kernel_future`), and the cell then fails with DeadKernelError or an
-        # AssertionError of the second cleanup; outside the event loop our handler saw it
+        # AssertionError of the second cleanup; outside the event loop our handler saw it.  No public
+        # API of nbclient says its handler fired (the handler is a closure in `async_setup_kernel`
+        # that only sets this attribute; no hook runs): a test pins the attribute to the version
         if interrupted() or getattr(client, "_async_cleanup_kernel_future", None) is not None:
             raise KeyboardInterrupt from None
         if target != path:  # keep the partial notebook next to the other outputs, for debugging
@@ -335,7 +337,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (see the module docstring); returns the exit status."""
-    _default_interrupt()
+    default_interrupt()
     p = _parser()
     try:
         args = p.parse_args(argv)

@@ -10,10 +10,10 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
-from ..analysis.claims import VERDICTS
 from ..analysis.sensitivity import VERDICT_CODES
 from ..analysis.stability import FRAGILE_SHARE
 from ..analysis.stability_tables import CLAIM_PART, Stability, is_fragile
+from ..analysis.verdicts import VERDICTS
 from .figures import VERDICT_COLORS
 from .plots import agent_style, style
 
