@@ -15,7 +15,8 @@ from bbn.analysis import stats
 from bbn.analysis import stability as sb
 from bbn.analysis import stability_tables as st
 from bbn.analysis.sensitivity import config_from_meta
-from bbn.engine.experiments import EXPERIMENTS, compute, data_paths, load
+from bbn.engine.config import EXPERIMENTS
+from bbn.engine.experiments import compute, data_paths, load
 from bbn.engine.runner import worlds_for_runs
 from bbn.report import markdown
 from bbn.world.gridworld import GridConfig

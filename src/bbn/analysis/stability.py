@@ -59,7 +59,7 @@ from ..engine.runner import worlds_for_runs
 from ..world.gridworld import GridConfig
 from ..world.mdp import save_world, world_arrays
 from .sensitivity import VERDICT_CODES, c_map_variants, config_from_meta
-from .verdicts import N_RESAMPLES_QUICK
+from .verdicts import BASELINES, N_RESAMPLES, N_RESAMPLES_QUICK
 
 __all__ = ["STUDIES", "FRAGILE_SHARE", "StabilityConfig", "study_agents", "seeds_config", "worlds_config",
            "stability_dir", "study_dir", "verdict_paths", "write_worlds", "compute_stability", "decide_stability",
@@ -83,7 +83,7 @@ class StabilityConfig:
     """The worlds are those of root seeds ``first_world_seed .. first_world_seed + n_worlds - 1``."""
     world_runs_seed: int = 1
     """Root seed of the world study's runs (root seed 0 gives the published runs)."""
-    n_resamples: int = cl.N_RESAMPLES
+    n_resamples: int = N_RESAMPLES
     """Resamples of each permutation test and bootstrap."""
 
     def __post_init__(self) -> None:
@@ -104,7 +104,7 @@ class StabilityConfig:
 # --- configs and files ----------------------------------------------------------------------------
 def study_agents(name: str) -> tuple[str, ...]:
     """The agents the claims of setting `name` use: its BBN variants and the baselines."""
-    return (*c_map_variants(name), *cl.BASELINES)
+    return (*c_map_variants(name), *BASELINES)
 
 
 def _study_base(base: ExperimentConfig) -> ExperimentConfig:
