@@ -241,7 +241,6 @@ def test_a_relative_world_is_read_from_the_working_directory_not_from_root(tmp_p
 
 
 def test_an_unwritable_default_folder_names_what_the_user_gave(tmp_path, capsys, monkeypatch):
-    from bbn import io
 
     monkeypatch.delenv("BBN_ROOT", raising=False)
     root = tmp_path / "a project"

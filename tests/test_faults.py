@@ -35,12 +35,12 @@ import numpy as np
 import pytest
 
 from bbn import cli, io
-from bbn.engine import experiments
-from bbn.report import notebooks
-from bbn.analysis import sweep_files, sweeps
 from bbn.agents import REGISTRY, make_config
 from bbn.agents.base import field_ranges, parse_range
+from bbn.analysis import sweep_files, sweeps
+from bbn.engine import experiments
 from bbn.engine.config import ExperimentConfig
+from bbn.report import notebooks
 
 TINY = ("--runs", "2", "--steps", "20", "--agents", "bbn")
 SRC = Path(io.__file__).resolve().parents[2]

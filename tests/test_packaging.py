@@ -29,7 +29,7 @@ def test_binder_installs_exactly_the_pinned_environment():
 
 
 def test_environment_installs_the_package_editable():
-    lines = [l.strip() for l in (REPO / "environment.txt").read_text().splitlines() if l.strip()]
+    lines = [line.strip() for line in (REPO / "environment.txt").read_text().splitlines() if line.strip()]
     assert lines[-1] == "-e ."
 
 

@@ -84,7 +84,7 @@ def test_platform_names_the_cpu_blas_and_system():
     assert info["machine"] == platform.machine() and info["numpy"] == np.__version__
     assert info["os"].startswith(platform.system())
     if platform.system() == "Linux" and platform.machine() == "x86_64":
-        model = [l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")][0]
+        model = [line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")][0]
         assert info["cpu"] == model
     assert info["blas"], "numpy's BLAS is loaded in every process that imports numpy"
     numpy_blas = info["blas"][0]

@@ -22,11 +22,10 @@ import sys
 import numpy as np
 import pytest
 
-import bbn.agents.bbn as bbn_agents
 import bbn.agents.equations as equations
 import bbn.agents.klucb_agents as klucb_agents
 import bbn.agents.planners as planners
-from bbn.agents import CONVENTIONS, INDICES, CountModel, REGISTRY, convention_overrides, make_config
+from bbn.agents import CONVENTIONS, INDICES, REGISTRY, CountModel, convention_overrides, make_config
 from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world import kernels
 from bbn.world.schedules import SingleChange

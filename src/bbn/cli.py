@@ -239,7 +239,7 @@ def _run(args: argparse.Namespace) -> int:
     origin = _root_origin(args)  # before --root is applied: set_root sets $BBN_ROOT
     if args.root is not None:
         io.set_root(args.root)  # first: the folders below, and the sidecar's git commit, are the given root's
-    from .engine.experiments import experiment_cached, check_memory, data_paths, run
+    from .engine.experiments import check_memory, data_paths, experiment_cached, run
 
     cfg = _config(args)
     if cfg.world_file:
@@ -271,11 +271,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _cmd_world(args: argparse.Namespace) -> int:
-    import numpy as np
 
+    from .engine.runner import worlds_for_runs
     from .world.gridworld import GridConfig
     from .world.mdp import policy_iteration, save_world
-    from .engine.runner import worlds_for_runs
 
     if args.run is not None and args.run < 0:
         raise ValueError(f"`--run` must be a run index >= 0; got {args.run}")

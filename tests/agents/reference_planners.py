@@ -110,7 +110,7 @@ class PolicyIteration:
 
     def _iterate(self, model: tuple, pi: np.ndarray, Q: np.ndarray, active: np.ndarray, tie_tol: float) -> None:
         """The evaluations after the first, of the runs `active` whose policy improved (in place)."""
-        (P_f, Pf, r, r_f, g), (R, S, A) = model, self.shape
+        (P_f, Pf, r, r_f, g), (_, S, A) = model, self.shape
         V_c, changed = self._cache[2], active
         while active.size:
             self.evaluations += 1

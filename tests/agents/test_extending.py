@@ -20,8 +20,8 @@ import pytest
 
 from bbn.agents import INDICES, REGISTRY, AgentConfig, AgentSpec, CountModel, register, register_index
 from bbn.agents.bbn import BBNAgent, BBNConfig
-from bbn.cli import main
 from bbn.agents.equations import argmax_random
+from bbn.cli import main
 from bbn.engine.config import QUICK, ExperimentConfig
 from bbn.engine.experiments import load, run
 

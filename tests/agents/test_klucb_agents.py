@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from bbn.agents import INDICES, REGISTRY, AgentSpec, make_config
+from bbn.agents.equations import argmax_random, ucb_index
+from bbn.agents.klucb import scalar_klucb_reference
 from bbn.agents.klucb_agents import (
     DEFAULT_Q_BOUNDS,
     BBNKLUCBAgent,
@@ -16,8 +18,6 @@ from bbn.agents.klucb_agents import (
     klucb_q_index,
     q_interval,
 )
-from bbn.agents.equations import argmax_random, ucb_index
-from bbn.agents.klucb import scalar_klucb_reference
 from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.schedules import PeriodicChange, SingleChange, Stationary
 

@@ -8,13 +8,13 @@ import pytest
 
 from bbn.agents import CountModel, make_agent, make_config
 from bbn.agents.equations import zeta_from_counts
+from bbn.agents.slots import SparseBBNAgent, SparseZetaRMaxAgent, make_slot_agent
+from bbn.engine.runner import RunSpec, run_experiment
+from bbn.engine.scaling import loglog_slope, time_per_agent_step
 from bbn.world.gridworld import GridConfig, intended_cell, make_gridworld, reachable_cells
 from bbn.world.mdp import value_iteration
-from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.schedules import PeriodicChange
 from bbn.world.slots import SlotWorld, first_occurrence, grid_successors, make_large_gridworld
-from bbn.agents.slots import SparseBBNAgent, SparseZetaRMaxAgent, make_slot_agent
-from bbn.engine.scaling import loglog_slope, time_per_agent_step
 
 QUICK = dict(progress=False, measure=False, keep_agents=True)
 

@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
+from bbn import io
 from bbn.analysis import claims as cl
 from bbn.analysis import verdicts
-from bbn import io
 from bbn.engine.config import EXPERIMENTS
 from bbn.report import markdown
 

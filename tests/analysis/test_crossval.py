@@ -13,8 +13,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bbn.analysis import crossval
 from bbn import io
+from bbn.analysis import crossval
 from bbn.analysis.claims import summarise
 from bbn.engine.experiments import experiment_cached, load, run
 from bbn.world.gridworld import follows_path, intended_cell, reachable_cells

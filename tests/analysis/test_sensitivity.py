@@ -5,12 +5,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bbn.analysis import claims as cl
 from bbn.analysis import alternatives, verdicts
+from bbn.analysis import claims as cl
 from bbn.analysis import sensitivity as se
-from bbn.report import figures, markdown
 from bbn.engine.config import EXPERIMENTS, ExperimentConfig
 from bbn.engine.experiments import load, run
+from bbn.report import figures, markdown
 
 
 def test_alternatives_are_valid_plain_data():
@@ -137,8 +137,8 @@ def test_re23_worlds_are_in_the_repository_and_fit_the_schedules():
 
 def test_world_files_run_i_on_file_i_mod_n(tmp_path):
     from bbn import io
-    from bbn.world.mdp import load_world
     from bbn.engine.runner import RunSpec, run_experiment
+    from bbn.world.mdp import load_world
 
     files = alternatives.RE23_WORLD_FILES[:2]
     cfg = ExperimentConfig("periodic-change", agents=("bbn", "zeta-rmax"), n_runs=3, n_steps=120, period=40,
@@ -150,6 +150,7 @@ def test_world_files_run_i_on_file_i_mod_n(tmp_path):
     # run 2 is on the first file: the same numbers as run 2 computed alone on that world
     w0 = load_world(io.paths().root / files[0])
     from dataclasses import replace as dc_replace
+
     from bbn.world.gridworld import GridConfig
     alone = run_experiment(cfg.agent_configs(), RunSpec(n_runs=3, n_steps=120, schedule=cfg.schedule(), eval_every=40,
                            world=dc_replace(w0, layout=GridConfig().layout), runs=[2]))

@@ -6,14 +6,13 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-
-from bbn import cli, io, pipeline
 from scipy.stats import norm
 
+from bbn import cli, io, pipeline
 from bbn.analysis import claims as cl
-from bbn.analysis import stats
 from bbn.analysis import stability as sb
 from bbn.analysis import stability_tables as st
+from bbn.analysis import stats
 from bbn.analysis.sensitivity import config_from_meta
 from bbn.engine.config import EXPERIMENTS
 from bbn.engine.experiments import compute, data_paths, load
@@ -22,7 +21,7 @@ from bbn.report import markdown
 from bbn.world.gridworld import GridConfig
 from bbn.world.mdp import load_world
 
-S, N, C, I = "supported", "not supported", "contradicted", "inconclusive"
+S, N, C, I = "supported", "not supported", "contradicted", "inconclusive"  # noqa: E741 (the verdict codes)
 
 
 # --- k of N on hand-made tables -------------------------------------------------------------------

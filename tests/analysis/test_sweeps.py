@@ -6,14 +6,14 @@ import joblib
 import numpy as np
 import pytest
 
-from bbn.analysis import robustness, sweeps
-from bbn.report import figures
 from bbn.agents import make_config
-from bbn.engine.runner import RunSpec, run_experiment
-from bbn.world.schedules import SingleChange
-from bbn.analysis.sweep_grid import GRIDS, Sweep, default_sweeps
+from bbn.analysis import robustness, sweeps
 from bbn.analysis.sweep_files import SWEEP_METRICS, SweepResult, load_sweep, sweep_paths
+from bbn.analysis.sweep_grid import GRIDS, Sweep, default_sweeps
 from bbn.analysis.sweeps import run_batch, run_cell, run_sweeps
+from bbn.engine.runner import RunSpec, run_experiment
+from bbn.report import figures
+from bbn.world.schedules import SingleChange
 
 TINY = dict(n_runs=2, n_steps=60, change_step=30, period=20)
 

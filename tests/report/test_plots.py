@@ -7,12 +7,12 @@ import sys
 import matplotlib
 import numpy as np
 import pytest
-from matplotlib.figure import Figure
 from matplotlib.colors import to_rgb
+from matplotlib.figure import Figure
 from matplotlib.layout_engine import PlaceHolderLayoutEngine
 
-from bbn.report import plots, style, world_plots
 from bbn.agents import ALL_AGENTS, PAPER_AGENTS
+from bbn.report import plots, style, world_plots
 from bbn.world.mdp import TabularMDP, policy_iteration
 
 

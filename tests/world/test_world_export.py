@@ -5,9 +5,9 @@ import numpy as np
 from bbn.cli import main
 from bbn.engine.config import ExperimentConfig
 from bbn.engine.experiments import run, world_path
+from bbn.engine.runner import RunSpec, run_experiment, worlds_for_runs
 from bbn.world.gridworld import GridConfig
 from bbn.world.mdp import load_world
-from bbn.engine.runner import RunSpec, run_experiment, worlds_for_runs
 
 
 def _arrays(path):

@@ -19,7 +19,7 @@ from dataclasses import dataclass, fields
 from typing import Any, Callable, cast
 
 from .base import AgentConfig, CountModel, describe_config
-from .bbn import BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, INDICES, register_index
+from .bbn import INDICES, BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, register_index
 from .klucb_agents import BBNKLUCBAgent, BBNKLUCBConfig, BBNNSKLUCBAgent, BBNNSKLUCBConfig
 from .planning import BEBAgent, EpsilonGreedyAgent, RMaxAgent, ZetaEBAgent, ZetaRMaxAgent
 from .planning_config import BEBConfig, EpsilonGreedyConfig, RMaxConfig, ZetaEBConfig, ZetaRMaxConfig

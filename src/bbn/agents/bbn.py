@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Callable, ClassVar, Literal
 
 import numpy as np
 
-from .equations import argmax_random, entropy_from_counts, ucb_index
 from .base import AgentConfig, CountModel, check_choice, check_nonneg, check_open_unit, check_run_lengths, run_values
+from .equations import argmax_random, entropy_from_counts, ucb_index
 
 __all__ = ["BBNConfig", "BBNNSConfig", "BBNAgent", "BBNNSAgent", "INDICES", "register_index", "resolve_index",
            "READINGS"]

@@ -47,9 +47,9 @@ unspecified ways.
 from __future__ import annotations
 
 import math
+import timeit
 
 import numpy as np
-import timeit
 
 __all__ = [
     "EPS",

@@ -56,9 +56,9 @@ from typing import Callable, ClassVar, Literal
 
 import numpy as np
 
-from .klucb import klucb_index
 from .base import AgentConfig, check_choice, check_nonneg, per_run_fields, run_values
 from .bbn import BBNAgent, BBNConfig, BBNNSAgent, BBNNSConfig, register_index, resolve_index
+from .klucb import klucb_index
 
 __all__ = [
     "DEFAULT_Q_BOUNDS",

@@ -22,6 +22,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from .base import CountModel, check_run_lengths, run_values
 from .equations import (
     argmax_random,
     beb_reward,
@@ -30,9 +31,8 @@ from .equations import (
     zeta_from_counts,
     zeta_rmax_reward,
 )
-from .base import CountModel, check_run_lengths, run_values
-from .planning_config import BEBConfig, PlanningConfig, RMaxConfig, ZetaEBConfig, ZetaConfig
 from .planners import PolicyIteration, value_iteration
+from .planning_config import BEBConfig, PlanningConfig, RMaxConfig, ZetaConfig, ZetaEBConfig
 
 __all__ = [
     "PlanningAgent",

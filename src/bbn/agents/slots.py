@@ -28,7 +28,7 @@ import numpy as np
 from ..world.mdp import TabularMDP
 from ..world.slots import SlotWorld
 from . import AgentSpec, make_agent
-from .base import CountModel, successor_table, check_run_lengths, per_run_fields
+from .base import CountModel, check_run_lengths, per_run_fields, successor_table
 from .bbn import BBNArrays, BBNConfig
 from .equations import argmax_random, zeta_from_counts, zeta_rmax_reward
 from .planning_config import ZetaRMaxConfig

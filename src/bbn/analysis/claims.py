@@ -34,15 +34,27 @@ from typing import Any, Callable, Mapping, Sequence, cast
 import numpy as np
 import pandas as pd
 
-from . import stats
-from .metrics import METRIC_REGISTRY
-from .metrics import (RECOVERY_BASELINE, RECOVERY_MARGIN, T_EARLY, WINDOW_AFTER_CHANGE, Metric,
-                      change_windows)
 from ..engine.config import EXPERIMENTS
 from ..engine.experiments import load
+from . import stats
+from .metrics import (
+    METRIC_REGISTRY,
+    Metric,
+)
 from .robustness import robustness_from_files
-from .verdicts import (ALPHA, BASELINES, CLAIMS, N_RESAMPLES, PENDING, POWER, VARIANTS, VERDICT_RULE, ClaimSpec,
-                       Part, combine_verdicts, part_verdict)
+from .verdicts import (
+    ALPHA,
+    BASELINES,
+    CLAIMS,
+    N_RESAMPLES,
+    PENDING,
+    POWER,
+    VARIANTS,
+    ClaimSpec,
+    Part,
+    combine_verdicts,
+    part_verdict,
+)
 
 __all__ = [
     "CLAIM_METRICS",

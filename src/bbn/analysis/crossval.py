@@ -29,12 +29,11 @@ import numpy as np
 import pandas as pd
 
 from .. import io
-from ..agents import CONVENTIONS
-from .claims import SUMMARY_PREFIX, summarise
+from ..agents import CONVENTIONS, make_config
 from ..engine.config import ExperimentConfig
 from ..engine.experiments import load, run
+from .claims import SUMMARY_PREFIX, summarise
 from .stats import bootstrap_ci_mean_diff, permutation_test_mean_diff
-from ..agents import make_config
 
 __all__ = [
     "re23_dir",

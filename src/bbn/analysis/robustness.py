@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 
 from ..engine.config import EXPERIMENTS
-from .sweep_grid import GRIDS, Sweep
 from .sweep_files import SweepResult
+from .sweep_grid import GRIDS, Sweep
 from .sweeps import load_sweep_file
 
 __all__ = ["robustness_table", "ROBUSTNESS_RULE", "VERDICT_METRICS", "NOISE_SEMS", "robustness_verdict",

@@ -35,17 +35,16 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
+from joblib import Parallel, delayed
+from tqdm.auto import tqdm
 
-from . import claims as cl
-from .. import io
 from ..engine.config import EXPERIMENTS, ExperimentConfig
 from ..engine.experiments import data_paths, load, run
+from . import claims as cl
 from .alternatives import AGENTS, ALTERNATIVES, C8_YARDSTICKS, DEFAULT, Alternative
 from .robustness import VERDICT_METRICS, local_verdict, robustness_table, robustness_verdict
 from .sweep_grid import GRIDS
 from .sweeps import load_sweep_file
-from joblib import Parallel, delayed
-from tqdm.auto import tqdm
 
 __all__ = [
     "VERDICT_CODES",

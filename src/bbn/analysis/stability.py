@@ -45,20 +45,20 @@ import hashlib
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 from joblib import Parallel, delayed
 
-from . import claims as cl
 from .. import io
 from ..engine.config import EXPERIMENTS, ExperimentConfig
 from ..engine.experiments import check_resources, compute, data_paths, experiment_cached, load, summary_id
 from ..engine.runner import worlds_for_runs
 from ..world.gridworld import GridConfig
 from ..world.mdp import save_world, world_arrays
-from .sensitivity import VERDICT_CODES, c_map_variants, config_from_meta
+from . import claims as cl
+from .sensitivity import c_map_variants, config_from_meta
 from .verdicts import BASELINES, N_RESAMPLES, N_RESAMPLES_QUICK
 
 __all__ = ["STUDIES", "FRAGILE_SHARE", "StabilityConfig", "study_agents", "seeds_config", "worlds_config",

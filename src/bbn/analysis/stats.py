@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, stats
 
-from .curves import check_int_in, cumulative_at
+from .curves import check_int_in
 
 __all__ = [ "a12", "bootstrap_ci_mean_diff",
     "brown_forsythe", "compare", "compare_family",

@@ -64,10 +64,10 @@ from tqdm.auto import tqdm
 from .. import default_interrupt, io
 from ..agents import REGISTRY
 from ..engine.config import ExperimentConfig
-from ..engine.experiments import world_shape, compute, estimate_memory
+from ..engine.experiments import compute, estimate_memory, world_shape
 from .metrics import METRIC_REGISTRY
+from .sweep_files import SWEEP_METRICS, SweepResult, save_sweep, sweep_cached, sweep_from_arrays
 from .sweep_grid import Sweep, default_sweeps
-from .sweep_files import SWEEP_METRICS, SweepResult, sweep_from_arrays, save_sweep, sweep_cached
 
 __all__ = [
     "run_cell",

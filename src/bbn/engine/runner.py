@@ -21,11 +21,11 @@ from typing import Any, Sequence, cast, overload
 import numpy as np
 
 from ..agents import Agent, AgentConfig
+from ..agents.slots import check_slot_run, make_world_agent
 from ..world.gridworld import GridConfig, make_gridworld
-from ..world.mdp import ArrayWorld, TabularMDP, expected_reward, policy_evaluation, policy_iteration
+from ..world.mdp import TabularMDP, expected_reward, policy_evaluation, policy_iteration
 from ..world.schedules import Schedule, Stationary
 from ..world.slots import SlotWorld
-from ..agents.slots import check_slot_run, make_world_agent
 from .config import ExperimentConfig
 
 __all__ = ["seed_sequence", "run_experiment", "RunResult", "RunSpec", "STREAMS", "worlds_for_runs"]

@@ -30,14 +30,42 @@ import tempfile
 from pathlib import Path
 from typing import Mapping, NamedTuple
 
-from .files import (ARRAYS_HASH_KEY, arrays_hash, atomic_write_bytes,
-                    atomic_write_npz, atomic_write_text, canonical_json, file_sha256, warn)
-from .resources import (CODE_PATHS, available_memory, check_memory, check_room, code_state,
-                        format_bytes, package_versions, platform_info)
+from .files import (
+    ARRAYS_HASH_KEY,
+    arrays_hash,
+    atomic_write_bytes,
+    atomic_write_npz,
+    atomic_write_text,
+    canonical_json,
+    file_sha256,
+    warn,
+)
+from .resources import (
+    CODE_PATHS,
+    available_memory,
+    check_memory,
+    check_room,
+    code_state,
+    format_bytes,
+    package_versions,
+    platform_info,
+)
 from .resources import provenance as _provenance
-from .results import (CONTENT_HASH_KEY, EXTRA_HASH_KEY, DamagedResult, MissingResult, StaleResult,
-                      UnverifiedResult, content_hash, read_json_result, read_result, result_lock, verified,
-                      write_json_result, write_result)
+from .results import (
+    CONTENT_HASH_KEY,
+    EXTRA_HASH_KEY,
+    DamagedResult,
+    MissingResult,
+    StaleResult,
+    UnverifiedResult,
+    content_hash,
+    read_json_result,
+    read_result,
+    result_lock,
+    verified,
+    write_json_result,
+    write_result,
+)
 from .source import import_closure, normalised_source, source_hash
 
 __all__ = [

@@ -13,6 +13,7 @@ from typing import Any, Mapping, cast
 
 import numpy as np
 
+
 def tmp_write(path: Path, write) -> Path:
     """`write(fh)` into a new temporary file beside `path` (flushed to disk, the umask's
     permissions): the first half of every atomic write here; the caller renames it."""

@@ -26,6 +26,7 @@ import numpy as np
 
 from .files import ARRAYS_HASH_KEY, arrays_hash, atomic_write_text, canonical_json, tmp_write, warn
 
+
 class UnverifiedResult(ValueError):
     """A result file that cannot be used as it is; ``path`` names it, ``reason`` says why."""
 

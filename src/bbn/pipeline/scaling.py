@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from .. import io
-from .cache import step_config_hash, machine_info, step_meta, step_source_hash
+from .cache import machine_info, step_config_hash, step_meta, step_source_hash
 
 
 @dataclass(frozen=True)

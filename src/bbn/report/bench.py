@@ -37,10 +37,10 @@ from .. import io  # noqa: E402
 from ..agents import ALL_AGENTS, REGISTRY  # noqa: E402
 from ..agents.planners import kernels  # noqa: E402
 from ..agents.planning import PlanningAgent  # noqa: E402
+from ..analysis.sweep_grid import GRIDS, Sweep  # noqa: E402
+from ..analysis.sweeps import run_batch  # noqa: E402
 from ..engine.config import EXPERIMENTS, ExperimentConfig  # noqa: E402
 from ..engine.runner import RunSpec, run_experiment  # noqa: E402
-from ..analysis.sweep_grid import GRIDS, Sweep
-from ..analysis.sweeps import run_batch
 
 __all__ = ["agent_steps_per_second", "experiment_wall_time", "scratch_copy", "bench_figures", "main"]
 

@@ -19,15 +19,14 @@ from matplotlib.ticker import NullFormatter
 from scipy import stats as st
 
 from ..analysis import crossval
-from ..analysis.verdicts import PENDING, VERDICTS
 from ..analysis.claims import ClaimResult
 from ..analysis.metrics import METRIC_REGISTRY
-from ..analysis.sensitivity import verdict_cell
 from ..analysis.robustness import VERDICT_METRICS
+from ..analysis.sensitivity import verdict_cell
 from ..analysis.sweep_files import SweepResult
+from ..analysis.verdicts import PENDING, VERDICTS
 from ..engine.config import EXPERIMENTS
-from .style import agent_style, style
-from .style import wrap_text
+from .style import agent_style, style, wrap_text
 
 __all__ = ["VERDICT_COLORS", "FOREST_MARKS", "forest_figure", "verdict_grid_figure", "c_map_figure", "plot_heatmap", "heatmap_figure",
            "crossval_figure", "scaling_figure"]

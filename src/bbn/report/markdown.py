@@ -13,15 +13,22 @@ import pandas as pd
 
 from .. import io
 from ..analysis import curves
-from ..analysis.verdicts import BASELINES, CLAIMS, N_RESAMPLES, ROBUSTNESS_CLAIM, VARIANTS, VERDICT_RULE
-from ..analysis.claims import (CLAIM_METRICS, ClaimResult, expected_text, parts_summary, decide_claims,
-                               decide_robustness, load_data)
+from ..analysis.alternatives import ALTERNATIVES, C8_YARDSTICKS, DEFAULT, PENDING_ALTERNATIVES, Alternative
+from ..analysis.claims import (
+    CLAIM_METRICS,
+    ClaimResult,
+    decide_claims,
+    decide_robustness,
+    expected_text,
+    load_data,
+    parts_summary,
+)
 from ..analysis.metrics import RECOVERY_BASELINE, RECOVERY_MARGIN
 from ..analysis.robustness import ROBUSTNESS_RULE, VERDICT_METRICS
-from ..analysis.alternatives import ALTERNATIVES, C8_YARDSTICKS, DEFAULT, PENDING_ALTERNATIVES, Alternative
-from ..analysis.sensitivity import JOINT_CLAIMS, VERDICT_CODES, verdict_cell, decide_c8, joint_answer, joint_table
+from ..analysis.sensitivity import JOINT_CLAIMS, VERDICT_CODES, decide_c8, joint_answer, joint_table, verdict_cell
 from ..analysis.stability import FRAGILE_SHARE
 from ..analysis.stability_tables import CLAIM_PART, Stability, is_fragile, load_stability
+from ..analysis.verdicts import BASELINES, CLAIMS, N_RESAMPLES, ROBUSTNESS_CLAIM, VARIANTS, VERDICT_RULE
 
 __all__ = ["claims_markdown", "write_claims_markdown", "sensitivity_markdown", "write_sensitivity_markdown",
            "c_map_markdown", "write_c_map_markdown"]
@@ -80,10 +87,10 @@ def claims_markdown(
          "`tests/analysis/test_claims.py` regenerates this file and compares it byte for byte.", "", _GLOSSARY, ""]
     L += _data_section(data, metas)
     L += ["", "## Verdict rule (stated before the numbers)", "", VERDICT_RULE.rstrip(), ""]
-    L += [f"Which BBN: `bbn` (eq. 5) gives the primary row of every claim. In the two non-stationary "
-          f"settings, `bbn-ns` (eq. 6) gives a secondary row, because the paper defines eq. 6 for "
-          f"non-stationary worlds but does not say which variant its figures show. Secondary metric rows "
-          f"use the same parts on another reasonable metric. Only the primary row gives the claim's verdict.", ""]
+    L += ["Which BBN: `bbn` (eq. 5) gives the primary row of every claim. In the two non-stationary "
+          "settings, `bbn-ns` (eq. 6) gives a secondary row, because the paper defines eq. 6 for "
+          "non-stationary worlds but does not say which variant its figures show. Secondary metric rows "
+          "use the same parts on another reasonable metric. Only the primary row gives the claim's verdict.", ""]
     L += ["## C8's rule (robustness, decided from the hyper-parameter sweeps)", "", ROBUSTNESS_RULE.rstrip(), ""]
     L += _c8_dependence(c8)
     L += ["## Metrics (one value per run)", ""]

@@ -39,7 +39,7 @@ from matplotlib.ticker import MaxNLocator
 from scipy import stats
 
 from .. import io
-from .style import CHANGE_COLOR, LABELS, wrap_text, agent_style, style
+from .style import CHANGE_COLOR, LABELS, agent_style, style, wrap_text
 
 __all__ = [
     "mean_band",

@@ -17,7 +17,6 @@ import zlib
 from dataclasses import dataclass
 from typing import Iterator
 
-import matplotlib
 import matplotlib.style
 
 __all__ = ["OKABE_ITO", "AgentStyle", "AGENT_STYLES", "agent_style", "style", "LABELS"]

@@ -12,7 +12,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 
 from ..world.gridworld import MOVES, intended_cell
-from .style import wrap_text, style
+from .style import style, wrap_text
 
 __all__ = ["world_panel", "world_figure"]
 

@@ -14,7 +14,7 @@ the intended move is always the most likely outcome.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -24,7 +24,7 @@ __all__ = ["KERNELS", "solve", "matvec"]
 # name for it; when its layout changes, `solve` falls back to np.linalg.solve, and
 # tests/world/test_kernels.py pins that both give identical bits.
 try:
-    from numpy.linalg import _umath_linalg
+    from numpy.linalg import _umath_linalg  # noqa: PLC2701 (no public name: see above)
 
     _GUFUNC_SOLVE: Callable[..., Any] | None = _umath_linalg.solve
 except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
