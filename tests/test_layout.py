@@ -24,7 +24,6 @@ OPTIONAL: frozenset[str] = frozenset()
 
 #: Function-level imports kept on purpose: (module, imported) -> reason.
 LAZY = {
-    ("bbn.cli", "numpy"): "`python -m bbn --help` and argument errors answer before numpy loads",
     ("bbn.io.resources", "scipy"): "only the environment record needs scipy's version; io loads at CLI start",
     ("bbn.engine.runner", "tqdm.auto"): "progress bars only when asked for, in a try (the run loop runs without)",
     ("bbn.agents.slots", "scipy.sparse"): "only the slot zeta-R-Max planner needs sparse matrices",

@@ -271,7 +271,6 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _cmd_world(args: argparse.Namespace) -> int:
-
     from .engine.runner import worlds_for_runs
     from .world.gridworld import GridConfig
     from .world.mdp import policy_iteration, save_world

@@ -7,6 +7,7 @@ import pytest
 
 from bbn import io
 from bbn.analysis import claims as cl
+from bbn.analysis.metrics import change_windows
 from bbn.analysis import verdicts
 from bbn.engine.config import EXPERIMENTS
 from bbn.report import markdown
@@ -199,8 +200,8 @@ def test_metrics_by_hand():
 
 
 def test_periodic_windows_and_spread():
-    assert cl.change_windows([200, 400, 600], 700) == [(200, 400), (400, 600), (600, 700)]
-    assert cl.change_windows([900], 1000) == [(900, 1000)]
+    assert change_windows([200, 400, 600], 700) == [(200, 400), (400, 600), (600, 700)]
+    assert change_windows([900], 1000) == [(900, 1000)]
     reward = np.zeros((1, 3, 700))
     reward[0, :, 200] = [1.0, 2.0, 6.0]  # first window only
     reward[0, :, 650] = 3.0  # last window

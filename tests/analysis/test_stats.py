@@ -15,21 +15,21 @@ R = np.array([[1.0, 2.0, 3.0], [0.0, 1.0, 1.0]])
 
 # ------------------------------------------------------------- summary metrics
 def test_cumulative_at():
-    np.testing.assert_allclose(stats.cumulative_at(R, 1), [1.0, 0.0])
-    np.testing.assert_allclose(stats.cumulative_at(R, 2), [3.0, 1.0])
-    np.testing.assert_allclose(stats.cumulative_at(R, 3), [6.0, 2.0])
+    np.testing.assert_allclose(curves.cumulative_at(R, 1), [1.0, 0.0])
+    np.testing.assert_allclose(curves.cumulative_at(R, 2), [3.0, 1.0])
+    np.testing.assert_allclose(curves.cumulative_at(R, 3), [6.0, 2.0])
 
 
 @pytest.mark.parametrize("t", [0, 4, -1, 1.5])
 def test_cumulative_at_bad_t(t):
     with pytest.raises(ValueError, match="`t`"):
-        stats.cumulative_at(R, t)
+        curves.cumulative_at(R, t)
 
 
 def test_bad_shape_names_parameter():
     msg = r"`reward` must be a non-empty 2-D array \(runs, steps\)"
     with pytest.raises(ValueError, match=msg):
-        stats.cumulative_at(np.ones(3), 1)
+        curves.cumulative_at(np.ones(3), 1)
     with pytest.raises(ValueError, match="`values`"):
         curves.final_value(np.ones((2, 2, 2)))
     with pytest.raises(ValueError, match="`error`.*finite"):

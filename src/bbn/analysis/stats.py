@@ -1,4 +1,4 @@
-"""Two-sample comparisons for RL experiments (and, re-exported, the per-run metrics of `curves`).
+"""Two-sample comparisons for RL experiments (the per-run metrics they compare are in `curves`).
 
 Raw per-step data are arrays shaped ``(n_runs, n_steps)`` (one row per
 independent run).  Summary metrics (`bbn.analysis.curves`) reduce them to ``(n_runs,)``;
@@ -7,6 +7,7 @@ comparison functions take two such independent samples ``a`` and ``b``.
 Examples
 --------
 >>> import numpy as np
+>>> from bbn.analysis.curves import cumulative_at
 >>> reward = np.array([[1.0, 2.0, 3.0], [0.0, 1.0, 1.0]])
 >>> cumulative_at(reward, 2)
 array([3., 1.])
