@@ -54,8 +54,19 @@ def test_world_command_and_running_on_a_world_file(tmp_path, capsys):
     assert rc == 0 and "V*(start)" in out
     with np.load(world) as f:
         assert {"P", "R", "start", "horizon", "V_star"} <= set(f.files)
-    rc, _, err = run_main(capsys, "run", "periodic-change", "--quick", "--agents", "bbn",
-                          "--world", str(world), "--out", str(tmp_path / "d"), "--quiet")
+    rc, _, err = run_main(
+        capsys,
+        "run",
+        "periodic-change",
+        "--quick",
+        "--agents",
+        "bbn",
+        "--world",
+        str(world),
+        "--out",
+        str(tmp_path / "d"),
+        "--quiet",
+    )
     assert rc == 0, err
 
 
@@ -120,8 +131,9 @@ def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, argv, ne
 def test_malformed_world_files(tmp_path, capsys):
     for name, needle in _bad_worlds(tmp_path).items():
         out_dir = tmp_path / f"out-{name}"
-        rc, _, err = run_main(capsys, "run", "stationary", "--quick", "--world", str(tmp_path / name),
-                              "--out", str(out_dir))
+        rc, _, err = run_main(
+            capsys, "run", "stationary", "--quick", "--world", str(tmp_path / name), "--out", str(out_dir)
+        )
         assert rc == 2, name
         assert len(err.strip().splitlines()) == 1 and needle in err and "`--world`" in err, (name, err)
         assert not out_dir.exists() or not any(out_dir.iterdir())
@@ -135,8 +147,9 @@ def test_unwritable_output_directory(tmp_path, capsys):
 
 
 def test_no_traceback_through_the_real_entry_point(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "bbn", "run", "stationary", "--steps", "0"],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "bbn", "run", "stationary", "--steps", "0"], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
@@ -152,7 +165,9 @@ def _agent_block(out: str, name: str) -> str:
 def test_agents_shows_the_defaults_an_agent_is_registered_with(capsys, monkeypatch):
     from bbn.agents import REGISTRY, AgentSpec, BBNAgent, BBNConfig
 
-    spec = AgentSpec(BBNConfig, BBNAgent, "BBN at C = 2 with the KL-UCB index", defaults=(("C", 2.0), ("index", "kl-ucb")))
+    spec = AgentSpec(
+        BBNConfig, BBNAgent, "BBN at C = 2 with the KL-UCB index", defaults=(("C", 2.0), ("index", "kl-ucb"))
+    )
     monkeypatch.setitem(REGISTRY, "bbn-c2", spec)
     rc, out, _ = run_main(capsys, "agents")
     block = _agent_block(out, "bbn-c2")
@@ -193,8 +208,9 @@ def test_a_quick_run_leaves_the_committed_data_byte_identical(project, capsys):
 
 def test_another_config_goes_to_its_own_build_folder(project, capsys):
     before = _tree(project / "data")
-    rc, out, err = run_main(capsys, "run", "stationary", "--runs", "2", "--steps", "20", "--agents", "bbn",
-                            "--root", str(project))
+    rc, out, err = run_main(
+        capsys, "run", "stationary", "--runs", "2", "--steps", "20", "--agents", "bbn", "--root", str(project)
+    )
     assert rc == 0, err
     (npz,) = (project / "build" / "runs").glob("stationary-*/stationary.npz")
     meta = json.loads(npz.with_suffix(".json").read_text())
@@ -224,8 +240,21 @@ def test_a_relative_world_is_read_from_the_working_directory_not_from_root(tmp_p
         assert main(["world", "--seed", str(seed), "--out", str(folder / "w.npz")]) == 0
     capsys.readouterr()
     monkeypatch.setenv("BBN_ROOT", str(old_root))  # the root before --root is applied holds a w.npz too
-    run = ("run", "stationary", "--runs", "2", "--steps", "20", "--agents", "bbn", "--world", "w.npz",
-           "--root", str(root), "--quiet")
+    run = (
+        "run",
+        "stationary",
+        "--runs",
+        "2",
+        "--steps",
+        "20",
+        "--agents",
+        "bbn",
+        "--world",
+        "w.npz",
+        "--root",
+        str(root),
+        "--quiet",
+    )
     monkeypatch.chdir(here)
     assert run_main(capsys, *run)[0] == 0
     (side,) = (root / "build" / "runs").glob("stationary-*/stationary.json")

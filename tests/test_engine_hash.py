@@ -45,14 +45,26 @@ def test_the_copy_hashes_like_the_package(pkg):
     assert CFG.source_hash(pkg) == CFG.source_hash()
 
 
-@pytest.mark.parametrize("module, old, new", [
-    ("engine/runner.py", '"""The one run loop', '"""The single run loop'),  # a module docstring
-    ("engine/config.py", '"""Setting i, ii or iii of the paper\'s section 5."""', '"""The setting."""'),  # a field's
-    ("agents/planners.py", '"""(Q, sweeps): value iteration', '"""(Q, sweeps): plain value iteration'),  # a function's
-    ("engine/runner.py", "\n\n", "\n\n# a new comment\n\n"),
-    ("agents/planners.py", "  # evaluations, solves", "  # counts of evaluations and solves"),
-    ("agents/bbn.py", "import numpy as np\n", "import numpy as np  # arrays\n\n\n"),  # layout
-], ids=["module-docstring", "field-docstring", "function-docstring", "new-comment", "edited-comment", "layout"])
+@pytest.mark.parametrize(
+    "module, old, new",
+    [
+        ("engine/runner.py", '"""The one run loop', '"""The single run loop'),  # a module docstring
+        (
+            "engine/config.py",
+            '"""Setting i, ii or iii of the paper\'s section 5."""',
+            '"""The setting."""',
+        ),  # a field's
+        (
+            "agents/planners.py",
+            '"""(Q, sweeps): value iteration',
+            '"""(Q, sweeps): plain value iteration',
+        ),  # a function's
+        ("engine/runner.py", "\n\n", "\n\n# a new comment\n\n"),
+        ("agents/planners.py", "  # evaluations, solves", "  # counts of evaluations and solves"),
+        ("agents/bbn.py", "import numpy as np\n", "import numpy as np  # arrays\n\n\n"),  # layout
+    ],
+    ids=["module-docstring", "field-docstring", "function-docstring", "new-comment", "edited-comment", "layout"],
+)
 def test_a_docstring_or_comment_edit_reuses_the_cache(pkg, module, old, new):
     base = CFG.source_hash(pkg)
     text = (pkg / module).read_text()
@@ -61,13 +73,17 @@ def test_a_docstring_or_comment_edit_reuses_the_cache(pkg, module, old, new):
     assert CFG.source_hash(pkg) == base
 
 
-@pytest.mark.parametrize("module, old, new", [
-    ("engine/experiments.py", "_MODEL_COPIES = 8", "_MODEL_COPIES = 9"),  # a constant of an engine module
-    ("engine/runner.py", '"env": 1,', '"env": 5,'),
-    ("agents/compiled.py", "EPS = 2.0**-52", "EPS = 2.0**-51"),  # the compiled planner of the baselines
-    ("world/mdp.py", "\n\ndef ", "\n\nEXTRA = 1\n\n\ndef "),
-    ("io/files.py", "\n\ndef ", "\n\nEXTRA = 1\n\n\ndef "),
-], ids=["experiments-constant", "runner-constant", "planner", "world", "io"])
+@pytest.mark.parametrize(
+    "module, old, new",
+    [
+        ("engine/experiments.py", "_MODEL_COPIES = 8", "_MODEL_COPIES = 9"),  # a constant of an engine module
+        ("engine/runner.py", '"env": 1,', '"env": 5,'),
+        ("agents/compiled.py", "EPS = 2.0**-52", "EPS = 2.0**-51"),  # the compiled planner of the baselines
+        ("world/mdp.py", "\n\ndef ", "\n\nEXTRA = 1\n\n\ndef "),
+        ("io/files.py", "\n\ndef ", "\n\nEXTRA = 1\n\n\ndef "),
+    ],
+    ids=["experiments-constant", "runner-constant", "planner", "world", "io"],
+)
 def test_a_code_edit_the_experiment_can_run_changes_the_hash(pkg, module, old, new):
     base = CFG.source_hash(pkg)
     text = (pkg / module).read_text()
@@ -79,9 +95,23 @@ def test_a_code_edit_the_experiment_can_run_changes_the_hash(pkg, module, old, n
 def test_every_module_an_experiment_can_run_is_hashed_and_no_other(pkg):
     base = CFG.source_hash(pkg)
     closure = set(io.import_closure(["bbn.engine.experiments"], pkg))
-    for must in ("bbn.engine.experiments", "bbn.engine.runner", "bbn.io", "bbn.io.files", "bbn.io.results",
-                 "bbn.agents", "bbn.agents.bbn", "bbn.agents.planning", "bbn.agents.planners", "bbn.agents.slots",
-                 "bbn.agents.klucb", "bbn.world.mdp", "bbn.world.gridworld", "bbn.world.schedules", "bbn.world.slots"):
+    for must in (
+        "bbn.engine.experiments",
+        "bbn.engine.runner",
+        "bbn.io",
+        "bbn.io.files",
+        "bbn.io.results",
+        "bbn.agents",
+        "bbn.agents.bbn",
+        "bbn.agents.planning",
+        "bbn.agents.planners",
+        "bbn.agents.slots",
+        "bbn.agents.klucb",
+        "bbn.world.mdp",
+        "bbn.world.gridworld",
+        "bbn.world.schedules",
+        "bbn.world.slots",
+    ):
         assert must in closure, must
     for never in ("bbn.cli", "bbn.report.plots", "bbn.analysis.claims", "bbn.analysis.sweeps", "bbn.pipeline.steps"):
         assert never not in closure, never
@@ -115,7 +145,9 @@ def test_the_other_results_hash_their_own_computation(pkg):
     report = io.source_hash(["bbn.report.plots"], pkg=pkg)
     _edit(pkg / "report" / "plots.py", "\n\ndef ", "\n\nEXTRA = 1\n\n\ndef ")
     assert io.source_hash(["bbn.report.plots"], pkg=pkg) != report
-    assert CFG.source_hash(pkg) == experiment_before and io.source_hash(["bbn.analysis.sweeps"], pkg=pkg) != sweeps_before
+    assert (
+        CFG.source_hash(pkg) == experiment_before and io.source_hash(["bbn.analysis.sweeps"], pkg=pkg) != sweeps_before
+    )
 
 
 # --- code registered from outside the package -------------------------------------------------------
@@ -203,8 +235,21 @@ def test_code_without_a_source_file_is_never_reused_by_another_object(monkeypatc
 # --- the cache itself, end to end ---------------------------------------------------------------------
 def test_a_run_is_reused_after_a_docstring_edit_and_recomputed_after_a_code_edit(pkg, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(pkg.parent)}  # the copy before the installed package
-    cmd = [sys.executable, "-m", "bbn", "run", "stationary", "--runs", "2", "--steps", "20", "--agents", "bbn",
-           "--out", str(tmp_path / "out")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "bbn",
+        "run",
+        "stationary",
+        "--runs",
+        "2",
+        "--steps",
+        "20",
+        "--agents",
+        "bbn",
+        "--out",
+        str(tmp_path / "out"),
+    ]
 
     def run() -> str:
         res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)

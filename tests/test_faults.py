@@ -197,8 +197,9 @@ def test_a_kill_between_the_two_renames_is_caught_on_reuse(tmp_path, capsys, mon
     assert same_arrays(arrays_of(tmp_path / "stationary.npz"), seed1)
 
 
-@pytest.mark.parametrize("exc", [KeyboardInterrupt, OSError(errno.ENOSPC, "No space left on device")],
-                         ids=["interrupt", "enospc"])
+@pytest.mark.parametrize(
+    "exc", [KeyboardInterrupt, OSError(errno.ENOSPC, "No space left on device")], ids=["interrupt", "enospc"]
+)
 @pytest.mark.parametrize("which", [1, 2], ids=["npz", "sidecar"])
 def test_a_failure_inside_the_writer_keeps_the_old_pair(good_result, capsys, monkeypatch, exc, which):
     out_dir, npz, original = good_result
@@ -208,9 +209,11 @@ def test_a_failure_inside_the_writer_keeps_the_old_pair(good_result, capsys, mon
     def tmp_write(path, write):
         calls.append(path)
         if len(calls) == which:
+
             def failing(fh):
                 fh.write(b"partial")
                 raise exc
+
             return real(path, failing)
         return real(path, write)
 
@@ -287,8 +290,10 @@ def test_two_concurrent_writer_processes_never_leave_a_mixed_pair(tmp_path):
 @pytest.mark.slow  # over ~10 s: not in the quick selection
 def test_two_concurrent_cli_runs_leave_a_verified_result(tmp_path):
     cmd = [sys.executable, "-m", "bbn", "run", "stationary", *TINY, "--out", str(tmp_path), "--quiet"]
-    procs = [subprocess.Popen([*cmd, "--seed", s], env=subprocess_env(), stderr=subprocess.PIPE, text=True)
-             for s in ("0", "1")]
+    procs = [
+        subprocess.Popen([*cmd, "--seed", s], env=subprocess_env(), stderr=subprocess.PIPE, text=True)
+        for s in ("0", "1")
+    ]
     for p in procs:
         assert p.wait(120) == 0, p.stderr.read()
     arrays, meta = experiments.load("stationary", tmp_path)  # verified: arrays and sidecar of one run
@@ -318,7 +323,7 @@ def _bad_values(kind, interval):
     lo, hi, lo_in, hi_in = parse_range(interval)
     bad = [math.nan, math.inf, -math.inf, float("1e400"), np.float64("nan"), "1", True, None, 1j]
     bad += [[[1.0]], [], ["1"], [True], [math.nan]]  # per-run values: 1-D, non-empty, numbers, finite
-    bad += [10 ** 400] if kind is float else [2.5, np.float64(3.0)]  # an int field takes integers only
+    bad += [10**400] if kind is float else [2.5, np.float64(3.0)]  # an int field takes integers only
     if math.isfinite(lo):
         bad.append(lo if not lo_in else lo - 1)
     if math.isfinite(hi):
@@ -348,22 +353,48 @@ def test_string_fields_reject_wrong_types_and_values(agent):
                 make_config(agent, **{f.name: value})
 
 
-@pytest.mark.parametrize("setting", ["bbn.C=inf", "bbn.C=1e400", "beb.beta=inf", "bbn.q_untried=nan", "rmax.m=nan",
-                                     "zeta-rmax.zeta_floor=-1", "zeta-eb.zeta_initial=-0.5"])
+@pytest.mark.parametrize(
+    "setting",
+    [
+        "bbn.C=inf",
+        "bbn.C=1e400",
+        "beb.beta=inf",
+        "bbn.q_untried=nan",
+        "rmax.m=nan",
+        "zeta-rmax.zeta_floor=-1",
+        "zeta-eb.zeta_initial=-0.5",
+    ],
+)
 def test_cli_rejects_non_finite_and_negative_settings(tmp_path, capsys, setting):
     agent = setting.split(".")[0]
-    rc, _, err = bbn(capsys, "run", "stationary", "--runs", "2", "--steps", "20", "--agents", agent,
-                     "--set", setting, "--out", tmp_path / "o")
+    rc, _, err = bbn(
+        capsys,
+        "run",
+        "stationary",
+        "--runs",
+        "2",
+        "--steps",
+        "20",
+        "--agents",
+        agent,
+        "--set",
+        setting,
+        "--out",
+        tmp_path / "o",
+    )
     assert rc == 2 and f"`{setting.split('.')[1].split('=')[0]}`" in one_line(err)
     assert not (tmp_path / "o").exists() or files(tmp_path / "o") == []
 
 
-@pytest.mark.parametrize("argv,needle", [
-    (("--red", "6,7,6"), "`--red` lists a cell twice"),
-    (("--out", ""), "`--out` must not be empty"),
-    (("--seed", "-1"), "`--seed` must be a non-negative integer"),
-    (("--world", ""), "`--world` must not be empty"),
-])
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (("--red", "6,7,6"), "`--red` lists a cell twice"),
+        (("--out", ""), "`--out` must not be empty"),
+        (("--seed", "-1"), "`--seed` must be a non-negative integer"),
+        (("--world", ""), "`--world` must not be empty"),
+    ],
+)
 def test_cli_rejects_bad_options(tmp_path, capsys, monkeypatch, argv, needle):
     monkeypatch.chdir(tmp_path)  # `--out ''` would mean the working directory
     if "--out" not in argv:
@@ -382,12 +413,15 @@ def _world(tmp_path, **change):
     return path
 
 
-@pytest.mark.parametrize("change,needle", [
-    ({"start": np.float64(1.5)}, "`start` must be an integer scalar"),
-    ({"horizon": np.float64(1.5)}, "`horizon` must be an integer scalar"),
-    ({"start": np.array([0, 1])}, "`start` must be an integer scalar"),
-    ("complex", "`P` must be a real array"),
-])
+@pytest.mark.parametrize(
+    "change,needle",
+    [
+        ({"start": np.float64(1.5)}, "`start` must be an integer scalar"),
+        ({"horizon": np.float64(1.5)}, "`horizon` must be an integer scalar"),
+        ({"start": np.array([0, 1])}, "`start` must be an integer scalar"),
+        ("complex", "`P` must be a real array"),
+    ],
+)
 def test_malformed_worlds_are_rejected_in_one_line(tmp_path, capsys, change, needle):
     if change == "complex":
         from bbn.world.gridworld import make_gridworld
@@ -424,7 +458,7 @@ def test_too_little_room_is_found_before_the_work(tmp_path, capsys, monkeypatch)
     assert rc == 2 and "`--out`" in one_line(err) and "free" in err and files(tmp_path) == []
 
 
-@pytest.mark.parametrize("argv", [("--steps", str(10 ** 12)), ("--runs", "100000")], ids=["steps-1e12", "runs-1e5"])
+@pytest.mark.parametrize("argv", [("--steps", str(10**12)), ("--runs", "100000")], ids=["steps-1e12", "runs-1e5"])
 def test_a_too_large_request_is_refused_before_allocating(tmp_path, capsys, monkeypatch, argv):
     monkeypatch.setattr(io.resources, "available_memory", lambda: 8 * 10**9)  # the same verdict on any machine
     monkeypatch.setattr(experiments, "run_experiment", lambda *a, **k: pytest.fail("allocated anyway"))
@@ -452,9 +486,15 @@ def _good_notebook(path):
     return path
 
 
-@pytest.mark.parametrize("content,needle", [("not a notebook", "is not a Jupyter notebook"),
-                                            ("{}", "is not a Jupyter notebook"),
-                                            (None, "no cell tagged `parameters`")], ids=["text", "empty-json", "untagged"])
+@pytest.mark.parametrize(
+    "content,needle",
+    [
+        ("not a notebook", "is not a Jupyter notebook"),
+        ("{}", "is not a Jupyter notebook"),
+        (None, "no cell tagged `parameters`"),
+    ],
+    ids=["text", "empty-json", "untagged"],
+)
 def test_bad_notebooks_are_refused_before_running(tmp_path, capsys, monkeypatch, content, needle):
     bad = tmp_path / "bad.ipynb"
     if content is None:
@@ -493,15 +533,24 @@ def test_ctrl_c_in_the_notebook_runner_exits_130(tmp_path, capsys, monkeypatch):
 
 
 # --- interrupts and pipes, as a user meets them -----------------------------------------------------
-@pytest.mark.parametrize("module,argv,delay", [
-    ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 0.3),  # loading
-    ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 1.5),  # computing
-    ("bbn.analysis.sweeps", ["--jobs", "2", "--quiet"], 2.5),  # the full sweeps: joblib workers are busy
-], ids=["bbn-loading", "bbn-computing", "bbn.analysis.sweeps-joblib"])
+@pytest.mark.parametrize(
+    "module,argv,delay",
+    [
+        ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 0.3),  # loading
+        ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 1.5),  # computing
+        ("bbn.analysis.sweeps", ["--jobs", "2", "--quiet"], 2.5),  # the full sweeps: joblib workers are busy
+    ],
+    ids=["bbn-loading", "bbn-computing", "bbn.analysis.sweeps-joblib"],
+)
 def test_sigint_exits_130_with_one_line_and_no_partial_file(tmp_path, module, argv, delay):
     out = tmp_path / "out"
-    p = subprocess.Popen([sys.executable, "-m", module, *argv, "--out", str(out)], env=subprocess_env(),
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", module, *argv, "--out", str(out)],
+        env=subprocess_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
@@ -509,14 +558,17 @@ def test_sigint_exits_130_with_one_line_and_no_partial_file(tmp_path, module, ar
     # signal can land while the interpreter itself is still starting the module
     assert p.returncode in (130, -signal.SIGINT), err
     assert len(err.strip().splitlines()) == 1 and "interrupted" in err, err
-    for npz in sorted(p for p in out.rglob("*.npz") if not p.name.endswith(".world.npz")) if out.exists() else []:  # only finished results (a sweep
+    for npz in (
+        sorted(p for p in out.rglob("*.npz") if not p.name.endswith(".world.npz")) if out.exists() else []
+    ):  # only finished results (a sweep
         io.read_result(npz, npz.with_suffix(".json"))  # done before the interrupt), each one verified
     assert not out.exists() or not [f for f in files(out) if f.endswith(".tmp")]
 
 
 def test_a_closed_pipe_ends_quietly():
-    p = subprocess.Popen([sys.executable, "-m", "bbn", "agents"], env=subprocess_env(),
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "bbn", "agents"], env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
     p.stdout.close()  # as `| head -0`: the reader is gone before the first line
     err = p.stderr.read().decode()
     assert p.wait(60) in (0, 141) and err == ""

@@ -39,15 +39,40 @@ def installed(tmp_path_factory):
     for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy2(REPO / name, src / name)
     dist = tmp / "dist"
-    _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation", "--no-index",
-          "--wheel-dir", str(dist), str(src)])
-    wheel, = dist.glob("bbn-*.whl")
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "--wheel-dir",
+            str(dist),
+            str(src),
+        ]
+    )
+    (wheel,) = dist.glob("bbn-*.whl")
 
     target = tmp / "venv"
     venv.create(target, with_pip=False)
     python = target / "bin" / "python"
-    _run([sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--no-deps", "--no-index",
-          str(wheel)])
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-index",
+            str(wheel),
+        ]
+    )
     site = Path(_run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"]).strip())
     (site / "zz_dependencies.pth").write_text(sysconfig.get_path("purelib") + "\n")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "BBN_ROOT", "VIRTUAL_ENV")}
@@ -56,8 +81,11 @@ def installed(tmp_path_factory):
 
 def test_the_wheel_runs_not_the_checkout(installed, tmp_path):
     python, _, site, env = installed
-    out = _run([str(python), "-c", "import bbn, bbn.io as io; print(bbn.__file__); print(io.paths().root)"],
-               cwd=tmp_path, env=env).splitlines()
+    out = _run(
+        [str(python), "-c", "import bbn, bbn.io as io; print(bbn.__file__); print(io.paths().root)"],
+        cwd=tmp_path,
+        env=env,
+    ).splitlines()
     assert Path(out[0]).is_relative_to(site), out[0]  # the installed package, not src/
     assert Path(out[1]) == tmp_path.resolve()  # not a repository: the current directory
     assert "site-packages" not in Path(out[1]).parts
@@ -67,8 +95,11 @@ def test_a_run_from_any_directory_writes_under_it(installed, tmp_path):
     _, bbn, site, env = installed
     work = tmp_path / "anywhere"
     work.mkdir()
-    _run([str(bbn), "run", "stationary", "--quick", "--agents", "bbn", "--runs", "2", "--steps", "40", "--quiet"],
-         cwd=work, env=env)
+    _run(
+        [str(bbn), "run", "stationary", "--quick", "--agents", "bbn", "--runs", "2", "--steps", "40", "--quiet"],
+        cwd=work,
+        env=env,
+    )
     (npz,) = (work / "build" / "runs").glob("stationary-*/stationary.npz")  # a non-default config: not data/
     meta = json.loads(npz.with_suffix(".json").read_text())
     assert meta["git_commit"] is None and meta["code_dirty"] is None  # no repository, none guessed from the install

@@ -38,8 +38,13 @@ def test_arrays_hash_sees_names_dtypes_shapes_and_values():
     a = {"x": np.arange(6.0)}
     h = io.arrays_hash(a)
     assert h == io.arrays_hash({"x": np.arange(6.0)})
-    for other in ({"y": np.arange(6.0)}, {"x": np.arange(6)}, {"x": np.arange(6.0).reshape(2, 3)},
-                  {"x": np.r_[np.arange(5.0), 6.0]}, {"x": np.arange(6.0), "z": np.zeros(0)}):
+    for other in (
+        {"y": np.arange(6.0)},
+        {"x": np.arange(6)},
+        {"x": np.arange(6.0).reshape(2, 3)},
+        {"x": np.r_[np.arange(5.0), 6.0]},
+        {"x": np.arange(6.0), "z": np.zeros(0)},
+    ):
         assert io.arrays_hash(other) != h
 
 

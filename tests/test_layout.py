@@ -16,8 +16,18 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "src" / "bbn"
 
 #: Rank of each layer (a module may import ranks <= its own).
-LAYERS = {"io": 0, "world": 1, "agents": 2, "engine": 3, "analysis": 4, "report": 5,
-          "pipeline": 6, "cli": 6, "__main__": 6, "": 6}
+LAYERS = {
+    "io": 0,
+    "world": 1,
+    "agents": 2,
+    "engine": 3,
+    "analysis": 4,
+    "report": 5,
+    "pipeline": 6,
+    "cli": 6,
+    "__main__": 6,
+    "": 6,
+}
 
 #: Dependencies the package does not require: imported where used (none at present).
 OPTIONAL: frozenset[str] = frozenset()
@@ -37,8 +47,14 @@ LAZY = {
     ("bbn.report.notebooks", "nbclient"): "as nbformat",
 }
 #: Top modules that load a layer only for the command or data step that needs it (CLI start).
-LAZY_TOP = {"bbn.cli", "bbn.pipeline", "bbn.pipeline.cache", "bbn.pipeline.steps", "bbn.pipeline.scaling",
-            "bbn.__main__"}
+LAZY_TOP = {
+    "bbn.cli",
+    "bbn.pipeline",
+    "bbn.pipeline.cache",
+    "bbn.pipeline.steps",
+    "bbn.pipeline.scaling",
+    "bbn.__main__",
+}
 
 
 def _module_name(path: Path) -> str:
@@ -66,8 +82,12 @@ def _imports(path: Path) -> list[tuple[str, bool, int]]:
                     mod = child.module or ""
                 if mod == "__future__":
                     continue
-                subs = [f"{mod}.{a.name}" for a in child.names if (PKG.parent / f"{mod}.{a.name}".replace(".", "/")).with_suffix(".py").is_file()
-                        or (PKG.parent / f"{mod}.{a.name}".replace(".", "/") / "__init__.py").is_file()]
+                subs = [
+                    f"{mod}.{a.name}"
+                    for a in child.names
+                    if (PKG.parent / f"{mod}.{a.name}".replace(".", "/")).with_suffix(".py").is_file()
+                    or (PKG.parent / f"{mod}.{a.name}".replace(".", "/") / "__init__.py").is_file()
+                ]
                 out.extend((m, in_function, child.lineno) for m in (subs or [mod]))
             visit(child, inner)
 
@@ -89,16 +109,24 @@ def test_every_module_has_a_layer():
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_imports_flow_one_way_down(module):
-    up = [(m, line) for m, _, line in _imports(MODULES[module])
-          if m.startswith("bbn.") and m in MODULES and _layer(m) > _layer(module)]
+    up = [
+        (m, line)
+        for m, _, line in _imports(MODULES[module])
+        if m.startswith("bbn.") and m in MODULES and _layer(m) > _layer(module)
+    ]
     assert not up, f"{module} imports a higher layer: {up}"
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_function_level_imports_are_optional_or_explained(module):
-    lazy = [(m, line) for m, inner, line in _imports(MODULES[module]) if inner
-            and not (module in LAZY_TOP and m.startswith("bbn"))
-            and m.split(".")[0] not in OPTIONAL and (module, m) not in LAZY]
+    lazy = [
+        (m, line)
+        for m, inner, line in _imports(MODULES[module])
+        if inner
+        and not (module in LAZY_TOP and m.startswith("bbn"))
+        and m.split(".")[0] not in OPTIONAL
+        and (module, m) not in LAZY
+    ]
     assert not lazy, f"{module}: move these imports to module level or explain them in LAZY: {lazy}"
 
 
@@ -112,7 +140,7 @@ def test_the_import_graph_has_no_cycle():
         state[m] = 1
         for n in sorted(graph[m]):
             if state.get(n) == 1:
-                raise AssertionError("import cycle: " + " -> ".join(path[path.index(n):] + [n]))
+                raise AssertionError("import cycle: " + " -> ".join(path[path.index(n) :] + [n]))
             if n not in state:
                 visit(n, path + [n])
         state[m] = 2
@@ -155,9 +183,12 @@ def test_no_module_imports_a_private_name_of_another():
     outside the package, the names of its ``__all__`` are imported from the package, never from
     the submodule that defines them; inside it, modules import from the defining submodule.
     (``import bbn.x as m; m._y`` is not an import of ``_y`` and is not checked here.)"""
-    private = [f"{_module_name(p)}:{line} imports {mod}.{name}"
-               for p in MODULES.values() for mod, name, line in _from_imports(p)
-               if mod.split(".")[0] == "bbn" and name.startswith("_") and name != "__version__"]
+    private = [
+        f"{_module_name(p)}:{line} imports {mod}.{name}"
+        for p in MODULES.values()
+        for mod, name, line in _from_imports(p)
+        if mod.split(".")[0] == "bbn" and name.startswith("_") and name != "__version__"
+    ]
     assert not private, "\n".join(private)
 
 
@@ -177,17 +208,28 @@ def test_names_of_a_package_api_are_imported_from_the_package():
 
 
 def _test_imports(path: Path) -> list[tuple[str, str, int]]:
-    return [(n.module or "", a.name, n.lineno) for n in ast.walk(ast.parse(path.read_text()))
-            if isinstance(n, ast.ImportFrom) and n.level == 0 for a in n.names]
+    return [
+        (n.module or "", a.name, n.lineno)
+        for n in ast.walk(ast.parse(path.read_text()))
+        if isinstance(n, ast.ImportFrom) and n.level == 0
+        for a in n.names
+    ]
 
 
 def test_no_unused_import_is_silenced_without_a_reason():
     """``noqa: F401`` keeps an unused import; a re-export has no place (see above), so every one
     left must say why in its comment."""
-    bare = [f"{_module_name(p)}:{i}" for p in MODULES.values()
-            for i, line in enumerate(p.read_text().splitlines(), 1)
-            if "noqa: F401" in line and not line.split("noqa: F401", 1)[1].strip(" ()")]
-    silenced = [f"{_module_name(p)}:{i}: {line.strip()}" for p in MODULES.values()
-                for i, line in enumerate(p.read_text().splitlines(), 1) if "noqa: F401" in line]
+    bare = [
+        f"{_module_name(p)}:{i}"
+        for p in MODULES.values()
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if "noqa: F401" in line and not line.split("noqa: F401", 1)[1].strip(" ()")
+    ]
+    silenced = [
+        f"{_module_name(p)}:{i}: {line.strip()}"
+        for p in MODULES.values()
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if "noqa: F401" in line
+    ]
     assert not bare, "\n".join(bare)
     assert not silenced, "\n".join(silenced)  # none is needed today

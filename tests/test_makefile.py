@@ -13,8 +13,9 @@ MAKEFILE = (REPO / "Makefile").read_text()
 
 
 def _make(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["make", "--no-print-directory", "-C", str(REPO), *args], capture_output=True,
-                          text=True, timeout=120)
+    return subprocess.run(
+        ["make", "--no-print-directory", "-C", str(REPO), *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def _dry(*args: str) -> str:
@@ -58,9 +59,25 @@ def test_quick_tests_are_the_tests_not_marked_slow():
 
 
 def test_the_slow_marker_is_registered_and_marks_the_notebooks_and_the_regeneration():
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:xdist", "--collect-only", "-m", "slow",
-                           "--strict-markers", "tests/report/test_notebooks.py", "tests/test_regeneration.py"],
-                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-p",
+            "no:xdist",
+            "--collect-only",
+            "-m",
+            "slow",
+            "--strict-markers",
+            "tests/report/test_notebooks.py",
+            "tests/test_regeneration.py",
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     ids = [line for line in proc.stdout.splitlines() if "::" in line]
     assert any("test_notebook_runs_in_quick_mode[00_world]" in i for i in ids)

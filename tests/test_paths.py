@@ -82,12 +82,14 @@ def test_paths_are_computed_from_the_rule(tmp_path):
     repo = _fake_repo(tmp_path)
     env = {k: v for k, v in os.environ.items() if k != "BBN_ROOT"}
     code = "from bbn import io; print(io.paths().root); print(io.paths().data); print(io.git_commit())"
-    lines = subprocess.run([sys.executable, "-c", code], cwd=repo / "notebooks", env=env, capture_output=True,
-                           text=True, check=True).stdout.splitlines()
+    lines = subprocess.run(
+        [sys.executable, "-c", code], cwd=repo / "notebooks", env=env, capture_output=True, text=True, check=True
+    ).stdout.splitlines()
     assert lines == [str(repo.resolve()), str(repo.resolve() / "data"), "unknown"]  # no git repository there
     env["BBN_ROOT"] = str(tmp_path / "chosen")
-    lines = subprocess.run([sys.executable, "-c", code], cwd=repo, env=env, capture_output=True,
-                           text=True, check=True).stdout.splitlines()
+    lines = subprocess.run(
+        [sys.executable, "-c", code], cwd=repo, env=env, capture_output=True, text=True, check=True
+    ).stdout.splitlines()
     assert lines[:2] == [str(tmp_path / "chosen"), str(tmp_path / "chosen" / "data")]
 
 
@@ -102,8 +104,22 @@ def test_git_commit_reads_the_resolved_repository(tmp_path):
 def test_cli_root_flag_writes_under_root(tmp_path, monkeypatch):
     monkeypatch.setenv("BBN_ROOT", str(io.paths().root))  # --root sets it: restored after the test
     root = tmp_path / "project"
-    rc = cli.main(["run", "stationary", "--quick", "--agents", "bbn", "--runs", "2", "--steps", "30", "--quiet",
-                   "--root", str(root)])
+    rc = cli.main(
+        [
+            "run",
+            "stationary",
+            "--quick",
+            "--agents",
+            "bbn",
+            "--runs",
+            "2",
+            "--steps",
+            "30",
+            "--quiet",
+            "--root",
+            str(root),
+        ]
+    )
     assert rc == 0
     (npz,) = (root / "build" / "runs").glob("stationary-*/stationary.npz")  # not the committed data/
     assert not (root / "data").exists()

@@ -14,13 +14,20 @@ from bbn.engine.config import ExperimentConfig
 from bbn.engine.experiments import run
 from bbn.pipeline.cache import step_meta
 
-GIT_ENV = {"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@example.org", "GIT_COMMITTER_NAME": "t",
-           "GIT_COMMITTER_EMAIL": "t@example.org", "GIT_CONFIG_GLOBAL": os.devnull, "GIT_CONFIG_SYSTEM": os.devnull}
+GIT_ENV = {
+    "GIT_AUTHOR_NAME": "t",
+    "GIT_AUTHOR_EMAIL": "t@example.org",
+    "GIT_COMMITTER_NAME": "t",
+    "GIT_COMMITTER_EMAIL": "t@example.org",
+    "GIT_CONFIG_GLOBAL": os.devnull,
+    "GIT_CONFIG_SYSTEM": os.devnull,
+}
 
 
 def _git(repo, *args):
-    return subprocess.run(["git", "-C", str(repo), *args], env={**os.environ, **GIT_ENV}, check=True,
-                          capture_output=True, text=True).stdout.strip()
+    return subprocess.run(
+        ["git", "-C", str(repo), *args], env={**os.environ, **GIT_ENV}, check=True, capture_output=True, text=True
+    ).stdout.strip()
 
 
 @pytest.fixture
@@ -28,8 +35,15 @@ def repo(tmp_path):
     """A git repository laid out as this one: code (src/, notebooks/, environment.txt,
     pyproject.toml) and outputs (data/, figures/, paper/), all committed."""
     repo = tmp_path / "checkout"
-    for rel in ("src/bbn/x.py", "notebooks/00_world.ipynb", "environment.txt", "pyproject.toml",
-                "data/stationary.json", "figures/fig.png", "paper/claims.md"):
+    for rel in (
+        "src/bbn/x.py",
+        "notebooks/00_world.ipynb",
+        "environment.txt",
+        "pyproject.toml",
+        "data/stationary.json",
+        "figures/fig.png",
+        "paper/claims.md",
+    ):
         (repo / rel).parent.mkdir(parents=True, exist_ok=True)
         (repo / rel).write_text(f"{rel}\n")
     (repo / ".gitignore").write_text("__pycache__/\n")
@@ -54,8 +68,10 @@ def test_regenerated_outputs_do_not_make_the_code_dirty(repo):
     assert state["code_dirty"] is False and state["git_commit"] == _git(repo, "rev-parse", "HEAD")
 
 
-@pytest.mark.parametrize("change", ["edit src", "edit notebook", "stage environment.txt", "edit pyproject.toml",
-                                    "new module", "delete module"])
+@pytest.mark.parametrize(
+    "change",
+    ["edit src", "edit notebook", "stage environment.txt", "edit pyproject.toml", "new module", "delete module"],
+)
 def test_a_change_of_the_code_makes_it_dirty(repo, change):
     if change == "edit src":
         (repo / "src" / "bbn" / "x.py").write_text("changed\n")
@@ -88,8 +104,7 @@ def test_platform_names_the_cpu_blas_and_system():
         assert info["cpu"] == model
     assert info["blas"], "numpy's BLAS is loaded in every process that imports numpy"
     numpy_blas = info["blas"][0]
-    assert set(numpy_blas) == {"library", "internal_api", "version", "architecture", "threading_layer",
-                               "num_threads"}
+    assert set(numpy_blas) == {"library", "internal_api", "version", "architecture", "threading_layer", "num_threads"}
     assert numpy_blas["internal_api"] and numpy_blas["version"] and numpy_blas["num_threads"] >= 1
     json.dumps(info)  # plain JSON
 

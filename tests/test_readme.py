@@ -45,13 +45,16 @@ def test_no_internal_wording():
     # the report's short name of the replication is defined ("Re23") before any other use (paths
     # and the `--conventions re23` flag, in lower case, name files and values, not the work)
     first = re.search(r"\bRe23\b", README)
-    assert first is None or README[first.start() - 1] == '"', README[first.start() - 80:first.end()]
+    assert first is None or README[first.start() - 1] == '"', README[first.start() - 80 : first.end()]
 
 
 def test_the_crossval_tables_are_those_of_the_generated_report():
     generated = (REPO / "paper" / "crossval.md").read_text()
-    rows = [line for line in generated.splitlines() if line.startswith("| ") and "agrees" in line or
-            line.startswith("| ") and "differs" in line]
+    rows = [
+        line
+        for line in generated.splitlines()
+        if line.startswith("| ") and "agrees" in line or line.startswith("| ") and "differs" in line
+    ]
     head = generated.index("## Under the default conventions")
     tail = generated.find("\n## ", head + 5)
     wanted = [r for r in rows if generated.index(r) < (tail if tail > 0 else len(generated))]
@@ -73,8 +76,14 @@ def test_the_verdict_table_is_the_one_the_data_give():
 
 def test_the_first_screen_names_the_commands_and_the_verdicts():
     first = "\n".join(README.splitlines()[:60])
-    for text in ("make clean-data && make figures", "make verify", "make test", "Reproduces", "redraws",
-                 "## The verdicts"):
+    for text in (
+        "make clean-data && make figures",
+        "make verify",
+        "make test",
+        "Reproduces",
+        "redraws",
+        "## The verdicts",
+    ):
         assert text in first, text
     assert len(README.splitlines()) <= 160
 

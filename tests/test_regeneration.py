@@ -47,8 +47,12 @@ def test_committed_data_regenerate_by_the_stated_rule(name, tmp_path):
         verdicts[old.name] = compare_npz(old, new, old.name)
         status, text = file_verdict(verdicts[old.name])
         assert status != "differs", f"{old.name}: {text}"
-    assert {v.name for v in verdicts[committed.name]} >= {"reward_ext", "reward_int", "transition_error_l1",
-                                                          "policy_value_error"}
+    assert {v.name for v in verdicts[committed.name]} >= {
+        "reward_ext",
+        "reward_int",
+        "transition_error_l1",
+        "policy_value_error",
+    }
     if all(v.status == "identical" for vs in verdicts.values() for v in vs):  # the same bits: the same hash
         new_meta = json.loads(path.with_suffix(".json").read_text())
         assert meta[io.ARRAYS_HASH_KEY] == new_meta[io.ARRAYS_HASH_KEY]

@@ -26,7 +26,9 @@ def _wheel(folder: Path) -> Path:
     files = {
         "tinymod.py": "VALUE = 1\n",
         "tinymod-0.1.dist-info/METADATA": "Metadata-Version: 2.1\nName: tinymod\nVersion: 0.1\n",
-        "tinymod-0.1.dist-info/WHEEL": "Wheel-Version: 1.0\nGenerator: hand\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+        "tinymod-0.1.dist-info/WHEEL": (
+            "Wheel-Version: 1.0\nGenerator: hand\nRoot-Is-Purelib: true\nTag: py3-none-any\n"
+        ),
     }
 
     def digest(text: str) -> str:
@@ -50,16 +52,31 @@ def _build(tmp_path: Path, installer: str) -> Path:
     (tmp_path / "environment.txt").write_text(f"{_wheel(tmp_path)}\n")
     (tmp_path / "src").mkdir()
     (tmp_path / "src" / "projmod.py").write_text("VALUE = 2\n")  # the project's own package, as -e . installs it
-    env = {**os.environ, "INSTALLER": installer, "PIP_NO_INDEX": "1", "UV_OFFLINE": "1",
-           "UV_HOME": str(UV_HOME), "PYTHONDONTWRITEBYTECODE": "1"}
-    res = subprocess.run(["bash", "env/venv.sh", "venv", sys.executable], cwd=tmp_path, env=env,
-                         capture_output=True, text=True, timeout=300)
+    env = {
+        **os.environ,
+        "INSTALLER": installer,
+        "PIP_NO_INDEX": "1",
+        "UV_OFFLINE": "1",
+        "UV_HOME": str(UV_HOME),
+        "PYTHONDONTWRITEBYTECODE": "1",
+    }
+    res = subprocess.run(
+        ["bash", "env/venv.sh", "venv", sys.executable],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     if installer == "uv":
         assert "(uv " in res.stdout, res.stdout + res.stderr  # not the pip fallback
-    site = subprocess.run([str(tmp_path / "venv" / "bin" / "python"), "-c",
-                           "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                          capture_output=True, text=True, check=True).stdout.strip()
+    site = subprocess.run(
+        [str(tmp_path / "venv" / "bin" / "python"), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
     return Path(site)
 
 
@@ -96,8 +113,7 @@ print(" ".join(sorted({m.split(".")[0] for m in sys.modules} & set(%r))))
 """ % (HEAVY,)
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["agents"], ["run", "--help"], ["data", "--help"]],
-                         ids=" ".join)
+@pytest.mark.parametrize("argv", [["--help"], ["agents"], ["run", "--help"], ["data", "--help"]], ids=" ".join)
 def test_light_commands_load_neither_scipy_pandas_nor_matplotlib(argv):
     res = subprocess.run([sys.executable, "-c", CHILD, *argv], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr

@@ -34,8 +34,11 @@ EPS = np.finfo(float).eps
 
 #: Functions of the package whose float output feeds a decision, besides `kernels.KERNELS`.
 TRANSCENDENTAL = (
-    equations.entropy_from_counts, equations.zeta_from_counts, equations.ucb_index,
-    equations.ucb_index_discounted, klucb_agents.klucb_q_index,
+    equations.entropy_from_counts,
+    equations.zeta_from_counts,
+    equations.ucb_index,
+    equations.ucb_index_discounted,
+    klucb_agents.klucb_q_index,
 )
 
 N_RUNS, N_STEPS, CHANGE = 4, 400, 200
@@ -73,8 +76,7 @@ def _perturb_everything(monkeypatch, rng):
         if id(fn) in wrapped:
             monkeypatch.setitem(INDICES, key, wrapped[id(fn)])
     expectation = CountModel.expectation
-    monkeypatch.setattr(CountModel, "expectation",
-                        lambda self, model, V: _perturbed(expectation, rng)(self, model, V))
+    monkeypatch.setattr(CountModel, "expectation", lambda self, model, V: _perturbed(expectation, rng)(self, model, V))
     monkeypatch.setattr(planners, "ULP_NOISE", rng.integers(-2, 3, size=100_003))  # a prime: no short cycle
     return len(wrapped) + 1
 
@@ -83,8 +85,18 @@ def _run(name: str, profile: str, tie_tol: float | None = None):
     kw = convention_overrides(profile, name)
     if tie_tol is not None:
         kw["tie_tol"] = tie_tol
-    res = run_experiment([(name, make_config(name, **kw))], RunSpec(n_runs=N_RUNS, n_steps=N_STEPS, seed=3,
-                         schedule=SingleChange(step=CHANGE), eval_every=20, progress=False, keep_agents=True))
+    res = run_experiment(
+        [(name, make_config(name, **kw))],
+        RunSpec(
+            n_runs=N_RUNS,
+            n_steps=N_STEPS,
+            seed=3,
+            schedule=SingleChange(step=CHANGE),
+            eval_every=20,
+            progress=False,
+            keep_agents=True,
+        ),
+    )
     agent = res.meta["final"][0][0]
     return res, agent
 
@@ -105,8 +117,9 @@ def test_trajectories_survive_one_ulp_perturbations(name, profile, monkeypatch):
         a, b = getattr(ref, key), getattr(got, key)
         assert np.array_equal(a, b), f"{name} ({profile}): {key} changed under 1-ulp perturbations"
     for key in TOLERANT:
-        np.testing.assert_allclose(getattr(got, key), getattr(ref, key), rtol=1e-9, atol=1e-12,
-                                   err_msg=f"{name} ({profile}): {key}")
+        np.testing.assert_allclose(
+            getattr(got, key), getattr(ref, key), rtol=1e-9, atol=1e-12, err_msg=f"{name} ({profile}): {key}"
+        )
     if ref_agent is not None:
         assert np.array_equal(_counts(ref_agent), _counts(got_agent)), f"{name} ({profile}): counts changed"
 
@@ -119,4 +132,5 @@ def test_exact_ties_are_decided_by_rounding(name, monkeypatch):
     _perturb_everything(monkeypatch, np.random.default_rng(12345))
     got, _ = _run(name, "default", tie_tol=0.0)
     assert not np.array_equal(ref.reward_ext, got.reward_ext) or not np.array_equal(
-        ref.transition_error_l1, got.transition_error_l1)
+        ref.transition_error_l1, got.transition_error_l1
+    )

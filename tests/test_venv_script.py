@@ -25,8 +25,9 @@ def project(tmp_path):
 
 def _venv_sh(project: Path, python: str = sys.executable):
     env = {**os.environ, "INSTALLER": "pip", "PIP_NO_INDEX": "1"}
-    return subprocess.run(["bash", "env/venv.sh", "venv", python], cwd=project, env=env, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        ["bash", "env/venv.sh", "venv", python], cwd=project, env=env, capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.mark.slow  # over ~10 s: not in the quick selection

@@ -16,12 +16,13 @@ from bbn.report.compare import EXACT, REPORTED, TOLERANT, compare_arrays, rule_f
 REPO = Path(__file__).resolve().parents[1]
 #: A few committed results: a paper experiment and its world, a sweep (with a wall time), a
 #: summarised c-map result.
-FILES = ("stationary.npz", "stationary.world.npz", "sweeps/bbn_C-x-gamma_stationary.npz",
-         "c-map/C-5/single-change.npz")
+FILES = ("stationary.npz", "stationary.world.npz", "sweeps/bbn_C-x-gamma_stationary.npz", "c-map/C-5/single-change.npz")
 TABLE = "claims.md"
 
-needs_data = pytest.mark.skipif(not all((REPO / "data" / f).is_file() for f in FILES)
-                                or not (REPO / "paper" / TABLE).is_file(), reason="no committed data yet")
+needs_data = pytest.mark.skipif(
+    not all((REPO / "data" / f).is_file() for f in FILES) or not (REPO / "paper" / TABLE).is_file(),
+    reason="no committed data yet",
+)
 
 
 # --- the rule ----------------------------------------------------------------------------------------
@@ -29,26 +30,41 @@ needs_data = pytest.mark.skipif(not all((REPO / "data" / f).is_file() for f in F
 
 @needs_data
 def test_every_committed_array_has_a_stated_rule():
-    unnamed = [f"{rel}:{name}" for rel, path in verify.data_files(REPO).items()
-               for name in np.load(path).files if not rule_for(rel, name).explicit]
+    unnamed = [
+        f"{rel}:{name}"
+        for rel, path in verify.data_files(REPO).items()
+        for name in np.load(path).files
+        if not rule_for(rel, name).explicit
+    ]
     assert not unnamed, f"add a row to bbn.report.compare.RULES for {unnamed}"
 
 
-@pytest.mark.parametrize("rel, name, kind", [
-    ("stationary.npz", "reward_ext", EXACT), ("kl-ucb/stationary.npz", "reward_ext", EXACT),
-    ("stationary.npz", "agents", EXACT), ("stationary.npz", "eval_steps", EXACT),
-    ("stationary.npz", "change_steps", EXACT), ("stationary.npz", "runs", EXACT),
-    ("stationary.npz", "reward_int", TOLERANT), ("stationary.npz", "policy_value_error", TOLERANT),
-    ("stationary.npz", "transition_error_l1", TOLERANT), ("stationary.world.npz", "P", TOLERANT),
-    ("stationary.world.npz", "R", EXACT), ("crossval/re23/stationary.npz", "metric__cum_reward_final", EXACT),
-    ("c-map/C-5/single-change.npz", "metric__recovery_time", EXACT),
-    ("sensitivity/cr-sums/stationary.npz", "metric__l1_auc", TOLERANT),
-    ("sweeps/bbn_C-x-gamma_stationary.npz", "cum_reward_final_mean", EXACT),
-    ("sweeps/bbn_C-x-gamma_stationary.npz", "policy_value_error_final", TOLERANT),
-    ("sweeps/bbn_C-x-gamma_stationary.npz", "cell_wall_time_s", REPORTED),
-    ("sweeps/bbn_C-x-gamma_stationary.npz", "values_0", EXACT),
-    ("scaling.npz", "times", REPORTED), ("scaling.npz", "fit_slope", REPORTED), ("scaling.npz", "n_states", EXACT),
-])
+@pytest.mark.parametrize(
+    "rel, name, kind",
+    [
+        ("stationary.npz", "reward_ext", EXACT),
+        ("kl-ucb/stationary.npz", "reward_ext", EXACT),
+        ("stationary.npz", "agents", EXACT),
+        ("stationary.npz", "eval_steps", EXACT),
+        ("stationary.npz", "change_steps", EXACT),
+        ("stationary.npz", "runs", EXACT),
+        ("stationary.npz", "reward_int", TOLERANT),
+        ("stationary.npz", "policy_value_error", TOLERANT),
+        ("stationary.npz", "transition_error_l1", TOLERANT),
+        ("stationary.world.npz", "P", TOLERANT),
+        ("stationary.world.npz", "R", EXACT),
+        ("crossval/re23/stationary.npz", "metric__cum_reward_final", EXACT),
+        ("c-map/C-5/single-change.npz", "metric__recovery_time", EXACT),
+        ("sensitivity/cr-sums/stationary.npz", "metric__l1_auc", TOLERANT),
+        ("sweeps/bbn_C-x-gamma_stationary.npz", "cum_reward_final_mean", EXACT),
+        ("sweeps/bbn_C-x-gamma_stationary.npz", "policy_value_error_final", TOLERANT),
+        ("sweeps/bbn_C-x-gamma_stationary.npz", "cell_wall_time_s", REPORTED),
+        ("sweeps/bbn_C-x-gamma_stationary.npz", "values_0", EXACT),
+        ("scaling.npz", "times", REPORTED),
+        ("scaling.npz", "fit_slope", REPORTED),
+        ("scaling.npz", "n_states", EXACT),
+    ],
+)
 def test_the_rule_of_each_kind_of_array(rel, name, kind):
     assert rule_for(rel, name).kind == kind
 
@@ -155,8 +171,9 @@ def test_an_identical_copy_agrees(trees, capsys):
     rc, out = _run(capsys, *trees)
     assert rc == 0
     lines = out.splitlines()
-    assert [line.split(": ", 1)[0] for line in lines if not line.startswith(("#", "verify:"))] == \
-        [f"data/{f}" for f in sorted(FILES)] + [f"paper/{TABLE}"]
+    assert [line.split(": ", 1)[0] for line in lines if not line.startswith(("#", "verify:"))] == [
+        f"data/{f}" for f in sorted(FILES)
+    ] + [f"paper/{TABLE}"]
     assert all(line.split(": ", 1)[1].startswith("identical") for line in lines[2:-1])
     assert "not compared, platform-dependent: cell_wall_time_s" in out
     assert re.match(r"verify: 5 identical, 0 within tolerance, 0 differ \(", lines[-1])

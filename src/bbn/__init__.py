@@ -7,6 +7,7 @@ baselines, the paper's equations) <- `engine` (the one run loop, the experiments
 timings) <- `analysis` (statistics, claims, sweeps, sensitivity, cross-validation) <- `report`
 (figures, notebook executor, benchmark).  On top: `pipeline` (the data steps), `cli`, `__main__`.
 """
+
 import os
 import signal
 import sys
@@ -18,6 +19,7 @@ __version__ = "0.1.0"
 def exit_on_interrupt(prog: str) -> None:
     """Until the command's `main` restores the default handler: Ctrl-C (while the heavy
     modules load) prints one line and exits 130 (nothing has been written yet)."""
+
     def handler(signum, frame):  # noqa: ARG001
         sys.stderr.write(f"{prog}: interrupted (no partial file was written)\n")
         sys.stderr.flush()

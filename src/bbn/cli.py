@@ -29,8 +29,14 @@ __all__ = ["main", "run_folder"]
 
 #: `run`'s flag of each `ExperimentConfig` field whose flag is not ``--field-name`` ("experiment": the
 #: positional argument); the errors of the lower layers name fields, `_flag_names` maps them to these.
-_FLAGS = {"name": "experiment", "n_runs": "--runs", "n_steps": "--steps", "world_file": "--world",
-          "overrides": "--set", "out": "--out"}
+_FLAGS = {
+    "name": "experiment",
+    "n_runs": "--runs",
+    "n_steps": "--steps",
+    "world_file": "--world",
+    "overrides": "--set",
+    "out": "--out",
+}
 #: Fields that are not options of `run` (a list of world files is a config or Python setting).
 _NOT_OPTIONS = ("world_files",)
 #: What an option's help adds to its field's docstring.
@@ -64,6 +70,7 @@ class _UsageError(Exception):
 
 def _int_at_least(low: int | None, what: str):
     """An argparse type: an integer (>= `low` unless None), else an error naming the flag (`what`: its description)."""
+
     def for_flag(flag: str):
         def parse(text: str) -> int:
             try:
@@ -158,24 +165,43 @@ def _build_parser() -> _Parser:
 
     r = sub.add_parser("run", help="run an experiment and write <experiment>.npz and .json (see --out)")
     _add_config_options(r)
-    r.add_argument("--out", type=_path("--out"), metavar="DIR",
-                   help="output directory (default: the committed data/ of the project root when it holds this "
-                   "very config, reused and never rewritten; else build/quick/data for the plain --quick preset, "
-                   "else build/runs/EXPERIMENT-CONFIGHASH; only `python -m bbn data` writes data/)")
-    r.add_argument("--root", type=_path("--root"), metavar="DIR", help="project root (default: $BBN_ROOT, else the "
-                   "repository holding the current directory, else the current directory)")
+    r.add_argument(
+        "--out",
+        type=_path("--out"),
+        metavar="DIR",
+        help="output directory (default: the committed data/ of the project root when it holds this "
+        "very config, reused and never rewritten; else build/quick/data for the plain --quick preset, "
+        "else build/runs/EXPERIMENT-CONFIGHASH; only `python -m bbn data` writes data/)",
+    )
+    r.add_argument(
+        "--root",
+        type=_path("--root"),
+        metavar="DIR",
+        help="project root (default: $BBN_ROOT, else the "
+        "repository holding the current directory, else the current directory)",
+    )
     r.add_argument("--force", action="store_true", help="recompute even if cached data match the config")
-    r.add_argument("--quick", action="store_true", help="the quick preset (smoke test): "
-                   f"{', '.join(f'{_flag(k)} {v}' for k, v in _quick().items())}; options given explicitly still win")
+    r.add_argument(
+        "--quick",
+        action="store_true",
+        help="the quick preset (smoke test): "
+        f"{', '.join(f'{_flag(k)} {v}' for k, v in _quick().items())}; options given explicitly still win",
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
     d = sub.add_parser("data", help="run the data steps every notebook reads (make data), cached")
     add_arguments(d)
 
-    w = sub.add_parser("world", help="write the generated world of `run --seed N` as .npz (P, R, start, horizon, V_star)")
+    w = sub.add_parser(
+        "world", help="write the generated world of `run --seed N` as .npz (P, R, start, horizon, V_star)"
+    )
     w.add_argument("--seed", type=_seed("--seed"), default=0, help="root seed of the experiment (as `run --seed`)")
-    w.add_argument("--run", type=_seed("--run"), metavar="I",
-                   help="the world of run I of `run --world-per-run` (default: the world all runs share)")
+    w.add_argument(
+        "--run",
+        type=_seed("--run"),
+        metavar="I",
+        help="the world of run I of `run --world-per-run` (default: the world all runs share)",
+    )
     w.add_argument("--red", type=_cells, metavar="CELLS", help="cells the changes touch (as `run --red`)")
     w.add_argument("--out", type=_path("--out"), required=True, metavar="FILE.npz", help="output file")
     w.add_argument("--no-require-path", action="store_true", help="do not resample until the figure's path is optimal")
@@ -217,8 +243,11 @@ def _config(args: argparse.Namespace):
     over the config's defaults."""
     from .engine.config import QUICK, ExperimentConfig, config_fields, parse_override
 
-    given = {name: getattr(args, name) for name, *_ in config_fields(ExperimentConfig)
-             if name not in _NOT_OPTIONS and getattr(args, name, None) is not None}
+    given = {
+        name: getattr(args, name)
+        for name, *_ in config_fields(ExperimentConfig)
+        if name not in _NOT_OPTIONS and getattr(args, name, None) is not None
+    }
     given["name"] = args.experiment
     if "agents" in given:
         given["agents"] = tuple(given["agents"])
@@ -247,15 +276,19 @@ def _run(args: argparse.Namespace) -> int:
 
         world = Path(cfg.world_file)
         if not world.is_file():  # the engine would also look under the project root: the CLI does not
-            raise ValueError(f"`--world` file not found: {shlex.quote(str(world))} (a relative path is read from "
-                             f"the working directory, {shlex.quote(os.getcwd())})")
+            raise ValueError(
+                f"`--world` file not found: {shlex.quote(str(world))} (a relative path is read from "
+                f"the working directory, {shlex.quote(os.getcwd())})"
+            )
         load_world(world)  # fail before any work on a malformed world
     check_memory(cfg)  # a too-large request fails before any folder is made
     paths = io.paths()
     if args.out is not None:
         out = io.check_writable(Path(args.out), "--out")
     else:
-        if not args.force and experiment_cached(cfg, paths.data, warn=False):  # the committed result: reused, not rewritten
+        if not args.force and experiment_cached(
+            cfg, paths.data, warn=False
+        ):  # the committed result: reused, not rewritten
             if not args.quiet:
                 print(f"up to date (same config hash): {data_paths(cfg.name, paths.data)[0]}")
             return 0
@@ -279,13 +312,16 @@ def _cmd_world(args: argparse.Namespace) -> int:
         raise ValueError(f"`--run` must be a run index >= 0; got {args.run}")
     out = Path(args.out)
     if out.is_dir():
-        raise ValueError(f"`--out` {shlex.quote(str(out))} is a directory: give a file name, e.g. "
-                         f"{shlex.quote(str(out / 'world.npz'))}")
+        raise ValueError(
+            f"`--out` {shlex.quote(str(out))} is a directory: give a file name, e.g. "
+            f"{shlex.quote(str(out / 'world.npz'))}"
+        )
     io.check_writable(out.parent if str(out.parent) else Path("."))
     grid = GridConfig(require_path=not args.no_require_path, red=args.red)
     # the very world `run --seed N` (or run I of `run --world-per-run`) uses: same keyed stream
-    (mdp,), (n,) = worlds_for_runs([args.run or 0], args.seed, world=None,
-                                   world_per_run=args.run is not None, grid=grid)
+    (mdp,), (n,) = worlds_for_runs(
+        [args.run or 0], args.seed, world=None, world_per_run=args.run is not None, grid=grid
+    )
     _, v = policy_iteration(mdp.r_sa, mdp.P, 0.95)
     try:
         save_world(mdp, out, V_star=v)

@@ -17,6 +17,7 @@ from bbn.world.ties import TIE_TOL, argmax_first
 
 __all__ = ["PolicyIteration", "value_iteration"]
 
+
 def _per_run(value: float | np.ndarray, n_runs: int, name: str = "gamma") -> float | np.ndarray:
     """A scalar as a float; one value per run (an (R,) array or sequence) as an (R, 1, 1)
     column that broadcasts over (R, S, ...) (subset it with ``[rows]``)."""
@@ -37,7 +38,8 @@ class PolicyIteration:
     ``Q = r + gamma P V``; a state switches where the best action is better than the current
     one by more than ``max(tie_tol, 1e-12) * (1 + |Q|)`` (no cycling between ties), to the
     lowest action index tied with the best (`bbn.world.ties.argmax_first`), so that rounding
-    in the last bits chooses nothing; a run stops when no state switches.  ``evaluations`` counts the batched evaluations (loop passes),
+    in the last bits chooses nothing; a run stops when no state switches.  ``evaluations`` counts the
+    batched evaluations (loop passes),
     ``solves`` the per-run linear solves actually made."""
 
     def __init__(self, n_runs: int, n_states: int, n_actions: int) -> None:
@@ -63,8 +65,11 @@ class PolicyIteration:
         if c is None:
             need = np.ones(R, dtype=bool)
         else:  # bit patterns, not values: -0.0 and 0.0 differ, as they may in the solve
-            need = ((P_pi.view(np.int64) != c[0].view(np.int64)).reshape(R, -1).any(axis=1)
-                    | (r_pi.view(np.int64) != c[1].view(np.int64)).any(axis=1) | (g_key != c[3]))
+            need = (
+                (P_pi.view(np.int64) != c[0].view(np.int64)).reshape(R, -1).any(axis=1)
+                | (r_pi.view(np.int64) != c[1].view(np.int64)).any(axis=1)
+                | (g_key != c[3])
+            )
         if need.all():
             V = self._evaluate(P_pi, r_pi, g)
         else:
@@ -75,8 +80,9 @@ class PolicyIteration:
         self._cache = (P_pi, r_pi, V, g_key)
         return V
 
-    def _improve(self, Q_a: np.ndarray, pi: np.ndarray, rows: slice | np.ndarray, n: int,
-                 tie_tol: float) -> np.ndarray | None:
+    def _improve(
+        self, Q_a: np.ndarray, pi: np.ndarray, rows: slice | np.ndarray, n: int, tie_tol: float
+    ) -> np.ndarray | None:
         """Switch the policies ``pi[rows]`` of `n` runs (whose Q is `Q_a`) to better actions;
         returns which of them switched (None: none)."""
         p_a, base, Q_f = pi[rows], self._base[:n], Q_a.reshape(-1)
@@ -89,8 +95,9 @@ class PolicyIteration:
             pi[rows] = np.where(better, argmax_first(Q_a, tie_tol), p_a)
         return improve
 
-    def plan(self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray,
-             tie_tol: float = TIE_TOL) -> tuple[np.ndarray, np.ndarray]:
+    def plan(
+        self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray, tie_tol: float = TIE_TOL
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(policy (R, S), Q (R, S, A)) of the optimal policies, starting from `policy`.
 
         `P_f` is the (R*S*A, S) planning model, `r` the (R, S, A) planning reward, `gamma` a
@@ -129,8 +136,9 @@ class PolicyIteration:
         self._cache[0][changed], self._cache[1][changed] = P_f.take(idx, axis=0), r_f.take(idx)
 
 
-def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | np.ndarray,
-                    tol: float | np.ndarray) -> tuple[np.ndarray, int]:
+def value_iteration(
+    P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | np.ndarray, tol: float | np.ndarray
+) -> tuple[np.ndarray, int]:
     """(Q, sweeps): value iteration on ``P (R, S*A, S)``, ``r (R, S, A)``, warm-started from `Q`.
 
     ``Q <- r + gamma P max_a Q`` for every run until the run's sup-norm change is below

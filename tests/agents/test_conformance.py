@@ -157,11 +157,17 @@ def _per_run_values(name, conventions="default"):
 
 
 #: Non-default choices under which other numeric fields matter (converge_tol, range_pad, ...).
-VARIANTS = {"converge": {"backup": "converge"}, "recursive": {"reading": "recursive"},
-            "discounted-ucb": {"reading": "discounted-ucb"}, "state-range": {"q_map": "state-range"}}
-PER_RUN_CASES = [(n, "default") for n in DENSE] + [
-    (n, "re23") for n in DENSE if n in ("zeta-rmax", "zeta-eb", "rmax", "beb", "epsilon-greedy")] + [
-    ("bbn", "converge"), ("bbn-ns", "recursive"), ("bbn-ns-klucb", "discounted-ucb"), ("bbn-klucb", "state-range")]
+VARIANTS = {
+    "converge": {"backup": "converge"},
+    "recursive": {"reading": "recursive"},
+    "discounted-ucb": {"reading": "discounted-ucb"},
+    "state-range": {"q_map": "state-range"},
+}
+PER_RUN_CASES = (
+    [(n, "default") for n in DENSE]
+    + [(n, "re23") for n in DENSE if n in ("zeta-rmax", "zeta-eb", "rmax", "beb", "epsilon-greedy")]
+    + [("bbn", "converge"), ("bbn-ns", "recursive"), ("bbn-ns-klucb", "discounted-ucb"), ("bbn-klucb", "state-range")]
+)
 
 
 @pytest.mark.parametrize("name, conventions", PER_RUN_CASES)
@@ -172,12 +178,15 @@ def test_per_run_parameters_batch_equals_each_run_alone(name, conventions):
     assert per_run, "no numeric field takes per-run values"
     w, runs = random_world(4, n_states=14 if name == "rmax" else S), [0, 1, 0]  # R-Max re23: noisy cell 13
     cfg = REGISTRY[name].config(**{**base, **per_run})
-    batch = run_experiment([(name, cfg)], RunSpec(world=w, progress=False, measure=False, n_runs=3, runs=runs,
-                           n_steps=120, seed=3))
+    batch = run_experiment(
+        [(name, cfg)], RunSpec(world=w, progress=False, measure=False, n_runs=3, runs=runs, n_steps=120, seed=3)
+    )
     for j, r in enumerate(runs):
         alone_cfg = REGISTRY[name].config(**{**base, **{k: v[j] for k, v in per_run.items()}})
-        alone = run_experiment([(name, alone_cfg)], RunSpec(world=w, progress=False, measure=False, n_runs=1, runs=[r],
-                               n_steps=120, seed=3))
+        alone = run_experiment(
+            [(name, alone_cfg)],
+            RunSpec(world=w, progress=False, measure=False, n_runs=1, runs=[r], n_steps=120, seed=3),
+        )
         assert np.array_equal(batch.reward_ext[:, j], alone.reward_ext[:, 0]), j
         assert np.array_equal(batch.reward_int[:, j], alone.reward_int[:, 0]), j
 
@@ -186,12 +195,14 @@ def test_per_run_values_are_checked_element_by_element_and_by_length(monkeypatch
     cls = REGISTRY["bbn"].config_cls
     cfg = cls(C=[1, 2.5], gamma=np.array([0.9, 0.95]))
     assert cfg.C == (1.0, 2.5) and cfg.gamma == (0.9, 0.95) and hash(cfg) == hash(cls(C=(1.0, 2.5), gamma=(0.9, 0.95)))
-    for value, match in [((0.9, 1.2), r"`gamma` must be in \(0, 1\); got 1.2 \(run 1\)"),
-                         ((0.9, float("nan")), "`gamma` must be finite; got nan"),
-                         (np.zeros((2, 2)) + 0.5, "`gamma` must be a number or a non-empty 1-D array"),
-                         ((), "`gamma` must be a number or a non-empty 1-D array"),
-                         (("a", "b"), "`gamma` must be an array of numbers"),
-                         ((True, False), "`gamma` must be an array of numbers")]:
+    for value, match in [
+        ((0.9, 1.2), r"`gamma` must be in \(0, 1\); got 1.2 \(run 1\)"),
+        ((0.9, float("nan")), "`gamma` must be finite; got nan"),
+        (np.zeros((2, 2)) + 0.5, "`gamma` must be a number or a non-empty 1-D array"),
+        ((), "`gamma` must be a number or a non-empty 1-D array"),
+        (("a", "b"), "`gamma` must be an array of numbers"),
+        ((True, False), "`gamma` must be an array of numbers"),
+    ]:
         with pytest.raises((ValueError, TypeError), match=match):
             cls(gamma=value)
     with pytest.raises(TypeError, match="`k` must be an array of integers"):
@@ -215,7 +226,8 @@ from bbn.agents.equations import argmax_random  # noqa: E402
 from bbn.agents.testing import check_agent  # noqa: E402
 
 READING_CASES = [("bbn-ns", r) for r in ("as-written", "recursive", "discounted-ucb")] + [
-    ("bbn-ns-klucb", r) for r in ("recursive", "discounted-ucb")]
+    ("bbn-ns-klucb", r) for r in ("recursive", "discounted-ucb")
+]
 
 
 @pytest.mark.parametrize("name", DENSE)
@@ -313,13 +325,16 @@ class _PerRunIgnored(ToyAgent):
         self._step = np.ravel(config.step_size)[0]  # run 0's value for every run
 
 
-@pytest.mark.parametrize("cls, config, match", [
-    (_FloatActions, None, "act must return an .R,. integer array"),
-    (_BatchDependent, None, "differs between run 0 of the batch and run 0 alone"),
-    (_NonDeterministic, None, "differs between two runs with the same seed"),
-    (_ModelOutsideChangedRows, None, "r_hat changed outside changed_rows"),
-    (_PerRunIgnored, ToyConfig(step_size=0.4), "per-run step_size"),
-])
+@pytest.mark.parametrize(
+    "cls, config, match",
+    [
+        (_FloatActions, None, "act must return an .R,. integer array"),
+        (_BatchDependent, None, "differs between run 0 of the batch and run 0 alone"),
+        (_NonDeterministic, None, "differs between two runs with the same seed"),
+        (_ModelOutsideChangedRows, None, "r_hat changed outside changed_rows"),
+        (_PerRunIgnored, ToyConfig(step_size=0.4), "per-run step_size"),
+    ],
+)
 def test_check_agent_fails_an_agent_that_breaks_the_protocol(cls, config, match):
     with pytest.raises(AssertionError, match=match):
         check_agent(AgentSpec(ToyConfig, cls, "broken"), config)
@@ -334,8 +349,19 @@ def test_check_agent_names_a_missing_method():
         check_agent(AgentSpec(ToyConfig, NoUpdate, "no update"))
 
 
-PROTOCOL_NAMES = {"needs_rngs", "needs_true_model", "n_uniforms", "SCALAR_ONLY", "has_internal_reward",
-                  "learned_model", "changed_rows", "internal_reward", "set_rngs", "set_true_model", "check_config"}
+PROTOCOL_NAMES = {
+    "needs_rngs",
+    "needs_true_model",
+    "n_uniforms",
+    "SCALAR_ONLY",
+    "has_internal_reward",
+    "learned_model",
+    "changed_rows",
+    "internal_reward",
+    "set_rngs",
+    "set_true_model",
+    "check_config",
+}
 SRC = Path(__file__).resolve().parents[2] / "src" / "bbn"
 
 
@@ -348,8 +374,9 @@ def test_nothing_probes_an_agent(module):
             text = ast.unparse(node)
             assert module != "engine/runner.py", f"{module}:{node.lineno}: {text}"
             names = {n.value for n in ast.walk(node) if isinstance(n, ast.Constant)}
-            assert not names & PROTOCOL_NAMES and "agent" not in ast.unparse(node.args[0]), \
+            assert not names & PROTOCOL_NAMES and "agent" not in ast.unparse(node.args[0]), (
                 f"{module}:{node.lineno}: {text}"
+            )
 
 
 def test_bbn_ns_methods_do_not_branch_on_the_reading():

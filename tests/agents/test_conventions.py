@@ -18,6 +18,7 @@ def _step(agent, s, a, r, s_next, t=0):
 
 # -- untried pairs: self-loop vs start value ------------------------------------------------------
 
+
 @pytest.mark.parametrize("planner", ["policy-iteration", "value-iteration"])
 def test_untried_pairs_self_loop_vs_start_value_by_hand(planner):
     # BEB, beta = 1, gamma = 0.5, S = A = 2; one visit of (0, 0) -> 1 with reward 0.
@@ -44,6 +45,7 @@ def test_start_value_of_the_r_max_family_is_r_max_over_one_minus_gamma():
 
 # -- zeta timing ----------------------------------------------------------------------------------
 
+
 def test_zeta_timing_previous_plans_with_the_zeta_of_before_the_last_visit():
     # One deterministic pair (S = 2, A = 1): after 11 = k + 1 visits, zeta leaves its initial 10.
     kw = dict(m=2.0, k=10, alpha=0.3, prior=0.01)
@@ -66,6 +68,7 @@ def test_zeta_timing_previous_plans_with_the_zeta_of_before_the_last_visit():
 
 # -- per-state m of R-Max -------------------------------------------------------------------------
 
+
 def test_rmax_per_state_m_by_hand():
     cfg = make_config("rmax", m=2.0, m_noisy=3.0, noisy_cells=(0,))
     agent = make_agent("rmax", cfg, 1, 2, 1)
@@ -80,6 +83,7 @@ def test_rmax_per_state_m_by_hand():
 
 
 # -- BEB: prior count and posterior draws ---------------------------------------------------------
+
 
 def test_beb_prior_count_enters_the_bonus():
     agent = make_agent("beb", make_config("beb", beta=7.0, prior_count=2.0), 1, 2, 1)
@@ -116,16 +120,25 @@ def test_beb_informative_prior_is_the_true_p_and_runs_stay_independent(grid_worl
 
 # -- validation -----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("agent,field,value", [
-    ("zeta-rmax", "zeta_timing", "later"), ("zeta-eb", "untried", "zero"), ("rmax", "m_noisy", -1.0),
-    ("rmax", "noisy_cells", (1.5,)), ("beb", "prior_shape", "true"), ("beb", "model", "sample"),
-])
+
+@pytest.mark.parametrize(
+    "agent,field,value",
+    [
+        ("zeta-rmax", "zeta_timing", "later"),
+        ("zeta-eb", "untried", "zero"),
+        ("rmax", "m_noisy", -1.0),
+        ("rmax", "noisy_cells", (1.5,)),
+        ("beb", "prior_shape", "true"),
+        ("beb", "model", "sample"),
+    ],
+)
 def test_bad_convention_values_name_the_field(agent, field, value):
     with pytest.raises(ValueError, match=field):
         make_config(agent, **{field: value})
 
 
 # -- the profile ----------------------------------------------------------------------------------
+
 
 def test_re23_profile_sets_every_convention_and_set_still_wins():
     cfg = ExperimentConfig("stationary", conventions="re23")
@@ -139,7 +152,10 @@ def test_re23_profile_sets_every_convention_and_set_still_wins():
     explicit = ExperimentConfig("stationary", conventions="re23", overrides=(("beb", "prior_count", 0.0),))
     assert dict(explicit.agent_configs())["beb"].prior_count == 0.0
     assert dict(explicit.agent_configs())["beb"].model == "posterior-draw"
-    assert ExperimentConfig("stationary").agent_configs() == ExperimentConfig("stationary", conventions="default").agent_configs()
+    assert (
+        ExperimentConfig("stationary").agent_configs()
+        == ExperimentConfig("stationary", conventions="default").agent_configs()
+    )
     with pytest.raises(ValueError, match="conventions"):
         ExperimentConfig("stationary", conventions="lopes")
     assert convention_overrides("default", "beb") == {}

@@ -1,4 +1,5 @@
-"""The "Extending" promise of paper/engineering.md (the README links it): a new index or agent is one module with its registration
+"""The "Extending" promise of paper/engineering.md (the README links it): a new index or agent is one
+module with its registration
 lines, found without editing any list, and then runs through the CLI and the experiments unchanged.
 
 The recipe is checked as a stranger would use it: the document's own module is written into a copy
@@ -33,8 +34,8 @@ REPO = Path(__file__).resolve().parents[2]
 def _readme_block(first_line: str) -> str:
     """The code block of the Extending section (paper/engineering.md) that starts with `first_line`, dedented."""
     readme = (REPO / "paper" / "engineering.md").read_text()
-    section = readme[readme.index("## Extending"):]
-    section = section[:section.index("\n## ", 5)]
+    section = readme[readme.index("## Extending") :]
+    section = section[: section.index("\n## ", 5)]
     for block in re.findall(r"```\w*\n(.*?)```", section, flags=re.S):
         code = textwrap.dedent(block)
         if code.startswith(first_line):
@@ -51,8 +52,9 @@ def _copy_tree(tmp_path: Path) -> Path:
 
 def _python(code: str, tmp_path: Path, *paths: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(str(p) for p in paths), "BBN_ROOT": str(tmp_path)}
-    return subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
-                          timeout=300)
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+    )
 
 
 def test_the_readme_recipe_works_in_a_fresh_process(tmp_path):
@@ -76,8 +78,9 @@ sweep = Sweep("stationary", "bbn-moss", {{"C": (1.25, 2.5, 5.0, 10.0), "gamma": 
 assert result.mean("cum_reward_final").shape == (4, 2)
 sys.exit(rc)
 """
-    assert 'Sweep("stationary", "bbn-moss", {"C": (1.25, 2.5, 5.0, 10.0), "gamma": (0.9, 0.95)})' in \
-        _readme_block("from bbn.analysis.sweeps import Sweep, run_sweeps")  # the sweep below is the README's
+    assert 'Sweep("stationary", "bbn-moss", {"C": (1.25, 2.5, 5.0, 10.0), "gamma": (0.9, 0.95)})' in _readme_block(
+        "from bbn.analysis.sweeps import Sweep, run_sweeps"
+    )  # the sweep below is the README's
     res = _python(code, tmp_path, src)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "bbn-moss: BBN with the MOSS index" in res.stdout
@@ -118,13 +121,22 @@ def test_an_entry_point_of_another_package_registers_its_agent(tmp_path):
     site = tmp_path / "site"
     module = _readme_block("# src/bbn/agents/moss.py").replace("bbn-moss", "bbn-moss-ext")
     _dist(site, "moss_ext", "moss_ext", module, "moss_ext")
-    _dist(site, "fn_ext", "fn_ext", "from bbn.agents import AgentSpec, register\n"
-          "from bbn.agents.bbn import BBNAgent, BBNConfig\n"
-          "def setup():\n    register('bbn-fn-ext', AgentSpec(BBNConfig, BBNAgent, 'registered by a function'))\n",
-          "fn_ext:setup")
-    res = _python("from bbn.agents import REGISTRY, make_config\n"
-                  "print(sorted(n for n in REGISTRY if n.endswith('-ext')), make_config('bbn-moss-ext').index)",
-                  tmp_path, site, REPO / "src")
+    _dist(
+        site,
+        "fn_ext",
+        "fn_ext",
+        "from bbn.agents import AgentSpec, register\n"
+        "from bbn.agents.bbn import BBNAgent, BBNConfig\n"
+        "def setup():\n    register('bbn-fn-ext', AgentSpec(BBNConfig, BBNAgent, 'registered by a function'))\n",
+        "fn_ext:setup",
+    )
+    res = _python(
+        "from bbn.agents import REGISTRY, make_config\n"
+        "print(sorted(n for n in REGISTRY if n.endswith('-ext')), make_config('bbn-moss-ext').index)",
+        tmp_path,
+        site,
+        REPO / "src",
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.stdout.split() == ["['bbn-fn-ext',", "'bbn-moss-ext']", "moss"]
 
@@ -134,8 +146,9 @@ def test_a_broken_entry_point_names_itself(tmp_path):
     _dist(site, "broken_ext", "broken_ext", "raise RuntimeError('boom')\n", "broken_ext")
     res = _python("import bbn.agents", tmp_path, site, REPO / "src")
     assert res.returncode != 0
-    assert "entry point 'broken_ext' = 'broken_ext' of group bbn.agents failed to load: RuntimeError: boom" \
-        in res.stderr
+    assert (
+        "entry point 'broken_ext' = 'broken_ext' of group bbn.agents failed to load: RuntimeError: boom" in res.stderr
+    )
 
 
 # -- "the module": what a contributor writes ------------------------------------------------------
@@ -192,8 +205,20 @@ def test_a_toy_index_and_agent_run_through_the_cli(toys, tmp_path, capsys):
     assert np.isfinite(arrays["transition_error_l1"]).all()
     assert meta["config"]["agent_configs"]["bbn-greedy-toy"]["index"] == "greedy-toy"
     # the CLI knows their parameters too
-    rc = main(["run", "stationary", "--quick", "--agents", "uniform-toy", "--set", "uniform-toy.stay_bias=2",
-               "--out", str(tmp_path / "b"), "--quiet"])
+    rc = main(
+        [
+            "run",
+            "stationary",
+            "--quick",
+            "--agents",
+            "uniform-toy",
+            "--set",
+            "uniform-toy.stay_bias=2",
+            "--out",
+            str(tmp_path / "b"),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     arrays, _ = load("stationary", tmp_path / "b")
     assert np.isfinite(arrays["reward_ext"]).all()

@@ -29,9 +29,7 @@ def test_kl_hand_values():
     # kl(1/2, 9/10) = 1/2 ln(5/9) + 1/2 ln 5 = ln(5/3)
     assert bernoulli_kl(0.5, 0.9) == pytest.approx(math.log(5.0 / 3.0), rel=1e-14)
     # kl(1/4, 1/2) = 3/4 ln 3 - ln 2
-    assert bernoulli_kl(0.25, 0.5) == pytest.approx(
-        0.75 * math.log(3.0) - math.log(2.0), rel=1e-14
-    )
+    assert bernoulli_kl(0.25, 0.5) == pytest.approx(0.75 * math.log(3.0) - math.log(2.0), rel=1e-14)
 
 
 def test_kl_properties_and_conventions():

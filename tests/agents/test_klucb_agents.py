@@ -41,25 +41,31 @@ def test_q_interval_by_hand():
     assert q_interval(0.95, 25, reading="discounted-ucb") == pytest.approx(((-1 - H) / 0.05, (1 + H) / 0.05))
 
 
-@pytest.mark.parametrize("kw, match", [
-    (dict(gamma=1.0, n_states=25), "`gamma`"),
-    (dict(gamma=0.9, n_states=0), "`n_states`"),
-    (dict(gamma=0.9, n_states=25, r_min=1.0, r_max=1.0), "`r_max`"),
-    (dict(gamma=0.9, n_states=25, reading="recursive"), "`delta`"),
-    (dict(gamma=0.9, n_states=25, reading="nope"), "`reading`"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(gamma=1.0, n_states=25), "`gamma`"),
+        (dict(gamma=0.9, n_states=0), "`n_states`"),
+        (dict(gamma=0.9, n_states=25, r_min=1.0, r_max=1.0), "`r_max`"),
+        (dict(gamma=0.9, n_states=25, reading="recursive"), "`delta`"),
+        (dict(gamma=0.9, n_states=25, reading="nope"), "`reading`"),
+    ],
+)
 def test_q_interval_errors_name_the_parameter(kw, match):
     with pytest.raises(ValueError, match=match):
         q_interval(**kw)
 
 
-@pytest.mark.parametrize("name, schedule, kw", [
-    ("bbn-klucb", Stationary(), {}),
-    ("bbn-klucb", Stationary(), {"internal": "sum", "gamma": 0.8}),
-    ("bbn-ns-klucb", SingleChange(step=40), {}),
-    ("bbn-ns-klucb", PeriodicChange(period=40), {"reading": "recursive"}),
-    ("bbn-ns-klucb", PeriodicChange(period=40), {"reading": "discounted-ucb"}),
-])
+@pytest.mark.parametrize(
+    "name, schedule, kw",
+    [
+        ("bbn-klucb", Stationary(), {}),
+        ("bbn-klucb", Stationary(), {"internal": "sum", "gamma": 0.8}),
+        ("bbn-ns-klucb", SingleChange(step=40), {}),
+        ("bbn-ns-klucb", PeriodicChange(period=40), {"reading": "recursive"}),
+        ("bbn-ns-klucb", PeriodicChange(period=40), {"reading": "discounted-ucb"}),
+    ],
+)
 def test_the_quality_the_index_sees_stays_in_the_a_priori_interval(name, schedule, kw, monkeypatch):
     """The claim behind q_map='bounds': every Q given to the index during a run lies in q_interval."""
     cfg = make_config(name, **kw)
@@ -230,10 +236,17 @@ def test_registration_and_defaults():
     assert make_config("bbn", index="kl-ucb").index == "kl-ucb"  # the plain agent can use it too
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"q_map": "minmax"}, "`q_map`"), ({"klucb_c": -1.0}, "`klucb_c`"), ({"range_pad": -0.1}, "`range_pad`"),
-    ({"r_min": 1.0, "r_max": 0.0}, "`r_max`"), ({"index": "nope"}, "`index`"), ({"gamma": 1.5}, "`gamma`"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"q_map": "minmax"}, "`q_map`"),
+        ({"klucb_c": -1.0}, "`klucb_c`"),
+        ({"range_pad": -0.1}, "`range_pad`"),
+        ({"r_min": 1.0, "r_max": 0.0}, "`r_max`"),
+        ({"index": "nope"}, "`index`"),
+        ({"gamma": 1.5}, "`gamma`"),
+    ],
+)
 def test_config_errors_name_the_field(kw, match):
     with pytest.raises(ValueError, match=match):
         make_config("bbn-klucb", **kw)
@@ -245,15 +258,20 @@ def test_bind_index_uses_the_config_interval():
     assert (fn.keywords["q_low"], fn.keywords["q_high"]) == (lo, hi)
     assert bind_index(make_config("bbn-klucb", index="ucb"), 25) is ucb_index
     assert bind_index(make_config("bbn-ns-klucb", reading="recursive"), 25).keywords["q_high"] == pytest.approx(
-        q_interval(0.95, 25, reading="recursive", delta=0.98)[1])
+        q_interval(0.95, 25, reading="recursive", delta=0.98)[1]
+    )
 
 
-@pytest.mark.parametrize("schedule", [Stationary(), SingleChange(step=40), PeriodicChange(period=30)],
-                         ids=lambda s: s.name)
+@pytest.mark.parametrize(
+    "schedule", [Stationary(), SingleChange(step=40), PeriodicChange(period=30)], ids=lambda s: s.name
+)
 def test_agents_run_with_finite_outputs_and_batch_independence(schedule):
-    agents = [("bbn-klucb", None), ("bbn-ns-klucb", None),
-              ("bbn-klucb", make_config("bbn-klucb", q_map="state-range", klucb_c=3.0)),
-              ("bbn-ns-klucb", make_config("bbn-ns-klucb", reading="discounted-ucb"))]
+    agents = [
+        ("bbn-klucb", None),
+        ("bbn-ns-klucb", None),
+        ("bbn-klucb", make_config("bbn-klucb", q_map="state-range", klucb_c=3.0)),
+        ("bbn-ns-klucb", make_config("bbn-ns-klucb", reading="discounted-ucb")),
+    ]
     kw = dict(schedule=schedule, seed=4, **QUICK)
     batch = run_experiment(agents, RunSpec(n_runs=3, **kw))
     for arr in (batch.reward_ext, batch.reward_int, batch.transition_error_l1, batch.policy_value_error):

@@ -66,8 +66,9 @@ def test_planner_is_policy_iteration(name, convention):
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(PlanningAgent, "_plan", checked)
-        run_experiment([(name, _config(name, convention))], RunSpec(n_runs=4, n_steps=300, seed=1,
-                       progress=False, measure=False))
+        run_experiment(
+            [(name, _config(name, convention))], RunSpec(n_runs=4, n_steps=300, seed=1, progress=False, measure=False)
+        )
     assert seen["steps"] == 300 and seen["switches"] > 0  # the policies did change along the way
 
 
@@ -86,8 +87,10 @@ def test_first_evaluation_reuses_only_unchanged_systems():
     planner.plan(P.reshape(-1, S), r, pi, 0.9)
     assert planner.solves - solves == planner.evaluations - evaluations >= 1
     fresh = PolicyIteration(R, S, A)
-    assert all(np.array_equal(a, b) for a, b in zip(planner.plan(P.reshape(-1, S), r, pi, 0.9),
-                                                        fresh.plan(P.reshape(-1, S), r, pi, 0.9)))
+    assert all(
+        np.array_equal(a, b)
+        for a, b in zip(planner.plan(P.reshape(-1, S), r, pi, 0.9), fresh.plan(P.reshape(-1, S), r, pi, 0.9))
+    )
 
 
 def test_gamma_per_run_equals_each_run_alone():
@@ -111,8 +114,10 @@ def test_gamma_per_run_equals_each_run_alone():
 
 @pytest.mark.parametrize("planner", ["policy-iteration", "value-iteration"])
 def test_agent_plans_with_a_gamma_array_as_with_the_scalar(planner):
-    res = run_experiment([("rmax", make_config("rmax", planner=planner))], RunSpec(n_runs=3, n_steps=60, seed=2,
-                         progress=False, measure=False, keep_agents=True))
+    res = run_experiment(
+        [("rmax", make_config("rmax", planner=planner))],
+        RunSpec(n_runs=3, n_steps=60, seed=2, progress=False, measure=False, keep_agents=True),
+    )
     agent = res.meta["final"][0][0]
     twin = copy.deepcopy(agent)
     cfg = copy.copy(twin.config)
@@ -129,9 +134,18 @@ def _trajectory(name: str, profile: str, seed: int, reference: bool):
         if reference:
             mp.setattr(planning, "PolicyIteration", reference_planners.PolicyIteration)
             mp.setattr(planning, "value_iteration", reference_planners.value_iteration)
-        res = run_experiment([(name, make_config(name, **convention_overrides(profile, name)))], RunSpec(n_runs=4,
-                             n_steps=400, seed=seed, schedule=SingleChange(step=200), eval_every=20,
-                             progress=False, keep_agents=True))
+        res = run_experiment(
+            [(name, make_config(name, **convention_overrides(profile, name)))],
+            RunSpec(
+                n_runs=4,
+                n_steps=400,
+                seed=seed,
+                schedule=SingleChange(step=200),
+                eval_every=20,
+                progress=False,
+                keep_agents=True,
+            ),
+        )
     return res, res.meta["final"][0][0]
 
 

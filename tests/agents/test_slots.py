@@ -52,7 +52,7 @@ def test_generator_rules(shape):
     for s in range(0, S, 7):
         cells = reachable_cells(s, shape)
         assert w.succ[s, : len(cells)].tolist() == cells  # support: the reachable cells ...
-        assert (w.succ[s, len(cells):] == s).all() and (w.P[s, :, len(cells):] == 0).all()  # ... padded with p = 0
+        assert (w.succ[s, len(cells) :] == s).all() and (w.P[s, :, len(cells) :] == 0).all()  # ... padded with p = 0
         for a in range(5):
             k = cells.index(intended_cell(s, a, shape))
             assert w.P[s, a, k] == w.P[s, a].max()  # the intended move is the most likely
@@ -127,8 +127,11 @@ def test_one_count_model_serves_both_layouts():
 def test_the_layouts_bellman_expectation_agrees():
     """`expectation` and `successor_values`: dense matrix product, generic slot gather, sparse product."""
     w = make_large_gridworld(6, 6, seed=4)
-    dense, slot, sparse = CountModel(2, 36, 5), CountModel(2, 36, 5, succ=w.succ), SparseBBNAgent(
-        make_config("bbn"), 2, w.succ, 5)
+    dense, slot, sparse = (
+        CountModel(2, 36, 5),
+        CountModel(2, 36, 5, succ=w.succ),
+        SparseBBNAgent(make_config("bbn"), 2, w.succ, 5),
+    )
     for model in (dense, slot, sparse):
         _feed(model, w.to_dense(), 200, seed=3)
     V = np.random.default_rng(0).normal(size=(2, 36))
@@ -145,10 +148,17 @@ def test_the_layouts_bellman_expectation_agrees():
 # --- equivalence with the dense agents ---------------------------------------------------------
 
 
-@pytest.mark.parametrize("config", [None, make_config("bbn", backup="converge"), make_config("bbn", backup="visited"),
-                                    make_config("bbn", internal="sum", q_untried=1.0),
-                                    make_config("bbn", internal="sum", external="sum")],
-                         ids=["sync", "converge", "visited", "sum", "sums"])
+@pytest.mark.parametrize(
+    "config",
+    [
+        None,
+        make_config("bbn", backup="converge"),
+        make_config("bbn", backup="visited"),
+        make_config("bbn", internal="sum", q_untried=1.0),
+        make_config("bbn", internal="sum", external="sum"),
+    ],
+    ids=["sync", "converge", "visited", "sum", "sums"],
+)
 def test_slot_bbn_is_the_dense_bbn_on_the_same_world(config):
     dense, _ = make_gridworld(0)
     slot = SlotWorld.from_dense(dense)
@@ -220,8 +230,9 @@ def test_slot_zeta_rmax_zeta_and_planning():
     S = w.n_states
     P = np.zeros((2, S, 5, S))
     for k in range(5):
-        np.add.at(P, (slice(None), np.arange(S)[:, None], np.arange(5)[None, :], w.succ[:, k][:, None]),
-                  agent.p_plan[..., k])
+        np.add.at(
+            P, (slice(None), np.arange(S)[:, None], np.arange(5)[None, :], w.succ[:, k][:, None]), agent.p_plan[..., k]
+        )
     Q_star, _ = value_iteration(agent.r_plan, P, cfg.gamma, tol=1e-12)
     assert np.abs(agent.Q - Q_star).max() <= cfg.vi_tol * cfg.gamma / (1 - cfg.gamma)
 
@@ -230,8 +241,9 @@ def test_slot_zeta_rmax_zeta_and_planning():
 
 
 def test_large_world_runs_fast_with_finite_outputs(world_100):
-    res = run_experiment([("bbn", None), ("zeta-rmax", None)], RunSpec(world=world_100, n_runs=2, n_steps=40, seed=0,
-                         **QUICK))
+    res = run_experiment(
+        [("bbn", None), ("zeta-rmax", None)], RunSpec(world=world_100, n_runs=2, n_steps=40, seed=0, **QUICK)
+    )
     assert res.reward_ext.shape == (2, 2, 40) and res.meta["n_states"] == 10_000
     assert np.isfinite(res.reward_ext).all() and np.isfinite(res.reward_int).all()
     for agent, _ in res.meta["final"]:
@@ -251,7 +263,9 @@ def test_run_i_of_a_batch_equals_run_i_alone_on_a_slot_world():
     w = make_large_gridworld(8, 8, seed=3)
     agents = [("bbn", None), ("zeta-rmax", None)]
     batch = run_experiment(agents, RunSpec(world=w, n_runs=4, n_steps=150, seed=7, progress=False, measure=False))
-    alone = run_experiment(agents, RunSpec(world=w, n_runs=4, runs=[2], n_steps=150, seed=7, progress=False, measure=False))
+    alone = run_experiment(
+        agents, RunSpec(world=w, n_runs=4, runs=[2], n_steps=150, seed=7, progress=False, measure=False)
+    )
     assert np.array_equal(batch.reward_ext[:, 2], alone.reward_ext[:, 0])
     assert np.array_equal(batch.reward_int[:, 2], alone.reward_int[:, 0])
 

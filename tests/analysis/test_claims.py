@@ -7,8 +7,8 @@ import pytest
 
 from bbn import io
 from bbn.analysis import claims as cl
-from bbn.analysis.metrics import change_windows
 from bbn.analysis import verdicts
+from bbn.analysis.metrics import change_windows
 from bbn.engine.config import EXPERIMENTS
 from bbn.report import markdown
 
@@ -29,8 +29,13 @@ def fake_arrays(final_l1=None, reward=None, n_steps=5, change_steps=()):
             l1[k] = np.asarray(final_l1[a], dtype=float)[:, None]
         if reward and a in reward:
             rew[k] = reward[a]
-    return {"agents": np.array(AGENTS), "reward_ext": rew, "reward_int": np.zeros_like(rew),
-            "transition_error_l1": l1, "change_steps": np.array(change_steps, dtype=int)}
+    return {
+        "agents": np.array(AGENTS),
+        "reward_ext": rew,
+        "reward_int": np.zeros_like(rew),
+        "transition_error_l1": l1,
+        "change_steps": np.array(change_steps, dtype=int),
+    }
 
 
 def decide(claim_id, arrays, setting="stationary"):
@@ -99,23 +104,41 @@ def test_combine_verdicts_rejects_unknown():
 # --- whole claims on hand-made experiments --------------------------------------------------------
 def test_clearly_supported_claim():
     # C2: BBN's final L1 error far below every baseline's
-    arrays = fake_arrays({"bbn": 0.10 + 0.01 * NOISE, "zeta-rmax": 0.30 + 0.01 * NOISE,
-                          "zeta-eb": 0.25 + 0.01 * NOISE, "epsilon-greedy": 0.40 + 0.01 * NOISE})
+    arrays = fake_arrays(
+        {
+            "bbn": 0.10 + 0.01 * NOISE,
+            "zeta-rmax": 0.30 + 0.01 * NOISE,
+            "zeta-eb": 0.25 + 0.01 * NOISE,
+            "epsilon-greedy": 0.40 + 0.01 * NOISE,
+        }
+    )
     r = decide("C2", arrays)
     assert r.verdict == "supported"
     assert all(p.row["p"] < 0.05 and p.row["diff"] < 0 for p in r.parts)
 
 
 def test_clearly_contradicted_claim():
-    arrays = fake_arrays({"bbn": 0.50 + 0.01 * NOISE, "zeta-rmax": 0.30 + 0.01 * NOISE,
-                          "zeta-eb": 0.25 + 0.01 * NOISE, "epsilon-greedy": 0.40 + 0.01 * NOISE})
+    arrays = fake_arrays(
+        {
+            "bbn": 0.50 + 0.01 * NOISE,
+            "zeta-rmax": 0.30 + 0.01 * NOISE,
+            "zeta-eb": 0.25 + 0.01 * NOISE,
+            "epsilon-greedy": 0.40 + 0.01 * NOISE,
+        }
+    )
     assert decide("C2", arrays).verdict == "contradicted"
 
 
 def test_inconclusive_claim():
     # twelve runs, BBN lower by 0.6 SD: not significant, yet the CI reaches effects beyond the MDE
-    arrays = fake_arrays({"bbn": 0.296 + 0.01 * NOISE, "zeta-rmax": 0.30 + 0.01 * NOISE,
-                          "zeta-eb": 0.30 + 0.01 * NOISE, "epsilon-greedy": 0.30 + 0.01 * NOISE})
+    arrays = fake_arrays(
+        {
+            "bbn": 0.296 + 0.01 * NOISE,
+            "zeta-rmax": 0.30 + 0.01 * NOISE,
+            "zeta-eb": 0.30 + 0.01 * NOISE,
+            "epsilon-greedy": 0.30 + 0.01 * NOISE,
+        }
+    )
     r = decide("C2", arrays)
     assert r.verdict == "inconclusive"
     for p in r.parts:
@@ -165,8 +188,12 @@ def test_rows_and_roles():
     assert [r.role for r in res] == ["primary", "secondary (metric l1_auc)"]
     c3 = next(c for c in cl.CLAIMS if c.id == "C3")
     reward = {a: np.ones((12, 1000)) * (k + 1) + NOISE[:, None] for k, a in enumerate(AGENTS)}
-    res = cl.decide_claims({"single-change": fake_arrays(reward=reward, change_steps=[900])}, claims=[c3],
-                           secondary_metrics=False, n_resamples=FAST)
+    res = cl.decide_claims(
+        {"single-change": fake_arrays(reward=reward, change_steps=[900])},
+        claims=[c3],
+        secondary_metrics=False,
+        n_resamples=FAST,
+    )
     assert [(r.variant, r.role) for r in res] == [("bbn", "primary"), ("bbn-ns", "secondary (variant bbn-ns)")]
 
 
@@ -187,8 +214,12 @@ def test_metrics_by_hand():
     reward[0, 0, 1199] = 5.0  # in the window: [900, 1200)
     l1 = np.full((1, 1, 1200), 0.2)
     l1[0, 0, 900:950] = 0.5  # error jumps at the change and is back from step 950 on
-    arrays = {"agents": np.array(["bbn"]), "reward_ext": reward, "transition_error_l1": l1,
-              "change_steps": np.array([900])}
+    arrays = {
+        "agents": np.array(["bbn"]),
+        "reward_ext": reward,
+        "transition_error_l1": l1,
+        "change_steps": np.array([900]),
+    }
     v = lambda m: cl.metric_values(arrays, m)["bbn"][0]  # noqa: E731
     assert v("cum_reward_1000") == 7.0
     assert v("cum_reward_final") == 12.0
@@ -205,8 +236,12 @@ def test_periodic_windows_and_spread():
     reward = np.zeros((1, 3, 700))
     reward[0, :, 200] = [1.0, 2.0, 6.0]  # first window only
     reward[0, :, 650] = 3.0  # last window
-    arrays = {"agents": np.array(["bbn"]), "reward_ext": reward, "transition_error_l1": np.ones_like(reward),
-              "change_steps": np.array([200, 400, 600])}
+    arrays = {
+        "agents": np.array(["bbn"]),
+        "reward_ext": reward,
+        "transition_error_l1": np.ones_like(reward),
+        "change_steps": np.array([200, 400, 600]),
+    }
     np.testing.assert_allclose(cl.metric_values(arrays, "reward_after_change")["bbn"], [4 / 3, 5 / 3, 3.0])
     np.testing.assert_allclose(cl.metric_values(arrays, "spread_cum_reward_final")["bbn"], [1.0, 0.0, 4.0])
     with pytest.raises(ValueError, match="metric"):
@@ -243,8 +278,9 @@ def _fake_dataset():
         return arrays
 
     data = {"stationary": exp([]), "single-change": exp([900]), "periodic-change": exp([200, 400, 600, 800])}
-    metas = {k: {"config": {"seed": 0}, "world": "fake", "config_hash": "0" * 16, "source_hash": "f" * 64}
-             for k in data}
+    metas = {
+        k: {"config": {"seed": 0}, "world": "fake", "config_hash": "0" * 16, "source_hash": "f" * 64} for k in data
+    }
     return data, metas
 
 
@@ -273,4 +309,5 @@ def test_committed_claims_match_committed_data(tmp_path):
     text = markdown.write_claims_markdown(io.paths().data, tmp_path / "claims.md")
     assert (tmp_path / "claims.md").read_text() == text
     assert text == committed.read_text(), (
-        "paper/claims.md does not match data/: re-execute notebooks/04_statistics.ipynb")
+        "paper/claims.md does not match data/: re-execute notebooks/04_statistics.ipynb"
+    )

@@ -44,12 +44,16 @@ def test_the_cluster_extra_is_pinned_beside_the_environment():
 def test_a_sweep_on_a_local_dask_cluster_equals_the_one_job_run_bit_for_bit(tmp_path):
     distributed = pytest.importorskip("distributed")
     import dask  # comes with distributed
+
     sweeps = default_sweeps(quick=True)[::3]  # the four agents, the three settings: about 1 s in one job
     serial = run_sweeps(sweeps, tmp_path / "jobs1", jobs=1, progress=False)
-    with (dask.config.set({"temporary-directory": str(tmp_path)}),  # the scratch space of each process
-          distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   host="127.0.0.1") as cluster,
-          distributed.Client(cluster) as client):
+    with (
+        dask.config.set({"temporary-directory": str(tmp_path)}),  # the scratch space of each process
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1"
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
         with distributed.get_task_stream(client) as stream, joblib.parallel_config(backend="dask"):
             on_cluster = run_sweeps(sweeps, tmp_path / "dask", jobs=2, progress=False)
         workers = set(client.scheduler_info()["workers"])

@@ -12,7 +12,9 @@ from bbn.analysis.robustness import VERDICT_METRICS
 def test_every_metric_used_anywhere_is_registered_once():
     used = set(claims.CLAIM_METRICS) | set(sweep_files.SWEEP_METRICS) | set(VERDICT_METRICS)
     assert used <= set(METRIC_REGISTRY)
-    assert all(claims.CLAIM_METRICS[n] is METRIC_REGISTRY[n] for n in claims.CLAIM_METRICS)  # the same objects, not copies
+    assert all(
+        claims.CLAIM_METRICS[n] is METRIC_REGISTRY[n] for n in claims.CLAIM_METRICS
+    )  # the same objects, not copies
 
 
 @pytest.mark.parametrize("name", sorted(METRIC_REGISTRY))

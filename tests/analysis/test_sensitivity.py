@@ -25,10 +25,17 @@ def test_alternatives_are_valid_plain_data():
             assert cfg.agents, alt.label
             assert cfg.hash() != ExperimentConfig(name, agents=se.AGENTS).hash(), alt.label
     # the brief's axes are all there
-    changed = {k for a in se.ALTERNATIVES for k, _ in a.config} | {(g, p) for a in se.ALTERNATIVES
-                                                                  for g, p, _ in a.overrides}
-    assert {"world_per_run", "red", "change_mode", ("bbn", "backup"), ("bbn-ns", "reading"),
-            ("zeta-rmax", "m")} <= changed
+    changed = {k for a in se.ALTERNATIVES for k, _ in a.config} | {
+        (g, p) for a in se.ALTERNATIVES for g, p, _ in a.overrides
+    }
+    assert {
+        "world_per_run",
+        "red",
+        "change_mode",
+        ("bbn", "backup"),
+        ("bbn-ns", "reading"),
+        ("zeta-rmax", "m"),
+    } <= changed
 
 
 def test_red_cells_must_be_interior():
@@ -76,10 +83,15 @@ def test_tiny_end_to_end(tmp_path):
     a1, m1 = load("single-change", se.alternative_dir(tmp_path, alts[0]))
     assert "reward_ext" not in a1 and m1["summary"].startswith("bbn.analysis.claims.summarise:")
     assert list(a1["agents"]) == ["zeta-rmax"]
-    spliced = se._spliced("single-change", tmp_path, se.alternative_dir(tmp_path, alts[0]),
-                          lambda base: se.alternative_config(base, alts[0]), "test", "rerun")
-    full_cfg = replace(se.config_from_meta(m1), agents=se.AGENTS,
-                       overrides=se.config_from_meta(m1).overrides)
+    spliced = se._spliced(
+        "single-change",
+        tmp_path,
+        se.alternative_dir(tmp_path, alts[0]),
+        lambda base: se.alternative_config(base, alts[0]),
+        "test",
+        "rerun",
+    )
+    full_cfg = replace(se.config_from_meta(m1), agents=se.AGENTS, overrides=se.config_from_meta(m1).overrides)
     full, _ = load("single-change", run(full_cfg, tmp_path / "full", progress=False, summarise=cl.summarise)[0].parent)
     assert list(full["agents"]) == list(se.AGENTS) and sorted(spliced) == sorted(full)
     for key in (k for k in full if k.startswith(cl.SUMMARY_PREFIX)):
@@ -141,8 +153,15 @@ def test_world_files_run_i_on_file_i_mod_n(tmp_path):
     from bbn.world.mdp import load_world
 
     files = alternatives.RE23_WORLD_FILES[:2]
-    cfg = ExperimentConfig("periodic-change", agents=("bbn", "zeta-rmax"), n_runs=3, n_steps=120, period=40,
-                           eval_every=40, world_files=files)
+    cfg = ExperimentConfig(
+        "periodic-change",
+        agents=("bbn", "zeta-rmax"),
+        n_runs=3,
+        n_steps=120,
+        period=40,
+        eval_every=40,
+        world_files=files,
+    )
     run(cfg, tmp_path, progress=False)  # the files have no layout: the grid's (red cells, moves) is used
     a, meta = load("periodic-change", tmp_path)
     assert "world_files[i mod 2]" in meta["world"]
@@ -152,8 +171,18 @@ def test_world_files_run_i_on_file_i_mod_n(tmp_path):
     from dataclasses import replace as dc_replace
 
     from bbn.world.gridworld import GridConfig
-    alone = run_experiment(cfg.agent_configs(), RunSpec(n_runs=3, n_steps=120, schedule=cfg.schedule(), eval_every=40,
-                           world=dc_replace(w0, layout=GridConfig().layout), runs=[2]))
+
+    alone = run_experiment(
+        cfg.agent_configs(),
+        RunSpec(
+            n_runs=3,
+            n_steps=120,
+            schedule=cfg.schedule(),
+            eval_every=40,
+            world=dc_replace(w0, layout=GridConfig().layout),
+            runs=[2],
+        ),
+    )
     assert np.array_equal(alone.reward_ext[:, 0], a["reward_ext"][:, 2])
     assert np.array_equal(alone.transition_error_l1[:, 0], a["transition_error_l1"][:, 2])
     with pytest.raises(ValueError, match="world_files"):
@@ -207,8 +236,7 @@ def test_c_map_tiny_end_to_end(tmp_path):
     wide = se.c_map_table(long)
     assert list(wide.columns) == ["C = 2.5", "C = 5"]
     # at the paper's C the map is exactly the claims on the default data
-    ref = cl.decide_claims({n: load(n, tmp_path)[0] for n in EXPERIMENTS}, secondary_metrics=False,
-                           n_resamples=99)
+    ref = cl.decide_claims({n: load(n, tmp_path)[0] for n in EXPERIMENTS}, secondary_metrics=False, n_resamples=99)
     assert [r.verdict for r in ref] == list(wide["C = 5"])
     jt = se.joint_table(long)
     assert list(jt["C"]) == [2.5, 5.0] and set(jt.columns) >= set(se.JOINT_CLAIMS)
@@ -253,15 +281,33 @@ def _synthetic_sweeps(monkeypatch, tmp_path, bbn_slope):
 def _empty_long():
     import pandas as pd
 
-    return pd.DataFrame(columns=["alternative", "claim", "variant", "claim_verdict", "verdict", "affected",
-                                 "metric", "baseline", "expects", "diff", "p_holm"])
+    return pd.DataFrame(
+        columns=[
+            "alternative",
+            "claim",
+            "variant",
+            "claim_verdict",
+            "verdict",
+            "affected",
+            "metric",
+            "baseline",
+            "expects",
+            "diff",
+            "p_holm",
+        ]
+    )
 
 
 def test_c8_under_its_yardsticks(tmp_path, monkeypatch):
     # epsilon-greedy's means come from the experiments (here tiny ones)
     for name in EXPERIMENTS:
-        run(ExperimentConfig(name, agents=("epsilon-greedy",), n_runs=2, n_steps=60, change_step=30, period=20,
-                             eval_every=30), tmp_path, progress=False)
+        run(
+            ExperimentConfig(
+                name, agents=("epsilon-greedy",), n_runs=2, n_steps=60, change_step=30, period=20, eval_every=30
+            ),
+            tmp_path,
+            progress=False,
+        )
     eps = se.experiment_means(tmp_path, ("epsilon-greedy",))
     assert set(eps) == {"cum_reward_final", "l1_final"} and set(eps["l1_final"]) == set(EXPERIMENTS)
     with pytest.raises(ValueError, match="lack agent"):
@@ -280,8 +326,13 @@ def test_c8_under_its_yardsticks(tmp_path, monkeypatch):
     assert c8["statistic"].iloc[0].startswith("local ratio of bbn")
     # spread 4 against a gap of 5 - 1 = 4: ratio 1, not noise: contradicted; a far epsilon-greedy widens the gap
     _synthetic_sweeps(monkeypatch, tmp_path, 1.0)
-    monkeypatch.setattr(se, "experiment_means", lambda data_dir, agents, metrics=se.VERDICT_METRICS: {
-        m: {e: {"epsilon-greedy": 1000.0} for e in EXPERIMENTS} for m in metrics})
+    monkeypatch.setattr(
+        se,
+        "experiment_means",
+        lambda data_dir, agents, metrics=se.VERDICT_METRICS: {
+            m: {e: {"epsilon-greedy": 1000.0} for e in EXPERIMENTS} for m in metrics
+        },
+    )
     c8 = se.decide_c8(tmp_path)
     verdicts = c8.groupby("yardstick", sort=False)["verdict"].first()
     assert list(verdicts) == ["contradicted", "supported"]

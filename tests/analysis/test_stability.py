@@ -52,8 +52,10 @@ def test_agreement_counts_k_of_n_per_verdict():
     rows = [(i, "C2", "primary", "claim", v) for i, v in enumerate(seeds)]
     rows += [(i, "C2", "primary", "l1_final vs zeta-eb", S if i < 8 else I) for i in range(10)]  # 8 of 10
     rows += [(i, "C7", "primary", "claim", N) for i in range(10)]
-    published = pd.DataFrame([("C2", "primary", "claim", S), ("C2", "primary", "l1_final vs zeta-eb", S),
-                              ("C7", "primary", "claim", C)], columns=[*st.KEY, "verdict"])
+    published = pd.DataFrame(
+        [("C2", "primary", "claim", S), ("C2", "primary", "l1_final vs zeta-eb", S), ("C7", "primary", "claim", C)],
+        columns=[*st.KEY, "verdict"],
+    )
     a = st.agreement(_units(rows), published)
     assert list(a["k"]) == [7, 8, 0] and list(a["n"]) == [10, 10, 10]
     assert list(a["distribution"]) == ["S 7, I 2, N 1", "S 8, I 2", "N 10"]
@@ -70,9 +72,21 @@ def _long(study, index, c1_parts, c2_parts, roles=("primary", "secondary (metric
         for claim, parts in (("C1", c1_parts), ("C2", c2_parts)):
             verdict = cl.combine_verdicts(parts)
             for b, v in zip(("zeta-rmax", "zeta-eb"), parts):
-                rows.append({"study": study, "index": index, "claim": claim, "role": role, "variant": "bbn",
-                             "metric": "l1_final", "baseline": b, "verdict": v, "claim_verdict": verdict,
-                             "diff": 0.0, "p_holm": 1.0})
+                rows.append(
+                    {
+                        "study": study,
+                        "index": index,
+                        "claim": claim,
+                        "role": role,
+                        "variant": "bbn",
+                        "metric": "l1_final",
+                        "baseline": b,
+                        "verdict": v,
+                        "claim_verdict": verdict,
+                        "diff": 0.0,
+                        "p_holm": 1.0,
+                    }
+                )
     return pd.DataFrame(rows)
 
 
@@ -85,7 +99,11 @@ def test_stability_tables_from_hand_made_verdicts():
     assert list(units["part"][:3]) == [st.CLAIM_PART, "l1_final vs zeta-rmax", "l1_final vs zeta-eb"]
     assert list(stab.published()["verdict"][:3]) == [S, S, S]  # block 0
     seeds = stab.agreement("seeds").set_index(list(st.KEY))
-    assert seeds.loc[("C1", "primary", st.CLAIM_PART), ["k", "distribution", "fragile"]].tolist() == [7, "S 7, I 3", True]
+    assert seeds.loc[("C1", "primary", st.CLAIM_PART), ["k", "distribution", "fragile"]].tolist() == [
+        7,
+        "S 7, I 3",
+        True,
+    ]
     assert seeds.loc[("C1", "primary", "l1_final vs zeta-eb"), "fragile"]
     assert not seeds.loc[("C1", "primary", "l1_final vs zeta-rmax"), "fragile"]
     assert seeds.loc[("C2", "primary", st.CLAIM_PART), "pooled"] == N
@@ -140,7 +158,7 @@ def test_block_0_is_the_published_runs_bit_for_bit(quick):
         for k, agent in enumerate(stored["agents"]):
             for key in (key for key in s0 if key.startswith(cl.SUMMARY_PREFIX)):
                 assert np.array_equal(stored[key][k, :R], s0[key][agents.index(str(agent))])
-                assert not np.array_equal(stored[key][k, R:2 * R], s0[key][agents.index(str(agent))])
+                assert not np.array_equal(stored[key][k, R : 2 * R], s0[key][agents.index(str(agent))])
 
 
 def test_worlds_are_those_of_the_root_seeds(quick):
@@ -167,7 +185,9 @@ def test_verdicts_are_stored_and_published_verdicts_are_the_claims(quick, tmp_pa
     results = cl.decide_claims(data, n_resamples=cfg.n_resamples)
     pub = stab.agreement("seeds")
     pub = pub[pub["part"] == st.CLAIM_PART]
-    assert list(pub["published"]) == [r.verdict for r in results] and list(pub["claim"]) == [r.claim.id for r in results]
+    assert list(pub["published"]) == [r.verdict for r in results] and list(pub["claim"]) == [
+        r.claim.id for r in results
+    ]
     assert (pub["k"] >= 1).all() and (pub["n"] == cfg.n_seeds).all()
     # paper/claims.md: a column and a section with the same counts; none without stability data
     text = markdown.write_claims_markdown(quick, tmp_path / "claims.md", n_resamples=cfg.n_resamples)
@@ -175,8 +195,9 @@ def test_verdicts_are_stored_and_published_verdicts_are_the_claims(quick, tmp_pa
     assert "**seed-fragile**" in text and "### Other worlds" in text
     plain = markdown.claims_markdown(data, metas, results, cl.decide_robustness(quick))
     assert "seed blocks giving it" not in plain and "How stable" not in plain
-    bad = st.Stability(long.assign(claim_verdict=np.where(long["claim"] == "C1", "contradicted",
-                                                          long["claim_verdict"])), stab.config)
+    bad = st.Stability(
+        long.assign(claim_verdict=np.where(long["claim"] == "C1", "contradicted", long["claim_verdict"])), stab.config
+    )
     if results[0].verdict != "contradicted":
         with pytest.raises(ValueError, match="same resamples"):
             markdown.claims_markdown(data, metas, results, cl.decide_robustness(quick), stability=bad)

@@ -145,13 +145,14 @@ def test_bootstrap_ci():
     assert lo < d < hi
     assert (lo, hi) == stats.bootstrap_ci_mean_diff(a, b, n_resamples=2000, seed=3)
     ref = sps.bootstrap(
-        (a, b), lambda x, y, axis=-1: x.mean(axis=axis) - y.mean(axis=axis),
-        n_resamples=2000, rng=np.random.default_rng(3), method="BCa",
+        (a, b),
+        lambda x, y, axis=-1: x.mean(axis=axis) - y.mean(axis=axis),
+        n_resamples=2000,
+        rng=np.random.default_rng(3),
+        method="BCa",
     ).confidence_interval
     assert (lo, hi) == pytest.approx((ref.low, ref.high))
-    lo90, hi90 = stats.bootstrap_ci_mean_diff(
-        a, b, confidence=0.9, n_resamples=2000, seed=3
-    )
+    lo90, hi90 = stats.bootstrap_ci_mean_diff(a, b, confidence=0.9, n_resamples=2000, seed=3)
     assert lo <= lo90 and hi90 <= hi
 
 
@@ -211,8 +212,19 @@ def test_min_detectable_effect():
 def test_compare_keys_and_values():
     res = stats.compare(A, B, n_resamples=2000, seed=0)
     assert set(res) == {
-        "mean_a", "mean_b", "diff", "welch_t", "welch_p", "perm_p", "ci_low",
-        "ci_high", "a12", "bf_stat", "bf_p", "sd_a", "sd_b",
+        "mean_a",
+        "mean_b",
+        "diff",
+        "welch_t",
+        "welch_p",
+        "perm_p",
+        "ci_low",
+        "ci_high",
+        "a12",
+        "bf_stat",
+        "bf_p",
+        "sd_a",
+        "sd_b",
     }
     assert res["mean_a"] == 2.0 and res["mean_b"] == 0.0 and res["diff"] == 2.0
     assert res["sd_a"] == pytest.approx(1.0) and res["sd_b"] == 0.0

@@ -34,7 +34,7 @@ def test_a_sweep_is_plain_hashable_data_that_expands_into_cells():
     cells = sw.cells()
     assert [idx for idx, _ in cells] == [(i, j) for i in range(3) for j in range(2)]
     idx, cfg = cells[3]  # C = 5, gamma = 0.95
-    (_, agent_cfg), = cfg.agent_configs()
+    ((_, agent_cfg),) = cfg.agent_configs()
     assert idx == (1, 1) and (agent_cfg.C, agent_cfg.gamma, cfg.n_runs, cfg.agents) == (5.0, 0.95, 3, ("bbn",))
     assert sw.default_index() == (1, 1)
     q = sw.quick()
@@ -44,23 +44,29 @@ def test_a_sweep_is_plain_hashable_data_that_expands_into_cells():
 def test_the_hash_follows_every_number_deciding_field():
     base = Sweep("stationary", "bbn", {"C": (5.0,)})
     assert base.hash() == Sweep("stationary", "bbn", {"C": (5.0,)}).hash()
-    for other in (Sweep("stationary", "bbn", {"C": (5.0, 10.0)}), Sweep("stationary", "bbn", {"C": (5.0,)}, seed=1),
-                  Sweep("stationary", "bbn", {"C": (5.0,)}, n_runs=5),
-                  Sweep("stationary", "bbn", {"C": (5.0,)}, fixed={"backup": "converge"})):
+    for other in (
+        Sweep("stationary", "bbn", {"C": (5.0, 10.0)}),
+        Sweep("stationary", "bbn", {"C": (5.0,)}, seed=1),
+        Sweep("stationary", "bbn", {"C": (5.0,)}, n_runs=5),
+        Sweep("stationary", "bbn", {"C": (5.0,)}, fixed={"backup": "converge"}),
+    ):
         assert other.hash() != base.hash()
 
 
-@pytest.mark.parametrize("kw, match", [
-    (dict(experiment="nope"), "`experiment`"),
-    (dict(agent="nope"), "`agent`"),
-    (dict(grid={}), "one or two"),
-    (dict(grid={"C": (1.0,), "gamma": (0.9,), "delta": (0.9,)}), "one or two"),
-    (dict(grid={"C": ()}), "no values"),
-    (dict(grid={"C": (1.0, 1.0)}), "twice"),
-    (dict(grid={"zeta": (1.0,)}), "not a parameter"),
-    (dict(grid={"C": (-1.0,)}), "`C`"),
-    (dict(grid={"C": (1.0,)}, fixed={"C": 2.0}), "appears twice"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(experiment="nope"), "`experiment`"),
+        (dict(agent="nope"), "`agent`"),
+        (dict(grid={}), "one or two"),
+        (dict(grid={"C": (1.0,), "gamma": (0.9,), "delta": (0.9,)}), "one or two"),
+        (dict(grid={"C": ()}), "no values"),
+        (dict(grid={"C": (1.0, 1.0)}), "twice"),
+        (dict(grid={"zeta": (1.0,)}), "not a parameter"),
+        (dict(grid={"C": (-1.0,)}), "`C`"),
+        (dict(grid={"C": (1.0,)}, fixed={"C": 2.0}), "appears twice"),
+    ],
+)
 def test_bad_sweeps_raise_naming_the_problem(kw, match):
     args = dict(experiment="stationary", agent="bbn", grid={"C": (5.0,)}) | kw
     with pytest.raises(ValueError, match=match):
@@ -71,7 +77,8 @@ def test_default_sweeps_are_centred_on_the_papers_values():
     paper = {"C": 5.0, "gamma": 0.95, "delta": 0.98, "k": 10, "m": 0.9, "beta": 3.0}
     full = default_sweeps()
     assert len(full) == 12 and {(s.experiment, s.agent) for s in full} == {
-        (e, a) for e in ("stationary", "single-change", "periodic-change") for a in GRIDS}
+        (e, a) for e in ("stationary", "single-change", "periodic-change") for a in GRIDS
+    }
     for sw in full:
         assert (sw.n_runs, sw.n_steps) == (20, 3000) and len(sw.params) == 2
         for (p, vals), d in zip(sw.grid, sw.default_index()):
@@ -86,8 +93,10 @@ def test_a_cell_is_one_run_experiment_call_reduced_to_summary_metrics():
     _, cfg = sw.cells()[1]
     metrics, wall = run_cell(cfg)
     assert set(metrics) == set(SWEEP_METRICS) and wall > 0
-    res = run_experiment([("bbn", make_config("bbn", C=2.5, gamma=0.95))], RunSpec(n_runs=2, n_steps=60,
-                         schedule=SingleChange(step=30), progress=False))
+    res = run_experiment(
+        [("bbn", make_config("bbn", C=2.5, gamma=0.95))],
+        RunSpec(n_runs=2, n_steps=60, schedule=SingleChange(step=30), progress=False),
+    )
     r, l1 = res.reward_ext[0], res.transition_error_l1[0]
     np.testing.assert_array_equal(metrics["cum_reward_final"], r.sum(axis=1))
     np.testing.assert_array_equal(metrics["l1_final"], l1[:, -1])
@@ -97,14 +106,15 @@ def test_a_cell_is_one_run_experiment_call_reduced_to_summary_metrics():
 
 
 # -- one batch ------------------------------------------------------------------------------------
-@pytest.mark.parametrize("agent, experiment", [("bbn", "periodic-change"), ("zeta-eb", "single-change"),
-                                               ("bbn-ns", "stationary")])
+@pytest.mark.parametrize(
+    "agent, experiment", [("bbn", "periodic-change"), ("zeta-eb", "single-change"), ("bbn-ns", "stationary")]
+)
 def test_the_cells_of_a_sweep_in_one_batch_equal_each_cell_computed_alone(agent, experiment):
     """Quick sizes: every cell of a 2 x 2 grid (non-default cells included) computed in one batch,
     with the swept parameters as per-run values and run indices 0..R-1 per cell, equals the cell
     computed alone, bit for bit; so does a batch of a chunk of the cells."""
     d = Sweep(experiment, agent, GRIDS[agent]).default_index()
-    grid = tuple((p, vals[di - 1:di + 1]) for (p, vals), di in zip(GRIDS[agent], d))  # defaults in the last cell
+    grid = tuple((p, vals[di - 1 : di + 1]) for (p, vals), di in zip(GRIDS[agent], d))  # defaults in the last cell
     sw = Sweep(experiment, agent, grid).quick()
     cells = sw.cells()
     batched, wall = run_batch(sw, [idx for idx, _ in cells])
@@ -121,8 +131,7 @@ def test_the_cells_of_a_sweep_in_one_batch_equal_each_cell_computed_alone(agent,
     assert not all(np.array_equal(batched[0][m], batched[3][m]) for m in SWEEP_METRICS)  # the cells differ
 
 
-def test_sweeps_are_chunked_for_the_workers_and_by_the_fields_an_agent_takes_only_as_one_number(
-        tmp_path, monkeypatch):
+def test_sweeps_are_chunked_for_the_workers_and_by_the_fields_an_agent_takes_only_as_one_number(tmp_path, monkeypatch):
     from bbn.agents.planning import ZetaEBAgent
 
     monkeypatch.setattr(ZetaEBAgent, "SCALAR_ONLY", ("gamma",))  # an agent that takes gamma as one number
@@ -150,8 +159,11 @@ def test_files_cache_and_bit_identity_for_any_jobs_and_backend(tmp_path):
         npz, side = sweep_paths(sw.name, tmp_path / "j1")
         assert npz.parent.name == "sweeps" and npz.is_file() and side.is_file()
         meta = json.loads(side.read_text())
-        assert meta["config_hash"] == sw.hash() and meta["root_seed"] == 0 and len(meta["cells"]) == res.mean(
-            "cum_reward_final").size
+        assert (
+            meta["config_hash"] == sw.hash()
+            and meta["root_seed"] == 0
+            and len(meta["cells"]) == res.mean("cum_reward_final").size
+        )
         with np.load(npz) as f:
             assert f["cum_reward_final"].shape == sw.shape + (2,)
             assert f["cum_reward_final_mean"].shape == sw.shape
@@ -248,8 +260,7 @@ def test_sweep_files_read_by_path(tmp_path):
     res = run_sweeps(tiny_sweeps()[1:], tmp_path, progress=False)[0]
     npz, _ = sweep_paths(res.sweep.name, tmp_path)
     back = sweeps.load_sweep_file(npz)
-    assert back.sweep == res.sweep and np.array_equal(back.mean("cum_reward_final"),
-                                                      res.mean("cum_reward_final"))
+    assert back.sweep == res.sweep and np.array_equal(back.mean("cum_reward_final"), res.mean("cum_reward_final"))
     assert robustness.robustness_from_files([npz]) is None  # not a full set of sweeps
     with pytest.raises(ValueError, match="`npz`"):
         sweeps.load_sweep_file(tmp_path / "nope.npz")

@@ -48,8 +48,13 @@ def test_the_rendered_help_shows_each_default(capsys):
     with pytest.raises(SystemExit):
         cli.main(["run", "--help"])
     text = " ".join(capsys.readouterr().out.split()).split(" options: ", 1)[1]  # after the usage line
-    for flag, field in (("--runs N", "n_runs"), ("--steps N", "n_steps"), ("--period N", "period"),
-                        ("--change-step N", "change_step"), ("--eval-every N", "eval_every")):
+    for flag, field in (
+        ("--runs N", "n_runs"),
+        ("--steps N", "n_steps"),
+        ("--period N", "period"),
+        ("--change-step N", "change_step"),
+        ("--eval-every N", "eval_every"),
+    ):
         default = ExperimentConfig.__dataclass_fields__[field].default
         own = text.split(f"{flag} ", 1)[1].split(" --", 1)[0]  # this option's help
         assert own.endswith(f"(default: {default})"), (flag, own)
@@ -69,8 +74,12 @@ def test_the_run_loop_and_the_sweeps_take_their_defaults_from_the_config():
 
     cfg = ExperimentConfig("stationary")
     spec = RunSpec()
-    assert (spec.n_runs, spec.n_steps, spec.seed, spec.eval_every) == (cfg.n_runs, cfg.n_steps, cfg.seed,
-                                                                      cfg.eval_every)
+    assert (spec.n_runs, spec.n_steps, spec.seed, spec.eval_every) == (
+        cfg.n_runs,
+        cfg.n_steps,
+        cfg.seed,
+        cfg.eval_every,
+    )
     sweep = {f.name: f.default for f in fields(Sweep)}
     for name in ("n_runs", "n_steps", "seed", "change_step", "period", "world_per_run"):
         assert sweep[name] == getattr(cfg, name), name
@@ -107,11 +116,14 @@ def _repeated_defaults(path: Path) -> list[str]:
             if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 a = child.args
                 pos = a.posonlyargs + a.args
-                pairs = list(zip(pos[len(pos) - len(a.defaults):], a.defaults))
+                pairs = list(zip(pos[len(pos) - len(a.defaults) :], a.defaults))
                 pairs += [(k, d) for k, d in zip(a.kwonlyargs, a.kw_defaults) if d is not None]
                 found.extend(f"{module}:{here}:{k.arg}" for k, d in pairs if literal(d, k.arg))
-            if isinstance(child, ast.AnnAssign) and isinstance(child.target, ast.Name) and literal(child.value,
-                                                                                               child.target.id):
+            if (
+                isinstance(child, ast.AnnAssign)
+                and isinstance(child.target, ast.Name)
+                and literal(child.value, child.target.id)
+            ):
                 found.append(f"{module}:{here}:{child.target.id}")
             if isinstance(child, ast.Call):
                 found.extend(f"{module}:{here}:{k.arg}" for k in child.keywords if literal(k.value, k.arg))

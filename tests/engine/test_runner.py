@@ -61,8 +61,10 @@ def test_agent_order_does_not_change_an_agents_numbers():
 
 
 def test_incremental_l1_error_equals_a_full_recomputation():
-    res = run_experiment([("bbn", None), ("bbn-ns", make_config("bbn-ns", reading="discounted-ucb"))],
-                         RunSpec(n_runs=2, schedule=PeriodicChange(period=30), keep_agents=True, **QUICK))
+    res = run_experiment(
+        [("bbn", None), ("bbn-ns", make_config("bbn-ns", reading="discounted-ucb"))],
+        RunSpec(n_runs=2, schedule=PeriodicChange(period=30), keep_agents=True, **QUICK),
+    )
     for k, (agent, P_final) in enumerate(res.meta["final"]):
         p_hat, _ = agent.learned_model()
         full = np.abs(p_hat - P_final).sum(axis=-1).mean(axis=(1, 2))
@@ -120,8 +122,10 @@ def test_changed_rows_none_means_every_row_and_gives_the_same_errors(monkeypatch
 
 def test_the_run_loop_reads_declared_capabilities_only():
     """Per-run generators and the true model reach an agent only when it declares it needs them."""
-    res = run_experiment([("beb", make_config("beb", model="posterior-draw", prior_shape="informative",
-                                              prior_count=2.0))], RunSpec(n_runs=2, keep_agents=True, **QUICK))
+    res = run_experiment(
+        [("beb", make_config("beb", model="posterior-draw", prior_shape="informative", prior_count=2.0))],
+        RunSpec(n_runs=2, keep_agents=True, **QUICK),
+    )
     agent, P = res.meta["final"][0]
     assert agent.needs_rngs and agent.needs_true_model and len(agent.rngs) == 2
     plain, _ = run_experiment([("beb", None)], RunSpec(n_runs=2, keep_agents=True, **QUICK)).meta["final"][0]

@@ -32,8 +32,12 @@ def test_klucb_variants_differ_from_their_originals_in_every_cue(variant, origin
 def test_l1_panels_carry_the_final_values_with_their_cis():
     rng = np.random.default_rng(1)
     err = 0.2 + 0.01 * rng.random((2, 5, 30)) + np.array([0.0, 0.015])[:, None, None]
-    arrays = {"agents": np.array(["bbn", "zeta-eb"]), "reward_ext": np.zeros((2, 5, 30)),
-              "transition_error_l1": err, "change_steps": np.array([], int)}
+    arrays = {
+        "agents": np.array(["bbn", "zeta-eb"]),
+        "reward_ext": np.zeros((2, 5, 30)),
+        "transition_error_l1": err,
+        "change_steps": np.array([], int),
+    }
     with plots.style():
         fig = plots.Figure()
         ax = fig.add_subplot()
@@ -57,9 +61,12 @@ def primary():
 
 
 def _c8():
-    rows = [{"yardstick": y, "metric": m, "setting": e, "local_ratio": r, "part_verdict": v, "verdict": v}
-            for y, r, v in (("default", 1.2, "contradicted"), ("c8-with-epsilon-greedy", 0.6, "supported"))
-            for m in ("cum_reward_final", "l1_final") for e in EXPERIMENTS]
+    rows = [
+        {"yardstick": y, "metric": m, "setting": e, "local_ratio": r, "part_verdict": v, "verdict": v}
+        for y, r, v in (("default", 1.2, "contradicted"), ("c8-with-epsilon-greedy", 0.6, "supported"))
+        for m in ("cum_reward_final", "l1_final")
+        for e in EXPERIMENTS
+    ]
     return pd.DataFrame(rows)
 
 
@@ -89,11 +96,22 @@ def _long():
     for alt, affected in (("default", True), ("alt", False)):
         for claim, verdict, part_verdicts in (("C1", "contradicted", "CSN"), ("C7", "not supported", "NNINNS")):
             names = {"C": "contradicted", "S": "supported", "N": "not supported", "I": "inconclusive"}
-            metrics = ["cum_reward_1000"] * 3 if claim == "C1" else ["spread_cum_reward_final"] * 3 + ["spread_l1_final"] * 3
+            metrics = (
+                ["cum_reward_1000"] * 3 if claim == "C1" else ["spread_cum_reward_final"] * 3 + ["spread_l1_final"] * 3
+            )
             for k, (code, metric) in enumerate(zip(part_verdicts, metrics)):
-                rows.append({"alternative": alt, "claim": claim, "variant": "bbn", "claim_verdict": verdict,
-                             "verdict": names[code], "affected": affected, "metric": metric,
-                             "baseline": cl.BASELINES[k % 3]})
+                rows.append(
+                    {
+                        "alternative": alt,
+                        "claim": claim,
+                        "variant": "bbn",
+                        "claim_verdict": verdict,
+                        "verdict": names[code],
+                        "affected": affected,
+                        "metric": metric,
+                        "baseline": cl.BASELINES[k % 3],
+                    }
+                )
     return pd.DataFrame(rows)
 
 
@@ -120,8 +138,19 @@ def test_crossval_figure_is_titled_and_names_agents_as_the_other_figures():
     rows = []
     for variant in ("re23", "default"):
         for a in crossval.BASELINES:
-            rows.append({"variant": variant, "agent": a, "ours": 900.0, "ours_se": 10.0, "ours_n": 20, "re23": 880.0,
-                         "re23_se": 12.0, "re23_n": 20, "verdict": "agrees"})
+            rows.append(
+                {
+                    "variant": variant,
+                    "agent": a,
+                    "ours": 900.0,
+                    "ours_se": 10.0,
+                    "ours_n": 20,
+                    "re23": 880.0,
+                    "re23_se": 12.0,
+                    "re23_n": 20,
+                    "verdict": "agrees",
+                }
+            )
     table = pd.DataFrame(rows).set_index(["variant", "agent"])
     fig = figures.crossval_figure(table)
     title = fig._suptitle.get_text()

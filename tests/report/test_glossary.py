@@ -11,10 +11,43 @@ from bbn.analysis.verdicts import BASELINES, N_RESAMPLES, VERDICT_RULE
 from bbn.report import markdown
 
 GLOSSARY = (io.paths().paper / "glossary.md").read_text()
-TERMS = ["MDE", "A12", "AUC", "Brown–Forsythe", "derange", "slot layout", "engine hash", "Holm", "CI", "L1", "UCB",
-         "KL-UCB", "BBN", "BBN-ns", "ζ-R-Max", "ζ-EB", "R-Max", "BEB", "ε-greedy", "BCa", "SD, SE", "d/SD", "MDP",
-         "Re23", "Lopes12", "local spread / local ratio", "between-agent gap", "equivalence margin", "config hash",
-         "sidecar", "agent-step", "recovery time", "policy value error", "learning progress", "MOSS"]
+TERMS = [
+    "MDE",
+    "A12",
+    "AUC",
+    "Brown–Forsythe",
+    "derange",
+    "slot layout",
+    "engine hash",
+    "Holm",
+    "CI",
+    "L1",
+    "UCB",
+    "KL-UCB",
+    "BBN",
+    "BBN-ns",
+    "ζ-R-Max",
+    "ζ-EB",
+    "R-Max",
+    "BEB",
+    "ε-greedy",
+    "BCa",
+    "SD, SE",
+    "d/SD",
+    "MDP",
+    "Re23",
+    "Lopes12",
+    "local spread / local ratio",
+    "between-agent gap",
+    "equivalence margin",
+    "config hash",
+    "sidecar",
+    "agent-step",
+    "recovery time",
+    "policy value error",
+    "learning progress",
+    "MOSS",
+]
 
 
 def _entries() -> dict[str, str]:
@@ -52,14 +85,31 @@ def test_crossval_report_explains_an_agreement_with_a_small_p():
     for variant in ("re23", "default"):
         for a in crossval.BASELINES:
             odd = variant == "re23" and a == "beb"
-            rows.append({"variant": variant, "agent": a, "ours": 1477.0 if odd else 900.0, "ours_se": 9.0,
-                         "ours_n": 20, "re23": 1450.0 if odd else 900.0, "re23_se": 6.0, "re23_n": 20,
-                         "diff": 27.0 if odd else 0.0, "ci_low": 8.0 if odd else -20.0, "ci_high": 49.0 if odd else 20.0,
-                         "diff_se": 2.6, "perm_p": 0.0162 if odd else 0.9, "margin": 120.5, "verdict": "agrees"})
+            rows.append(
+                {
+                    "variant": variant,
+                    "agent": a,
+                    "ours": 1477.0 if odd else 900.0,
+                    "ours_se": 9.0,
+                    "ours_n": 20,
+                    "re23": 1450.0 if odd else 900.0,
+                    "re23_se": 6.0,
+                    "re23_n": 20,
+                    "diff": 27.0 if odd else 0.0,
+                    "ci_low": 8.0 if odd else -20.0,
+                    "ci_high": 49.0 if odd else 20.0,
+                    "diff_se": 2.6,
+                    "perm_p": 0.0162 if odd else 0.9,
+                    "margin": 120.5,
+                    "verdict": "agrees",
+                }
+            )
     table = pd.DataFrame(rows).set_index(["variant", "agent"])
     text = crossval.verdict_markdown(table)
     assert "[`glossary.md`](glossary.md)" in text
-    assert ("An agent can *agree* with a small permutation p and a CI that excludes 0 (BEB under `re23`: p = 0.016, "
-            "CI [+8, +49]): agreement is tested against the equivalence margin (+-120.5), not against 0") in text
+    assert (
+        "An agent can *agree* with a small permutation p and a CI that excludes 0 (BEB under `re23`: p = 0.016, "
+        "CI [+8, +49]): agreement is tested against the equivalence margin (+-120.5), not against 0"
+    ) in text
     table.loc[("re23", "beb"), "ci_low"] = -1.0
     assert "can *agree* with a small" not in crossval.verdict_markdown(table)

@@ -20,23 +20,27 @@ NOTEBOOKS = sorted((io.paths().root / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 #: The figures each notebook must write (notebooks not listed: no error is enough).
 FIGURES = {
     "00_world": ["fig1a_world"],
-    "01_stationary": ["fig1b_cumulative_reward", "fig1c_transition_error", "fig1_companion",
-                      "fig1_policy_value_error"],
+    "01_stationary": ["fig1b_cumulative_reward", "fig1c_transition_error", "fig1_companion", "fig1_policy_value_error"],
     "02_single_change": ["fig2_top_single_change", "fig2_top_companion", "fig2_top_policy_value_error"],
-    "03_periodic_change": ["fig2_bottom_periodic_change", "fig2_bottom_companion",
-                           "fig2_bottom_policy_value_error"],
+    "03_periodic_change": ["fig2_bottom_periodic_change", "fig2_bottom_companion", "fig2_bottom_policy_value_error"],
 }
-FIGURES.update({
-    "04_statistics": ["claims_forest", "claims_stability"],
-    "05_kl_ucb": ["kl_ucb_stationary", "kl_ucb_single-change", "kl_ucb_periodic-change"],
-    "06_sensitivity": ["sweep_bbn", "sweep_bbn-ns", "sweep_zeta-rmax", "sweep_zeta-eb"],
-    "07_scaling": ["scaling"],
-    "08_interpretations": ["sensitivity_verdicts", "c_verdict_map"],
-    "09_cross_validation": ["crossval"],
-})
-DATA = {"00_world": ["world_census.json"], "01_stationary": ["stationary.npz"],
-        "02_single_change": ["single-change.npz"], "03_periodic_change": ["periodic-change.npz"],
-        "07_scaling": ["scaling.npz"]}
+FIGURES.update(
+    {
+        "04_statistics": ["claims_forest", "claims_stability"],
+        "05_kl_ucb": ["kl_ucb_stationary", "kl_ucb_single-change", "kl_ucb_periodic-change"],
+        "06_sensitivity": ["sweep_bbn", "sweep_bbn-ns", "sweep_zeta-rmax", "sweep_zeta-eb"],
+        "07_scaling": ["scaling"],
+        "08_interpretations": ["sensitivity_verdicts", "c_verdict_map"],
+        "09_cross_validation": ["crossval"],
+    }
+)
+DATA = {
+    "00_world": ["world_census.json"],
+    "01_stationary": ["stationary.npz"],
+    "02_single_change": ["single-change.npz"],
+    "03_periodic_change": ["periodic-change.npz"],
+    "07_scaling": ["scaling.npz"],
+}
 
 
 def _state(path):
@@ -45,14 +49,27 @@ def _state(path):
 
 def _project_files(path):
     """The notebook and the project files it would write without `out` (none may change)."""
-    return [path, *(io.paths().data / n for n in DATA.get(path.stem, [])),
-            *(io.paths().figures / f"{s}.{e}" for s in FIGURES.get(path.stem, []) for e in ("png", "pdf"))]
+    return [
+        path,
+        *(io.paths().data / n for n in DATA.get(path.stem, [])),
+        *(io.paths().figures / f"{s}.{e}" for s in FIGURES.get(path.stem, []) for e in ("png", "pdf")),
+    ]
 
 
 def _make_figures(root):
     """``make figures`` in quick mode into `root`, through the same targets as the main job."""
-    cmd = ["make", "--no-print-directory", "-C", str(io.paths().root), "figures", "QUICK=1", f"OUT={root}",
-           "NO_VENV=1", f"PY={sys.executable}", "JOBS=2"]
+    cmd = [
+        "make",
+        "--no-print-directory",
+        "-C",
+        str(io.paths().root),
+        "figures",
+        "QUICK=1",
+        f"OUT={root}",
+        "NO_VENV=1",
+        f"PY={sys.executable}",
+        "JOBS=2",
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
 
 
@@ -140,7 +157,10 @@ def test_inject_parameters_goes_after_the_parameters_cell():
     assert once.cells[2].id == notebooks.INJECTED_TAG and len(nb.cells) == 3  # the input is not changed
     twice = notebooks.inject_parameters(once, False, None)  # an earlier injection is replaced
     injected = [c.source for c in twice.cells if notebooks.INJECTED_TAG in c.metadata.get("tags", [])]
-    assert injected == ["# Parameters injected by bbn.report.notebooks\nQUICK = False\nOUT = None"] and len(twice.cells) == 4
+    assert (
+        injected == ["# Parameters injected by bbn.report.notebooks\nQUICK = False\nOUT = None"]
+        and len(twice.cells) == 4
+    )
     with pytest.raises(ValueError, match="`parameters`"):
         notebooks.inject_parameters(_notebook("x = 1", tagged=None), False, None)
 
@@ -202,9 +222,25 @@ def test_concurrent_executions_do_not_collide(tmp_path):
     short_tmp = Path(tempfile.mkdtemp(prefix="bbnt"))  # socket paths must stay short
     try:
         env = {**os.environ, "TMPDIR": str(short_tmp)}
-        procs = [subprocess.Popen([sys.executable, "-m", "bbn.report.notebooks", "--out", str(tmp_path / f"o{k}"),
-                                   "--jobs", "2", *map(str, paths)], env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True) for k in range(2)]
+        procs = [
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "bbn.report.notebooks",
+                    "--out",
+                    str(tmp_path / f"o{k}"),
+                    "--jobs",
+                    "2",
+                    *map(str, paths),
+                ],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for k in range(2)
+        ]
         results = [p.communicate(timeout=300) + (p.returncode,) for p in procs]
         left = list(short_tmp.iterdir())
     finally:

@@ -40,8 +40,15 @@ def _arrays(n_agents=2, runs=3, steps=40, changes=(20,)):
 def test_every_registered_agent_has_a_fixed_style():
     assert set(ALL_AGENTS) <= set(style.AGENT_STYLES)
     labels = {a: plots.agent_style(a).label for a in ALL_AGENTS}
-    assert labels == {"bbn": "BBN", "bbn-ns": "BBN-ns", "zeta-rmax": "ζ-R-Max", "zeta-eb": "ζ-EB",
-                      "epsilon-greedy": "ε-greedy", "rmax": "R-Max", "beb": "BEB"}
+    assert labels == {
+        "bbn": "BBN",
+        "bbn-ns": "BBN-ns",
+        "zeta-rmax": "ζ-R-Max",
+        "zeta-eb": "ζ-EB",
+        "epsilon-greedy": "ε-greedy",
+        "rmax": "R-Max",
+        "beb": "BEB",
+    }
     # pinned: a changed colour would silently change every committed figure
     assert plots.agent_style("bbn").color == "#D55E00" and plots.agent_style("zeta-rmax").color == "#0072B2"
 
@@ -139,8 +146,12 @@ def test_curves_figure_validates_its_arguments():
     arrays = _arrays()
     fig = plots.curves_figure(arrays, ["policy_value_error"] * 2, [["bbn"], ["bbn-ns"]], titles=["a", "b"])
     assert len(fig.axes) == 2 and fig.axes[1].get_ylabel() == ""  # shared y axis, labelled once
-    for bad, match in [(dict(measures=["reward"]), "`measures`"), (dict(agents=[["bbn"]]), "`agents`"),
-                       (dict(titles=["x"]), "`titles`"), (dict(legend="inside"), "`legend`")]:
+    for bad, match in [
+        (dict(measures=["reward"]), "`measures`"),
+        (dict(agents=[["bbn"]]), "`agents`"),
+        (dict(titles=["x"]), "`titles`"),
+        (dict(legend="inside"), "`legend`"),
+    ]:
         kw = {"measures": ["cumulative_reward", "transition_error"], "agents": ["bbn"], **bad}
         with pytest.raises(ValueError, match=match):
             plots.curves_figure(arrays, **kw)
@@ -192,8 +203,11 @@ plots.save_figure(fig, OUT, "curves")
 def test_save_figure_is_byte_identical_across_runs(tmp_path):
     """This process and a fresh one (another hash seed) write the same bytes; no dates or versions inside."""
     exec(compile(_RENDER, "<render>", "exec"), {"OUT": tmp_path / "0"})
-    subprocess.run([sys.executable, "-c", f"OUT = {str(tmp_path / '1')!r}\n" + _RENDER], check=True,
-                   env={**os.environ, "PYTHONHASHSEED": "12345"})
+    subprocess.run(
+        [sys.executable, "-c", f"OUT = {str(tmp_path / '1')!r}\n" + _RENDER],
+        check=True,
+        env={**os.environ, "PYTHONHASHSEED": "12345"},
+    )
     names = sorted(p.name for p in (tmp_path / "0").iterdir())
     assert names == ["curves.pdf", "curves.png", "world.pdf", "world.png"]
     for name in names:
@@ -257,7 +271,7 @@ def test_agents_differ_in_grayscale_on_the_same_curve():
             ax.set_ylim(-1.3, 1.3)
         images[agent] = _gray(fig)
     for i, a in enumerate(ALL_AGENTS):
-        for b in ALL_AGENTS[i + 1:]:
+        for b in ALL_AGENTS[i + 1 :]:
             assert _pattern_gap(images[a], images[b]) > 0.2, f"{a} and {b} look alike in grayscale"
 
 
@@ -265,8 +279,9 @@ def test_main_curves_figure_legend_keys_differ_in_grayscale():
     """The cumulative-reward figure of the paper's agents, in gray: every legend key is its own."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    fig = plots.curves_figure(_arrays(n_agents=len(ALL_AGENTS)), ["cumulative_reward", "transition_error"],
-                              list(PAPER_AGENTS))
+    fig = plots.curves_figure(
+        _arrays(n_agents=len(ALL_AGENTS)), ["cumulative_reward", "transition_error"], list(PAPER_AGENTS)
+    )
     gray = _gray(fig)
     renderer = FigureCanvasAgg(fig).get_renderer()
     legend = fig.legends[0]
@@ -276,11 +291,11 @@ def test_main_curves_figure_legend_keys_differ_in_grayscale():
             continue
         box = handle.get_window_extent(renderer).padded(3)
         top, bottom = int(gray.shape[0] - box.y1), int(gray.shape[0] - box.y0)
-        keys[text.get_text()] = gray[max(top, 0):bottom, max(int(box.x0), 0):int(box.x1)]
+        keys[text.get_text()] = gray[max(top, 0) : bottom, max(int(box.x0), 0) : int(box.x1)]
     assert sorted(keys) == sorted(plots.agent_style(a).label for a in PAPER_AGENTS)
     names = list(keys)
     for i, a in enumerate(names):
-        for b in names[i + 1:]:
+        for b in names[i + 1 :]:
             assert _pattern_gap(keys[a], keys[b]) > 0.15, f"legend keys of {a} and {b} look alike in grayscale"
 
 

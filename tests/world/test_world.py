@@ -112,7 +112,9 @@ def test_swaps_keep_rows_distributions_in_the_relative_frame(grid_world, schedul
 
 def test_relative_swap_rejects_border_cells(grid_world):
     with pytest.raises(ValueError, match="`red`"):
-        PeriodicChange(period=200, cells=(0, 6)).apply(grid_world.P.copy(), 200, np.random.default_rng(0), grid_world.layout)
+        PeriodicChange(period=200, cells=(0, 6)).apply(
+            grid_world.P.copy(), 200, np.random.default_rng(0), grid_world.layout
+        )
 
 
 def test_periodic_change_steps():

@@ -39,8 +39,12 @@ def test_exported_world_reruns_the_experiment_bit_for_bit(tmp_path, capsys):
 def test_world_of_one_run_of_world_per_run(tmp_path, capsys):
     w1 = tmp_path / "w1.npz"
     assert main(["world", "--seed", "3", "--run", "1", "--out", str(w1)]) == 0
-    per_run = run_experiment([("zeta-eb", None)], RunSpec(n_runs=3, n_steps=200, seed=3, world_per_run=True, progress=False))
-    alone = run_experiment([("zeta-eb", None)], RunSpec(runs=[1], n_steps=200, seed=3, world=load_world(w1), progress=False))
+    per_run = run_experiment(
+        [("zeta-eb", None)], RunSpec(n_runs=3, n_steps=200, seed=3, world_per_run=True, progress=False)
+    )
+    alone = run_experiment(
+        [("zeta-eb", None)], RunSpec(runs=[1], n_steps=200, seed=3, world=load_world(w1), progress=False)
+    )
     np.testing.assert_array_equal(per_run.reward_ext[:, 1], alone.reward_ext[:, 0])
     np.testing.assert_array_equal(per_run.transition_error_l1[:, 1], alone.transition_error_l1[:, 0])
     cfg = ExperimentConfig("stationary", agents=("epsilon-greedy",), seed=3, world_per_run=True).quick()

@@ -79,10 +79,16 @@ register("zeta-eb", AgentSpec(ZetaEBConfig, ZetaEBAgent, "zeta-EB of Lopes et al
 register("epsilon-greedy", AgentSpec(EpsilonGreedyConfig, EpsilonGreedyAgent, "model-based epsilon-greedy"))
 register("rmax", AgentSpec(RMaxConfig, RMaxAgent, "R-Max, eq. 3 (Brafman & Tennenholtz 2002)"))
 register("beb", AgentSpec(BEBConfig, BEBAgent, "Bayesian exploration bonus (Kolter & Ng 2009)"))
-register("bbn-klucb", AgentSpec(BBNKLUCBConfig, BBNKLUCBAgent, "BBN with the KL-UCB index (section 6)",
-                                defaults=(("index", "kl-ucb"),)))
-register("bbn-ns-klucb", AgentSpec(BBNNSKLUCBConfig, BBNNSKLUCBAgent, "BBN-NS, eq. 6 with the KL-UCB index",
-                                   defaults=(("index", "kl-ucb"),)))
+register(
+    "bbn-klucb",
+    AgentSpec(BBNKLUCBConfig, BBNKLUCBAgent, "BBN with the KL-UCB index (section 6)", defaults=(("index", "kl-ucb"),)),
+)
+register(
+    "bbn-ns-klucb",
+    AgentSpec(
+        BBNNSKLUCBConfig, BBNNSKLUCBAgent, "BBN-NS, eq. 6 with the KL-UCB index", defaults=(("index", "kl-ucb"),)
+    ),
+)
 
 #: The four agents of the paper's figures.
 PAPER_AGENTS = ("bbn", "zeta-rmax", "zeta-eb", "epsilon-greedy")
@@ -118,7 +124,9 @@ def implementations(name: str, config: AgentConfig | None = None) -> tuple[Any, 
     spec = _spec(name)
     cfg = spec.config() if config is None else config
     index = getattr(cfg, "index", None)
-    return (spec.agent_cls, spec.config_cls) + ((INDICES[index],) if isinstance(index, str) and index in INDICES else ())
+    return (spec.agent_cls, spec.config_cls) + (
+        (INDICES[index],) if isinstance(index, str) and index in INDICES else ()
+    )
 
 
 def make_agent(name: str, config: AgentConfig | None, n_runs: int, n_states: int, n_actions: int):
@@ -189,8 +197,10 @@ def discover() -> list[str]:
             if callable(obj):
                 obj()
         except Exception as exc:
-            raise ImportError(f"entry point {ep.name!r} = {ep.value!r} of group {ENTRY_POINT_GROUP} failed to "
-                              f"load: {type(exc).__name__}: {exc}") from exc
+            raise ImportError(
+                f"entry point {ep.name!r} = {ep.value!r} of group {ENTRY_POINT_GROUP} failed to "
+                f"load: {type(exc).__name__}: {exc}"
+            ) from exc
         loaded.append(ep.value)
     return loaded
 

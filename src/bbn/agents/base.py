@@ -28,8 +28,16 @@ from ..world.ties import TIE_TOL
 from .protocol import Agent
 
 __all__ = [
-    "AgentConfig", "CountModel", "ConfigTypeError", "describe_config", "field_ranges", "parse_range",
-    "per_run_fields", "check_run_lengths", "run_values", "field_docs",
+    "AgentConfig",
+    "CountModel",
+    "ConfigTypeError",
+    "describe_config",
+    "field_ranges",
+    "parse_range",
+    "per_run_fields",
+    "check_run_lengths",
+    "run_values",
+    "field_docs",
 ]
 
 
@@ -99,8 +107,9 @@ def _run_array(name: str, kind: type, value: Any) -> np.ndarray:
     except ValueError:  # ragged nesting
         raise ConfigTypeError(f"`{name}` must be a number or a 1-D array of numbers (one per run)") from None
     if arr.ndim != 1 or arr.size == 0:
-        raise ValueError(f"`{name}` must be a number or a non-empty 1-D array (one value per run); "
-                         f"got shape {arr.shape}")
+        raise ValueError(
+            f"`{name}` must be a number or a non-empty 1-D array (one value per run); got shape {arr.shape}"
+        )
     allowed = "iu" if kind is int else "iuf"
     if arr.dtype.kind not in allowed:
         what = "integers" if kind is int else "numbers"
@@ -191,8 +200,11 @@ def numeric_kind(hint: Any) -> type | None:
 def per_run_fields(config: AgentConfig) -> dict[str, tuple[Any, ...]]:
     """The numeric fields of `config` that hold one value per run (name -> values)."""
     hints, _ = field_hints(cast(type, type(config)))
-    return {f.name: getattr(config, f.name) for f in fields(config)
-            if numeric_kind(hints.get(f.name)) is not None and isinstance(getattr(config, f.name), tuple)}
+    return {
+        f.name: getattr(config, f.name)
+        for f in fields(config)
+        if numeric_kind(hints.get(f.name)) is not None and isinstance(getattr(config, f.name), tuple)
+    }
 
 
 def check_run_lengths(config: AgentConfig, n_runs: int, unsupported: tuple[str, ...] = ()) -> None:
@@ -200,8 +212,10 @@ def check_run_lengths(config: AgentConfig, n_runs: int, unsupported: tuple[str, 
     or when the agent cannot take per-run values of it (`unsupported`)."""
     for name, values in per_run_fields(config).items():
         if name in unsupported:
-            raise ValueError(f"`{name}` must be a single number for this agent (per-run values are not "
-                             f"supported); got {len(values)} values")
+            raise ValueError(
+                f"`{name}` must be a single number for this agent (per-run values are not "
+                f"supported); got {len(values)} values"
+            )
         if len(values) != n_runs:
             raise ValueError(f"`{name}` must hold one value per run ({n_runs}); got {len(values)}")
 
@@ -277,7 +291,9 @@ class CountModel(Agent):
         self.n_sas = np.zeros((R, S, A, K))
         self.n_sa = np.zeros((R, S, A))
         self.sum_r = np.zeros((R, S, A))
-        self.p_hat = np.full((R, S, A, S), 1.0 / S) if succ is None else _uniform_over_slots(cast(np.ndarray, self.succ), R, A)
+        self.p_hat = (
+            np.full((R, S, A, S), 1.0 / S) if succ is None else _uniform_over_slots(cast(np.ndarray, self.succ), R, A)
+        )
         self.r_hat = np.zeros((R, S, A))
         self.internal_reward = np.zeros(R)
         self.last_slot = np.zeros(R, dtype=np.intp)  # the slot of each run's last arrival
@@ -342,8 +358,10 @@ class CountModel(Agent):
 def successor_table(succ: np.ndarray, S: int | None = None) -> np.ndarray:
     """`succ` as an (S, K) intp array of states (TypeError naming it otherwise)."""
     if np.ndim(succ) != 2 or (S is not None and np.shape(succ)[0] != S):
-        raise TypeError("`succ` must be the (S, K) successor table of a bbn.world.slots.SlotWorld "
-                        "(slot agents run on slot worlds; dense worlds use bbn.agents)")
+        raise TypeError(
+            "`succ` must be the (S, K) successor table of a bbn.world.slots.SlotWorld "
+            "(slot agents run on slot worlds; dense worlds use bbn.agents)"
+        )
     return np.asarray(succ, dtype=np.intp)
 
 

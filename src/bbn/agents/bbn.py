@@ -21,8 +21,16 @@ import numpy as np
 from .base import AgentConfig, CountModel, check_choice, check_nonneg, check_open_unit, check_run_lengths, run_values
 from .equations import argmax_random, entropy_from_counts, ucb_index
 
-__all__ = ["BBNConfig", "BBNNSConfig", "BBNAgent", "BBNNSAgent", "INDICES", "register_index", "resolve_index",
-           "READINGS"]
+__all__ = [
+    "BBNConfig",
+    "BBNNSConfig",
+    "BBNAgent",
+    "BBNNSAgent",
+    "INDICES",
+    "register_index",
+    "resolve_index",
+    "READINGS",
+]
 
 #: Bandit indices by name: ``f(q (R,A), n_s (R,), n_sa (R,A), C) -> (R,A)``.
 #: A new index (e.g. KL-UCB) is one function plus one `register_index` line.
@@ -71,7 +79,10 @@ class BBNConfig(AgentConfig):
         "converge_tol": "sup-norm tolerance of backup='converge'",
     }
     FIELD_RANGES: ClassVar[dict[str, str]] = {
-        "gamma": "(0, 1)", "C": "[0, inf)", "q_untried": "(-inf, inf)", "converge_tol": "(0, inf)",
+        "gamma": "(0, 1)",
+        "C": "[0, inf)",
+        "q_untried": "(-inf, inf)",
+        "converge_tol": "(0, inf)",
     }
 
     def validate(self) -> None:
@@ -222,8 +233,6 @@ class BBNAgent(BBNArrays, CountModel):
     def __init__(self, config: BBNConfig, n_runs: int, n_states: int, n_actions: int) -> None:
         super().__init__(n_runs, n_states, n_actions)
         self._init_bbn(config, n_runs, n_states, n_actions)
-
-
 
 
 class BBNNSAgent(BBNAgent):

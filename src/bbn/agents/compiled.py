@@ -123,8 +123,7 @@ def _dot(P, row, V):
 
 
 @_jit(numba.int64(f3, i3, f3, i3, i2, f1, numba.float64, f3, i3, i2, f2, f1, b1, i1, i1, numba.int64, i1))
-def policy_iteration(P, P_bits, r, r_bits, pi, gamma, tie_tol, Q, cP, cr, cV, cg, valid, noise, pos,
-                     max_iter, stats):
+def policy_iteration(P, P_bits, r, r_bits, pi, gamma, tie_tol, Q, cP, cr, cV, cg, valid, noise, pos, max_iter, stats):
     """Howard's policy iteration of every run, warm-started from `pi` (updated in place), Q out.
 
     ``P (R, S*A, S)``, ``r (R, S, A)``; `P_bits`, `r_bits` are their int64 views.  The cache
@@ -234,4 +233,3 @@ def value_iteration(P, r, Q, gamma, tol, noise, pos, work):
                 break
         most = max(most, sweeps)
     return most
-

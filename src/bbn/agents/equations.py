@@ -26,7 +26,6 @@ __all__ = [
 ]
 
 
-
 def ucb_index(q: np.ndarray, n_s: np.ndarray, n_sa: np.ndarray, C: float) -> np.ndarray:
     """UCB index of eq. (2)/(5): ``q + C * sqrt(log n_s / n_sa)``; ``+inf`` where ``n_sa == 0``.
 

@@ -145,9 +145,7 @@ def check_inputs(mean, count):
     if not np.all(np.isfinite(m)):
         raise ValueError("mean must be finite (no NaN/inf)")
     if np.any((m < 0.0) | (m > 1.0)):
-        raise ValueError(
-            f"mean must lie in [0, 1]; got min {m.min()!r}, max {m.max()!r}"
-        )
+        raise ValueError(f"mean must lie in [0, 1]; got min {m.min()!r}, max {m.max()!r}")
     if np.any(np.isnan(n)):
         raise ValueError("count must not contain NaN")
     if np.any(n < 0.0):
@@ -155,10 +153,7 @@ def check_inputs(mean, count):
     try:
         np.broadcast_shapes(m.shape, n.shape)
     except ValueError as exc:
-        raise ValueError(
-            f"count shape {n.shape} is not broadcastable with mean shape "
-            f"{m.shape}"
-        ) from exc
+        raise ValueError(f"count shape {n.shape} is not broadcastable with mean shape {m.shape}") from exc
 
 
 def klucb_index(mean, count, log_budget, *, precision=1e-6, max_iter=50):

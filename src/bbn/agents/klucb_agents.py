@@ -192,8 +192,9 @@ def klucb_q_index(
     return np.where(degenerate & (n_sa > 0), q, index)
 
 
-def _q_interval(q: np.ndarray, n_sa: np.ndarray, q_map: str, q_low: float | np.ndarray, q_high: float | np.ndarray,
-                range_pad: float) -> tuple[np.ndarray, np.ndarray]:
+def _q_interval(
+    q: np.ndarray, n_sa: np.ndarray, q_map: str, q_low: float | np.ndarray, q_high: float | np.ndarray, range_pad: float
+) -> tuple[np.ndarray, np.ndarray]:
     """``(lo, width)`` of the interval `klucb_q_index` maps Q onto [0, 1] with (`q_map`)."""
     if q_map == "bounds":
         return np.asarray(q_low, dtype=float), np.asarray(q_high - q_low, dtype=float)
@@ -232,7 +233,10 @@ class KLUCBFields(AgentConfig):
     range_pad: float = 0.5
 
     FIELD_RANGES: ClassVar[dict[str, str]] = {
-        "klucb_c": "[0, inf)", "r_min": "(-inf, inf)", "r_max": "(-inf, inf)", "range_pad": "[0, inf)",
+        "klucb_c": "[0, inf)",
+        "r_min": "(-inf, inf)",
+        "r_max": "(-inf, inf)",
+        "range_pad": "[0, inf)",
     }
 
     def validate(self) -> None:
@@ -263,7 +267,9 @@ class BBNNSKLUCBConfig(KLUCBFields, BBNNSConfig):
 
 
 def bind_index(
-    config: BBNConfig, n_states: int, n_runs: int | None = None,
+    config: BBNConfig,
+    n_states: int,
+    n_runs: int | None = None,
 ) -> Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]:
     """The index function of `config`: ``INDICES[config.index]``, with ``"kl-ucb"`` bound to
     the config's interval (`q_interval`) and KL-UCB fields when it has them.
@@ -278,18 +284,25 @@ def bind_index(
     lo: float | np.ndarray  # one interval, or one per run (n_runs, 1)
     hi: float | np.ndarray
     if not per_run:
-        lo, hi = q_interval(config.gamma, n_states, config.r_min, config.r_max, reading=reading,
-                            delta=getattr(config, "delta", None))
+        lo, hi = q_interval(
+            config.gamma, n_states, config.r_min, config.r_max, reading=reading, delta=getattr(config, "delta", None)
+        )
     else:
         if n_runs is None:
             raise ValueError(f"`{next(iter(per_run))}`: per-run values need the number of runs")
         keys = ("gamma", "r_min", "r_max", "delta")
         cols = [np.broadcast_to(np.asarray(getattr(config, k, np.nan), dtype=float), (n_runs,)) for k in keys]
-        bounds = [q_interval(g, n_states, r0, r1, reading=reading, delta=None if np.isnan(d) else d)
-                  for g, r0, r1, d in zip(*(c.tolist() for c in cols))]
+        bounds = [
+            q_interval(g, n_states, r0, r1, reading=reading, delta=None if np.isnan(d) else d)
+            for g, r0, r1, d in zip(*(c.tolist() for c in cols))
+        ]
         lo, hi = (np.array(b).reshape(n_runs, 1) for b in zip(*bounds))
     return functools.partial(
-        klucb_q_index, q_low=lo, q_high=hi, c=run_values(config.klucb_c, n_runs or 1, 1), q_map=config.q_map,
+        klucb_q_index,
+        q_low=lo,
+        q_high=hi,
+        c=run_values(config.klucb_c, n_runs or 1, 1),
+        q_map=config.q_map,
         range_pad=run_values(config.range_pad, n_runs or 1, 1),
     )
 

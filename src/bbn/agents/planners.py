@@ -54,6 +54,7 @@ def compile_seconds() -> float | None:
     """Seconds the first `kernels` call took (compiling, or loading from the cache); None before."""
     return _COMPILE_S
 
+
 #: Evaluations after which a run's policy iteration is declared stuck (as `bbn.world.mdp.policy_iteration`).
 MAX_ITER = 1000
 
@@ -107,8 +108,9 @@ class PolicyIteration:
     def solves(self) -> int:
         return int(self._stats[1])
 
-    def plan(self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray,
-             tie_tol: float = TIE_TOL) -> tuple[np.ndarray, np.ndarray]:
+    def plan(
+        self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray, tie_tol: float = TIE_TOL
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(policy (R, S), Q (R, S, A)) of the optimal policies, starting from `policy`.
 
         `P_f` is the (R*S*A, S) planning model, `r` the (R, S, A) planning reward, `gamma` a
@@ -118,9 +120,25 @@ class PolicyIteration:
         pi = np.array(policy, dtype=np.int64)  # a copy, C-contiguous
         Q = np.empty((R, S, A))
         noise, pos = _noise()
-        status = self._kernel(P3, P3.view(np.int64), r3, r3.view(np.int64), pi, _per_run(gamma, R),
-                              float(tie_tol), Q, self._cP, self._cr, self._cV, self._cg, self._valid,
-                              noise, pos, MAX_ITER, self._stats)
+        status = self._kernel(
+            P3,
+            P3.view(np.int64),
+            r3,
+            r3.view(np.int64),
+            pi,
+            _per_run(gamma, R),
+            float(tie_tol),
+            Q,
+            self._cP,
+            self._cr,
+            self._cV,
+            self._cg,
+            self._valid,
+            noise,
+            pos,
+            MAX_ITER,
+            self._stats,
+        )
         if status == kernels().SINGULAR:
             raise np.linalg.LinAlgError("Singular matrix")
         if status == kernels().NO_CONVERGENCE:
@@ -128,8 +146,9 @@ class PolicyIteration:
         return pi.astype(np.intp, copy=False), Q
 
 
-def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | np.ndarray,
-                    tol: float | np.ndarray) -> tuple[np.ndarray, int]:
+def value_iteration(
+    P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | np.ndarray, tol: float | np.ndarray
+) -> tuple[np.ndarray, int]:
     """(Q, sweeps): value iteration on ``P (R, S*A, S)``, ``r (R, S, A)``, warm-started from `Q`.
 
     ``Q <- r + gamma P max_a Q`` for every run until the run's sup-norm change is below
@@ -138,6 +157,14 @@ def value_iteration(P: np.ndarray, r: np.ndarray, Q: np.ndarray, gamma: float | 
     R, S, A = Q.shape
     Q = np.array(Q, dtype=np.float64)  # a copy, updated in place
     noise, pos = _noise()
-    sweeps = kernels().value_iteration(_f64(P).reshape(R, S * A, S), _f64(r), Q, _per_run(gamma, R),
-                                                _per_run(tol, R, "vi_tol"), noise, pos, np.empty((S, A)))
+    sweeps = kernels().value_iteration(
+        _f64(P).reshape(R, S * A, S),
+        _f64(r),
+        Q,
+        _per_run(gamma, R),
+        _per_run(tol, R, "vi_tol"),
+        noise,
+        pos,
+        np.empty((S, A)),
+    )
     return Q, int(sweeps)

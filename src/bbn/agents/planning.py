@@ -43,6 +43,7 @@ __all__ = [
     "EpsilonGreedyAgent",
 ]
 
+
 class PlanningAgent(CountModel):
     """Greedy agent on ``Q = VI(r_plan, P_plan)``; subclasses define `planning_reward`.
 
@@ -127,15 +128,17 @@ class PlanningAgent(CountModel):
         (`bbn.agents.planners.PolicyIteration`: bit-identical to plain policy iteration)."""
         planner = self._pi_planner
         before = planner.evaluations
-        self.policy, self.Q = planner.plan(self._p_plan_f, self.r_plan, self.policy, self.config.gamma,
-                                           self.config.tie_tol)
+        self.policy, self.Q = planner.plan(
+            self._p_plan_f, self.r_plan, self.policy, self.config.gamma, self.config.tie_tol
+        )
         self.vi_sweeps += planner.evaluations - before
 
     def _plan_vi(self) -> None:
         """Value iteration warm-started from Q; each run stops on its own residual."""
         R, S, A = self.n_runs, self.n_states, self.n_actions
-        self.Q, sweeps = value_iteration(self.p_plan.reshape(R, S * A, S), self.r_plan, self.Q,
-                                         self.config.gamma, self.config.vi_tol)
+        self.Q, sweeps = value_iteration(
+            self.p_plan.reshape(R, S * A, S), self.r_plan, self.Q, self.config.gamma, self.config.vi_tol
+        )
         self.vi_sweeps += sweeps
 
 
@@ -165,8 +168,13 @@ class _ZetaAgent(PlanningAgent):
             hits &= self._k_mask
         recent_counts = hits.sum(axis=1)
         z = zeta_from_counts(
-            self._n_sas_f[f], recent_counts, k=self._k, alpha=self._field("alpha", 0), prior=self._field("prior", 1),
-            initial=self._field("zeta_initial", 0), floor=self._field("zeta_floor", 0),
+            self._n_sas_f[f],
+            recent_counts,
+            k=self._k,
+            alpha=self._field("alpha", 0),
+            prior=self._field("prior", 1),
+            initial=self._field("zeta_initial", 0),
+            floor=self._field("zeta_floor", 0),
         )
         self.internal_reward = z  # the fresh zeta of the visited pair, whatever the timing
         if cfg.zeta_timing == "previous":  # Re23: plan with the zeta from before this visit, until the next one
@@ -227,8 +235,11 @@ class BEBAgent(PlanningAgent):
         if config.prior_shape == "uniform":
             n0 = run_values(config.prior_count, n_runs, 1) / n_states  # a scalar, or (R, 1) per run
             shape = (n_runs * n_states * n_actions, n_states)
-            self._prior_f = (np.full(shape, n0) if np.ndim(n0) == 0 else
-                             np.broadcast_to(n0, (n_runs, n_states * n_actions * n_states)).reshape(shape).copy())
+            self._prior_f = (
+                np.full(shape, n0)
+                if np.ndim(n0) == 0
+                else np.broadcast_to(n0, (n_runs, n_states * n_actions * n_states)).reshape(shape).copy()
+            )
 
     @property
     def needs_rngs(self) -> bool:  # type: ignore[override]  # per config; the run loop only reads it

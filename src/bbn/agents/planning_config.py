@@ -57,7 +57,11 @@ class ZetaConfig(PlanningConfig):
         "or 'previous' (its value before the pair's last visit, kept until the next visit; Re23)",
     }
     FIELD_RANGES: ClassVar[dict[str, str]] = {
-        "k": "[1, inf)", "alpha": "[0, inf)", "prior": "(0, inf)", "zeta_initial": "(0, inf)", "zeta_floor": "(0, inf)",
+        "k": "[1, inf)",
+        "alpha": "[0, inf)",
+        "prior": "(0, inf)",
+        "zeta_initial": "(0, inf)",
+        "zeta_floor": "(0, inf)",
     }
 
 

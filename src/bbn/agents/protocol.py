@@ -101,5 +101,4 @@ class Agent:
 
     def set_true_model(self, P: np.ndarray) -> None:
         """The runs' true initial transitions (R, S, A, S) (called when `needs_true_model`)."""
-        raise NotImplementedError(f"{type(self).__name__} declares needs_true_model but does not define "
-                                  "set_true_model")
+        raise NotImplementedError(f"{type(self).__name__} declares needs_true_model but does not define set_true_model")

@@ -33,8 +33,16 @@ from .bbn import BBNArrays, BBNConfig
 from .equations import argmax_random, zeta_from_counts, zeta_rmax_reward
 from .planning_config import ZetaRMaxConfig
 
-__all__ = ["SlotModel", "SparseBBNAgent", "SparseZetaRMaxAgent", "SLOT_AGENTS", "make_slot_agent", "make_world_agent",
-           "array_bytes", "check_slot_run"]
+__all__ = [
+    "SlotModel",
+    "SparseBBNAgent",
+    "SparseZetaRMaxAgent",
+    "SLOT_AGENTS",
+    "make_slot_agent",
+    "make_world_agent",
+    "array_bytes",
+    "check_slot_run",
+]
 
 
 # --- agents ------------------------------------------------------------------------------------
@@ -83,8 +91,9 @@ class SlotModel(CountModel):
             import scipy.sparse  # here, not at import: the dense run loop imports this module too
 
             R, S, A = self.n_runs, self.n_states, self.n_actions
-            M = scipy.sparse.csr_array((model.reshape(-1), self._cols, self._indptr), shape=(R * S * A, R * S),
-                                       copy=False)
+            M = scipy.sparse.csr_array(
+                (model.reshape(-1), self._cols, self._indptr), shape=(R * S * A, R * S), copy=False
+            )
             if not np.shares_memory(M.data, model):  # scipy copied: the cache would go stale
                 raise RuntimeError("scipy.sparse copied the model; bbn.world.slots needs a shared view")
             self._matrices[key] = M
@@ -120,8 +129,9 @@ class SparseBBNAgent(BBNArrays, SlotModel):
 
     def __init__(self, config: BBNConfig, n_runs: int, succ: np.ndarray, n_actions: int) -> None:
         if type(config) is not BBNConfig:
-            raise TypeError(f"`config` must be a BBNConfig (the slot BBN implements eq. 5 and 7 only); "
-                            f"got {type(config).__name__}")
+            raise TypeError(
+                f"`config` must be a BBNConfig (the slot BBN implements eq. 5 and 7 only); got {type(config).__name__}"
+            )
         super().__init__(n_runs, succ, n_actions)
         self._init_bbn(config, self.n_runs, self.n_states, self.n_actions)
 
@@ -147,8 +157,10 @@ class SparseZetaRMaxAgent(SlotModel):
         if type(config) is not ZetaRMaxConfig:
             raise TypeError(f"`config` must be a ZetaRMaxConfig; got {type(config).__name__}")
         if config.planner != "value-iteration":
-            raise ValueError("`planner`: the slot zeta-R-Max plans by value iteration only; "
-                             "use make_config('zeta-rmax', planner='value-iteration')")
+            raise ValueError(
+                "`planner`: the slot zeta-R-Max plans by value iteration only; "
+                "use make_config('zeta-rmax', planner='value-iteration')"
+            )
         super().__init__(n_runs, succ, n_actions)
         self.config = config
         R, S, A, K = self.n_runs, self.n_states, self.n_actions, self.n_slots
@@ -182,8 +194,15 @@ class SparseZetaRMaxAgent(SlotModel):
         self.recent[f, (n.astype(np.intp) - 1) % cfg.k] = slot
         window = self.recent[f]  # (R, k): exactly the last k slots once n >= k
         recent_counts = (window[:, :, None] == self._slots).sum(axis=1)
-        z = zeta_from_counts(self._n_sas_f[f], recent_counts, k=cfg.k, alpha=cfg.alpha, prior=cfg.prior,
-                             initial=cfg.zeta_initial, floor=cfg.zeta_floor)
+        z = zeta_from_counts(
+            self._n_sas_f[f],
+            recent_counts,
+            k=cfg.k,
+            alpha=cfg.alpha,
+            prior=cfg.prior,
+            initial=cfg.zeta_initial,
+            floor=cfg.zeta_floor,
+        )
         self.zeta.reshape(-1)[f] = z
         self.internal_reward = z
         self.r_plan = self.planning_reward()
@@ -240,16 +259,22 @@ class SparseZetaRMaxAgent(SlotModel):
 #: planner of zeta-R-Max (value iteration: see `SparseZetaRMaxAgent`).
 SLOT_AGENTS: dict[str, AgentSpec] = {
     "bbn": AgentSpec(BBNConfig, SparseBBNAgent, "BBN, eq. 5 and 7, slot layout"),
-    "zeta-rmax": AgentSpec(ZetaRMaxConfig, SparseZetaRMaxAgent, "zeta-R-Max, eq. 4, slot layout, value iteration",
-                           defaults=(("planner", "value-iteration"),)),
+    "zeta-rmax": AgentSpec(
+        ZetaRMaxConfig,
+        SparseZetaRMaxAgent,
+        "zeta-R-Max, eq. 4, slot layout, value iteration",
+        defaults=(("planner", "value-iteration"),),
+    ),
 }
 
 
 def make_slot_agent(name: str, config: Any, n_runs: int, world: SlotWorld):
     """Build the slot implementation of agent `name` for `world` (its slot defaults when `config` is None)."""
     if name not in SLOT_AGENTS:
-        raise ValueError(f"`agent` {name!r} has no slot-world implementation (bbn.agents.slots.SLOT_AGENTS: "
-                         f"{', '.join(SLOT_AGENTS)}); run it on a dense world")
+        raise ValueError(
+            f"`agent` {name!r} has no slot-world implementation (bbn.agents.slots.SLOT_AGENTS: "
+            f"{', '.join(SLOT_AGENTS)}); run it on a dense world"
+        )
     spec = SLOT_AGENTS[name]
     cfg = spec.config() if config is None else config
     # the slot BBN shares the dense BBN's arrays (per-run values included); the others take scalars
@@ -269,8 +294,10 @@ def make_world_agent(name: str, config: Any, n_runs: int, world: TabularMDP | Sl
 def check_slot_run(world: SlotWorld, *, n_changes: int, world_per_run: bool, measure: bool) -> None:
     """What `bbn.engine.runner.run_experiment` does not support on a slot world: ValueError naming the option."""
     if measure:
-        raise ValueError("`measure`: the transition and policy value errors are computed on dense worlds only; "
-                         "pass measure=False for a bbn.world.slots.SlotWorld")
+        raise ValueError(
+            "`measure`: the transition and policy value errors are computed on dense worlds only; "
+            "pass measure=False for a bbn.world.slots.SlotWorld"
+        )
     if n_changes:
         raise ValueError("`schedule`: a bbn.world.slots.SlotWorld is stationary; use schedules.Stationary()")
     if world_per_run:

@@ -43,8 +43,16 @@ def tiny_world(seed: int = 0, n_states: int = 6, n_actions: int = 3) -> tuple[np
     return P, rng.integers(-1, 2, n_states).astype(float)
 
 
-def check_agent(agent: Any, config: AgentConfig | None = None, *, n_runs: int = 3, n_states: int = 6,
-                n_actions: int = 3, n_steps: int = 150, seed: int = 0) -> None:
+def check_agent(
+    agent: Any,
+    config: AgentConfig | None = None,
+    *,
+    n_runs: int = 3,
+    n_states: int = 6,
+    n_actions: int = 3,
+    n_steps: int = 150,
+    seed: int = 0,
+) -> None:
     """Check agent `agent` against the protocol; AssertionError naming what failed.
 
     Parameters
@@ -71,7 +79,7 @@ def check_agent(agent: Any, config: AgentConfig | None = None, *, n_runs: int = 
     for i in sorted({0, n_runs - 1}):
         alone_cfg = dataclasses.replace(cfg, **{k: v[i] for k, v in per_run.items()}) if per_run else cfg
         alone = _trace(cls, alone_cfg, world, [i], n_steps, seed, where)
-        _same({k: v[i:i + 1] for k, v in trace.items()}, alone, where, f"run {i} of the batch and run {i} alone")
+        _same({k: v[i : i + 1] for k, v in trace.items()}, alone, where, f"run {i} of the batch and run {i} alone")
     _check_per_run(spec, cfg, world, n_steps, seed, where)
 
 
@@ -98,16 +106,26 @@ def _same(a: dict[str, np.ndarray], b: dict[str, np.ndarray], where: str, what: 
             raise AssertionError(f"{where}: `{key}` differs between {what} (first at step {step})")
 
 
-def _trace(cls: type, cfg: AgentConfig, world: tuple[np.ndarray, np.ndarray], runs: Sequence[int], T: int,
-           seed: int, where: str) -> dict[str, np.ndarray]:
+def _trace(
+    cls: type,
+    cfg: AgentConfig,
+    world: tuple[np.ndarray, np.ndarray],
+    runs: Sequence[int],
+    T: int,
+    seed: int,
+    where: str,
+) -> dict[str, np.ndarray]:
     """Run `cls` on `world` for the run indices `runs` (each run's draws keyed by its index) and
     check the protocol at every step; returns per-run, per-step arrays (run axis first)."""
     P, state_rewards = world
     S, A = state_rewards.size, P.shape[1]
     R = len(runs)
     agent = cls(cfg, R, S, A)
-    _require((agent.n_runs, agent.n_states, agent.n_actions) == (R, S, A), where,
-             f"n_runs, n_states, n_actions must be {(R, S, A)}; got {(agent.n_runs, agent.n_states, agent.n_actions)}")
+    _require(
+        (agent.n_runs, agent.n_states, agent.n_actions) == (R, S, A),
+        where,
+        f"n_runs, n_states, n_actions must be {(R, S, A)}; got {(agent.n_runs, agent.n_states, agent.n_actions)}",
+    )
     if agent.needs_rngs:
         agent.set_rngs([np.random.default_rng([seed, 1, r]) for r in runs])
     if agent.needs_true_model:
@@ -123,9 +141,14 @@ def _trace(cls: type, cfg: AgentConfig, world: tuple[np.ndarray, np.ndarray], ru
     s = np.zeros(R, dtype=np.intp)
     for t in range(T):
         a = agent.act(s.copy(), u[t], t)
-        _require(isinstance(a, np.ndarray) and a.shape == (R,) and np.issubdtype(a.dtype, np.integer)
-                 and ((a >= 0) & (a < A)).all(), where,
-                 f"act must return an (R,) integer array in [0, {A}); got {_describe(a)} at step {t}")
+        _require(
+            isinstance(a, np.ndarray)
+            and a.shape == (R,)
+            and np.issubdtype(a.dtype, np.integer)
+            and ((a >= 0) & (a < A)).all(),
+            where,
+            f"act must return an (R,) integer array in [0, {A}); got {_describe(a)} at step {t}",
+        )
         s_next = np.minimum((cum[s, a] <= e[t][:, None]).sum(axis=1), S - 1)
         r = state_rewards[s_next]
         _require(agent.update(s.copy(), a, r, s_next, t) is None, where, "update must return None")
@@ -152,36 +175,47 @@ def _model(agent: Agent, R: int, S: int, A: int, where: str) -> tuple[np.ndarray
         return None
     _require(isinstance(model, tuple) and len(model) == 2, where, "learned_model must return (p_hat, r_hat) or None")
     p_hat, r_hat = (np.array(x, dtype=float) for x in model)
-    _require(p_hat.shape == (R, S, A, S) and r_hat.shape == (R, S, A), where,
-             f"learned_model must be p_hat {(R, S, A, S)} and r_hat {(R, S, A)}; got {p_hat.shape}, {r_hat.shape}")
+    _require(
+        p_hat.shape == (R, S, A, S) and r_hat.shape == (R, S, A),
+        where,
+        f"learned_model must be p_hat {(R, S, A, S)} and r_hat {(R, S, A)}; got {p_hat.shape}, {r_hat.shape}",
+    )
     _require(np.isfinite(p_hat).all() and np.isfinite(r_hat).all(), where, "learned_model must be finite")
     _require(np.allclose(p_hat.sum(axis=-1), 1.0, rtol=0, atol=1e-9), where, "the rows of p_hat must sum to 1")
     return p_hat, r_hat
 
 
-def _check_changed_rows(rows: Any, old: tuple[np.ndarray, np.ndarray], new: tuple[np.ndarray, np.ndarray],
-                        n_rows: int, where: str, t: int) -> None:
+def _check_changed_rows(
+    rows: Any, old: tuple[np.ndarray, np.ndarray], new: tuple[np.ndarray, np.ndarray], n_rows: int, where: str, t: int
+) -> None:
     """Only the rows `rows` (flat pair indices; None: any) of the learned model changed."""
     if rows is None:
         return
     rows = np.asarray(rows)
-    _require(rows.ndim == 1 and np.issubdtype(rows.dtype, np.integer) and ((rows >= 0) & (rows < n_rows)).all(),
-             where, f"changed_rows must be None or 1-D flat pair indices in [0, {n_rows}); got {_describe(rows)}")
+    _require(
+        rows.ndim == 1 and np.issubdtype(rows.dtype, np.integer) and ((rows >= 0) & (rows < n_rows)).all(),
+        where,
+        f"changed_rows must be None or 1-D flat pair indices in [0, {n_rows}); got {_describe(rows)}",
+    )
     kept = np.ones(n_rows, dtype=bool)
     kept[rows] = False
     for k, (x, y) in enumerate(zip(old, new)):
         x, y = x.reshape(n_rows, -1), y.reshape(n_rows, -1)
-        _require(np.array_equal(x[kept], y[kept]), where,
-                 f"{('p_hat', 'r_hat')[k]} changed outside changed_rows at step {t} (the transition error "
-                 "is updated on those rows only)")
+        _require(
+            np.array_equal(x[kept], y[kept]),
+            where,
+            f"{('p_hat', 'r_hat')[k]} changed outside changed_rows at step {t} (the transition error "
+            "is updated on those rows only)",
+        )
 
 
 def _describe(x: Any) -> str:
     return f"shape {x.shape}, dtype {x.dtype}" if isinstance(x, np.ndarray) else repr(type(x).__name__)
 
 
-def _check_per_run(spec: Any, cfg: AgentConfig, world: tuple[np.ndarray, np.ndarray], T: int, seed: int,
-                   where: str) -> None:
+def _check_per_run(
+    spec: Any, cfg: AgentConfig, world: tuple[np.ndarray, np.ndarray], T: int, seed: int, where: str
+) -> None:
     """A batch of runs [0, 1, 0] whose per-run-capable fields hold three values equals each run alone."""
     values = _per_run_values(spec, cfg)
     if not values:
@@ -196,15 +230,28 @@ def _check_per_run(spec: Any, cfg: AgentConfig, world: tuple[np.ndarray, np.ndar
     _compare_per_run(spec, cfg, values, world, runs, T, seed, where, batch_cfg)
 
 
-def _compare_per_run(spec: Any, cfg: AgentConfig, values: dict[str, tuple], world: tuple[np.ndarray, np.ndarray],
-                     runs: list[int], T: int, seed: int, where: str, batch_cfg: AgentConfig | None = None) -> None:
+def _compare_per_run(
+    spec: Any,
+    cfg: AgentConfig,
+    values: dict[str, tuple],
+    world: tuple[np.ndarray, np.ndarray],
+    runs: list[int],
+    T: int,
+    seed: int,
+    where: str,
+    batch_cfg: AgentConfig | None = None,
+) -> None:
     batch_cfg = dataclasses.replace(cfg, **cast(dict[str, Any], values)) if batch_cfg is None else batch_cfg
     batch = _trace(spec.agent_cls, batch_cfg, world, runs, T, seed, where)
     for j, r in enumerate(runs):
         alone_cfg = dataclasses.replace(cfg, **{k: v[j] for k, v in values.items()})
         alone = _trace(spec.agent_cls, alone_cfg, world, [r], T, seed, where)
-        _same({k: v[j:j + 1] for k, v in batch.items()}, alone, where,
-              f"run {j} of a batch with per-run {', '.join(values)} and that run alone")
+        _same(
+            {k: v[j : j + 1] for k, v in batch.items()},
+            alone,
+            where,
+            f"run {j} of a batch with per-run {', '.join(values)} and that run alone",
+        )
 
 
 def _per_run_values(spec: Any, cfg: AgentConfig) -> dict[str, tuple]:

@@ -16,8 +16,18 @@ from typing import Any, Sequence
 from ..engine.config import EXPERIMENTS, ExperimentConfig
 from ..world.gridworld import MOVES, intended_cell
 
-__all__ = ["AGENTS", "GRID_SHAPE", "check_interior", "Alternative", "RE23_WORLD_FILES", "DEFAULT",
-           "ALTERNATIVES", "RE23_BASELINES", "PENDING_ALTERNATIVES", "C8_YARDSTICKS"]
+__all__ = [
+    "AGENTS",
+    "GRID_SHAPE",
+    "check_interior",
+    "Alternative",
+    "RE23_WORLD_FILES",
+    "DEFAULT",
+    "ALTERNATIVES",
+    "RE23_BASELINES",
+    "PENDING_ALTERNATIVES",
+    "C8_YARDSTICKS",
+]
 
 
 #: The agents the claims use (the paper's baselines and both BBN variants).
@@ -84,58 +94,106 @@ class Alternative:
 RE23_WORLD_FILES = tuple(f"data/external/re23/Stationary_-1_{i}.npz" for i in range(1, 11))
 
 DEFAULT = Alternative(
-    "default", "-",
+    "default",
+    "-",
     "one world shared by the 20 runs; bbn backup 'sync'; eq. 6 'as-written'; zeta-R-Max m = 0.9; "
     "red cells = the gray cells 6, 7, 8, 12; single change 'derange-actions'",
     (),
 )
 
 ALTERNATIVES: tuple[Alternative, ...] = (
-    Alternative("world-per-run", "W5 one world or one per run",
-                "each run on its own generated world (`world_per_run=True`)", EXPERIMENTS,
-                config=(("world_per_run", True),)),
-    Alternative("bbn-converge", "B3 BBN backup",
-                "bbn: Bellman backup iterated to convergence each step (`backup='converge'`)", EXPERIMENTS,
-                overrides=(("bbn", "backup", "converge"),)),
-    Alternative("bbn-visited", "B3 BBN backup",
-                "bbn: only the visited pair is backed up (`backup='visited'`)", EXPERIMENTS,
-                overrides=(("bbn", "backup", "visited"),)),
-    Alternative("eq6-discounted-ucb", "S1 reading of eq. 6",
-                "bbn-ns: discounted UCB of Garivier & Moulines lifted to the network (`reading='discounted-ucb'`)",
-                _NON_STATIONARY, overrides=(("bbn-ns", "reading", "discounted-ucb"),)),
-    Alternative("eq6-recursive", "S1 reading of eq. 6",
-                "bbn-ns: Q_{t-dt} is Q_ns itself, no Bellman term (`reading='recursive'`)",
-                _NON_STATIONARY, overrides=(("bbn-ns", "reading", "recursive"),)),
-    Alternative("zeta-rmax-m2", "Z4 m of zeta-R-Max",
-                "zeta-R-Max with m = 2 (Re23's fitted value) instead of 0.9", EXPERIMENTS,
-                overrides=(("zeta-rmax", "m", 2.0),)),
-    Alternative("red-7-11-13-17", "N1 the red cells",
-                "red cells 7, 11, 13, 17: the two noisy interior cells (11, 13) and the interior cells above and "
-                "below the centre (7, 17); all interior, so swaps in the frame of relative moves are defined",
-                _NON_STATIONARY, config=(("red", (7, 11, 13, 17)),)),
-    Alternative("swap-states", "N2 the single change",
-                "at t = 900 the red cells' distributions are permuted among the cells (`change_mode='swap-states'`)",
-                ("single-change",), config=(("change_mode", "swap-states"),)),
-    Alternative("re23-worlds", "W9 our worlds or Re23's",
-                "the ten worlds of Re23 (the ReScience replication of Lopes12) with the -1 penalty, "
-                "`data/external/re23/Stationary_-1_{1..10}.npz`: run i on world (i mod 10) + 1 (`world_files`)",
-                EXPERIMENTS, config=(("world_files", RE23_WORLD_FILES),)),
-    Alternative("cr-sums", "B1 cumulative rewards",
-                "bbn and bbn-ns: cr_i and cr_e are both sums over the pair's visits, not means "
-                "(`internal='sum'`, `external='sum'`)", EXPERIMENTS,
-                overrides=tuple((a, p, "sum") for a in ("bbn", "bbn-ns") for p in ("internal", "external"))),
-    Alternative("exact-ties", "B6 ties",
-                "every agent breaks ties only between exactly equal values (`tie_tol=0`), so rounding in the "
-                "last bits, which differs between CPUs, decides near-ties (on this machine's BLAS kernel)",
-                EXPERIMENTS, overrides=tuple((a, "tie_tol", 0.0) for a in AGENTS)),
+    Alternative(
+        "world-per-run",
+        "W5 one world or one per run",
+        "each run on its own generated world (`world_per_run=True`)",
+        EXPERIMENTS,
+        config=(("world_per_run", True),),
+    ),
+    Alternative(
+        "bbn-converge",
+        "B3 BBN backup",
+        "bbn: Bellman backup iterated to convergence each step (`backup='converge'`)",
+        EXPERIMENTS,
+        overrides=(("bbn", "backup", "converge"),),
+    ),
+    Alternative(
+        "bbn-visited",
+        "B3 BBN backup",
+        "bbn: only the visited pair is backed up (`backup='visited'`)",
+        EXPERIMENTS,
+        overrides=(("bbn", "backup", "visited"),),
+    ),
+    Alternative(
+        "eq6-discounted-ucb",
+        "S1 reading of eq. 6",
+        "bbn-ns: discounted UCB of Garivier & Moulines lifted to the network (`reading='discounted-ucb'`)",
+        _NON_STATIONARY,
+        overrides=(("bbn-ns", "reading", "discounted-ucb"),),
+    ),
+    Alternative(
+        "eq6-recursive",
+        "S1 reading of eq. 6",
+        "bbn-ns: Q_{t-dt} is Q_ns itself, no Bellman term (`reading='recursive'`)",
+        _NON_STATIONARY,
+        overrides=(("bbn-ns", "reading", "recursive"),),
+    ),
+    Alternative(
+        "zeta-rmax-m2",
+        "Z4 m of zeta-R-Max",
+        "zeta-R-Max with m = 2 (Re23's fitted value) instead of 0.9",
+        EXPERIMENTS,
+        overrides=(("zeta-rmax", "m", 2.0),),
+    ),
+    Alternative(
+        "red-7-11-13-17",
+        "N1 the red cells",
+        "red cells 7, 11, 13, 17: the two noisy interior cells (11, 13) and the interior cells above and "
+        "below the centre (7, 17); all interior, so swaps in the frame of relative moves are defined",
+        _NON_STATIONARY,
+        config=(("red", (7, 11, 13, 17)),),
+    ),
+    Alternative(
+        "swap-states",
+        "N2 the single change",
+        "at t = 900 the red cells' distributions are permuted among the cells (`change_mode='swap-states'`)",
+        ("single-change",),
+        config=(("change_mode", "swap-states"),),
+    ),
+    Alternative(
+        "re23-worlds",
+        "W9 our worlds or Re23's",
+        "the ten worlds of Re23 (the ReScience replication of Lopes12) with the -1 penalty, "
+        "`data/external/re23/Stationary_-1_{1..10}.npz`: run i on world (i mod 10) + 1 (`world_files`)",
+        EXPERIMENTS,
+        config=(("world_files", RE23_WORLD_FILES),),
+    ),
+    Alternative(
+        "cr-sums",
+        "B1 cumulative rewards",
+        "bbn and bbn-ns: cr_i and cr_e are both sums over the pair's visits, not means "
+        "(`internal='sum'`, `external='sum'`)",
+        EXPERIMENTS,
+        overrides=tuple((a, p, "sum") for a in ("bbn", "bbn-ns") for p in ("internal", "external")),
+    ),
+    Alternative(
+        "exact-ties",
+        "B6 ties",
+        "every agent breaks ties only between exactly equal values (`tie_tol=0`), so rounding in the "
+        "last bits, which differs between CPUs, decides near-ties (on this machine's BLAS kernel)",
+        EXPERIMENTS,
+        overrides=tuple((a, "tie_tol", 0.0) for a in AGENTS),
+    ),
 )
 
 #: Every baseline under Re23's conventions (the profile ``ExperimentConfig.conventions = "re23"``).
 RE23_BASELINES: dict[str, Any] = dict(
-    label="re23-baselines", axis="Z the baselines' conventions",
+    label="re23-baselines",
+    axis="Z the baselines' conventions",
     description="zeta-R-Max, zeta-EB and epsilon-greedy under the convention profile of Re23's code "
     "(`conventions='re23'`, see paper/interpretation.md)",
-    experiments=EXPERIMENTS, config=(("conventions", "re23"),))
+    experiments=EXPERIMENTS,
+    config=(("conventions", "re23"),),
+)
 #: Alternatives that this version of the engine cannot run yet: label -> what is missing.
 PENDING_ALTERNATIVES: dict[str, str] = {}
 if "conventions" in {f.name for f in fields(ExperimentConfig)}:
@@ -148,6 +206,9 @@ else:  # pending: needs the convention profiles (`ExperimentConfig.conventions`)
 #: added to the four swept ones, with their means in the experiments).
 C8_YARDSTICKS: dict[str, tuple[str, tuple[str, ...]]] = {
     "default": ("the four swept agents (BBN, BBN-ns, zeta-R-Max, zeta-EB)", ()),
-    "c8-with-epsilon-greedy": ("those four and epsilon-greedy, the baseline of every other claim (its mean in "
-                               "the experiments, which share the sweeps' seed and world)", ("epsilon-greedy",)),
+    "c8-with-epsilon-greedy": (
+        "those four and epsilon-greedy, the baseline of every other claim (its mean in "
+        "the experiments, which share the sweeps' seed and world)",
+        ("epsilon-greedy",),
+    ),
 }

@@ -58,10 +58,19 @@ from .verdicts import (
 
 __all__ = [
     "CLAIM_METRICS",
-    "PartResult", "ClaimResult", "per_run_metrics",
-    "metric_values", "family_seed", "compare_metric", "comparison_table",
-    "decide_claims", "claims_table", "parts_table", "decide_robustness",
-    "robustness_from_sweeps", "load_data",
+    "PartResult",
+    "ClaimResult",
+    "per_run_metrics",
+    "metric_values",
+    "family_seed",
+    "compare_metric",
+    "comparison_table",
+    "decide_claims",
+    "claims_table",
+    "parts_table",
+    "decide_robustness",
+    "robustness_from_sweeps",
+    "load_data",
 ]
 
 # --- metrics ------------------------------------------------------------------------------------
@@ -211,16 +220,23 @@ def comparison_table(
     return pd.concat(frames, ignore_index=True)
 
 
-def _family(exp: str, arrays: Mapping[str, np.ndarray], metric: str, variant: str,
-            baselines: Sequence[str], n_resamples: int) -> pd.DataFrame:
+def _family(
+    exp: str, arrays: Mapping[str, np.ndarray], metric: str, variant: str, baselines: Sequence[str], n_resamples: int
+) -> pd.DataFrame:
     m = CLAIM_METRICS[metric]
     values = metric_values(arrays, metric)
     raw = metric_values(arrays, m.spread_of) if m.spread_of else None
-    df = compare_metric(values, metric, variant, baselines=baselines, seed=family_seed(exp, metric, variant),
-                        n_resamples=n_resamples, raw=raw)
+    df = compare_metric(
+        values,
+        metric,
+        variant,
+        baselines=baselines,
+        seed=family_seed(exp, metric, variant),
+        n_resamples=n_resamples,
+        raw=raw,
+    )
     df.insert(0, "experiment", exp)
     return df
-
 
 
 @dataclass(frozen=True)
@@ -289,13 +305,22 @@ def decide_claims(
                 results = []
                 for p in parts:
                     row = family(c.setting, p.metric, variant).loc[p.baseline].to_dict()
-                    v = part_verdict(p.relation, higher_is_better=CLAIM_METRICS[p.metric].higher_is_better,
-                                     diff=row["diff"], ci_low=row["ci_low"], ci_high=row["ci_high"],
-                                     p=row["p"], mde=row["mde"])
+                    v = part_verdict(
+                        p.relation,
+                        higher_is_better=CLAIM_METRICS[p.metric].higher_is_better,
+                        diff=row["diff"],
+                        ci_low=row["ci_low"],
+                        ci_high=row["ci_high"],
+                        p=row["p"],
+                        mde=row["mde"],
+                    )
                     results.append(PartResult(p, variant, row, v))
                 metric = "+".join(dict.fromkeys(p.metric for p in parts))
-                out.append(ClaimResult(c, variant, metric, role, tuple(results),
-                                       combine_verdicts([r.verdict for r in results])))
+                out.append(
+                    ClaimResult(
+                        c, variant, metric, role, tuple(results), combine_verdicts([r.verdict for r in results])
+                    )
+                )
     return out
 
 
@@ -341,24 +366,47 @@ def parts_table(results: Sequence[ClaimResult]) -> pd.DataFrame:
     for r in results:
         for pr in r.parts:
             row = pr.row
-            rows.append({
-                "claim": r.claim.id, "role": r.role, "variant": pr.variant, "metric": pr.part.metric,
-                "baseline": pr.part.baseline, "expects": expected_text(pr.part),
-                "mean_bbn": row["mean_a"], "mean_baseline": row["mean_b"], "diff": row["diff"],
-                "ci_low": row["ci_low"], "ci_high": row["ci_high"], "mde": row["mde"],
-                "p_holm": row["p"], "a12": row["a12"], "sd_bbn": row["sd_a"], "sd_baseline": row["sd_b"],
-                "verdict": pr.verdict, "claim_verdict": r.verdict,
-            })
+            rows.append(
+                {
+                    "claim": r.claim.id,
+                    "role": r.role,
+                    "variant": pr.variant,
+                    "metric": pr.part.metric,
+                    "baseline": pr.part.baseline,
+                    "expects": expected_text(pr.part),
+                    "mean_bbn": row["mean_a"],
+                    "mean_baseline": row["mean_b"],
+                    "diff": row["diff"],
+                    "ci_low": row["ci_low"],
+                    "ci_high": row["ci_high"],
+                    "mde": row["mde"],
+                    "p_holm": row["p"],
+                    "a12": row["a12"],
+                    "sd_bbn": row["sd_a"],
+                    "sd_baseline": row["sd_b"],
+                    "verdict": pr.verdict,
+                    "claim_verdict": r.verdict,
+                }
+            )
     return pd.DataFrame(rows)
 
 
 def claims_table(results: Sequence[ClaimResult]) -> pd.DataFrame:
     """One row per decided claim row: claim, role, variant, metric, verdict, part verdicts."""
-    return pd.DataFrame([{
-        "claim": r.claim.id, "setting": r.claim.setting, "role": r.role, "variant": r.variant,
-        "metric": r.metric, "verdict": r.verdict,
-        "parts": parts_summary(r),
-    } for r in results])
+    return pd.DataFrame(
+        [
+            {
+                "claim": r.claim.id,
+                "setting": r.claim.setting,
+                "role": r.role,
+                "variant": r.variant,
+                "metric": r.metric,
+                "verdict": r.verdict,
+                "parts": parts_summary(r),
+            }
+            for r in results
+        ]
+    )
 
 
 def parts_summary(r: ClaimResult) -> str:

@@ -19,7 +19,6 @@ import numpy as np
 __all__ = ["RecoveryResult", "area_under_curve", "cumulative_at", "final_value", "time_to_recover", "window_sum"]
 
 
-
 def _runs_steps(x: np.ndarray, name: str) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
     if arr.ndim != 2 or arr.shape[0] == 0 or arr.shape[1] == 0:
@@ -35,8 +34,6 @@ def check_int_in(value: int, name: str, low: int, high: int) -> int:
     if not low <= value <= high:
         raise ValueError(f"`{name}` must be in [{low}, {high}], got {value}")
     return int(value)
-
-
 
 
 def cumulative_at(reward: np.ndarray, t: int) -> np.ndarray:
@@ -66,9 +63,7 @@ def window_sum(reward: np.ndarray, start: int, stop: int) -> np.ndarray:
     return r[:, start:stop].sum(axis=1)
 
 
-def area_under_curve(
-    values: np.ndarray, start: int = 0, stop: int | None = None
-) -> np.ndarray:
+def area_under_curve(values: np.ndarray, start: int = 0, stop: int | None = None) -> np.ndarray:
     """Normalised area under each run's curve over ``[start, stop)``.
 
     The area is the *mean* of ``values[:, start:stop]`` over steps, i.e. the

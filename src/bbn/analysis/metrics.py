@@ -17,8 +17,16 @@ import numpy as np
 from ..engine.config import EXPERIMENTS
 from . import curves
 
-__all__ = ["Metric", "METRIC_REGISTRY", "metric", "change_windows", "T_EARLY", "WINDOW_AFTER_CHANGE",
-           "RECOVERY_MARGIN", "RECOVERY_BASELINE"]
+__all__ = [
+    "Metric",
+    "METRIC_REGISTRY",
+    "metric",
+    "change_windows",
+    "T_EARLY",
+    "WINDOW_AFTER_CHANGE",
+    "RECOVERY_MARGIN",
+    "RECOVERY_BASELINE",
+]
 
 T_EARLY = 1000
 """The paper's "after 1,000 steps": cumulative reward over steps 0..999 (cut at the run's end)."""
@@ -60,7 +68,9 @@ class Metric:
         return self.better == "higher"
 
 
-def change_windows(change_steps: Sequence[int] | np.ndarray, n_steps: int, width: int = WINDOW_AFTER_CHANGE) -> list[tuple[int, int]]:
+def change_windows(
+    change_steps: Sequence[int] | np.ndarray, n_steps: int, width: int = WINDOW_AFTER_CHANGE
+) -> list[tuple[int, int]]:
     """``[(start, stop), ...]``: the window after each change, cut at the next change and at the end.
 
     >>> change_windows([900], 3000)
@@ -82,16 +92,22 @@ def _windows(name: str, reward: np.ndarray, changes: np.ndarray) -> list[tuple[i
 
 
 def _reward_after_change(reward, l1, changes, pve=None):
-    return np.mean([curves.window_sum(reward, a, b) for a, b in _windows("reward_after_change", reward, changes)],
-                   axis=0)
+    return np.mean(
+        [curves.window_sum(reward, a, b) for a, b in _windows("reward_after_change", reward, changes)], axis=0
+    )
 
 
 def _l1_excess_after_change(reward, l1, changes, pve=None):
     windows = _windows("l1_excess_after_change", reward, changes)
     # pre-change level: the RECOVERY_BASELINE steps before the change, cut at the previous change
     starts = [max(a - RECOVERY_BASELINE, prev) for (a, _), prev in zip(windows, [0, *changes[:-1]])]
-    return np.mean([curves.area_under_curve(l1, a, b) - curves.area_under_curve(l1, int(s0), a)
-                    for (a, b), s0 in zip(windows, starts)], axis=0)
+    return np.mean(
+        [
+            curves.area_under_curve(l1, a, b) - curves.area_under_curve(l1, int(s0), a)
+            for (a, b), s0 in zip(windows, starts)
+        ],
+        axis=0,
+    )
 
 
 def _recovery_time(reward, l1, changes, pve=None):
@@ -103,44 +119,138 @@ def _policy_value_error_final(reward, l1, changes, pve=None):
     return pve[:, -1] if pve is not None and pve.shape[-1] else np.full(reward.shape[0], np.nan)
 
 
-METRIC_REGISTRY: dict[str, Metric] = {m.name: m for m in (
-    Metric("cum_reward_1000", "cumulative reward at t = 1000", "reward", ".1f", ".0f", "higher",
-           f"sum of the rewards of steps 0..{T_EARLY - 1} (cut at the end of shorter runs)", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: curves.cumulative_at(reward, min(T_EARLY, reward.shape[1]))),
-    Metric("cum_reward_final", "cumulative reward at the final step", "reward", ".1f", ".0f", "higher",
-           "sum of the rewards of every step", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: curves.cumulative_at(reward, reward.shape[1])),
-    Metric("cum_reward_auc", "AUC of the cumulative-reward curve", "reward", ".1f", ".0f", "higher",
-           "mean over steps of the running cumulative reward (the area under the curve of the "
-           "paper's left panels, divided by the number of steps)", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: curves.area_under_curve(np.cumsum(reward, axis=1))),
-    Metric("reward_after_change", "reward in the window after a change", "reward", ".1f", ".0f", "higher",
-           f"sum of the rewards in [c, c + W), W = {WINDOW_AFTER_CHANGE}, cut at the next change and at "
-           "the end; the mean over the changes c (single change: [900, 1200))", _CHANGING, _reward_after_change),
-    Metric("l1_final", "final L1 transition error", "", ".4f", ".2f", "lower",
-           "average L1 transition error at the last step", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: curves.final_value(l1)),
-    Metric("l1_auc", "AUC of the L1 transition error", "", ".4f", ".2f", "lower",
-           "mean over steps of the average L1 transition error", EXPERIMENTS,
-           lambda reward, l1, changes, pve=None: curves.area_under_curve(l1)),
-    Metric("l1_excess_after_change", "excess L1 error after a change", "", ".4f", ".2f", "lower",
-           f"mean L1 error in the window after a change minus its mean over the {RECOVERY_BASELINE} "
-           "steps before it (cut at the previous change); the mean over the changes", _CHANGING,
-           _l1_excess_after_change),
-    Metric("recovery_time", "time to recover (L1 error)", "steps", ".1f", ".0f", "lower",
-           f"steps after the change until the L1 error is back within (1 + {RECOVERY_MARGIN}) x its mean "
-           f"over the {RECOVERY_BASELINE} steps before the change and stays there "
-           "(`bbn.analysis.curves.time_to_recover`); runs that never recover count as the remaining run length",
-           ("single-change",), _recovery_time),
-    Metric("spread_cum_reward_final", "spread of the final cumulative reward", "reward", ".1f", ".0f", "lower",
-           "|x - median(x)| of the final cumulative reward (Brown-Forsythe deviations)", EXPERIMENTS,
-           spread_of="cum_reward_final"),
-    Metric("spread_l1_final", "spread of the final L1 error", "", ".4f", ".2f", "lower",
-           "|x - median(x)| of the final L1 error (Brown-Forsythe deviations)", EXPERIMENTS,
-           spread_of="l1_final"),
-    Metric("policy_value_error_final", "final policy value error", "reward", ".4f", ".2f", "lower",
-           "V*(s0) - V^pi(s0) at the last evaluation", EXPERIMENTS, _policy_value_error_final, in_claims=False),
-)}
+METRIC_REGISTRY: dict[str, Metric] = {
+    m.name: m
+    for m in (
+        Metric(
+            "cum_reward_1000",
+            "cumulative reward at t = 1000",
+            "reward",
+            ".1f",
+            ".0f",
+            "higher",
+            f"sum of the rewards of steps 0..{T_EARLY - 1} (cut at the end of shorter runs)",
+            EXPERIMENTS,
+            lambda reward, l1, changes, pve=None: curves.cumulative_at(reward, min(T_EARLY, reward.shape[1])),
+        ),
+        Metric(
+            "cum_reward_final",
+            "cumulative reward at the final step",
+            "reward",
+            ".1f",
+            ".0f",
+            "higher",
+            "sum of the rewards of every step",
+            EXPERIMENTS,
+            lambda reward, l1, changes, pve=None: curves.cumulative_at(reward, reward.shape[1]),
+        ),
+        Metric(
+            "cum_reward_auc",
+            "AUC of the cumulative-reward curve",
+            "reward",
+            ".1f",
+            ".0f",
+            "higher",
+            "mean over steps of the running cumulative reward (the area under the curve of the "
+            "paper's left panels, divided by the number of steps)",
+            EXPERIMENTS,
+            lambda reward, l1, changes, pve=None: curves.area_under_curve(np.cumsum(reward, axis=1)),
+        ),
+        Metric(
+            "reward_after_change",
+            "reward in the window after a change",
+            "reward",
+            ".1f",
+            ".0f",
+            "higher",
+            f"sum of the rewards in [c, c + W), W = {WINDOW_AFTER_CHANGE}, cut at the next change and at "
+            "the end; the mean over the changes c (single change: [900, 1200))",
+            _CHANGING,
+            _reward_after_change,
+        ),
+        Metric(
+            "l1_final",
+            "final L1 transition error",
+            "",
+            ".4f",
+            ".2f",
+            "lower",
+            "average L1 transition error at the last step",
+            EXPERIMENTS,
+            lambda reward, l1, changes, pve=None: curves.final_value(l1),
+        ),
+        Metric(
+            "l1_auc",
+            "AUC of the L1 transition error",
+            "",
+            ".4f",
+            ".2f",
+            "lower",
+            "mean over steps of the average L1 transition error",
+            EXPERIMENTS,
+            lambda reward, l1, changes, pve=None: curves.area_under_curve(l1),
+        ),
+        Metric(
+            "l1_excess_after_change",
+            "excess L1 error after a change",
+            "",
+            ".4f",
+            ".2f",
+            "lower",
+            f"mean L1 error in the window after a change minus its mean over the {RECOVERY_BASELINE} "
+            "steps before it (cut at the previous change); the mean over the changes",
+            _CHANGING,
+            _l1_excess_after_change,
+        ),
+        Metric(
+            "recovery_time",
+            "time to recover (L1 error)",
+            "steps",
+            ".1f",
+            ".0f",
+            "lower",
+            f"steps after the change until the L1 error is back within (1 + {RECOVERY_MARGIN}) x its mean "
+            f"over the {RECOVERY_BASELINE} steps before the change and stays there "
+            "(`bbn.analysis.curves.time_to_recover`); runs that never recover count as the remaining run length",
+            ("single-change",),
+            _recovery_time,
+        ),
+        Metric(
+            "spread_cum_reward_final",
+            "spread of the final cumulative reward",
+            "reward",
+            ".1f",
+            ".0f",
+            "lower",
+            "|x - median(x)| of the final cumulative reward (Brown-Forsythe deviations)",
+            EXPERIMENTS,
+            spread_of="cum_reward_final",
+        ),
+        Metric(
+            "spread_l1_final",
+            "spread of the final L1 error",
+            "",
+            ".4f",
+            ".2f",
+            "lower",
+            "|x - median(x)| of the final L1 error (Brown-Forsythe deviations)",
+            EXPERIMENTS,
+            spread_of="l1_final",
+        ),
+        Metric(
+            "policy_value_error_final",
+            "final policy value error",
+            "reward",
+            ".4f",
+            ".2f",
+            "lower",
+            "V*(s0) - V^pi(s0) at the last evaluation",
+            EXPERIMENTS,
+            _policy_value_error_final,
+            in_claims=False,
+        ),
+    )
+}
 
 
 def metric(name: str) -> Metric:

@@ -14,8 +14,15 @@ from .sweep_files import SweepResult
 from .sweep_grid import GRIDS, Sweep
 from .sweeps import load_sweep_file
 
-__all__ = ["robustness_table", "ROBUSTNESS_RULE", "VERDICT_METRICS", "NOISE_SEMS", "robustness_verdict",
-           "robustness_from_files", "local_verdict"]
+__all__ = [
+    "robustness_table",
+    "ROBUSTNESS_RULE",
+    "VERDICT_METRICS",
+    "NOISE_SEMS",
+    "robustness_verdict",
+    "robustness_from_files",
+    "local_verdict",
+]
 
 
 def _local_block(sweep: Sweep, arr: np.ndarray) -> np.ndarray:
@@ -26,8 +33,11 @@ def _local_block(sweep: Sweep, arr: np.ndarray) -> np.ndarray:
     return arr[tuple(sl)]
 
 
-def robustness_table(results: Sequence[SweepResult], metric: str = "cum_reward_final",
-                     extra_agents: Mapping[str, Mapping[str, float]] | None = None):
+def robustness_table(
+    results: Sequence[SweepResult],
+    metric: str = "cum_reward_final",
+    extra_agents: Mapping[str, Mapping[str, float]] | None = None,
+):
     """One row per (setting, agent): how much the grid moves `metric`, against the gap between agents.
 
     `extra_agents` ``{setting: {agent: mean}}``: agents that are not swept but count in the
@@ -53,19 +63,32 @@ def robustness_table(results: Sequence[SweepResult], metric: str = "cum_reward_f
         axis_spreads = {}
         for k in range(2):  # along one parameter, the other at its default, within the block
             if k < m.ndim and None not in d:
-                line = _local_block(r.sweep, m)[tuple(slice(None) if j == k else min(cast(int, d[j]), 1) for j in range(m.ndim))]
+                line = _local_block(r.sweep, m)[
+                    tuple(slice(None) if j == k else min(cast(int, d[j]), 1) for j in range(m.ndim))
+                ]
                 axis_spreads[f"spread_p{k + 1}"] = float(np.ptp(line))
             else:
                 axis_spreads[f"spread_p{k + 1}"] = np.nan
-        rows.append({
-            "setting": r.sweep.experiment, "agent": r.sweep.agent, "params": " x ".join(r.sweep.params),
-            "default": default, "local_spread": float(np.ptp(local)), **axis_spreads, "grid_spread": float(np.ptp(m)),
-            "grid_min": float(m.min()), "grid_max": float(m.max()), "sem_median": float(np.median(r.sem(metric))),
-        })
+        rows.append(
+            {
+                "setting": r.sweep.experiment,
+                "agent": r.sweep.agent,
+                "params": " x ".join(r.sweep.params),
+                "default": default,
+                "local_spread": float(np.ptp(local)),
+                **axis_spreads,
+                "grid_spread": float(np.ptp(m)),
+                "grid_min": float(m.min()),
+                "grid_max": float(m.max()),
+                "sem_median": float(np.median(r.sem(metric))),
+            }
+        )
     df = pd.DataFrame(rows)
     extra = {e: list(v.values()) for e, v in (extra_agents or {}).items()}
-    gap = {e: float(np.ptp([*x.dropna(), *extra.get(e, ())])) if x.notna().any() else np.nan
-           for e, x in df.groupby("setting")["default"]}
+    gap = {
+        e: float(np.ptp([*x.dropna(), *extra.get(e, ())])) if x.notna().any() else np.nan
+        for e, x in df.groupby("setting")["default"]
+    }
     df["between_agents"] = df["setting"].map(gap)
     with np.errstate(divide="ignore", invalid="ignore"):
         df["local_ratio"] = df["local_spread"] / df["between_agents"]
@@ -112,9 +135,12 @@ def local_verdict(local_ratio: float, local_spread: float, sem_median: float) ->
     return "contradicted" if local_spread > NOISE_SEMS * sem_median else "inconclusive"
 
 
-def robustness_verdict(results: Sequence[SweepResult], variant: str = "bbn",
-                       metrics: Sequence[str] = VERDICT_METRICS,
-                       extra_agents: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None) -> tuple[str, str]:
+def robustness_verdict(
+    results: Sequence[SweepResult],
+    variant: str = "bbn",
+    metrics: Sequence[str] = VERDICT_METRICS,
+    extra_agents: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None,
+) -> tuple[str, str]:
     """``(verdict, statistic)`` of `ROBUSTNESS_RULE` for agent `variant`; `extra_agents`
     ``{metric: {setting: {agent: mean}}}`` widens the yardstick (`robustness_table`).
 

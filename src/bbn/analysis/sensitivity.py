@@ -48,10 +48,27 @@ from .sweeps import load_sweep_file
 
 __all__ = [
     "VERDICT_CODES",
-    "config_from_meta", "alternative_config", "alternative_dir", "jobs", "run_alternatives",
-    "decide_alternative", "decide_alternatives", "verdict_table", "C_VALUES", "JOINT_CLAIMS", "c_map_variants", "c_map_config",
-    "c_map_dir", "compute_c_map", "c_map_data", "decide_c_map", "c_map_table", "joint_table", "joint_answer",
-    "experiment_means", "decide_c8",
+    "config_from_meta",
+    "alternative_config",
+    "alternative_dir",
+    "jobs",
+    "run_alternatives",
+    "decide_alternative",
+    "decide_alternatives",
+    "verdict_table",
+    "C_VALUES",
+    "JOINT_CLAIMS",
+    "c_map_variants",
+    "c_map_config",
+    "c_map_dir",
+    "compute_c_map",
+    "c_map_data",
+    "decide_c_map",
+    "c_map_table",
+    "joint_table",
+    "joint_answer",
+    "experiment_means",
+    "decide_c8",
 ]
 
 VERDICT_CODES = {"supported": "S", "not supported": "N", "contradicted": "C", "inconclusive": "I"}
@@ -89,8 +106,9 @@ def alternative_config(base: ExperimentConfig, alt: Alternative) -> ExperimentCo
     return replace(base, agents=agents, overrides=overrides, **dict(alt.config))
 
 
-def _spliced(name: str, data_dir: Path, src: Path, derive: Callable[[ExperimentConfig], ExperimentConfig],
-             what: str, remedy: str) -> dict[str, np.ndarray]:
+def _spliced(
+    name: str, data_dir: Path, src: Path, derive: Callable[[ExperimentConfig], ExperimentConfig], what: str, remedy: str
+) -> dict[str, np.ndarray]:
     """The per-run metrics (`bbn.analysis.claims.summarise`) of the default data of `name`, with the
     rows of the agents run in `src` replaced by theirs (ValueError when `src`'s data were not made
     from these default data, i.e. their config is not ``derive(default config)``)."""
@@ -111,15 +129,19 @@ def alternative_dir(data_dir: Path, alt: Alternative) -> Path:
     return Path(data_dir) / "sensitivity" / alt.label
 
 
-def jobs(data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES) -> list[tuple[Alternative, ExperimentConfig, Path]]:
+def jobs(
+    data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES
+) -> list[tuple[Alternative, ExperimentConfig, Path]]:
     """(alternative, config, output folder) of every experiment to run, slowest first."""
     out = []
     for alt in alternatives:
         for name in alt.experiments:
             _, meta = load(name, Path(data_dir))
             if meta.get("source_hash") != config_from_meta(meta).source_hash():
-                raise ValueError(f"the default data of {name} in {data_dir} were made by another version of the "
-                                 "engine: rerun the experiments (bbn.engine.experiments.run) before the alternatives")
+                raise ValueError(
+                    f"the default data of {name} in {data_dir} were made by another version of the "
+                    "engine: rerun the experiments (bbn.engine.experiments.run) before the alternatives"
+                )
             out.append((alt, alternative_config(config_from_meta(meta), alt), alternative_dir(data_dir, alt)))
     # 'converge' sweeps to a tolerance every step (~20 s per experiment, the others ~7 s): start them first
     return sorted(out, key=lambda j: ("converge" not in str(j[1].overrides), j[0].label, j[1].name))
@@ -134,7 +156,11 @@ def _run_one(cfg: ExperimentConfig, out: Path, force: bool = False) -> tuple[str
 
 
 def run_alternatives(
-    data_dir: Path, alternatives: Sequence[Alternative] = ALTERNATIVES, *, n_jobs: int = 2, force: bool = False,
+    data_dir: Path,
+    alternatives: Sequence[Alternative] = ALTERNATIVES,
+    *,
+    n_jobs: int = 2,
+    force: bool = False,
     progress: bool | None = False,
 ) -> pd.DataFrame:
     """Run (or reuse from the cache) every alternative experiment; one row per experiment
@@ -144,14 +170,16 @@ def run_alternatives(
     return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="sensitivity")
 
 
-def _run_jobs(todo: Sequence[tuple[ExperimentConfig, Path]], *, n_jobs: int, force: bool, progress: bool | None,
-              desc: str) -> pd.DataFrame:
+def _run_jobs(
+    todo: Sequence[tuple[ExperimentConfig, Path]], *, n_jobs: int, force: bool, progress: bool | None, desc: str
+) -> pd.DataFrame:
     """`_run_one` over `todo` (in `n_jobs` processes), with a progress bar; one row per job."""
     if n_jobs == 1:
         results = (_run_one(cfg, out, force) for cfg, out in todo)
     else:
-        results = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(_run_one)(cfg, out, force)
-                                                                 for cfg, out in todo)
+        results = Parallel(n_jobs=n_jobs, return_as="generator")(
+            delayed(_run_one)(cfg, out, force) for cfg, out in todo
+        )
     enabled = sys.stderr.isatty() if progress is None else progress
     rows = list(tqdm(results, total=len(todo), desc=desc, unit="experiment", disable=not enabled))
     return pd.DataFrame(rows, columns=["alternative", "experiment", "computed", "wall_s"])
@@ -168,9 +196,7 @@ def _affected(alt: Alternative, claim: cl.ClaimSpec, variant: str) -> bool:
     return changed is None or any(a in changed for a in (variant, *(p.baseline for p in claim.parts)))
 
 
-def decide_alternative(
-    data_dir: Path, alt: Alternative, *, n_resamples: int = cl.N_RESAMPLES
-) -> pd.DataFrame:
+def decide_alternative(data_dir: Path, alt: Alternative, *, n_resamples: int = cl.N_RESAMPLES) -> pd.DataFrame:
     """The claims decided under `alt` (default data for the experiments it does not touch):
     one row per part, with the claim's verdict and whether `alt` changes the row's data."""
     data = {}
@@ -178,8 +204,14 @@ def decide_alternative(
         if name not in alt.experiments:
             data[name], _ = load(name, Path(data_dir))
             continue
-        data[name] = _spliced(name, data_dir, alternative_dir(data_dir, alt), lambda b: alternative_config(b, alt),
-                              f"`{alt.label}`", "rerun run_alternatives (python -m bbn data sensitivity)")
+        data[name] = _spliced(
+            name,
+            data_dir,
+            alternative_dir(data_dir, alt),
+            lambda b: alternative_config(b, alt),
+            f"`{alt.label}`",
+            "rerun run_alternatives (python -m bbn data sensitivity)",
+        )
     results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
     df = cl.parts_table(results)
     df.insert(0, "alternative", alt.label)
@@ -199,8 +231,9 @@ def decide_alternatives(
     if n_jobs == 1:
         frames = [decide_alternative(data_dir, a, n_resamples=n_resamples) for a in alts]
     else:
-        frames = Parallel(n_jobs=n_jobs)(delayed(decide_alternative)(data_dir, a, n_resamples=n_resamples)
-                                         for a in alts)
+        frames = Parallel(n_jobs=n_jobs)(
+            delayed(decide_alternative)(data_dir, a, n_resamples=n_resamples) for a in alts
+        )
     return pd.concat(frames, ignore_index=True)
 
 
@@ -250,14 +283,22 @@ def c_map_dir(data_dir: Path, C: float) -> Path:
 def _main_config(data_dir: Path, name: str) -> ExperimentConfig:
     _, meta = load(name, Path(data_dir))
     if meta.get("source_hash") != config_from_meta(meta).source_hash():
-        raise ValueError(f"the default data of {name} in {data_dir} were made by another version of the "
-                         "engine: rerun the experiments (bbn.engine.experiments.run) before the C map")
+        raise ValueError(
+            f"the default data of {name} in {data_dir} were made by another version of the "
+            "engine: rerun the experiments (bbn.engine.experiments.run) before the C map"
+        )
     return config_from_meta(meta)
 
 
-def compute_c_map(data_dir: Path, quick: bool = False, n_jobs: int = 2,
-                  c_values: Sequence[float] = C_VALUES, *, force: bool = False,
-                  progress: bool | None = False) -> pd.DataFrame:
+def compute_c_map(
+    data_dir: Path,
+    quick: bool = False,
+    n_jobs: int = 2,
+    c_values: Sequence[float] = C_VALUES,
+    *,
+    force: bool = False,
+    progress: bool | None = False,
+) -> pd.DataFrame:
     """Run (or reuse from the cache) the BBN variants at every C of `c_values` in the three settings.
 
     The configs derive from the default data in `data_dir` (their runs, steps, seed and world),
@@ -269,10 +310,15 @@ def compute_c_map(data_dir: Path, quick: bool = False, n_jobs: int = 2,
     """
     for name in EXPERIMENTS:
         if not data_paths(name, Path(data_dir))[0].is_file():
-            raise ValueError(f"no default data of {name} in {data_dir}: run `python -m bbn data experiments"
-                             f"{' --quick' if quick else ''} --out {shlex.quote(str(data_dir))}` first")
-    todo = [(c_map_config(_main_config(data_dir, name), C), c_map_dir(data_dir, C))
-            for C in c_values for name in EXPERIMENTS]
+            raise ValueError(
+                f"no default data of {name} in {data_dir}: run `python -m bbn data experiments"
+                f"{' --quick' if quick else ''} --out {shlex.quote(str(data_dir))}` first"
+            )
+    todo = [
+        (c_map_config(_main_config(data_dir, name), C), c_map_dir(data_dir, C))
+        for C in c_values
+        for name in EXPERIMENTS
+    ]
     return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="C map")
 
 
@@ -280,9 +326,17 @@ def c_map_data(data_dir: Path, C: float) -> dict[str, dict[str, np.ndarray]]:
     """``{experiment: per-run metrics}`` at `C` (`bbn.analysis.claims.summarise`): the default data's, with the
     rows of the BBN variants replaced by the C-map runs (ValueError when those were not made from
     these default data)."""
-    return {name: _spliced(name, data_dir, c_map_dir(data_dir, C), lambda b: c_map_config(b, C),
-                           f"C-map (C = {C:g})", "rerun compute_c_map")
-            for name in EXPERIMENTS}
+    return {
+        name: _spliced(
+            name,
+            data_dir,
+            c_map_dir(data_dir, C),
+            lambda b: c_map_config(b, C),
+            f"C-map (C = {C:g})",
+            "rerun compute_c_map",
+        )
+        for name in EXPERIMENTS
+    }
 
 
 def _decide_c(data_dir: Path, C: float, n_resamples: int) -> pd.DataFrame:
@@ -295,10 +349,13 @@ def _decide_c(data_dir: Path, C: float, n_resamples: int) -> pd.DataFrame:
         for agent in c_map_variants(name):
             if default_c[agent] == float(C):
                 k = agents0.index(agent)
-                if not all(np.array_equal(s0[key][k], data[name][key][k]) for key in s0
-                           if key.startswith(cl.SUMMARY_PREFIX)):
-                    raise ValueError(f"{agent} alone at C = {C:g} differs from {agent} in the default data of "
-                                     f"{name}: its runs depend on the other agents, so baselines cannot be reused")
+                if not all(
+                    np.array_equal(s0[key][k], data[name][key][k]) for key in s0 if key.startswith(cl.SUMMARY_PREFIX)
+                ):
+                    raise ValueError(
+                        f"{agent} alone at C = {C:g} differs from {agent} in the default data of "
+                        f"{name}: its runs depend on the other agents, so baselines cannot be reused"
+                    )
     results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
     df = cl.parts_table(results)
     df.insert(0, "alternative", f"C = {float(C):g}")
@@ -307,8 +364,9 @@ def _decide_c(data_dir: Path, C: float, n_resamples: int) -> pd.DataFrame:
     return df
 
 
-def decide_c_map(data_dir: Path, *, c_values: Sequence[float] = C_VALUES, n_resamples: int = cl.N_RESAMPLES,
-                 n_jobs: int = 2) -> pd.DataFrame:
+def decide_c_map(
+    data_dir: Path, *, c_values: Sequence[float] = C_VALUES, n_resamples: int = cl.N_RESAMPLES, n_jobs: int = 2
+) -> pd.DataFrame:
     """Every claim of `bbn.analysis.claims.CLAIMS` decided again at each C (long table, one row per part, as
     `decide_alternatives`; column ``C``).  Needs `compute_c_map` first."""
     if n_jobs == 1:
@@ -361,8 +419,9 @@ def joint_answer(long: pd.DataFrame, claims: Sequence[str] = JOINT_CLAIMS) -> st
 
 
 # --- C8: the yardstick of its rule ------------------------------------------------------------------
-def experiment_means(data_dir: Path, agents: Sequence[str],
-                     metrics: Sequence[str] = VERDICT_METRICS) -> dict[str, dict[str, dict[str, float]]]:
+def experiment_means(
+    data_dir: Path, agents: Sequence[str], metrics: Sequence[str] = VERDICT_METRICS
+) -> dict[str, dict[str, dict[str, float]]]:
     """``{metric: {setting: {agent: mean over runs}}}`` of `agents` in the default experiments of `data_dir`."""
     out: dict[str, dict[str, dict[str, float]]] = {m: {} for m in metrics}
     for name in EXPERIMENTS:
@@ -392,9 +451,19 @@ def decide_c8(data_dir: Path, variant: str = "bbn") -> pd.DataFrame:
         for m in VERDICT_METRICS:
             df = robustness_table(results, m, None if means is None else means[m])
             for r in df[df["agent"] == variant].set_index("setting").loc[list(EXPERIMENTS)].reset_index().itertuples():
-                rows.append({"yardstick": label, "description": description, "metric": m, "setting": r.setting,
-                             "local_spread": r.local_spread, "between_agents": r.between_agents,
-                             "local_ratio": r.local_ratio, "sem_median": r.sem_median,
-                             "part_verdict": local_verdict(r.local_ratio, r.local_spread, r.sem_median),
-                             "verdict": verdict, "statistic": statistic})
+                rows.append(
+                    {
+                        "yardstick": label,
+                        "description": description,
+                        "metric": m,
+                        "setting": r.setting,
+                        "local_spread": r.local_spread,
+                        "between_agents": r.between_agents,
+                        "local_ratio": r.local_ratio,
+                        "sem_median": r.sem_median,
+                        "part_verdict": local_verdict(r.local_ratio, r.local_spread, r.sem_median),
+                        "verdict": verdict,
+                        "statistic": statistic,
+                    }
+                )
     return pd.DataFrame(rows)

@@ -61,9 +61,21 @@ from . import claims as cl
 from .sensitivity import c_map_variants, config_from_meta
 from .verdicts import BASELINES, N_RESAMPLES, N_RESAMPLES_QUICK
 
-__all__ = ["STUDIES", "FRAGILE_SHARE", "StabilityConfig", "study_agents", "seeds_config", "worlds_config",
-           "stability_dir", "study_dir", "verdict_paths", "write_worlds", "compute_stability", "decide_stability",
-           "is_current"]
+__all__ = [
+    "STUDIES",
+    "FRAGILE_SHARE",
+    "StabilityConfig",
+    "study_agents",
+    "seeds_config",
+    "worlds_config",
+    "stability_dir",
+    "study_dir",
+    "verdict_paths",
+    "write_worlds",
+    "compute_stability",
+    "decide_stability",
+    "is_current",
+]
 
 #: The two questions: seed blocks of the runs on the paper's world, and other worlds.
 STUDIES = ("seeds", "worlds")
@@ -113,8 +125,9 @@ def _study_base(base: ExperimentConfig) -> ExperimentConfig:
     missing = [a for a in agents if a not in base.agents]
     if missing:
         raise ValueError(f"the primary data of {base.name} lack agent(s) {', '.join(missing)}")
-    return replace(base, agents=agents, overrides=tuple(o for o in base.overrides if o[0] in agents),
-                   eval_every=base.n_steps)
+    return replace(
+        base, agents=agents, overrides=tuple(o for o in base.overrides if o[0] in agents), eval_every=base.n_steps
+    )
 
 
 def seeds_config(base: ExperimentConfig, cfg: StabilityConfig) -> ExperimentConfig:
@@ -126,8 +139,14 @@ def worlds_config(base: ExperimentConfig, files: Sequence[str], cfg: StabilityCo
     """The world study of `base`: run r on ``files[r mod n_worlds]``, root seed ``world_runs_seed``."""
     if len(files) != cfg.n_worlds:
         raise ValueError(f"`files` must hold one world per world of the study ({cfg.n_worlds}); got {len(files)}")
-    return replace(_study_base(base), n_runs=cfg.n_worlds * base.n_runs, seed=cfg.world_runs_seed,
-                   world_file=None, world_per_run=False, world_files=tuple(files))
+    return replace(
+        _study_base(base),
+        n_runs=cfg.n_worlds * base.n_runs,
+        seed=cfg.world_runs_seed,
+        world_file=None,
+        world_per_run=False,
+        world_files=tuple(files),
+    )
 
 
 def stability_dir(data_dir: Path) -> Path:
@@ -178,8 +197,10 @@ def _npz_hash(path: Path) -> str | None:
 def _primary_config(data_dir: Path, name: str) -> ExperimentConfig:
     _, meta = load(name, Path(data_dir))
     if meta.get("source_hash") != config_from_meta(meta).source_hash():
-        raise ValueError(f"the primary data of {name} in {data_dir} were made by another version of the engine: "
-                         "rerun `python -m bbn data experiments` before the stability study")
+        raise ValueError(
+            f"the primary data of {name} in {data_dir} were made by another version of the engine: "
+            "rerun `python -m bbn data experiments` before the stability study"
+        )
     return config_from_meta(meta)
 
 
@@ -219,20 +240,32 @@ def _run_summarised(cfg: ExperimentConfig, out: Path, force: bool) -> tuple[bool
     if cfg.hash() != config_hash:
         raise ValueError(f"a world file of {cfg.name} changed while the study ran: nothing was written")
     arrays = cl.summarise(res.arrays())
-    world = (f"run i on world_files[i mod {len(cfg.world_files)}]" if cfg.world_files else
-             f"generated from root seed {cfg.seed}, shared by all runs (the world of <experiment>.world.npz)")
-    meta = {"experiment": cfg.name, "config": cfg.to_dict(), "config_hash": config_hash,
-            "source_hash": cfg.source_hash(), "root_seed": cfg.seed, "world": world,
-            "arrays": {k: list(v.shape) for k, v in arrays.items()},
-            "array_layout": "per-run metrics (agent, run) of bbn.analysis.claims.summarise",
-            "summary": summary_id(cl.summarise), **io.provenance(),
-            "wall_time_s": round(wall, 3), "cpu_time_s": round(cpu, 3)}
+    world = (
+        f"run i on world_files[i mod {len(cfg.world_files)}]"
+        if cfg.world_files
+        else f"generated from root seed {cfg.seed}, shared by all runs (the world of <experiment>.world.npz)"
+    )
+    meta = {
+        "experiment": cfg.name,
+        "config": cfg.to_dict(),
+        "config_hash": config_hash,
+        "source_hash": cfg.source_hash(),
+        "root_seed": cfg.seed,
+        "world": world,
+        "arrays": {k: list(v.shape) for k, v in arrays.items()},
+        "array_layout": "per-run metrics (agent, run) of bbn.analysis.claims.summarise",
+        "summary": summary_id(cl.summarise),
+        **io.provenance(),
+        "wall_time_s": round(wall, 3),
+        "cpu_time_s": round(cpu, 3),
+    }
     io.write_result(*data_paths(cfg.name, out), arrays, meta)
     return True, wall
 
 
-def compute_stability(data_dir: Path, cfg: StabilityConfig = StabilityConfig(), *, n_jobs: int = 1,
-                      force: bool = False) -> pd.DataFrame:
+def compute_stability(
+    data_dir: Path, cfg: StabilityConfig = StabilityConfig(), *, n_jobs: int = 1, force: bool = False
+) -> pd.DataFrame:
     """Run (or reuse from the cache) both studies and decide their verdicts (`decide_stability`).
 
     Needs the primary data in `data_dir` (``python -m bbn data experiments``).  Returns one row per
@@ -242,8 +275,10 @@ def compute_stability(data_dir: Path, cfg: StabilityConfig = StabilityConfig(), 
     todo = _configs(Path(data_dir), cfg)
     jobs = [delayed(_run_summarised)(c, out, force) for _, c, out in todo]
     done = list(Parallel(n_jobs=n_jobs)(jobs)) if n_jobs != 1 else [j[0](*j[1], **j[2]) for j in jobs]
-    rows = [{"study": s, "experiment": c.name, "computed": comp, "wall_s": wall}
-            for (s, c, _), (comp, wall) in zip(todo, done)]
+    rows = [
+        {"study": s, "experiment": c.name, "computed": comp, "wall_s": wall}
+        for (s, c, _), (comp, wall) in zip(todo, done)
+    ]
     computed, wall = decide_stability(data_dir, cfg, n_jobs=n_jobs, force=force)
     rows.append({"study": "verdicts", "experiment": "all", "computed": computed, "wall_s": wall})
     return pd.DataFrame(rows)
@@ -251,8 +286,19 @@ def compute_stability(data_dir: Path, cfg: StabilityConfig = StabilityConfig(), 
 
 # --- verdicts -------------------------------------------------------------------------------------
 #: Columns of the stored verdict table (one row per decided part).
-_COLUMNS = ("study", "index", "claim", "role", "variant", "metric", "baseline", "verdict", "claim_verdict",
-            "diff", "p_holm")
+_COLUMNS = (
+    "study",
+    "index",
+    "claim",
+    "role",
+    "variant",
+    "metric",
+    "baseline",
+    "verdict",
+    "claim_verdict",
+    "diff",
+    "p_holm",
+)
 
 
 def _inputs(data_dir: Path, cfg: StabilityConfig) -> dict[str, str]:
@@ -283,24 +329,29 @@ def _check_block0(primary: Mapping[str, np.ndarray], seeds: Mapping[str, np.ndar
     for k, agent in enumerate(str(a) for a in seeds["agents"]):
         for key in (key for key in s0 if key.startswith(cl.SUMMARY_PREFIX)):
             if not np.array_equal(s0[key][agents0.index(agent)], seeds[key][k, :R]):
-                raise ValueError(f"block 0 of the stability study of {name} differs from the primary data ({agent}, "
-                                 f"{key[len(cl.SUMMARY_PREFIX):]}): rerun `python -m bbn data stability --force`")
+                raise ValueError(
+                    f"block 0 of the stability study of {name} differs from the primary data ({agent}, "
+                    f"{key[len(cl.SUMMARY_PREFIX) :]}): rerun `python -m bbn data stability --force`"
+                )
 
 
-def _decide(data: Mapping[str, Mapping[str, np.ndarray]], study: str, index: int, n_resamples: int,
-            primary_only: bool = False) -> tuple[pd.DataFrame, float]:
+def _decide(
+    data: Mapping[str, Mapping[str, np.ndarray]], study: str, index: int, n_resamples: int, primary_only: bool = False
+) -> tuple[pd.DataFrame, float]:
     """The decided parts of one block (or world, or the pooled blocks) and the CPU time it took."""
     cpu = time.process_time()
-    results = cl.decide_claims(data, n_resamples=n_resamples, secondary_variants=not primary_only,
-                               secondary_metrics=not primary_only)
+    results = cl.decide_claims(
+        data, n_resamples=n_resamples, secondary_variants=not primary_only, secondary_metrics=not primary_only
+    )
     df = cl.parts_table(results)
     df.insert(0, "study", study)
     df.insert(1, "index", index)
     return df[list(_COLUMNS)], time.process_time() - cpu
 
 
-def decide_stability(data_dir: Path, cfg: StabilityConfig = StabilityConfig(), *, n_jobs: int = 1,
-                     force: bool = False) -> tuple[bool, float]:
+def decide_stability(
+    data_dir: Path, cfg: StabilityConfig = StabilityConfig(), *, n_jobs: int = 1, force: bool = False
+) -> tuple[bool, float]:
     """Decide every claim on each seed block, each world, and the primary rows on all seed blocks pooled
     (study ``pooled``, index 0), into ``stability/verdicts.npz`` (cached: reused while the config and
     every input file are the same).  Returns (computed, wall time in s)."""
@@ -320,19 +371,35 @@ def decide_stability(data_dir: Path, cfg: StabilityConfig = StabilityConfig(), *
             data = {}
             for name, s in summaries.items():
                 total = len(s["runs"])
-                data[name] = _subset(s, np.arange(i * (total // n), (i + 1) * (total // n)) if blocks
-                                     else np.arange(i, total, n))
+                data[name] = _subset(
+                    s, np.arange(i * (total // n), (i + 1) * (total // n)) if blocks else np.arange(i, total, n)
+                )
             index = i if blocks else cfg.world_seeds()[i]
             tasks.append(delayed(_decide)(data, study, index, cfg.n_resamples))
     tasks.append(delayed(_decide)(seeds, "pooled", 0, cfg.n_resamples, True))
     done = list(Parallel(n_jobs=n_jobs)(tasks)) if n_jobs != 1 else [t[0](*t[1], **t[2]) for t in tasks]
     long = pd.concat([df for df, _ in done], ignore_index=True)
-    arrays = {c: (long[c].to_numpy(dtype=float) if c in ("diff", "p_holm") else
-                  long[c].to_numpy(dtype=np.int64) if c == "index" else long[c].to_numpy(dtype=str)) for c in _COLUMNS}
+    arrays = {
+        c: (
+            long[c].to_numpy(dtype=float)
+            if c in ("diff", "p_holm")
+            else long[c].to_numpy(dtype=np.int64)
+            if c == "index"
+            else long[c].to_numpy(dtype=str)
+        )
+        for c in _COLUMNS
+    }
     wall = time.perf_counter() - t0
-    meta = {"config": asdict(cfg), "config_hash": _key(cfg, inputs), "source_hash": verdicts_source_hash(), "inputs": inputs,
-            "array_layout": "one row per decided part: " + ", ".join(_COLUMNS), **io.provenance(), "wall_time_s": round(wall, 3),
-            "cpu_time_s": round(sum(c for _, c in done), 3)}
+    meta = {
+        "config": asdict(cfg),
+        "config_hash": _key(cfg, inputs),
+        "source_hash": verdicts_source_hash(),
+        "inputs": inputs,
+        "array_layout": "one row per decided part: " + ", ".join(_COLUMNS),
+        **io.provenance(),
+        "wall_time_s": round(wall, 3),
+        "cpu_time_s": round(sum(c for _, c in done), 3),
+    }
     io.write_result(npz, side, arrays, meta)
     return True, wall
 

@@ -29,8 +29,18 @@ from .sensitivity import VERDICT_CODES
 from .stability import FRAGILE_SHARE, STUDIES, StabilityConfig, study_dir, verdict_paths
 from .verdicts import VERDICTS
 
-__all__ = ["KEY", "CLAIM_PART", "distribution", "is_fragile", "verdict_units", "agreement", "Stability",
-           "load_stability", "seed_fragile_claims", "study_costs"]
+__all__ = [
+    "KEY",
+    "CLAIM_PART",
+    "distribution",
+    "is_fragile",
+    "verdict_units",
+    "agreement",
+    "Stability",
+    "load_stability",
+    "seed_fragile_claims",
+    "study_costs",
+]
 
 #: The key of a verdict: claim id, row role (``primary`` or ``secondary (...)``), part.
 KEY = ("claim", "role", "part")
@@ -125,9 +135,19 @@ class Stability:
         s, w = self.agreement("seeds"), self.agreement("worlds")
         pick = lambda t: t[(t["role"] == "primary") & (t["part"] == CLAIM_PART)].set_index("claim")  # noqa: E731
         s, w = pick(s), pick(w)
-        return pd.DataFrame({"published": s["published"], "seeds_k": s["k"], "n_seeds": s["n"],
-                             "seeds": s["distribution"], "seed_fragile": s["fragile"], "worlds_k": w["k"],
-                             "n_worlds": w["n"], "worlds": w["distribution"], "pooled": s["pooled"]})
+        return pd.DataFrame(
+            {
+                "published": s["published"],
+                "seeds_k": s["k"],
+                "n_seeds": s["n"],
+                "seeds": s["distribution"],
+                "seed_fragile": s["fragile"],
+                "worlds_k": w["k"],
+                "n_worlds": w["n"],
+                "worlds": w["distribution"],
+                "pooled": s["pooled"],
+            }
+        )
 
     def fragile_claims(self) -> tuple[str, ...]:
         """The claims whose primary verdict is seed-fragile."""

@@ -27,9 +27,16 @@ from scipy import optimize, stats
 
 from .curves import check_int_in
 
-__all__ = [ "a12", "bootstrap_ci_mean_diff",
-    "brown_forsythe", "compare", "compare_family",
-    "holm", "min_detectable_effect", "permutation_test_mean_diff", "welch_t",
+__all__ = [
+    "a12",
+    "bootstrap_ci_mean_diff",
+    "brown_forsythe",
+    "compare",
+    "compare_family",
+    "holm",
+    "min_detectable_effect",
+    "permutation_test_mean_diff",
+    "welch_t",
 ]
 
 
@@ -82,8 +89,12 @@ def permutation_test_mean_diff(
     a, b = _sample(a, "a", 1), _sample(b, "b", 1)
     n_resamples = check_int_in(n_resamples, "n_resamples", 1, 10**9)
     res = stats.permutation_test(
-        (a, b), _mean_diff, permutation_type="independent", vectorized=True,
-        n_resamples=n_resamples, alternative="two-sided",
+        (a, b),
+        _mean_diff,
+        permutation_type="independent",
+        vectorized=True,
+        n_resamples=n_resamples,
+        alternative="two-sided",
         rng=np.random.default_rng(seed),
     )
     return float(res.statistic), float(min(res.pvalue, 1.0))
@@ -119,8 +130,13 @@ def bootstrap_ci_mean_diff(
         return d, d
     with np.errstate(divide="ignore", invalid="ignore"):
         res = stats.bootstrap(
-            (a, b), _mean_diff, n_resamples=n_resamples, vectorized=True,
-            paired=False, confidence_level=confidence, method=method,
+            (a, b),
+            _mean_diff,
+            n_resamples=n_resamples,
+            vectorized=True,
+            paired=False,
+            confidence_level=confidence,
+            method=method,
             rng=np.random.default_rng(seed),
         )
     ci = res.confidence_interval
@@ -165,9 +181,7 @@ def brown_forsythe(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(res.statistic), float(res.pvalue)
 
 
-def min_detectable_effect(
-    n_a: int, n_b: int, alpha: float = 0.05, power: float = 0.8
-) -> float:
+def min_detectable_effect(n_a: int, n_b: int, alpha: float = 0.05, power: float = 0.8) -> float:
     """Smallest Cohen's d detectable by a two-sided two-sample t-test.
 
     Solves ``power(d) = power`` with the noncentral t distribution
@@ -229,10 +243,19 @@ def compare(
     lo, hi = bootstrap_ci_mean_diff(a, b, 1 - alpha, n_resamples, rng)
     bf_stat, bf_p = brown_forsythe(a, b)
     return {
-        "mean_a": float(a.mean()), "mean_b": float(b.mean()), "diff": diff,
-        "welch_t": t, "welch_p": p, "perm_p": perm_p, "ci_low": lo, "ci_high": hi,
-        "a12": a12(a, b), "bf_stat": bf_stat, "bf_p": bf_p,
-        "sd_a": float(a.std(ddof=1)), "sd_b": float(b.std(ddof=1)),
+        "mean_a": float(a.mean()),
+        "mean_b": float(b.mean()),
+        "diff": diff,
+        "welch_t": t,
+        "welch_p": p,
+        "perm_p": perm_p,
+        "ci_low": lo,
+        "ci_high": hi,
+        "a12": a12(a, b),
+        "bf_stat": bf_stat,
+        "bf_p": bf_p,
+        "sd_a": float(a.std(ddof=1)),
+        "sd_b": float(b.std(ddof=1)),
     }
 
 
@@ -263,8 +286,7 @@ def compare_family(
     rows = []
     for name in baselines:
         ss = np.random.SeedSequence([seed, zlib.crc32(str(name).encode())])
-        res = compare(samples[reference], samples[name], n_resamples=n_resamples,
-                      seed=np.random.default_rng(ss))
+        res = compare(samples[reference], samples[name], n_resamples=n_resamples, seed=np.random.default_rng(ss))
         rows.append({"baseline": name, **res})
     df = pd.DataFrame(rows)
     df["welch_p_holm"] = holm(df["welch_p"].to_numpy())

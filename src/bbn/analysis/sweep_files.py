@@ -34,7 +34,13 @@ if TYPE_CHECKING:  # for the annotations only (sweep_grid does not import this m
 
 
 #: Summary metrics kept per cell and run (names, meanings and functions: `bbn.analysis.metrics.METRIC_REGISTRY`).
-SWEEP_METRICS: tuple[str, ...] = ("cum_reward_final", "l1_final", "cum_reward_auc", "l1_auc", "policy_value_error_final")
+SWEEP_METRICS: tuple[str, ...] = (
+    "cum_reward_final",
+    "l1_final",
+    "cum_reward_auc",
+    "l1_auc",
+    "policy_value_error_final",
+)
 
 
 @dataclass
@@ -92,7 +98,9 @@ def sweep_source_hash(sweep: Sweep) -> str:
     return io.source_hash(["bbn.analysis.sweeps"], agent)
 
 
-def sweep_cached(sweep: Sweep, data_dir: Path, *, warn: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+def sweep_cached(
+    sweep: Sweep, data_dir: Path, *, warn: bool = True
+) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
     """Arrays and sidecar of `sweep` in `data_dir` when they are a verified, up-to-date result;
     None otherwise (`bbn.io.verified`: a damaged result also prints a one-line warning)."""
     expect = {"config_hash": sweep.hash(), "source_hash": sweep_source_hash(sweep)}
@@ -111,9 +119,14 @@ def save_sweep(result: SweepResult, data_dir: Path) -> Path:
         "root_seed": sw.seed,
         "agent_config": asdict(make_config(sw.agent, **dict(sw.fixed))),
         "default_index": list(sw.default_index()),
-        "cells": [{"index": list(idx), "config_hash": cfg.hash(),
-                   "values": {p: vals[i] for p, vals, i in zip(sw.params, sw.values, idx)}}
-                  for idx, cfg in sw.cells()],
+        "cells": [
+            {
+                "index": list(idx),
+                "config_hash": cfg.hash(),
+                "values": {p: vals[i] for p, vals, i in zip(sw.params, sw.values, idx)},
+            }
+            for idx, cfg in sw.cells()
+        ],
         "metrics": SWEEP_METRICS,
         "array_layout": "<metric>: grid shape + (run,); <metric>_mean: grid shape; values_i: grid axis i",
         **io.provenance(),  # versions, git_commit, code_dirty, platform
@@ -136,10 +149,14 @@ def load_sweep(sweep: Sweep, data_dir: Path | None = None) -> SweepResult:
     data_dir = io.paths().data if data_dir is None else Path(data_dir)
     npz, side = sweep_paths(sweep.name, data_dir)
     try:
-        arrays, meta = io.read_result(npz, side, expect={"config_hash": sweep.hash(), "source_hash": sweep_source_hash(sweep)})
+        arrays, meta = io.read_result(
+            npz, side, expect={"config_hash": sweep.hash(), "source_hash": sweep_source_hash(sweep)}
+        )
     except io.UnverifiedResult as exc:
-        raise ValueError(f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.analysis.sweeps"
-                         f"{'' if data_dir.resolve() == io.paths().data.resolve() else f' --out {shlex.quote(str(data_dir))}'}`") from None
+        raise ValueError(
+            f"no up-to-date data for sweep `{sweep.name}`: {exc}; run `python -m bbn.analysis.sweeps"
+            f"{'' if data_dir.resolve() == io.paths().data.resolve() else f' --out {shlex.quote(str(data_dir))}'}`"
+        ) from None
     return sweep_from_arrays(arrays, sweep, meta)
 
 
@@ -147,4 +164,6 @@ def sweep_from_arrays(arrays: dict[str, np.ndarray], sweep: Sweep, meta: dict[st
     missing = [m for m in (*SWEEP_METRICS, "cell_wall_time_s") if m not in arrays]
     if missing:
         raise ValueError(f"sweep `{sweep.name}`: its data file lacks the array {missing[0]!r}")
-    return SweepResult(sweep, {m: arrays[m] for m in SWEEP_METRICS}, arrays["cell_wall_time_s"], meta=meta, computed=False)
+    return SweepResult(
+        sweep, {m: arrays[m] for m in SWEEP_METRICS}, arrays["cell_wall_time_s"], meta=meta, computed=False
+    )

@@ -109,8 +109,14 @@ class Sweep:
         settings = [*self.fixed, *zip(self.params, values)]
         # cast: the experiment is a plain str here; ExperimentConfig checks it names a setting
         return ExperimentConfig(
-            name=cast(Any, self.experiment), agents=(self.agent,), n_runs=self.n_runs, n_steps=self.n_steps,
-            seed=self.seed, change_step=self.change_step, period=self.period, world_per_run=self.world_per_run,
+            name=cast(Any, self.experiment),
+            agents=(self.agent,),
+            n_runs=self.n_runs,
+            n_steps=self.n_steps,
+            seed=self.seed,
+            change_step=self.change_step,
+            period=self.period,
+            world_per_run=self.world_per_run,
             overrides=tuple((self.agent, p, v) for p, v in settings),
         )
 
@@ -136,8 +142,14 @@ class Sweep:
             same = all(v == cell_vals[0] and type(v) is type(cell_vals[0]) for v in cell_vals)
             settings.append((p, cell_vals[0] if same else tuple(v for v in cell_vals for _ in range(R))))
         cfg = ExperimentConfig(  # cast: as in `cell_config`
-            name=cast(Any, self.experiment), agents=(self.agent,), n_runs=R * len(idxs), n_steps=self.n_steps,
-            seed=self.seed, change_step=self.change_step, period=self.period, world_per_run=self.world_per_run,
+            name=cast(Any, self.experiment),
+            agents=(self.agent,),
+            n_runs=R * len(idxs),
+            n_steps=self.n_steps,
+            seed=self.seed,
+            change_step=self.change_step,
+            period=self.period,
+            world_per_run=self.world_per_run,
             overrides=tuple((self.agent, p, v) for p, v in settings),
         )
         return cfg, np.tile(np.arange(R), len(idxs))
@@ -157,10 +169,16 @@ class Sweep:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "experiment": self.experiment, "agent": self.agent,
-            "grid": [[p, list(v)] for p, v in self.grid], "n_runs": self.n_runs, "n_steps": self.n_steps,
-            "seed": self.seed, "change_step": self.change_step, "period": self.period,
-            "fixed": [list(kv) for kv in self.fixed], "world_per_run": self.world_per_run,
+            "experiment": self.experiment,
+            "agent": self.agent,
+            "grid": [[p, list(v)] for p, v in self.grid],
+            "n_runs": self.n_runs,
+            "n_steps": self.n_steps,
+            "seed": self.seed,
+            "change_step": self.change_step,
+            "period": self.period,
+            "fixed": [list(kv) for kv in self.fixed],
+            "world_per_run": self.world_per_run,
         }
 
     def hash(self) -> str:
@@ -178,7 +196,7 @@ def default_sweeps(quick: bool = False, *, seed: int = 0) -> list[Sweep]:
             grid = GRIDS[agent]
             if quick:
                 d = Sweep(experiment, agent, grid).default_index()  # every default is in its grid
-                grid = tuple((p, vals[cast(int, di):cast(int, di) + 2]) for (p, vals), di in zip(grid, d))
+                grid = tuple((p, vals[cast(int, di) : cast(int, di) + 2]) for (p, vals), di in zip(grid, d))
             sw = Sweep(experiment, agent, grid, seed=seed)
             out.append(sw.quick() if quick else sw)
     return out

@@ -90,8 +90,12 @@ def run_cell(cfg: ExperimentConfig) -> tuple[dict[str, np.ndarray], float]:
 
 def _metrics(res: Any, runs: slice) -> dict[str, np.ndarray]:
     """`SWEEP_METRICS` of the runs `runs` of the (single-agent) result `res`, each ``(R,)``."""
-    curves = (res.reward_ext[0, runs], res.transition_error_l1[0, runs], res.change_steps,
-              res.policy_value_error[0, runs])
+    curves = (
+        res.reward_ext[0, runs],
+        res.transition_error_l1[0, runs],
+        res.change_steps,
+        res.policy_value_error[0, runs],
+    )
     return {name: cast(Callable[..., np.ndarray], METRIC_REGISTRY[name].fn)(*curves) for name in SWEEP_METRICS}
 
 
@@ -169,7 +173,8 @@ def run_sweeps(
     pending = {k: int(np.prod(sweeps[k].shape)) for k in todo}
     partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]] = {}
     outputs = Parallel(n_jobs=int(jobs), return_as="generator")(
-        delayed(run_batch)(sweeps[k], idxs) for k, idxs in tasks)
+        delayed(run_batch)(sweeps[k], idxs) for k, idxs in tasks
+    )
     try:
         for (k, idxs), (cell_metrics, wall) in zip(tasks, outputs):
             sw = sweeps[k]
@@ -190,9 +195,14 @@ def run_sweeps(
     return results  # type: ignore[return-value]
 
 
-def _store(partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]], k: int, sw: Sweep,
-           idxs: Sequence[tuple[int, ...]], cell_metrics: Sequence[dict[str, np.ndarray]], wall: float,
-           ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def _store(
+    partial: dict[int, tuple[dict[str, np.ndarray], np.ndarray]],
+    k: int,
+    sw: Sweep,
+    idxs: Sequence[tuple[int, ...]],
+    cell_metrics: Sequence[dict[str, np.ndarray]],
+    wall: float,
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Put one batch's cells into sweep `k`'s arrays (``partial[k]``, created on first use); a
     cell's wall time is its share of the batch's."""
     if k not in partial:
@@ -231,8 +241,13 @@ def _chunks(sweeps: Sequence[Sweep], todo: Sequence[int], jobs: int) -> list[tup
     return out
 
 
-def _check_resources(sweeps: Sequence[Sweep], data_dir: Path, jobs: int,
-                     tasks: Sequence[tuple[int, list[tuple[int, ...]]]], every: Sequence[Sweep]) -> None:
+def _check_resources(
+    sweeps: Sequence[Sweep],
+    data_dir: Path,
+    jobs: int,
+    tasks: Sequence[tuple[int, list[tuple[int, ...]]]],
+    every: Sequence[Sweep],
+) -> None:
     """Before any cell runs: the memory of the largest batch times the parallel workers, and room
     in ``data_dir/sweeps`` for the files (ValueError, one line with the estimate)."""
     workers = _workers(jobs, len(tasks))
@@ -265,10 +280,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = Parser(prog="python -m bbn.analysis.sweeps", description=__doc__.splitlines()[0])
     p.add_argument("--jobs", type=int, default=1, help="parallel jobs (joblib n_jobs; -1: all cores; default 1)")
     p.add_argument("--quick", action="store_true", help="2 x 2 grids, few runs and steps (smoke test)")
-    p.add_argument("--out", type=_nonempty, default=None, metavar="DIR",
-                   help="data directory; files go to DIR/sweeps/ (default data/)")
-    p.add_argument("--backend", default=None, metavar="NAME",
-                   help="joblib backend: loky (default), threading, multiprocessing, or a registered one")
+    p.add_argument(
+        "--out",
+        type=_nonempty,
+        default=None,
+        metavar="DIR",
+        help="data directory; files go to DIR/sweeps/ (default data/)",
+    )
+    p.add_argument(
+        "--backend",
+        default=None,
+        metavar="NAME",
+        help="joblib backend: loky (default), threading, multiprocessing, or a registered one",
+    )
     p.add_argument("--force", action="store_true", help="recompute even if cached sweeps match")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     try:
@@ -279,25 +303,37 @@ def main(argv: Sequence[str] | None = None) -> int:
         sweeps = default_sweeps(args.quick)
         t0 = time.perf_counter()
         with joblib.parallel_config(backend=args.backend) if args.backend else nullcontext():
-            results = run_sweeps(sweeps, None if args.out is None else Path(args.out), jobs=args.jobs, force=args.force,
-                                 progress=False if args.quiet else None)
+            results = run_sweeps(
+                sweeps,
+                None if args.out is None else Path(args.out),
+                jobs=args.jobs,
+                force=args.force,
+                progress=False if args.quiet else None,
+            )
         wall = time.perf_counter() - t0
     except ValueError as exc:
         print(f"bbn.analysis.sweeps: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"bbn.analysis.sweeps: error: {exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
+        print(
+            f"bbn.analysis.sweeps: error: {exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
-        print("bbn.analysis.sweeps: interrupted (no partial file was written; a rerun reuses the finished sweeps)",
-              file=sys.stderr)
+        print(
+            "bbn.analysis.sweeps: interrupted (no partial file was written; a rerun reuses the finished sweeps)",
+            file=sys.stderr,
+        )
         return 130
     n_cells = sum(int(np.prod(r.sweep.shape)) for r in results if r.computed)
     cpu = sum(float(r.cell_wall_time_s.sum()) for r in results if r.computed)
     reused = sum(not r.computed for r in results)
-    print(f"{len(results)} sweeps in {Path(args.out) / 'sweeps'}: {n_cells} cells computed "
-          f"({cpu:.1f} s of cell time), {reused} sweeps reused; wall time {wall:.1f} s "
-          f"(jobs={args.jobs}, backend={args.backend or 'loky'})")
+    print(
+        f"{len(results)} sweeps in {Path(args.out) / 'sweeps'}: {n_cells} cells computed "
+        f"({cpu:.1f} s of cell time), {reused} sweeps reused; wall time {wall:.1f} s "
+        f"(jobs={args.jobs}, backend={args.backend or 'loky'})"
+    )
     return 0
 
 

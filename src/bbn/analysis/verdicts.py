@@ -21,9 +21,23 @@ from typing import Literal, Sequence
 from . import stats
 
 __all__ = [
-    "ALPHA", "POWER", "N_RESAMPLES", "N_RESAMPLES_QUICK", "BASELINES", "VARIANTS", "PRIMARY_VARIANT",
-    "VERDICTS", "PENDING", "VERDICT_RULE", "Relation", "part_verdict", "combine_verdicts",
-    "Part", "ClaimSpec", "CLAIMS", "ROBUSTNESS_CLAIM",
+    "ALPHA",
+    "POWER",
+    "N_RESAMPLES",
+    "N_RESAMPLES_QUICK",
+    "BASELINES",
+    "VARIANTS",
+    "PRIMARY_VARIANT",
+    "VERDICTS",
+    "PENDING",
+    "VERDICT_RULE",
+    "Relation",
+    "part_verdict",
+    "combine_verdicts",
+    "Part",
+    "ClaimSpec",
+    "CLAIMS",
+    "ROBUSTNESS_CLAIM",
 ]
 
 # --- fixed choices (stated in the generated markdown before any number) -----------------------
@@ -85,7 +99,6 @@ per-run metric: d = mean(BBN) - mean(baseline) over the runs.
 - Words that no test can check ("slightly", "suggests ... biased toward exploration") are
   not tested. Their magnitudes are in the tables.
 """
-
 
 
 # --- verdicts -------------------------------------------------------------------------------------
@@ -199,60 +212,78 @@ def _all(metric: str, relation: Relation = "better") -> tuple[Part, ...]:
 
 CLAIMS: tuple[ClaimSpec, ...] = (
     ClaimSpec(
-        "C1", "stationary",
+        "C1",
+        "stationary",
         "BBN is slightly outperformed by only zeta-R-max after 1,000 steps",
         "cumulative reward at t = 1000: BBN worse than zeta-R-Max; not worse than zeta-EB or epsilon-greedy",
-        (Part("cum_reward_1000", "zeta-rmax", "worse"), Part("cum_reward_1000", "zeta-eb", "not worse"),
-         Part("cum_reward_1000", "epsilon-greedy", "not worse")),
+        (
+            Part("cum_reward_1000", "zeta-rmax", "worse"),
+            Part("cum_reward_1000", "zeta-eb", "not worse"),
+            Part("cum_reward_1000", "epsilon-greedy", "not worse"),
+        ),
         secondary_metrics=("cum_reward_final",),
         note="'slightly' is not tested; stationary worlds use eq. 5, so only bbn is decided",
     ),
     ClaimSpec(
-        "C2", "stationary",
+        "C2",
+        "stationary",
         "In terms of precision of the forward model, BBN outperforms all other algorithms",
         "final L1 transition error: BBN lower than every baseline",
-        _all("l1_final"), secondary_metrics=("l1_auc",),
+        _all("l1_final"),
+        secondary_metrics=("l1_auc",),
     ),
     ClaimSpec(
-        "C3", "single-change",
+        "C3",
+        "single-change",
         "BBN outperforms zeta-EB and is outperformed by zeta-R-max in terms of cumulative reward",
         "final cumulative reward: BBN above zeta-EB and below zeta-R-Max",
         (Part("cum_reward_final", "zeta-eb", "better"), Part("cum_reward_final", "zeta-rmax", "worse")),
-        variants=VARIANTS, secondary_metrics=("reward_after_change", "cum_reward_auc"),
-    ),
-    ClaimSpec(
-        "C4", "single-change",
-        "it recovers slightly more slowly than zeta-EB, though faster than zeta-R-max in terms of transition error",
-        "time to recover the pre-change L1 error: BBN longer than zeta-EB, shorter than zeta-R-Max",
-        (Part("recovery_time", "zeta-eb", "worse"), Part("recovery_time", "zeta-rmax", "better")),
-        variants=VARIANTS, secondary_metrics=("l1_excess_after_change",),
-        note="'slightly' is not tested",
-    ),
-    ClaimSpec(
-        "C5", "periodic-change",
-        "BBN outperforms all other algorithms in terms of cumulative reward",
-        "final cumulative reward: BBN above every baseline",
-        _all("cum_reward_final"), variants=VARIANTS,
+        variants=VARIANTS,
         secondary_metrics=("reward_after_change", "cum_reward_auc"),
     ),
     ClaimSpec(
-        "C6", "periodic-change",
+        "C4",
+        "single-change",
+        "it recovers slightly more slowly than zeta-EB, though faster than zeta-R-max in terms of transition error",
+        "time to recover the pre-change L1 error: BBN longer than zeta-EB, shorter than zeta-R-Max",
+        (Part("recovery_time", "zeta-eb", "worse"), Part("recovery_time", "zeta-rmax", "better")),
+        variants=VARIANTS,
+        secondary_metrics=("l1_excess_after_change",),
+        note="'slightly' is not tested",
+    ),
+    ClaimSpec(
+        "C5",
+        "periodic-change",
+        "BBN outperforms all other algorithms in terms of cumulative reward",
+        "final cumulative reward: BBN above every baseline",
+        _all("cum_reward_final"),
+        variants=VARIANTS,
+        secondary_metrics=("reward_after_change", "cum_reward_auc"),
+    ),
+    ClaimSpec(
+        "C6",
+        "periodic-change",
         "[BBN outperforms all other algorithms in terms of] transition error",
         "AUC of the L1 transition error: BBN lower than every baseline",
-        _all("l1_auc"), variants=VARIANTS, secondary_metrics=("l1_final",),
+        _all("l1_auc"),
+        variants=VARIANTS,
+        secondary_metrics=("l1_final",),
         note="primary metric is the AUC: with a change every 200 steps the final value is one phase of the cycle",
     ),
     ClaimSpec(
-        "C7", "periodic-change",
+        "C7",
+        "periodic-change",
         "with a significantly lower variance",
         "Brown-Forsythe: BBN's spread lower than every baseline's, for the final cumulative reward and "
         "for the final L1 error",
-        _all("spread_cum_reward_final") + _all("spread_l1_final"), variants=VARIANTS,
+        _all("spread_cum_reward_final") + _all("spread_l1_final"),
+        variants=VARIANTS,
     ),
 )
 
 ROBUSTNESS_CLAIM = ClaimSpec(
-    "C8", "sweeps",
+    "C8",
+    "sweeps",
     "The goal of the experiments is to study the robustness of BBN w.r.t. the algorithm hyper-parameters",
     "decided by the hyper-parameter sweeps (`bbn.analysis.sweeps`, notebook 06) through `robustness_from_sweeps`",
     (),

@@ -26,8 +26,16 @@ from ..agents import ALL_AGENTS, CONVENTIONS, REGISTRY, convention_overrides, im
 from ..agents.base import check_run_lengths
 from ..world.schedules import PeriodicChange, Schedule, SingleChange, Stationary
 
-__all__ = ["EXPERIMENTS", "SETTINGS", "ExperimentConfig", "QUICK", "config_fields", "parse_override",
-           "resolve_world_file", "ENGINE_MODULE"]
+__all__ = [
+    "EXPERIMENTS",
+    "SETTINGS",
+    "ExperimentConfig",
+    "QUICK",
+    "config_fields",
+    "parse_override",
+    "resolve_world_file",
+    "ENGINE_MODULE",
+]
 
 #: The module whose import closure is the engine hash of an experiment (`ExperimentConfig.source_hash`):
 #: the code `bbn.engine.experiments.compute` can run.
@@ -170,8 +178,9 @@ class ExperimentConfig:
         if self.world_file is not None:
             d["world_sha256"] = io.file_sha256(resolve_world_file(self.world_file))
         if self.world_files:
-            d["world_files_sha256"] = [io.file_sha256(resolve_world_files_entry(f), "world_files")
-                                       for f in self.world_files]
+            d["world_files_sha256"] = [
+                io.file_sha256(resolve_world_files_entry(f), "world_files") for f in self.world_files
+            ]
         return hashlib.sha256(io.canonical_json(d).encode()).hexdigest()[:16]
 
 
@@ -183,11 +192,15 @@ def config_fields(cls: type = ExperimentConfig) -> list[tuple[str, Any, Any, str
     body = cast(ast.ClassDef, ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0]).body
     docs = {}
     for node, after in zip(body, body[1:]):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(after, ast.Expr)
-                and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str)):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(after, ast.Expr)
+            and isinstance(after.value, ast.Constant)
+            and isinstance(after.value.value, str)
+        ):
             docs[node.target.id] = " ".join(after.value.value.split())
-    return [(f.name, hints[f.name], f.default, docs.get(f.name, ""))
-            for f in fields(cls)]
+    return [(f.name, hints[f.name], f.default, docs.get(f.name, "")) for f in fields(cls)]
 
 
 def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
@@ -218,8 +231,13 @@ def parse_override(text: str, agents: tuple[str, ...]) -> tuple[str, str, Any]:
         else:
             value = raw
     except ValueError:
-        kind = {"int": "an integer", "float": "a number", "bool": "true or false", "tuple": "comma-separated integers",
-                "NoneType": "a number or none"}.get(type(default).__name__, type(default).__name__)
+        kind = {
+            "int": "an integer",
+            "float": "a number",
+            "bool": "true or false",
+            "tuple": "comma-separated integers",
+            "NoneType": "a number or none",
+        }.get(type(default).__name__, type(default).__name__)
         raise ValueError(f"`overrides {key}`: expected {kind} (one value for every run), got {raw!r}") from None
     return agent, param, value
 

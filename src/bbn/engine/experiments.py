@@ -28,9 +28,18 @@ from .config import ExperimentConfig, resolve_world_file, resolve_world_files_en
 from .runner import RunResult, RunSpec, run_experiment
 
 __all__ = [
-    "compute", "run", "load", "data_paths", "world_path",
-    "summary_id", "estimate_memory", "estimate_output_size", "check_memory", "check_resources",
+    "compute",
+    "run",
+    "load",
+    "data_paths",
+    "world_path",
+    "summary_id",
+    "estimate_memory",
+    "estimate_output_size",
+    "check_memory",
+    "check_resources",
 ]
+
 
 def data_paths(name: str, out: Path) -> tuple[Path, Path]:
     return Path(out) / f"{name}.npz", Path(out) / f"{name}.json"
@@ -52,7 +61,9 @@ def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray
     return f"{summarise.__module__}.{summarise.__qualname__}:{io.source_hash([], [summarise])[:16]}"
 
 
-def experiment_cached(cfg: ExperimentConfig, out: Path, summarise: Callable | None = None, *, warn: bool = True) -> bool:
+def experiment_cached(
+    cfg: ExperimentConfig, out: Path, summarise: Callable | None = None, *, warn: bool = True
+) -> bool:
     """Whether `out` holds a verified result of `cfg` (a damaged one: False, and a warning that it
     will be recomputed unless `warn` is false, for a caller that only checks)."""
     expect = {"config_hash": cfg.hash(), "source_hash": cfg.source_hash(), "summary": summary_id(summarise)}
@@ -95,8 +106,11 @@ def estimate_memory(cfg: ExperimentConfig, n_states: int | None = None, n_action
 
 def check_memory(cfg: ExperimentConfig) -> None:
     """`estimate_memory` against `bbn.io.available_memory` (ValueError, one line with the estimate)."""
-    io.check_memory(estimate_memory(cfg), f"{cfg.n_runs} runs x {cfg.n_steps} steps of {len(cfg.agents)} agent(s)",
-                    "use fewer `n_runs`, `n_steps` or `agents`")
+    io.check_memory(
+        estimate_memory(cfg),
+        f"{cfg.n_runs} runs x {cfg.n_steps} steps of {len(cfg.agents)} agent(s)",
+        "use fewer `n_runs`, `n_steps` or `agents`",
+    )
 
 
 def check_resources(cfg: ExperimentConfig, out: Path) -> None:
@@ -106,7 +120,10 @@ def check_resources(cfg: ExperimentConfig, out: Path) -> None:
 
 
 def compute(
-    cfg: ExperimentConfig, *, progress: bool | None = None, runs: Sequence[int] | np.ndarray | None = None,
+    cfg: ExperimentConfig,
+    *,
+    progress: bool | None = None,
+    runs: Sequence[int] | np.ndarray | None = None,
 ) -> tuple[RunResult, float]:
     """The one way to compute a configuration: its world(s), schedule and agents through
     `bbn.engine.runner.run_experiment`.  Returns the result and its wall time in seconds
@@ -123,19 +140,35 @@ def compute(
     worlds = None
     if cfg.world_files:
         worlds = [load_world(resolve_world_files_entry(f)) for f in cfg.world_files]
-        worlds = [replace(w, layout=grid.layout) if w.layout is None and w.n_states == grid.layout.n_states
-                  else w for w in worlds]
+        worlds = [
+            replace(w, layout=grid.layout) if w.layout is None and w.n_states == grid.layout.n_states else w
+            for w in worlds
+        ]
     t0 = time.perf_counter()
-    spec = RunSpec(n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed, schedule=cfg.schedule(), world=world,
-                   world_per_run=cfg.world_per_run, grid=grid, eval_every=cfg.eval_every, progress=progress,
-                   worlds=worlds, runs=runs)
+    spec = RunSpec(
+        n_runs=cfg.n_runs,
+        n_steps=cfg.n_steps,
+        seed=cfg.seed,
+        schedule=cfg.schedule(),
+        world=world,
+        world_per_run=cfg.world_per_run,
+        grid=grid,
+        eval_every=cfg.eval_every,
+        progress=progress,
+        worlds=worlds,
+        runs=runs,
+    )
     res = run_experiment(cfg.agent_configs(), spec)
     wall = time.perf_counter() - t0
     return res, wall
 
 
 def run(
-    cfg: ExperimentConfig, out: Path | None = None, *, force: bool = False, progress: bool | None = None,
+    cfg: ExperimentConfig,
+    out: Path | None = None,
+    *,
+    force: bool = False,
+    progress: bool | None = None,
     summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
 ) -> tuple[Path, bool]:
     """Compute `cfg` (unless cached) and write its data file and sidecar.
@@ -162,13 +195,17 @@ def run(
         "config_hash": config_hash,
         "source_hash": cfg.source_hash(),
         "root_seed": cfg.seed,
-        "world": cfg.world_file or (f"run i on world_files[i mod {len(cfg.world_files)}]" if cfg.world_files else None)
+        "world": cfg.world_file
+        or (f"run i on world_files[i mod {len(cfg.world_files)}]" if cfg.world_files else None)
         or ("generated per run" if cfg.world_per_run else "generated, shared by all runs"),
         "world_sha256": io.file_sha256(resolve_world_file(cfg.world_file)) if cfg.world_file else None,
         "world_draws": res.meta["world_draws"],
         "arrays": {k: list(v.shape) for k, v in arrays.items()},
-        "array_layout": (f"per-run metrics (agent, run) of {cast(str, summary_id(summarise)).split(':')[0]}" if summarise else
-                         "(agent, run, step); policy_value_error: (agent, run, eval), measured after eval_steps"),
+        "array_layout": (
+            f"per-run metrics (agent, run) of {cast(str, summary_id(summarise)).split(':')[0]}"
+            if summarise
+            else "(agent, run, step); policy_value_error: (agent, run, eval), measured after eval_steps"
+        ),
         "summary": summary_id(summarise),
         **io.provenance(),  # versions, git_commit, code_dirty, platform
         "wall_time_s": round(wall, 3),
@@ -178,8 +215,13 @@ def run(
     worlds = res.meta["worlds"]
     per_run = cfg.world_per_run or bool(cfg.world_files)
     meta["world_saved"] = world_path(cfg.name, out).name
-    io.write_result(npz, side, arrays, meta, extra={meta["world_saved"]: (
-        worlds_arrays(worlds, res.runs) if per_run else world_arrays(worlds[0]))})
+    io.write_result(
+        npz,
+        side,
+        arrays,
+        meta,
+        extra={meta["world_saved"]: (worlds_arrays(worlds, res.runs) if per_run else world_arrays(worlds[0]))},
+    )
     return npz, True
 
 

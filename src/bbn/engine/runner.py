@@ -93,16 +93,31 @@ class RunResult:
 # for the checker: without a given world, every world is a generated (dense) one
 @overload
 def worlds_for_runs(
-    runs: Sequence[int], seed: int, *, world: None, world_per_run: bool, grid: GridConfig,
+    runs: Sequence[int],
+    seed: int,
+    *,
+    world: None,
+    world_per_run: bool,
+    grid: GridConfig,
     worlds: Sequence[TabularMDP] | None = None,
 ) -> tuple[list[TabularMDP], list[int]]: ...
 @overload
 def worlds_for_runs(
-    runs: Sequence[int], seed: int, *, world: TabularMDP | SlotWorld | None, world_per_run: bool, grid: GridConfig,
+    runs: Sequence[int],
+    seed: int,
+    *,
+    world: TabularMDP | SlotWorld | None,
+    world_per_run: bool,
+    grid: GridConfig,
     worlds: Sequence[TabularMDP] | None = None,
 ) -> tuple[list[TabularMDP | SlotWorld], list[int]]: ...
 def worlds_for_runs(
-    runs: Sequence[int], seed: int, *, world: TabularMDP | SlotWorld | None, world_per_run: bool, grid: GridConfig,
+    runs: Sequence[int],
+    seed: int,
+    *,
+    world: TabularMDP | SlotWorld | None,
+    world_per_run: bool,
+    grid: GridConfig,
     worlds: Sequence[TabularMDP] | None = None,
 ) -> tuple[list[TabularMDP] | list[TabularMDP | SlotWorld], list[int]]:
     """The world of each run and the number of draws it took (0 for a given world).
@@ -199,8 +214,9 @@ def run_experiment(agents: Sequence[tuple[str, AgentConfig | None]], spec: RunSp
     T = int(n_steps)
     if isinstance(world, SlotWorld):  # the slot layout's limits, checked before any work
         check_slot_run(world, n_changes=len(schedule.change_steps(T)), world_per_run=world_per_run, measure=measure)
-    worlds, n_draws = worlds_for_runs(list(run_ids), spec.seed, world=world, world_per_run=world_per_run,
-                                      grid=spec.grid, worlds=spec.worlds)
+    worlds, n_draws = worlds_for_runs(
+        list(run_ids), spec.seed, world=world, world_per_run=world_per_run, grid=spec.grid, worlds=spec.worlds
+    )
     plan = RunPlan(worlds, n_draws, run_ids, T, spec.seed, schedule, eval_every, spec.eval_gamma)
     res = plan.empty_result([n for n, _ in agents])
     bar = _progress(len(agents) * T, sys.stderr.isatty() if spec.progress is None else spec.progress, schedule.name)
@@ -216,8 +232,9 @@ def run_experiment(agents: Sequence[tuple[str, AgentConfig | None]], spec: RunSp
     return res
 
 
-def _run_agent(plan: RunPlan, k: int, name: str, config: AgentConfig | None, res: RunResult, measure: bool,
-               bar: Any) -> tuple[Agent, _TrueWorlds]:
+def _run_agent(
+    plan: RunPlan, k: int, name: str, config: AgentConfig | None, res: RunResult, measure: bool, bar: Any
+) -> tuple[Agent, _TrueWorlds]:
     """Agent `k` of `res` (`name`, `config`) over every run and step; its arrays are filled in `res`."""
     agent = _build_agent(plan, name, config)
     truth = _TrueWorlds(plan)
@@ -249,8 +266,17 @@ class RunPlan:
     the change and evaluation steps.  ``world`` (the first run's) carries the layout: its
     `cumulative` and `next_state` serve the whole batch (the runs' worlds share it)."""
 
-    def __init__(self, worlds: Sequence[TabularMDP | SlotWorld], n_draws: list[int], run_ids: np.ndarray, T: int, seed: int,
-                 schedule: Schedule, eval_every: int, eval_gamma: float) -> None:
+    def __init__(
+        self,
+        worlds: Sequence[TabularMDP | SlotWorld],
+        n_draws: list[int],
+        run_ids: np.ndarray,
+        T: int,
+        seed: int,
+        schedule: Schedule,
+        eval_every: int,
+        eval_gamma: float,
+    ) -> None:
         self.worlds, self.n_draws, self.world = worlds, n_draws, worlds[0]
         self.base_P = np.stack([w.P for w in worlds])  # (R, S, A, K): K = S dense, the K slots of a SlotWorld
         self.state_rewards = np.stack([w.R for w in worlds])  # (R, S)
@@ -263,9 +289,15 @@ class RunPlan:
 
     def meta(self, wall_time_s: float, kept: list[tuple[Any, np.ndarray]] | None) -> dict[str, Any]:
         """The ``meta`` of the result (``final``: the kept agents and true models, if any)."""
-        meta = {"wall_time_s": wall_time_s, "world_draws": self.n_draws,
-                "worlds": self.worlds,  # the world of each run (experiments.run stores them beside the data)
-                "n_states": self.n_states, "n_actions": self.n_actions, "start": self.start, "horizon": self.horizon}
+        meta = {
+            "wall_time_s": wall_time_s,
+            "world_draws": self.n_draws,
+            "worlds": self.worlds,  # the world of each run (experiments.run stores them beside the data)
+            "n_states": self.n_states,
+            "n_actions": self.n_actions,
+            "start": self.start,
+            "horizon": self.horizon,
+        }
         if kept is not None:
             meta["final"] = kept
         return meta
@@ -273,10 +305,16 @@ class RunPlan:
     def empty_result(self, names: list[str]) -> RunResult:
         """A `RunResult` of zeros for agents `names` (filled agent by agent)."""
         shape = (len(names), self.n_runs, self.T)
-        return RunResult(agents=names, reward_ext=np.zeros(shape), reward_int=np.zeros(shape),
-                         transition_error_l1=np.zeros(shape),
-                         policy_value_error=np.zeros(shape[:2] + self.eval_steps.shape),
-                         eval_steps=self.eval_steps, change_steps=np.array(self.changes, dtype=int), runs=self.run_ids)
+        return RunResult(
+            agents=names,
+            reward_ext=np.zeros(shape),
+            reward_int=np.zeros(shape),
+            transition_error_l1=np.zeros(shape),
+            policy_value_error=np.zeros(shape[:2] + self.eval_steps.shape),
+            eval_steps=self.eval_steps,
+            change_steps=np.array(self.changes, dtype=int),
+            runs=self.run_ids,
+        )
 
 
 def _build_agent(plan: RunPlan, name: str, config: AgentConfig | None) -> Agent:
@@ -298,8 +336,7 @@ class _Streams:
         seed, T, run_ids = plan.seed, plan.T, plan.run_ids
         n_u = agent.n_uniforms
         self.env_u = np.stack([_rng(seed_sequence(seed, "env", r)).random(T) for r in run_ids], axis=1)
-        self.agent_u = np.stack([_rng(seed_sequence(seed, "agent", name, r)).random((T, n_u)) for r in run_ids],
-                                axis=1)
+        self.agent_u = np.stack([_rng(seed_sequence(seed, "agent", name, r)).random((T, n_u)) for r in run_ids], axis=1)
         self.change_rngs = [_rng(seed_sequence(seed, "changes", r)) for r in run_ids]
 
 
@@ -376,10 +413,23 @@ class _Measures(_NoMeasures):
             self._e += 1
 
 
-def _loop(plan: RunPlan, agent: Agent, truth: _TrueWorlds, measures: _NoMeasures, streams: _Streams,
-          rew: np.ndarray, rint: np.ndarray, bar: Any) -> None:
+def _loop(
+    plan: RunPlan,
+    agent: Agent,
+    truth: _TrueWorlds,
+    measures: _NoMeasures,
+    streams: _Streams,
+    rew: np.ndarray,
+    rint: np.ndarray,
+    bar: Any,
+) -> None:
     """The steps of one agent, every run at once; rewards into `rew`, `rint` (R, T)."""
-    runs, change_set, horizon, state_rewards = np.arange(plan.n_runs), set(plan.changes), plan.horizon, plan.state_rewards
+    runs, change_set, horizon, state_rewards = (
+        np.arange(plan.n_runs),
+        set(plan.changes),
+        plan.horizon,
+        plan.state_rewards,
+    )
     act, update, step, record = agent.act, agent.update, truth.step, measures.record  # bound once: per-step cost
     agent_u, env_u = streams.agent_u, streams.env_u
     s = np.full(plan.n_runs, plan.start, dtype=np.intp)

@@ -53,8 +53,18 @@ def time_per_agent_step(
 
     def wall(steps: int) -> float:
         t0 = time.perf_counter()
-        res = run_experiment([(agent, config)], RunSpec(n_runs=n_runs, n_steps=steps, seed=seed, world=world,
-                             progress=False, measure=False, keep_agents=record is not None))
+        res = run_experiment(
+            [(agent, config)],
+            RunSpec(
+                n_runs=n_runs,
+                n_steps=steps,
+                seed=seed,
+                world=world,
+                progress=False,
+                measure=False,
+                keep_agents=record is not None,
+            ),
+        )
         elapsed = time.perf_counter() - t0
         if record is not None and steps == n_steps:
             record["agent"] = res.meta["final"][0][0]
@@ -136,9 +146,17 @@ class ScalingTimings:
     wall_time_s: float
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {"series": np.array(self.series), "runs": self.runs, "sides": self.sides, "n_states": self.n_states,
-                "times": self.times, "steps": self.steps, "sweeps_per_step": self.sweeps_per_step,
-                "states_visited": self.states_visited, "agent_bytes": self.agent_bytes}
+        return {
+            "series": np.array(self.series),
+            "runs": self.runs,
+            "sides": self.sides,
+            "n_states": self.n_states,
+            "times": self.times,
+            "steps": self.steps,
+            "sweeps_per_step": self.sweeps_per_step,
+            "states_visited": self.states_visited,
+            "agent_bytes": self.agent_bytes,
+        }
 
 
 def scaling_sweep(
@@ -171,20 +189,40 @@ def scaling_sweep(
                     continue
                 steps[i, r, j] = x.steps.steps(S, n_runs)
                 rec: dict[str, Any] = {}
-                times[i, r, j] = time_per_agent_step(x.agent, cast(TabularMDP, dense) if x.dense else world, n_runs, steps[i, r, j],
-                                                     repeats, seed=seed, record=rec)
+                times[i, r, j] = time_per_agent_step(
+                    x.agent,
+                    cast(TabularMDP, dense) if x.dense else world,
+                    n_runs,
+                    steps[i, r, j],
+                    repeats,
+                    seed=seed,
+                    record=rec,
+                )
                 agent = rec["agent"]
                 if hasattr(agent, "run_sweeps"):
                     sweeps[i, r, j] = agent.run_sweeps / (n_runs * steps[i, r, j])
                 visited[i, r, j] = (agent.n_sa.sum(axis=2) > 0).sum() / n_runs
                 nbytes[i, r, j] = array_bytes(agent)
                 if progress:
-                    print(f"{x.label:<20} {n_runs:>3} runs  S = {S:>6}: {1e6 * np.median(times[i, r, j]):9.1f} us "
-                          f"per agent-step ({steps[i, r, j]} steps)", flush=True)
+                    print(
+                        f"{x.label:<20} {n_runs:>3} runs  S = {S:>6}: {1e6 * np.median(times[i, r, j]):9.1f} us "
+                        f"per agent-step ({steps[i, r, j]} steps)",
+                        flush=True,
+                    )
                 del agent, rec
         del world, dense
-    return ScalingTimings(list(x.label for x in series), np.asarray(runs), np.asarray(sides),
-                          np.asarray(sides) ** 2, times, steps, sweeps, visited, nbytes, time.perf_counter() - t0)
+    return ScalingTimings(
+        list(x.label for x in series),
+        np.asarray(runs),
+        np.asarray(sides),
+        np.asarray(sides) ** 2,
+        times,
+        steps,
+        sweeps,
+        visited,
+        nbytes,
+        time.perf_counter() - t0,
+    )
 
 
 @dataclass(frozen=True)
@@ -204,8 +242,10 @@ class LogLogFit:
         return np.exp(self.intercept) * np.asarray(n_states, dtype=float) ** self.slope
 
     def __str__(self) -> str:
-        return (f"slope {self.slope:.2f} [{self.low:.2f}, {self.high:.2f}] "
-                f"({100 * self.confidence:.0f}% CI, {self.n_points} points)")
+        return (
+            f"slope {self.slope:.2f} [{self.low:.2f}, {self.high:.2f}] "
+            f"({100 * self.confidence:.0f}% CI, {self.n_points} points)"
+        )
 
 
 def loglog_slope(n_states: Sequence[float], times: np.ndarray, *, confidence: float = 0.95) -> LogLogFit:
@@ -240,5 +280,12 @@ def loglog_slope(n_states: Sequence[float], times: np.ndarray, *, confidence: fl
     res = scipy.stats.linregress(x[ok], np.log(times[ok]))
     n = int(ok.sum())
     half = scipy.stats.t.ppf(0.5 + confidence / 2, n - 2) * res.stderr
-    return LogLogFit(float(res.slope), float(res.stderr), float(res.slope - half), float(res.slope + half),
-                     float(res.intercept), n, confidence)
+    return LogLogFit(
+        float(res.slope),
+        float(res.stderr),
+        float(res.slope - half),
+        float(res.slope + half),
+        float(res.intercept),
+        n,
+        confidence,
+    )

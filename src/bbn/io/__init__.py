@@ -209,7 +209,6 @@ def provenance(root: str | Path | None = None) -> dict:
     return _provenance(paths().root if root is None else root)
 
 
-
 def check_writable(directory: Path, option: str = "--out", *, named: str | None = None) -> Path:
     """Create `directory` if needed and check a file can be written there (ValueError naming
     `option`, or in the words `named` when no option gave the folder itself)."""

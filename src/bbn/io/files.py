@@ -71,7 +71,6 @@ def file_sha256(path: str | Path, option: str = "--world") -> str:
         raise ValueError(f"`{option}` file {path} cannot be read ({exc.strerror or exc})") from None
 
 
-
 #: Sidecar key of the arrays' content hash.
 ARRAYS_HASH_KEY = "arrays_sha256"
 
@@ -86,8 +85,6 @@ def arrays_hash(arrays: Mapping[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
-
 def warn(message: str) -> None:
     """One line on stderr: ``bbn: warning: <message>``."""
     print(f"bbn: warning: {message}", file=sys.stderr, flush=True)
-

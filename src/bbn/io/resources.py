@@ -20,6 +20,7 @@ from .. import __version__
 #: ``data/``, ``figures/`` and ``paper/`` are outputs (regenerating them dirties the tree, not the code).
 CODE_PATHS = ("src", "notebooks", "environment.txt", "pyproject.toml")
 
+
 def format_bytes(n: float) -> str:
     """``1.5 GB``-style size (powers of 1000)."""
     for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
@@ -58,8 +59,9 @@ def check_memory(needed: float, what: str, remedy: str) -> None:
     """ValueError (one line, with the estimate) when `needed` bytes exceed `available_memory`."""
     have = available_memory()
     if needed > have:
-        raise ValueError(f"{what} needs about {format_bytes(needed)} of memory but {format_bytes(have)} "
-                         f"are available: {remedy}")
+        raise ValueError(
+            f"{what} needs about {format_bytes(needed)} of memory but {format_bytes(have)} are available: {remedy}"
+        )
 
 
 def check_room(directory: Path, needed: float, option: str = "--out") -> None:
@@ -69,16 +71,21 @@ def check_room(directory: Path, needed: float, option: str = "--out") -> None:
     except OSError:
         return
     if needed > free:
-        raise ValueError(f"`{option}` {directory} has {format_bytes(free)} free but the result needs up to "
-                         f"{format_bytes(needed)}")
-
+        raise ValueError(
+            f"`{option}` {directory} has {format_bytes(free)} free but the result needs up to {format_bytes(needed)}"
+        )
 
 
 def package_versions() -> dict[str, str]:
     """Versions of Python and the numerical packages the results depend on."""
     import scipy
 
-    return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__, "bbn": __version__}
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "bbn": __version__,
+    }
 
 
 def cpu_model() -> str | None:
@@ -93,8 +100,9 @@ def cpu_model() -> str | None:
         pass
     if platform.system() == "Darwin":
         try:
-            out = subprocess.run(["sysctl", "-n", "machdep.cpu.brand_string"], capture_output=True, text=True,
-                                 timeout=10).stdout.strip()
+            out = subprocess.run(
+                ["sysctl", "-n", "machdep.cpu.brand_string"], capture_output=True, text=True, timeout=10
+            ).stdout.strip()
             if out:
                 return out
         except (OSError, subprocess.SubprocessError):
@@ -109,10 +117,18 @@ def blas_info() -> list[dict[str, Any]]:
 
     The kernel is why two machines may differ in the last bits of a linear solve: OpenBLAS picks
     its kernels by CPU at load time (``OPENBLAS_CORETYPE`` overrides it)."""
-    return [{"library": Path(lib.get("filepath") or "").name or None, "internal_api": lib.get("internal_api"),
-             "version": lib.get("version"), "architecture": lib.get("architecture"),
-             "threading_layer": lib.get("threading_layer"), "num_threads": lib.get("num_threads")}
-            for lib in threadpool_info() if lib.get("user_api") == "blas"]
+    return [
+        {
+            "library": Path(lib.get("filepath") or "").name or None,
+            "internal_api": lib.get("internal_api"),
+            "version": lib.get("version"),
+            "architecture": lib.get("architecture"),
+            "threading_layer": lib.get("threading_layer"),
+            "num_threads": lib.get("num_threads"),
+        }
+        for lib in threadpool_info()
+        if lib.get("user_api") == "blas"
+    ]
 
 
 def platform_info() -> dict[str, Any]:
@@ -123,14 +139,21 @@ def platform_info() -> dict[str, Any]:
     except (OSError, AttributeError):
         os_release = None
     libc = " ".join(platform.libc_ver()).strip() or None
-    return {"cpu": cpu_model(), "machine": platform.machine() or None,
-            "os": f"{platform.system()} {platform.release()}", "os_release": os_release, "libc": libc,
-            "blas": blas_info(), "numpy": np.__version__}
+    return {
+        "cpu": cpu_model(),
+        "machine": platform.machine() or None,
+        "os": f"{platform.system()} {platform.release()}",
+        "os_release": os_release,
+        "libc": libc,
+        "blas": blas_info(),
+        "numpy": np.__version__,
+    }
 
 
 def _git(root: str, *args: str) -> str:
-    return subprocess.run(["git", "-C", root, *args], capture_output=True, text=True, timeout=10,
-                          check=True).stdout.strip()
+    return subprocess.run(
+        ["git", "-C", root, *args], capture_output=True, text=True, timeout=10, check=True
+    ).stdout.strip()
 
 
 def code_state(root: str | Path) -> dict[str, Any]:

@@ -112,11 +112,14 @@ def read_result(
             raise StaleResult(npz, f"was made with another {key.replace('_', ' ')} ({meta.get(key)!r} in {side.name})")
     recorded = meta.get(ARRAYS_HASH_KEY)
     if recorded is None:
-        raise DamagedResult(npz, f"cannot be verified: its sidecar {side.name} records no array hash "
-                                 "(written by an older version of bbn)")
+        raise DamagedResult(
+            npz,
+            f"cannot be verified: its sidecar {side.name} records no array hash (written by an older version of bbn)",
+        )
     if arrays_hash(arrays) != recorded:
-        raise DamagedResult(npz, f"does not match the array hash in its sidecar {side.name} "
-                                 "(damaged, replaced or half-written)")
+        raise DamagedResult(
+            npz, f"does not match the array hash in its sidecar {side.name} (damaged, replaced or half-written)"
+        )
     for name, want in (meta.get(EXTRA_HASH_KEY) or {}).items():  # the other files of the result
         other = npz.parent / name
         try:
@@ -131,8 +134,9 @@ def read_result(
     return arrays, meta
 
 
-def verified(npz: str | Path | None, side: str | Path, expect: Mapping[str, Any], *,
-             warn_damaged: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+def verified(
+    npz: str | Path | None, side: str | Path, expect: Mapping[str, Any], *, warn_damaged: bool = True
+) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
     """The one cache check: `read_result`'s arrays and sidecar when they are a verified result
     matching `expect`; None when missing or stale, and when damaged (then a one-line warning
     naming the file, unless `warn_damaged` is false): the caller recomputes it.
@@ -186,12 +190,18 @@ def read_json_result(side: str | Path, expect: Mapping[str, Any] | None = None) 
 def write_json_result(path: str | Path, obj: Mapping[str, Any]) -> None:
     """Write a JSON result with the SHA-256 of its own content (checked by `read_json_result`)."""
     obj = json.loads(json.dumps(obj, default=str))  # the values as they will be read back
-    atomic_write_text(Path(path), json.dumps({**obj, CONTENT_HASH_KEY: content_hash(obj)}, indent=2, sort_keys=True)
-                      + "\n")
+    atomic_write_text(
+        Path(path), json.dumps({**obj, CONTENT_HASH_KEY: content_hash(obj)}, indent=2, sort_keys=True) + "\n"
+    )
 
 
-def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any],
-                 extra: Mapping[str, Mapping[str, np.ndarray]] | None = None) -> str:
+def write_result(
+    npz: str | Path,
+    side: str | Path,
+    arrays: Mapping[str, np.ndarray],
+    meta: Mapping[str, Any],
+    extra: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+) -> str:
     """Write a result: `arrays` to `npz`, `meta` plus their `arrays_hash` to the JSON `side`.
 
     `extra`: more ``.npz`` files of the same result, ``{file name in npz's folder: arrays}`` (e.g.
@@ -222,10 +232,10 @@ def write_result(npz: str | Path, side: str | Path, arrays: Mapping[str, np.ndar
             for tmp, target in zip(tmps, targets):  # a reader holds the shared lock: it sees old or new
                 os.replace(tmp, target)
     except OSError as exc:
-        raise ValueError(f"cannot write {npz}: {exc.strerror or exc} (nothing was written; "
-                         "any previous result there is unchanged)") from None
+        raise ValueError(
+            f"cannot write {npz}: {exc.strerror or exc} (nothing was written; any previous result there is unchanged)"
+        ) from None
     finally:
         for t in tmps:
             t.unlink(missing_ok=True)
     return digest
-

@@ -44,14 +44,35 @@ from typing import Any, Callable, Sequence
 from .. import io
 from .cache import require_fresh
 
-__all__ = ["STEPS", "Step", "default_data_dir", "ensure", "require", "run_steps",
-           "CensusConfig", "world_census", "ScalingConfig", "run_scaling", "load_scaling", "scaling_tables",
-           "KLUCB_AGENTS", "main"]
+__all__ = [
+    "STEPS",
+    "Step",
+    "default_data_dir",
+    "ensure",
+    "require",
+    "run_steps",
+    "CensusConfig",
+    "world_census",
+    "ScalingConfig",
+    "run_scaling",
+    "load_scaling",
+    "scaling_tables",
+    "KLUCB_AGENTS",
+    "main",
+]
 
 #: Names of `steps` and `scaling` offered here, imported on first use: the command line builds its
 #: parser from `STEPS` without loading scipy and pandas, which those modules import.
-_LAZY = {"CensusConfig": "steps", "SpeedConfig": "steps", "world_census": "steps", "KLUCB_AGENTS": "steps",
-         "ScalingConfig": "scaling", "run_scaling": "scaling", "load_scaling": "scaling", "scaling_tables": "scaling"}
+_LAZY = {
+    "CensusConfig": "steps",
+    "SpeedConfig": "steps",
+    "world_census": "steps",
+    "KLUCB_AGENTS": "steps",
+    "ScalingConfig": "scaling",
+    "run_scaling": "scaling",
+    "load_scaling": "scaling",
+    "scaling_tables": "scaling",
+}
 
 
 def __getattr__(name: str) -> Any:
@@ -92,21 +113,48 @@ class Step:
         return getattr(importlib.import_module(f"{__name__}.{module}"), function)
 
 
-STEPS: dict[str, Step] = {s.name: s for s in (
-    Step("census", "share of generated worlds with the figure's optimal path", "00_world", "steps:census_step"),
-    Step("experiments", "the paper's three experiments, all agents", "01-04", "steps:experiments_step"),
-    Step("kl-ucb", "UCB against KL-UCB in the three settings, and their speed", "05_kl_ucb", "steps:klucb_step"),
-    Step("sweeps", "hyper-parameter sweeps of BBN, BBN-ns, zeta-R-Max and zeta-EB", "06_sensitivity", "steps:sweeps_step"),
-    Step("scaling", "wall time per agent-step against the number of states", "07_scaling", "scaling:scaling_step"),
-    Step("sensitivity", "the three experiments under each interpretation alternative", "08_interpretations",
-         "steps:sensitivity_step", needs=("experiments",)),
-    Step("c-map", "BBN at every C of the sweep grid, for the claims x C verdict map", "08_interpretations",
-         "steps:c_map_step", needs=("experiments",)),
-    Step("crossval", "the baselines on the replication's world, under its conventions and ours",
-         "09_cross_validation", "steps:crossval_step"),
-    Step("stability", "every claim decided again on 10 seed blocks of the runs and on 10 other worlds",
-         "04_statistics", "steps:stability_step", needs=("experiments",)),
-)}
+STEPS: dict[str, Step] = {
+    s.name: s
+    for s in (
+        Step("census", "share of generated worlds with the figure's optimal path", "00_world", "steps:census_step"),
+        Step("experiments", "the paper's three experiments, all agents", "01-04", "steps:experiments_step"),
+        Step("kl-ucb", "UCB against KL-UCB in the three settings, and their speed", "05_kl_ucb", "steps:klucb_step"),
+        Step(
+            "sweeps",
+            "hyper-parameter sweeps of BBN, BBN-ns, zeta-R-Max and zeta-EB",
+            "06_sensitivity",
+            "steps:sweeps_step",
+        ),
+        Step("scaling", "wall time per agent-step against the number of states", "07_scaling", "scaling:scaling_step"),
+        Step(
+            "sensitivity",
+            "the three experiments under each interpretation alternative",
+            "08_interpretations",
+            "steps:sensitivity_step",
+            needs=("experiments",),
+        ),
+        Step(
+            "c-map",
+            "BBN at every C of the sweep grid, for the claims x C verdict map",
+            "08_interpretations",
+            "steps:c_map_step",
+            needs=("experiments",),
+        ),
+        Step(
+            "crossval",
+            "the baselines on the replication's world, under its conventions and ours",
+            "09_cross_validation",
+            "steps:crossval_step",
+        ),
+        Step(
+            "stability",
+            "every claim decided again on 10 seed blocks of the runs and on 10 other worlds",
+            "04_statistics",
+            "steps:stability_step",
+            needs=("experiments",),
+        ),
+    )
+}
 
 
 def _writable_data_dir(data_dir: Path | None, quick: bool) -> Path:
@@ -123,8 +171,15 @@ def _check_step(name: str) -> Step:
     return STEPS[name]
 
 
-def ensure(name: str, data_dir: Path | None = None, *, quick: bool = False, force: bool = False, jobs: int = 1,
-           progress: bool | None = False) -> str:
+def ensure(
+    name: str,
+    data_dir: Path | None = None,
+    *,
+    quick: bool = False,
+    force: bool = False,
+    jobs: int = 1,
+    progress: bool | None = False,
+) -> str:
     """Run step `name` through the cache (nothing is computed when its data are up to date)."""
     step = _check_step(name)
     data_dir = _writable_data_dir(data_dir, quick)
@@ -144,8 +199,16 @@ def require(name: str, data_dir: Path, *, quick: bool = False) -> None:
     require_fresh(name, data_dir, quick)
 
 
-def run_steps(names: Sequence[str] | None = None, data_dir: Path | None = None, *, quick: bool = False,
-              force: bool = False, jobs: int = 2, progress: bool | None = None, echo=print) -> float:
+def run_steps(
+    names: Sequence[str] | None = None,
+    data_dir: Path | None = None,
+    *,
+    quick: bool = False,
+    force: bool = False,
+    jobs: int = 2,
+    progress: bool | None = None,
+    echo=print,
+) -> float:
     """Run the named steps (default: all, in order), printing one line per step; returns the wall time."""
     names = list(names) if names else list(STEPS)
     for n in names:
@@ -171,8 +234,11 @@ def write_manifest(data_dir: Path) -> bool:
     it only when the list changed: ``make figures`` re-runs the notebooks when it is newer than
     their last run.  Returns whether it was written."""
     data_dir = Path(data_dir)
-    lines = [f"{p.relative_to(data_dir).as_posix()}\t{p.stat().st_size}\t{p.stat().st_mtime_ns}"
-             for p in sorted(data_dir.rglob("*")) if p.is_file() and not p.name.startswith(".")]
+    lines = [
+        f"{p.relative_to(data_dir).as_posix()}\t{p.stat().st_size}\t{p.stat().st_mtime_ns}"
+        for p in sorted(data_dir.rglob("*"))
+        if p.is_file() and not p.name.startswith(".")
+    ]
     text = "\n".join(lines) + "\n"
     path = data_dir / MANIFEST
     if path.is_file() and path.read_text() == text:
@@ -196,6 +262,7 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"`--jobs` must be a positive integer or -1 (all cores); got {args.jobs}")
     if args.out is not None and not str(args.out).strip():
         raise ValueError("`--out` must be a folder name; got ''")
-    run_steps(args.steps, args.out, quick=args.quick, force=args.force, jobs=args.jobs,
-              progress=False if args.quiet else None)
+    run_steps(
+        args.steps, args.out, quick=args.quick, force=args.force, jobs=args.jobs, progress=False if args.quiet else None
+    )
     return 0

@@ -36,14 +36,23 @@ def step_cached(side: Path, cfg: Any) -> dict[str, Any] | None:
 
 
 def step_meta(cfg: Any, wall: float, **extra: Any) -> dict[str, Any]:
-    return {"config": asdict(cfg), "config_hash": step_config_hash(cfg), "source_hash": step_source_hash(cfg),
-            **io.provenance(), "wall_time_s": round(wall, 3),
-            **extra}
+    return {
+        "config": asdict(cfg),
+        "config_hash": step_config_hash(cfg),
+        "source_hash": step_source_hash(cfg),
+        **io.provenance(),
+        "wall_time_s": round(wall, 3),
+        **extra,
+    }
 
 
 def machine_info() -> dict[str, Any]:
-    return {"processor": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
-            "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "load_average": list(os.getloadavg())}
+    return {
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+        "load_average": list(os.getloadavg()),
+    }
 
 
 def _is_fresh(name: str, data_dir: Path, quick: bool) -> bool:
@@ -52,9 +61,14 @@ def _is_fresh(name: str, data_dir: Path, quick: bool) -> bool:
     from ..engine.experiments import experiment_cached
 
     if name == "experiments":
-        return all(experiment_cached(ExperimentConfig(cast(Any, n)).quick() if quick else ExperimentConfig(cast(Any, n)),
-                           data_dir, warn=False)
-                   for n in EXPERIMENTS)  # cast: the settings' names, as plain strs
+        return all(
+            experiment_cached(
+                ExperimentConfig(cast(Any, n)).quick() if quick else ExperimentConfig(cast(Any, n)),
+                data_dir,
+                warn=False,
+            )
+            for n in EXPERIMENTS
+        )  # cast: the settings' names, as plain strs
     if name == "sweeps":
         from ..analysis.sweep_files import sweep_cached
         from ..analysis.sweep_grid import default_sweeps
@@ -72,5 +86,7 @@ def require_fresh(name: str, data_dir: Path, quick: bool = False) -> None:
     stale (`bbn.pipeline.require` checks the step name first)."""
     if not _is_fresh(name, Path(data_dir), quick):
         flags = " --quick" if quick else ""
-        raise ValueError(f"the `{name}` data in {data_dir} are missing or out of date: run "
-                         f"`python -m bbn data {name}{flags} --out {shlex.quote(str(data_dir))}` (or `make data`) first")
+        raise ValueError(
+            f"the `{name}` data in {data_dir} are missing or out of date: run "
+            f"`python -m bbn data {name}{flags} --out {shlex.quote(str(data_dir))}` (or `make data`) first"
+        )

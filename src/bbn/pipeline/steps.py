@@ -42,10 +42,17 @@ def world_census(cfg: CensusConfig) -> dict[str, Any]:
     Q, _ = value_iteration(expected_reward(P, worlds[0].R), P, raw.gamma, tol=1e-10)  # batched over worlds
     on_path = int(sum(follows_path(q, raw.path, raw.shape) for q in Q))
     ci = stats.binomtest(on_path, cfg.n_worlds).proportion_ci(confidence_level=0.95, method="wilson")
-    return {"n_worlds": cfg.n_worlds, "n_on_path": on_path, "fraction": on_path / cfg.n_worlds,
-            "ci95_wilson": [ci.low, ci.high], "seed": cfg.seed, "gamma": raw.gamma, "penalty": raw.penalty,
-            "path": list(raw.path),
-            "reference": "Chartouny, Nadal & Khamassi (ReScience C, 2024): 24.7% of 5000 worlds"}
+    return {
+        "n_worlds": cfg.n_worlds,
+        "n_on_path": on_path,
+        "fraction": on_path / cfg.n_worlds,
+        "ci95_wilson": [ci.low, ci.high],
+        "seed": cfg.seed,
+        "gamma": raw.gamma,
+        "penalty": raw.penalty,
+        "path": list(raw.path),
+        "reference": "Chartouny, Nadal & Khamassi (ReScience C, 2024): 24.7% of 5000 worlds",
+    }
 
 
 def census_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None) -> str:
@@ -64,8 +71,15 @@ def census_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: b
 KLUCB_AGENTS = ("bbn", "bbn-klucb", "bbn-ns", "bbn-ns-klucb")
 
 
-def experiments_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: bool | None,
-                 agents: tuple[str, ...] | None = None, names: Sequence[str] | None = None) -> str:
+def experiments_step(
+    data_dir: Path,
+    quick: bool,
+    force: bool,
+    jobs: int,
+    progress: bool | None,
+    agents: tuple[str, ...] | None = None,
+    names: Sequence[str] | None = None,
+) -> str:
     from ..engine.config import EXPERIMENTS, ExperimentConfig
     from ..engine.experiments import run
 
@@ -103,8 +117,9 @@ def _klucb_speed(out: Path, quick: bool, force: bool) -> str:
         return f"up to date: {path}"
     t0 = time.perf_counter()
     speed = {a: agent_steps_per_second(a, cfg.n_runs, cfg.n_steps, cfg.repeat) for a in cfg.agents}
-    write_json_result(path, {"agent_steps_per_second": speed, "machine": machine_info(),
-                       **step_meta(cfg, time.perf_counter() - t0)})
+    write_json_result(
+        path, {"agent_steps_per_second": speed, "machine": machine_info(), **step_meta(cfg, time.perf_counter() - t0)}
+    )
     return f"wrote {path}"
 
 
@@ -113,8 +128,7 @@ def sweeps_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress: b
     from ..analysis.sweep_grid import default_sweeps
     from ..analysis.sweeps import run_sweeps
 
-    results = run_sweeps(default_sweeps(quick), data_dir, jobs=1 if quick else jobs, force=force,
-                         progress=progress)
+    results = run_sweeps(default_sweeps(quick), data_dir, jobs=1 if quick else jobs, force=force, progress=progress)
     n = sum(r.computed for r in results)
     return f"{len(results)} sweeps in {data_dir / 'sweeps'} ({n} computed now)"
 
@@ -140,8 +154,10 @@ def crossval_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress:
 
     table = compute(data_dir / "crossval", quick=quick)
     verdicts = table.loc["re23", "verdict"]
-    return (f"{data_dir / 'crossval'}: under the re23 profile {int((verdicts == 'agrees').sum())} of "
-            f"{len(verdicts)} baselines agree with the replication's code")
+    return (
+        f"{data_dir / 'crossval'}: under the re23 profile {int((verdicts == 'agrees').sum())} of "
+        f"{len(verdicts)} baselines agree with the replication's code"
+    )
 
 
 # --- stability of the verdicts ----------------------------------------------------------------------
@@ -153,5 +169,7 @@ def stability_step(data_dir: Path, quick: bool, force: bool, jobs: int, progress
     table = compute_stability(data_dir, cfg, n_jobs=1 if quick else max(jobs, 1), force=force)
     times = table.groupby("study", sort=False)["wall_s"].sum()
     parts = ", ".join(f"{study} {t:.1f} s" for study, t in times.items())
-    return (f"{data_dir / 'stability'}: {cfg.n_seeds} seed blocks and {cfg.n_worlds} worlds, {len(table)} parts "
-            f"({int(table['computed'].sum())} computed now); wall time {parts}")
+    return (
+        f"{data_dir / 'stability'}: {cfg.n_seeds} seed blocks and {cfg.n_worlds} worlds, {len(table)} parts "
+        f"({int(table['computed'].sum())} computed now); wall time {parts}"
+    )

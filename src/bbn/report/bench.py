@@ -65,7 +65,9 @@ def _timed(name: str, n_runs: int, n_steps: int, repeat: int) -> tuple[float, fl
         PlanningAgent._plan = timed_plan  # type: ignore[method-assign]  # timed, restored below
         try:
             t0 = time.perf_counter()
-            run_experiment([(name, None)], RunSpec(n_runs=n_runs, n_steps=n_steps, seed=0, progress=False, measure=False))
+            run_experiment(
+                [(name, None)], RunSpec(n_runs=n_runs, n_steps=n_steps, seed=0, progress=False, measure=False)
+            )
             wall = time.perf_counter() - t0
         finally:
             PlanningAgent._plan = plan  # type: ignore[method-assign]  # restored
@@ -93,8 +95,17 @@ def experiment_wall_time(name: str, repeat: int = 1) -> float:
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
-        run_experiment(cfg.agent_configs(), RunSpec(n_runs=cfg.n_runs, n_steps=cfg.n_steps, seed=cfg.seed,
-                       schedule=cfg.schedule(), eval_every=cfg.eval_every, progress=False))
+        run_experiment(
+            cfg.agent_configs(),
+            RunSpec(
+                n_runs=cfg.n_runs,
+                n_steps=cfg.n_steps,
+                seed=cfg.seed,
+                schedule=cfg.schedule(),
+                eval_every=cfg.eval_every,
+                progress=False,
+            ),
+        )
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -144,8 +155,11 @@ def bench_figures(python: str = sys.executable, jobs: int = 2) -> int:
         repo = scratch_copy(Path(tmp) / "repo")
         print(f"# make figures from an empty data/ in a scratch copy ({repo}); {_machine()}", flush=True)
         t0 = time.perf_counter()
-        proc = subprocess.Popen(["make", "--no-print-directory", "-C", str(repo), "figures", "NO_VENV=1",
-                                 f"PY={python}", f"JOBS={jobs}"], stdout=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            ["make", "--no-print-directory", "-C", str(repo), "figures", "NO_VENV=1", f"PY={python}", f"JOBS={jobs}"],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         lines = []
         for line in cast(IO[str], proc.stdout):  # (PIPE) shown as it comes (the data steps' bars go to stderr as usual)
             print(f"  | {line}", end="", flush=True)
@@ -162,16 +176,20 @@ def bench_figures(python: str = sys.executable, jobs: int = 2) -> int:
     for m in re.finditer(r"^(notebooks/\S+):\s+([\d.]+) s", out, flags=re.M):
         print(f"{m.group(1):<36}{float(m.group(2)):>9.1f}")
     for m in re.finditer(r"^(data|total): ([\d.]+) s", out, flags=re.M):
-        print(f"{m.group(1) + (' (all data steps)' if m.group(1) == 'data' else ' (notebooks, ' + str(jobs) + ' at once)'):<36}"
-              f"{float(m.group(2)):>9.1f}")
+        print(
+            f"{m.group(1) + (' (all data steps)' if m.group(1) == 'data' else ' (notebooks, ' + str(jobs) + ' at once)'):<36}"  # noqa: E501
+            f"{float(m.group(2)):>9.1f}"
+        )
     verdict = "met" if total <= FIGURES_TARGET_S else "missed"
     print(f"{'make figures (wall)':<36}{total:>9.1f}   target <= {FIGURES_TARGET_S:.0f} s: {verdict}")
     return 0
 
 
 def _machine() -> str:
-    return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"numpy {np.__version__}")
+    return (
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"numpy {np.__version__}"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -189,13 +207,19 @@ def main(argv: list[str] | None = None) -> int:
         if a not in REGISTRY:
             print(f"bbn.report.bench: error: `--agents`: unknown agent {a!r}")
             return 2
-    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
-          f"numpy {np.__version__}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}")
-    print(f"# agent-steps per second (best of {args.repeat}; {args.steps} steps; world step + update + "
-          "planning + action choice)")
+    print(
+        f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"numpy {np.__version__}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}"
+    )
+    print(
+        f"# agent-steps per second (best of {args.repeat}; {args.steps} steps; world step + update + "
+        "planning + action choice)"
+    )
     cold, warm = compile_times()
-    print(f"# compiled planners: {cold:.1f} s to compile into an empty cache, {warm:.1f} s to load from it "
-          "(once per process)")
+    print(
+        f"# compiled planners: {cold:.1f} s to compile into an empty cache, {warm:.1f} s to load from it "
+        "(once per process)"
+    )
     kernels()  # loaded here, not inside the first timed run
     print(f"{'agent':<16}{'20 runs':>12}{'1 run':>12}   target (20 runs)")
     for a in args.agents:
@@ -209,8 +233,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_sweep:
         n, wall = sweep_wall_time()
         print(f"# one sweep: bbn, C x gamma, stationary, {n} cells of 20 runs x 3000 steps, one process, no cache")
-        print(f"{'sweep':<16}{wall:>11.1f}s   target <= {SWEEP_TARGET_S:.0f} s: {_met(wall <= SWEEP_TARGET_S)}: "
-              f"{n * 20 * 3000 / wall:,.0f} agent-steps/s", flush=True)
+        print(
+            f"{'sweep':<16}{wall:>11.1f}s   target <= {SWEEP_TARGET_S:.0f} s: {_met(wall <= SWEEP_TARGET_S)}: "
+            f"{n * 20 * 3000 / wall:,.0f} agent-steps/s",
+            flush=True,
+        )
     if not args.no_experiments:
         print("# full experiments: all agents, 20 runs x 3000 steps, with measurements (best of 1)")
         total = 0.0

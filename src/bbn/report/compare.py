@@ -37,8 +37,22 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["EXACT", "TOLERANT", "REPORTED", "RTOL", "ATOL", "Rule", "RULES", "rule_for", "Verdict",
-           "compare_arrays", "compare_npz", "compare_text", "mask_hashes", "file_verdict"]
+__all__ = [
+    "EXACT",
+    "TOLERANT",
+    "REPORTED",
+    "RTOL",
+    "ATOL",
+    "Rule",
+    "RULES",
+    "rule_for",
+    "Verdict",
+    "compare_arrays",
+    "compare_npz",
+    "compare_text",
+    "mask_hashes",
+    "file_verdict",
+]
 
 EXACT, TOLERANT, REPORTED = "platform-independent", "within tolerance", "platform-dependent"
 
@@ -81,17 +95,25 @@ _DESIGN = Rule(EXACT, "what was run: agent names, run indices, measured steps, c
 _REWARD = Rule(EXACT, "rewards of the visited states (the world's values) and their sums, window sums and means")
 _COUNT = Rule(EXACT, "a number of steps")
 _WORLD = Rule(EXACT, "the world's rewards, cells, start and horizon: integers and copied values")
-_WORLD_P = Rule(TOLERANT, "transition probabilities drawn from Dirichlet laws (gamma variates: log and exp of "
-                          "the C library)")
-_L1 = Rule(TOLERANT, "L1 distance between counts / visits and the true probabilities, which are drawn with "
-                     "log and exp (bit-identical with the same C library)")
+_WORLD_P = Rule(
+    TOLERANT, "transition probabilities drawn from Dirichlet laws (gamma variates: log and exp of the C library)"
+)
+_L1 = Rule(
+    TOLERANT,
+    "L1 distance between counts / visits and the true probabilities, which are drawn with "
+    "log and exp (bit-identical with the same C library)",
+)
 _INTERNAL = Rule(TOLERANT, "internal reward: entropies, logarithms and zeta (transcendental functions)")
 _SOLVE = Rule(TOLERANT, "V*(s0) - V^pi(s0) from linear solves (LAPACK and BLAS kernels chosen by CPU)")
 _TIMING = Rule(REPORTED, "a wall time: depends on the machine and its load")
-_SCALING = Rule(REPORTED, "the scaling study is a timing: its times, their fits and the diagnostics measured "
-                          "with them are reported, not compared")
-_SCALING_DESIGN = Rule(EXACT, "the scaling study's design: sizes, batch sizes, steps per timing, bytes of the "
-                              "agents' arrays")
+_SCALING = Rule(
+    REPORTED,
+    "the scaling study is a timing: its times, their fits and the diagnostics measured "
+    "with them are reported, not compared",
+)
+_SCALING_DESIGN = Rule(
+    EXACT, "the scaling study's design: sizes, batch sizes, steps per timing, bytes of the agents' arrays"
+)
 
 #: ``(file pattern, array patterns, rule)``: the first row whose file pattern matches the file's
 #: path under its data folder (POSIX, `fnmatch`) and one of whose array patterns matches the
@@ -199,8 +221,15 @@ def compare_arrays(name: str, a: np.ndarray, b: np.ndarray, rule: Rule) -> Verdi
             off = off & ~(np.abs(x - y) <= ATOL + RTOL * np.maximum(np.abs(x), np.abs(y)))
         if not off.any():
             max_abs, max_rel = _differences(a, b, ~same)
-            return Verdict(name, "within tolerance", rule, n_differ=int((~same).sum()), size=a.size,
-                           max_abs=max_abs, max_rel=max_rel)
+            return Verdict(
+                name,
+                "within tolerance",
+                rule,
+                n_differ=int((~same).sum()),
+                size=a.size,
+                max_abs=max_abs,
+                max_rel=max_rel,
+            )
     n = int(off.sum())
     first = _index(int(np.flatnonzero(off)[0]), a.shape)
     where = f"first at {list(first)}" if first else "a scalar"
@@ -213,8 +242,17 @@ def compare_arrays(name: str, a: np.ndarray, b: np.ndarray, rule: Rule) -> Verdi
         max_abs = max_rel = float("nan")
         i = int(np.flatnonzero(off)[0])
         how = f"{a.flat[i].item()!r} against {b.flat[i].item()!r}"
-    return Verdict(name, "differs", rule, f"{n:,} of {a.size:,} elements, {where}; {how}", n_differ=n,
-                   size=a.size, first=first, max_abs=max_abs, max_rel=max_rel)
+    return Verdict(
+        name,
+        "differs",
+        rule,
+        f"{n:,} of {a.size:,} elements, {where}; {how}",
+        n_differ=n,
+        size=a.size,
+        first=first,
+        max_abs=max_abs,
+        max_rel=max_rel,
+    )
 
 
 def compare_npz(committed: str | Path, regenerated: str | Path, rel: str | None = None) -> list[Verdict]:
@@ -243,14 +281,17 @@ def file_verdict(verdicts: Sequence[Verdict]) -> tuple[str, str]:
     skipped = [v.name for v in verdicts if v.status == "not compared"]
     note = f" (not compared, {REPORTED}: {', '.join(skipped)})" if skipped else ""
     if bad:
-        parts = [v.text().removeprefix("DIFFERS: ") if v.status == "differs" else f"{v.status} array {v.name}"
-                 for v in bad]
+        parts = [
+            v.text().removeprefix("DIFFERS: ") if v.status == "differs" else f"{v.status} array {v.name}" for v in bad
+        ]
         return "differs", "DIFFERS: " + "; ".join(parts) + note
     tolerant = [v for v in verdicts if v.status == "within tolerance"]
     if tolerant:
         worst = max(tolerant, key=lambda v: v.max_rel)
-        return "within tolerance", (f"within tolerance (max rel diff {worst.max_rel:.2g} in {worst.name}, max abs "
-                                    f"diff {max(v.max_abs for v in tolerant):.2g})" + note)
+        return "within tolerance", (
+            f"within tolerance (max rel diff {worst.max_rel:.2g} in {worst.name}, max abs "
+            f"diff {max(v.max_abs for v in tolerant):.2g})" + note
+        )
     return "identical", "identical" + note
 
 
@@ -300,7 +341,7 @@ def compare_text(name: str, committed: str, regenerated: str) -> Verdict:
         if not present:
             return "(no line)"
         start = max(0, k - 25)
-        return repr(("..." if start else "") + s[start:k + 35] + ("..." if len(s) > k + 35 else ""))
+        return repr(("..." if start else "") + s[start : k + 35] + ("..." if len(s) > k + 35 else ""))
 
-    detail = (f"{n} line(s) differ, first at line {i1 + 1}: {clip(x, i1 < i2)} against {clip(y, j1 < j2)}")
+    detail = f"{n} line(s) differ, first at line {i1 + 1}: {clip(x, i1 < i2)} against {clip(y, j1 < j2)}"
     return Verdict(name, "differs", detail=detail, n_differ=n, size=len(a), first=(i1,))

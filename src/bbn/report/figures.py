@@ -28,14 +28,28 @@ from ..analysis.verdicts import PENDING, VERDICTS
 from ..engine.config import EXPERIMENTS
 from .style import agent_style, style, wrap_text
 
-__all__ = ["VERDICT_COLORS", "FOREST_MARKS", "forest_figure", "verdict_grid_figure", "c_map_figure", "plot_heatmap", "heatmap_figure",
-           "crossval_figure", "scaling_figure"]
+__all__ = [
+    "VERDICT_COLORS",
+    "FOREST_MARKS",
+    "forest_figure",
+    "verdict_grid_figure",
+    "c_map_figure",
+    "plot_heatmap",
+    "heatmap_figure",
+    "crossval_figure",
+    "scaling_figure",
+]
 
 
 # --- figures --------------------------------------------------------------------------------------
 #: Verdict colours (Okabe & Ito's colour-blind-safe palette, as `bbn.report.plots`).
-VERDICT_COLORS = {"supported": "#009E73", "not supported": "#56B4E9", "contradicted": "#D55E00",
-                  "inconclusive": "#BBBBBB", PENDING: "#FFFFFF"}
+VERDICT_COLORS = {
+    "supported": "#009E73",
+    "not supported": "#56B4E9",
+    "contradicted": "#D55E00",
+    "inconclusive": "#BBBBBB",
+    PENDING: "#FFFFFF",
+}
 
 
 #: The right-margin marks of the forest plot: what a part claims of BBN against its baseline.
@@ -45,7 +59,8 @@ FOREST_MARKS = {"better": (">", "BBN better"), "worse": ("<", "BBN worse"), "not
 def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("primary",), c8: pd.DataFrame | None = None):
     """Forest plot of every part of the rows with a role in `roles`, and of C8 (a `Figure`, not in pyplot).
 
-    One convention, stated on the axis: x is the standardised difference d/SD = d / pooled SD (not δ: δ is eq. 6's discount), where
+    One convention, stated on the axis: x is the standardised difference d/SD = d / pooled SD (not δ:
+    δ is eq. 6's discount), where
     d = mean(BBN) - mean(baseline) as in paper/claims.md, multiplied by -1 for a metric where lower
     is better (an error, a time, a spread), so that right = BBN better on every row; its 95% BCa CI
     likewise.  The right margin shows what the claim expects (`FOREST_MARKS`, keyed in the legend);
@@ -68,29 +83,56 @@ def forest_figure(results: Sequence[ClaimResult], roles: Sequence[str] = ("prima
             col = VERDICT_COLORS[pr.verdict]
             ax.plot([lo, hi], [y, y], color=col, lw=2.2, solid_capstyle="butt")
             ax.plot([good * row["diff"] / sd], [y], "o", color=col, ms=4.5, mec="black", mew=0.4)
-            ax.text(1.01, y, FOREST_MARKS[pr.part.relation][0], transform=ax.get_yaxis_transform(), va="center",
-                    fontsize=8)
+            ax.text(
+                1.01, y, FOREST_MARKS[pr.part.relation][0], transform=ax.get_yaxis_transform(), va="center", fontsize=8
+            )
         if items:
             mde = items[0][1].row["mde_d"]
             for v in (-mde, mde):
                 ax.axvline(v, color="0.5", ls="--", lw=0.8)
         ax.axvline(0, color="black", lw=0.8)
         ax.set_yticks(range(len(items)))
-        ax.set_yticklabels([f"{r.claim.id} {agent_style(pr.variant).label} vs {agent_style(pr.part.baseline).label}"
-                            f" · {pr.part.metric}" for r, pr in items], fontsize=7)
+        ax.set_yticklabels(
+            [
+                f"{r.claim.id} {agent_style(pr.variant).label} vs {agent_style(pr.part.baseline).label}"
+                f" · {pr.part.metric}"
+                for r, pr in items
+            ],
+            fontsize=7,
+        )
         ax.set_ylim(len(items) - 0.5, -0.5)
         ax.grid(axis="y", visible=False)
-        ax.set_xlabel("standardised difference d/SD = d / pooled SD, signed so that right = BBN better\n"
-                      "(d = mean(BBN) − mean(baseline), × −1 for errors, times and spreads); bar: 95% BCa CI; "
-                      "dashed: ± MDE", fontsize=8)
+        ax.set_xlabel(
+            "standardised difference d/SD = d / pooled SD, signed so that right = BBN better\n"
+            "(d = mean(BBN) − mean(baseline), × −1 for errors, times and spreads); bar: 95% BCa CI; "
+            "dashed: ± MDE",
+            fontsize=8,
+        )
         handles = [Line2D([], [], color=VERDICT_COLORS[v], lw=2.2, label=v) for v in VERDICTS]
-        ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.05, 1.0),
-                  title="part verdict", title_fontsize=7)
+        ax.legend(
+            handles=handles,
+            fontsize=7,
+            loc="upper left",
+            bbox_to_anchor=(1.05, 1.0),
+            title="part verdict",
+            title_fontsize=7,
+        )
         key = "\n".join(f"{mark}   {words}" for mark, words in FOREST_MARKS.values())
-        ax.text(1.06, 0.80, f"right margin: what the\nclaim expects\n{key}", transform=ax.transAxes, fontsize=7,
-                va="top", linespacing=1.5)
-        ax.set_title("Claims of section 5: every part of every claim (C1–C7 here, C8 below)" if has_c8 else
-                     "Claims of section 5: every part of C1–C7", fontsize=9)
+        ax.text(
+            1.06,
+            0.80,
+            f"right margin: what the\nclaim expects\n{key}",
+            transform=ax.transAxes,
+            fontsize=7,
+            va="top",
+            linespacing=1.5,
+        )
+        ax.set_title(
+            "Claims of section 5: every part of every claim (C1–C7 here, C8 below)"
+            if has_c8
+            else "Claims of section 5: every part of C1–C7",
+            fontsize=9,
+        )
         if has_c8:
             _c8_panel(fig.add_subplot(grid[1]), c8)
         fig.tight_layout()
@@ -104,8 +146,16 @@ def _c8_panel(ax: Axes, c8: pd.DataFrame) -> None:
     for y, r in enumerate(c8.itertuples()):
         default = r.yardstick == c8["yardstick"].iloc[0]
         col = VERDICT_COLORS[r.part_verdict]
-        ax.plot([r.local_ratio], [y], "o", ms=5.5, color=col, mec=col if default else col,
-                mfc=col if default else "white", mew=1.4)
+        ax.plot(
+            [r.local_ratio],
+            [y],
+            "o",
+            ms=5.5,
+            color=col,
+            mec=col if default else col,
+            mfc=col if default else "white",
+            mew=1.4,
+        )
         labels.append(f"C8 BBN · {r.metric} · {r.setting}" + ("" if default else " (+ ε-greedy)"))
     ax.axvline(1.0, color="black", lw=0.8)
     ax.set_yticks(range(len(labels)), labels, fontsize=7)
@@ -113,12 +163,17 @@ def _c8_panel(ax: Axes, c8: pd.DataFrame) -> None:
     ax.grid(axis="y", visible=False)
     ax.set_xlim(0, max(1.5, float(np.nanmax(c8["local_ratio"])) * 1.1))
     yardsticks = list(dict.fromkeys(c8["yardstick"]))
-    handles = [Line2D([], [], ls="none", marker="o", color="0.3", mfc="0.3" if k == 0 else "white", label=lab)
-               for k, lab in enumerate(f"yardstick: {y}" for y in yardsticks)]
+    handles = [
+        Line2D([], [], ls="none", marker="o", color="0.3", mfc="0.3" if k == 0 else "white", label=lab)
+        for k, lab in enumerate(f"yardstick: {y}" for y in yardsticks)
+    ]
     ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.05, 1.0))
     verdicts = ", ".join(f"{y}: {v}" for y, v in c8.groupby("yardstick", sort=False)["verdict"].first().items())
-    ax.set_xlabel("C8: BBN's local ratio = local spread (C and γ halved or doubled) / between-agent gap;"
-                  f" below 1: robust\nC8 verdict: {verdicts}", fontsize=8)
+    ax.set_xlabel(
+        "C8: BBN's local ratio = local spread (C and γ halved or doubled) / between-agent gap;"
+        f" below 1: robust\nC8 verdict: {verdicts}",
+        fontsize=8,
+    )
 
 
 def _parts_key(long: pd.DataFrame, keys: Sequence[tuple[str, str]]) -> list[str]:
@@ -134,8 +189,14 @@ def _parts_key(long: pd.DataFrame, keys: Sequence[tuple[str, str]]) -> list[str]
             groups.setdefault(r.metric, []).append(agent_style(r.baseline).label)
         bits = [f"{m} vs {', '.join(b)}" for m, b in groups.items()]
         same = len({tuple(b) for b in groups.values()}) == 1 and len(bits) > 1
-        lines.append(f"{claim}: " + (bits[0] + "; then " + "; then ".join(f"{m} vs the same" for m in list(groups)[1:])
-                                     if same else "; ".join(bits)))
+        lines.append(
+            f"{claim}: "
+            + (
+                bits[0] + "; then " + "; then ".join(f"{m} vs the same" for m in list(groups)[1:])
+                if same
+                else "; ".join(bits)
+            )
+        )
     return lines
 
 
@@ -164,8 +225,16 @@ def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
                 text, affected = verdict_cell(long, lab, claim, variant)
                 verdict, codes = text.split(" (")
                 img[i, j] = to_rgba(VERDICT_COLORS[verdict], 1.0 if affected else 0.25)
-                ax.text(j, i, codes.rstrip(")"), ha="center", va="center", fontsize=6.5, color=_ink(img[i, j]),
-                        fontweight="bold" if affected else "normal")
+                ax.text(
+                    j,
+                    i,
+                    codes.rstrip(")"),
+                    ha="center",
+                    va="center",
+                    fontsize=6.5,
+                    color=_ink(img[i, j]),
+                    fontweight="bold" if affected else "normal",
+                )
         ax.imshow(img, aspect="auto", interpolation="nearest")
         ax.set_xticks(range(len(labels)))
         ax.set_xticklabels(labels, rotation=35, ha="right", fontsize=8)
@@ -179,17 +248,32 @@ def verdict_grid_figure(long: pd.DataFrame, title: str | None = None):
         for side in ("top", "right", "bottom", "left"):
             ax.spines[side].set_visible(False)
         handles = [Patch(color=VERDICT_COLORS[v], label=v) for v in VERDICTS]
-        ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
-                  title="claim verdict" + ("\n(pale: not affected)" if not long["affected"].all() else ""),
-                  title_fontsize=7)
+        ax.legend(
+            handles=handles,
+            fontsize=7,
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            title="claim verdict" + ("\n(pale: not affected)" if not long["affected"].all() else ""),
+            title_fontsize=7,
+        )
         ax.set_title(title or "Verdicts under each interpretation", fontsize=9)
         note = fig.add_subplot(grid[1])
         note.set_axis_off()
-        text = ("Cell text: the verdict of each part of the claim, one letter per part, in the order of "
-                "paper/claims.md: S supported, N not supported, I inconclusive, C contradicted (e.g. C7's NNINNS: "
-                "reward spread vs ζ-R-Max N, vs ζ-EB N, vs ε-greedy I; L1 spread N, N, S).\n" + "\n".join(key))
-        note.text(0.0, 1.0, wrap_text(text, fig.get_figwidth() - 1.0, chars_per_inch=15.5), transform=note.transAxes,
-                  va="top", ha="left", fontsize=7, linespacing=1.4)
+        text = (
+            "Cell text: the verdict of each part of the claim, one letter per part, in the order of "
+            "paper/claims.md: S supported, N not supported, I inconclusive, C contradicted (e.g. C7's NNINNS: "
+            "reward spread vs ζ-R-Max N, vs ζ-EB N, vs ε-greedy I; L1 spread N, N, S).\n" + "\n".join(key)
+        )
+        note.text(
+            0.0,
+            1.0,
+            wrap_text(text, fig.get_figwidth() - 1.0, chars_per_inch=15.5),
+            transform=note.transAxes,
+            va="top",
+            ha="left",
+            fontsize=7,
+            linespacing=1.4,
+        )
         fig.tight_layout()
     return fig
 
@@ -200,8 +284,16 @@ def c_map_figure(long: pd.DataFrame):
     return verdict_grid_figure(long, title="Verdicts of the claims at each C of eq. 5")
 
 
-def plot_heatmap(ax, result: SweepResult, metric: str = "cum_reward_final", *, cmap: str = "viridis",
-                 fmt: str = "{:.0f}", vmin: float | None = None, vmax: float | None = None):
+def plot_heatmap(
+    ax,
+    result: SweepResult,
+    metric: str = "cum_reward_final",
+    *,
+    cmap: str = "viridis",
+    fmt: str = "{:.0f}",
+    vmin: float | None = None,
+    vmax: float | None = None,
+):
     """Heatmap of the cell means of `metric` on `ax` (rows: first parameter), each cell
     annotated, the default cell outlined; returns the image (for a colorbar)."""
     sw = result.sweep
@@ -225,9 +317,14 @@ def plot_heatmap(ax, result: SweepResult, metric: str = "cum_reward_final", *, c
     return im
 
 
-def heatmap_figure(results: Sequence[SweepResult], agent: str,
-                   metrics: Sequence[str] = VERDICT_METRICS, *, title: str | None = None,
-                   label_size: float = 8.0):
+def heatmap_figure(
+    results: Sequence[SweepResult],
+    agent: str,
+    metrics: Sequence[str] = VERDICT_METRICS,
+    *,
+    title: str | None = None,
+    label_size: float = 8.0,
+):
     """One column per metric, one row per setting: the heatmaps of `agent`'s sweeps.
 
     Colour scales are shared down a column (the settings are comparable); the red box
@@ -245,11 +342,18 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
     settings = [e for e in EXPERIMENTS if e in by_setting]
     if not settings:
         raise ValueError(f"`agent`: no sweep of {agent!r} among the results")
-    rc = {"xtick.labelsize": label_size, "ytick.labelsize": label_size, "axes.labelsize": label_size + 1,
-          "axes.titlesize": label_size + 1, "font.size": label_size + 1}
+    rc = {
+        "xtick.labelsize": label_size,
+        "ytick.labelsize": label_size,
+        "axes.labelsize": label_size + 1,
+        "axes.titlesize": label_size + 1,
+        "font.size": label_size + 1,
+    }
     with style(**rc):
-        fig = Figure(figsize=(3.4 * len(metrics) + 0.4, 2.05 * len(settings) + 1.1 + (0.3 if title else 0.0)),
-                     layout="constrained")
+        fig = Figure(
+            figsize=(3.4 * len(metrics) + 0.4, 2.05 * len(settings) + 1.1 + (0.3 if title else 0.0)),
+            layout="constrained",
+        )
         axes = fig.subplots(len(settings), len(metrics), squeeze=False)
         for column, metric in zip(axes.T, metrics):
             means = [by_setting[e].mean(metric) for e in settings]
@@ -267,10 +371,12 @@ def heatmap_figure(results: Sequence[SweepResult], agent: str,
                 ax.set_title(e, loc="left")
                 ax.grid(False)
             name = m.label
-            direction = ("higher is better (bright, right)" if higher else
-                         "lower is better (bright, right; reversed scale)")
-            bar = fig.colorbar(im, ax=list(column), location="bottom", shrink=0.9, aspect=30,
-                               label=f"{name}\n{direction}")
+            direction = (
+                "higher is better (bright, right)" if higher else "lower is better (bright, right; reversed scale)"
+            )
+            bar = fig.colorbar(
+                im, ax=list(column), location="bottom", shrink=0.9, aspect=30, label=f"{name}\n{direction}"
+            )
             bar.ax.tick_params(labelsize=label_size)
             if not higher:
                 bar.ax.invert_xaxis()  # the best values on the right in every colour bar
@@ -305,14 +411,20 @@ def crossval_figure(table: pd.DataFrame, variants: Sequence[str] = ("re23", "def
     world = Path(crossval.RE23_WORLD).stem
     axes[0].set_ylabel("cumulative reward at the last step")
     axes[0].legend(fontsize=7, loc="upper left")
-    fig.suptitle(f"The five baselines against Re23's code on its world {world}: cumulative reward, mean ± 95% CI "
-                 f"of {' or '.join(map(str, runs))} runs", fontsize=10)
+    fig.suptitle(
+        f"The five baselines against Re23's code on its world {world}: cumulative reward, mean ± 95% CI "
+        f"of {' or '.join(map(str, runs))} runs",
+        fontsize=10,
+    )
     return fig
 
 
 #: Line style and marker of each series of the scaling figure (the dense agent dashed).
-_SCALING_STYLE = {"bbn (slot)": ("bbn", "-", "o"), "zeta-rmax (slot)": ("zeta-rmax", "-", "s"),
-                  "bbn (dense)": ("bbn", "--", "^")}
+_SCALING_STYLE = {
+    "bbn (slot)": ("bbn", "-", "o"),
+    "zeta-rmax (slot)": ("zeta-rmax", "-", "s"),
+    "bbn (dense)": ("bbn", "--", "^"),
+}
 
 
 def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
@@ -320,8 +432,10 @@ def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
     arrays): every repeat as a dot, the medians joined, the fitted slopes in the legend, and
     slope-1 (slot BBN) and slope-2 (dense BBN) references through the largest medians."""
     series, runs, n_states = [str(s) for s in arrays["series"]], arrays["runs"], arrays["n_states"]
-    fits = {str(k): (s, lo, hi) for k, s, lo, hi in zip(arrays["fit_keys"], arrays["fit_slope"],
-                                                         arrays["fit_low"], arrays["fit_high"])}
+    fits = {
+        str(k): (s, lo, hi)
+        for k, s, lo, hi in zip(arrays["fit_keys"], arrays["fit_slope"], arrays["fit_low"], arrays["fit_high"])
+    }
     with style():
         fig = Figure(figsize=(11, 5.6), layout="constrained")
         axes = np.atleast_1d(fig.subplots(1, len(runs), sharey=True))
@@ -333,15 +447,32 @@ def scaling_figure(arrays: Mapping[str, np.ndarray], title: str) -> Figure:
                 measured = np.isfinite(t).all(axis=1)
                 S_end, t_end = n_states[measured][-1], 1e6 * np.median(t[measured][-1])
                 S_ref = np.array([n_states[0], S_end], dtype=float)
-                ax.plot(S_ref, t_end * (S_ref / S_end) ** power, color="0.5", linewidth=1.1, linestyle=linestyle,
-                        zorder=0, label=f"slope {power} reference (through BBN {label.split(' ')[1]})")
+                ax.plot(
+                    S_ref,
+                    t_end * (S_ref / S_end) ** power,
+                    color="0.5",
+                    linewidth=1.1,
+                    linestyle=linestyle,
+                    zorder=0,
+                    label=f"slope {power} reference (through BBN {label.split(' ')[1]})",
+                )
             sizes = n_states[np.isfinite(arrays["times"][:, r]).all(axis=2).any(axis=0)]
-            ax.set(xscale="log", yscale="log", xlabel="number of states S (grid side squared)",
-                   title=f"{n} run{'s' if n > 1 else ''} (agent-steps = {n} x steps)")
+            ax.set(
+                xscale="log",
+                yscale="log",
+                xlabel="number of states S (grid side squared)",
+                title=f"{n} run{'s' if n > 1 else ''} (agent-steps = {n} x steps)",
+            )
             ax.set_xticks(sizes, [f"{s:,}" for s in sizes], fontsize=8)
             ax.xaxis.set_minor_formatter(NullFormatter())
-            ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1,
-                      title="log-log slope [95% CI]: all sizes; 3 largest sizes", title_fontsize=8.5)
+            ax.legend(
+                fontsize=8,
+                loc="upper center",
+                bbox_to_anchor=(0.5, -0.16),
+                ncol=1,
+                title="log-log slope [95% CI]: all sizes; 3 largest sizes",
+                title_fontsize=8.5,
+            )
         axes[0].set_ylabel("wall time per agent-step (µs)")
         fig.suptitle(wrap_text(title, fig.get_figwidth(), chars_per_inch=10.5), fontsize=11.5)
     return fig
@@ -354,6 +485,15 @@ def _scaling_series(ax: Axes, label: str, n_states: np.ndarray, times: np.ndarra
     S, us = n_states[measured], 1e6 * times[measured]
     ax.plot(np.repeat(S, us.shape[1]), us.ravel(), marker, color=color, alpha=0.35, markersize=4, linestyle="none")
     a, b = fits[f"{label}|{n}|all sizes"], fits[f"{label}|{n}|3 largest"]
-    name = f"{agent_style(agent).label} ({label.split('(')[1].rstrip(')')} layout)"  # "bbn (slot)" -> "BBN (slot layout)"
-    ax.plot(S, np.median(us, axis=1), color=color, linestyle=linestyle, marker=marker, markersize=5,
-            label=f"{name}: {a[0]:.2f} [{a[1]:.2f}, {a[2]:.2f}]; top 3: {b[0]:.2f} [{b[1]:.2f}, {b[2]:.2f}]")
+    name = (
+        f"{agent_style(agent).label} ({label.split('(')[1].rstrip(')')} layout)"  # "bbn (slot)" -> "BBN (slot layout)"
+    )
+    ax.plot(
+        S,
+        np.median(us, axis=1),
+        color=color,
+        linestyle=linestyle,
+        marker=marker,
+        markersize=5,
+        label=f"{name}: {a[0]:.2f} [{a[1]:.2f}, {a[2]:.2f}]; top 3: {b[0]:.2f} [{b[1]:.2f}, {b[2]:.2f}]",
+    )

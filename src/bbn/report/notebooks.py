@@ -44,8 +44,16 @@ from typing import Any, NoReturn, Sequence, cast
 
 from .. import default_interrupt, io
 
-__all__ = ["execute", "inject_parameters", "output_dirs", "output_root", "NotebookError", "main",
-           "read_notebook", "check_outputs"]
+__all__ = [
+    "execute",
+    "inject_parameters",
+    "output_dirs",
+    "output_root",
+    "NotebookError",
+    "main",
+    "read_notebook",
+    "check_outputs",
+]
 
 #: Tag of the cell holding the defaults, and of the cell that overrides them.
 PARAMETERS_TAG = "parameters"
@@ -101,7 +109,8 @@ def inject_parameters(nb, quick: bool, out: str | Path | None):
     if not where:
         raise ValueError(f"the notebook has no cell tagged `{PARAMETERS_TAG}` (QUICK = False, OUT = None)")
     cell = nbformat.v4.new_code_cell(
-        f"# Parameters injected by bbn.report.notebooks\nQUICK = {bool(quick)!r}\nOUT = {None if out is None else str(out)!r}",
+        f"# Parameters injected by bbn.report.notebooks\nQUICK = {bool(quick)!r}\n"
+        f"OUT = {None if out is None else str(out)!r}",
         metadata={"tags": [INJECTED_TAG]},
     )
     cell["id"] = INJECTED_TAG  # a fixed id: no random ids in written files
@@ -138,9 +147,13 @@ def _kernel_manager(sockets: Path | None = None):
 
     class ThisInterpreter(KernelSpecManager):
         def get_kernel_spec(self, kernel_name: str) -> KernelSpec:
-            return KernelSpec(argv=[sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
-                              display_name=f"Python ({sys.executable})", language="python", name=kernel_name,
-                              metadata={"supported_encryption": ["curve"]})  # as ipykernel's own kernelspec
+            return KernelSpec(
+                argv=[sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+                display_name=f"Python ({sys.executable})",
+                language="python",
+                name=kernel_name,
+                metadata={"supported_encryption": ["curve"]},
+            )  # as ipykernel's own kernelspec
 
     usable = sockets is not None and zmq.has("ipc") and len(str(sockets)) < 90  # a socket path has <= 107 bytes
     ipc = dict(transport="ipc", ip=str(Path(cast(Path, sockets)) / "kernel")) if usable else {}  # usable: not None
@@ -274,8 +287,9 @@ def _cell_error(path: Path, nb, i: int | None, exc: Exception) -> NotebookError:
         file_index.append(None if injected else k + 1)
         k += not injected
     cell = nb.cells[i] if i is not None else None
-    return NotebookError(path, file_index[i] if i is not None else None,
-                         cell.source if cell is not None else "", _reason(exc))
+    return NotebookError(
+        path, file_index[i] if i is not None else None, cell.source if cell is not None else "", _reason(exc)
+    )
 
 
 class _Interrupts:
@@ -328,8 +342,12 @@ def _parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m bbn.report.notebooks", description="Execute notebooks top to bottom.")
     p.add_argument("notebooks", nargs="+", metavar="NOTEBOOK", help="notebooks to execute, in order")
     p.add_argument("--quick", action="store_true", help="the quick preset (few runs and steps)")
-    p.add_argument("--out", metavar="DIR", help="write data, figures and executed notebooks under DIR "
-                   "(default: the project's data/ and figures/, notebooks in place; build/quick with --quick)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write data, figures and executed notebooks under DIR "
+        "(default: the project's data/ and figures/, notebooks in place; build/quick with --quick)",
+    )
     p.add_argument("--timeout", type=int, default=600, metavar="S", help="seconds a single cell may run (600)")
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="notebooks executed at once (1)")
     return p
@@ -386,8 +404,10 @@ def _execute_one(nb: str, args: argparse.Namespace) -> int:
         print(f"bbn.report.notebooks: error: {nb}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"bbn.report.notebooks: interrupted in {nb} (it was not rewritten; a rerun starts it again)",
-              file=sys.stderr)
+        print(
+            f"bbn.report.notebooks: interrupted in {nb} (it was not rewritten; a rerun starts it again)",
+            file=sys.stderr,
+        )
         return 130
     print(f"{nb}: {time.perf_counter() - t0:6.1f} s", flush=True)
     return 0

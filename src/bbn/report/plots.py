@@ -112,12 +112,21 @@ def curve_band(
     if steps.shape != mean.shape:
         raise ValueError(f"`steps` has shape {steps.shape} but `values` has {mean.shape[0]} steps")
     st = agent_style(agent)
-    (line,) = ax.plot(steps, mean, color=st.color, linestyle=st.linestyle, label=st.label, zorder=3,
-                      marker=st.marker, markevery=(st.mark_offset, 0.1), markersize=4.5,
-                      markeredgecolor="white", markeredgewidth=0.5)
+    (line,) = ax.plot(
+        steps,
+        mean,
+        color=st.color,
+        linestyle=st.linestyle,
+        label=st.label,
+        zorder=3,
+        marker=st.marker,
+        markevery=(st.mark_offset, 0.1),
+        markersize=4.5,
+        markeredgecolor="white",
+        markeredgewidth=0.5,
+    )
     dark = st.color.upper() in ("#000000", "#332288", "#882255")  # a dark band would hide the others
-    ax.fill_between(steps, low, high, color=st.color, alpha=band_alpha * (0.6 if dark else 1.0), linewidth=0,
-                    zorder=2)
+    ax.fill_between(steps, low, high, color=st.color, alpha=band_alpha * (0.6 if dark else 1.0), linewidth=0, zorder=2)
     return line
 
 
@@ -133,11 +142,21 @@ def mark_changes(ax: Axes, change_steps: Sequence[int] | np.ndarray) -> Line2D |
     ax.grid(False, axis="x")  # vertical grid lines would read as more changes
     for c in change_steps:
         ax.axvline(c, color=CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, alpha=0.8, zorder=1)
-    ax.plot(change_steps, [1.0] * len(change_steps), linestyle="none", marker="v", markersize=6,
-            color=CHANGE_COLOR, transform=ax.get_xaxis_transform(), clip_on=False, zorder=4)
+    ax.plot(
+        change_steps,
+        [1.0] * len(change_steps),
+        linestyle="none",
+        marker="v",
+        markersize=6,
+        color=CHANGE_COLOR,
+        transform=ax.get_xaxis_transform(),
+        clip_on=False,
+        zorder=4,
+    )
     label = "world changes" if len(change_steps) > 1 else f"world change (after step {change_steps[0]})"
-    return Line2D([], [], color=CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, marker="v", markersize=6,
-                  label=label)
+    return Line2D(
+        [], [], color=CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, marker="v", markersize=6, label=label
+    )
 
 
 def _agent_row(arrays: Mapping[str, np.ndarray], agent: str) -> int:
@@ -164,7 +183,11 @@ def cumulative_reward_panel(
 
 
 def transition_error_panel(
-    ax: Axes, arrays: Mapping[str, np.ndarray], agents: Sequence[str], *, changes: bool = True,
+    ax: Axes,
+    arrays: Mapping[str, np.ndarray],
+    agents: Sequence[str],
+    *,
+    changes: bool = True,
     final_inset: bool = True,
 ) -> list[Line2D]:
     """Fig. 1c / Fig. 2 right: mean over (s, a) of the L1 distance between true and learned P;
@@ -179,8 +202,12 @@ def transition_error_panel(
     return _finish(ax, arrays, lines, "transition_error", changes)
 
 
-def final_values_inset(ax: Axes, arrays: Mapping[str, np.ndarray], agents: Sequence[str],
-                       bounds: tuple[float, float, float, float] = (0.56, 0.45, 0.41, 0.40)) -> Axes:
+def final_values_inset(
+    ax: Axes,
+    arrays: Mapping[str, np.ndarray],
+    agents: Sequence[str],
+    bounds: tuple[float, float, float, float] = (0.56, 0.45, 0.41, 0.40),
+) -> Axes:
     """An inset of `ax` (at `bounds`, axes fractions; upper right, where the decayed L1 curves leave
     room) with each agent's L1 error after the last step: mean and 95% CI of the mean over runs
     (`mean_band`), on an axis zoomed to them.  Differences such as C2's (0.155 against 0.170) are
@@ -191,8 +218,18 @@ def final_values_inset(ax: Axes, arrays: Mapping[str, np.ndarray], agents: Seque
         final = np.asarray(arrays["transition_error_l1"][_agent_row(arrays, agent)])[:, -1:]
         mean, low, high = (float(v[0]) for v in mean_band(final))
         st = agent_style(agent)
-        inset.errorbar([mean], [k], xerr=[[mean - low], [high - mean]], fmt=st.marker, color=st.color, ms=4,
-                       capsize=2.5, elinewidth=1.2, markeredgecolor="white", markeredgewidth=0.4)
+        inset.errorbar(
+            [mean],
+            [k],
+            xerr=[[mean - low], [high - mean]],
+            fmt=st.marker,
+            color=st.color,
+            ms=4,
+            capsize=2.5,
+            elinewidth=1.2,
+            markeredgecolor="white",
+            markeredgewidth=0.4,
+        )
     inset.set_yticks(range(len(agents)), [agent_style(a).label for a in agents])
     inset.set_ylim(len(agents) - 0.5, -0.5)
     inset.tick_params(labelsize=7, length=2, pad=1.5)
@@ -263,8 +300,10 @@ def curves_figure(
     with style():
         w, h = panel_size
         n = len(measures)
-        fig = Figure(figsize=(w * n + (1.6 if legend == "right" else 0.0), h + (0.55 if legend == "below" else 0.0)),
-                     layout="constrained")
+        fig = Figure(
+            figsize=(w * n + (1.6 if legend == "right" else 0.0), h + (0.55 if legend == "below" else 0.0)),
+            layout="constrained",
+        )
         # the constrained engine's `set` takes wspace (cast: the base class's does not)
         cast(Any, fig.get_layout_engine()).set(wspace=0.06)  # tick labels of neighbouring panels must not touch
         axes = fig.subplots(1, n, squeeze=False, sharey=len(set(measures)) == 1)[0]  # same measure: same scale
@@ -273,7 +312,8 @@ def curves_figure(
         for i, (ax, measure, group) in enumerate(zip(axes, measures, groups)):
             for line in PANELS[measure](ax, arrays, group):
                 (markers if cast(str, line.get_label()).startswith("world change") else handles).setdefault(
-                    cast(str, line.get_label()), line)  # our labels are strs
+                    cast(str, line.get_label()), line
+                )  # our labels are strs
             if titles is not None and titles[i]:
                 ax.set_title(titles[i], loc="left", pad=10)  # room for the change markers
         handles.update(markers)
@@ -286,8 +326,12 @@ def curves_figure(
     return fig
 
 
-def _panel_groups(measures: Sequence[str], agents: Sequence[str] | Sequence[Sequence[str]],
-                  titles: Sequence[str | None] | None, legend: str) -> tuple[list[str], list[list[str]]]:
+def _panel_groups(
+    measures: Sequence[str],
+    agents: Sequence[str] | Sequence[Sequence[str]],
+    titles: Sequence[str | None] | None,
+    legend: str,
+) -> tuple[list[str], list[list[str]]]:
     """`curves_figure`'s arguments checked: the measures and one list of agents per panel."""
     measures = list(measures)
     unknown = [m for m in measures if m not in PANELS]
@@ -308,8 +352,7 @@ def _shared_legend(fig: Figure, handles: list[Line2D], n_panels: int, legend: st
     if legend == "below":
         k = len(handles)
         ncols = (k if k <= 5 else -(-k // 2)) if n_panels > 1 else min(k, 2)
-        fig.legend(handles=handles, loc="outside lower center", ncols=ncols, handlelength=2.6,
-                   columnspacing=1.4)
+        fig.legend(handles=handles, loc="outside lower center", ncols=ncols, handlelength=2.6, columnspacing=1.4)
     else:
         fig.legend(handles=handles, loc="outside right center", handlelength=2.6)
 

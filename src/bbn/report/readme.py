@@ -18,8 +18,7 @@ from ..analysis.verdicts import CLAIMS
 
 __all__ = ["verdict_table", "main"]
 
-_HEAD = ("claim (paper, section 5)", "verdict", "seed blocks giving it", "other worlds giving it",
-         "200 runs pooled")
+_HEAD = ("claim (paper, section 5)", "verdict", "seed blocks giving it", "other worlds giving it", "200 runs pooled")
 
 
 def verdict_table(data_dir: Path | None = None) -> str:
@@ -34,12 +33,25 @@ def verdict_table(data_dir: Path | None = None) -> str:
     for claim in CLAIMS:
         r = primary.loc[claim.id]
         verdict = f"**{r['published']}**" + (" (**seed-fragile**)" if r["seed_fragile"] else "")
-        rows.append((f"{claim.id} {claim.setting}: {claim.quote}", verdict,
-                     f"{r['seeds_k']} of {r['n_seeds']} ({r['seeds']})",
-                     f"{r['worlds_k']} of {r['n_worlds']} ({r['worlds']})", str(r["pooled"])))
+        rows.append(
+            (
+                f"{claim.id} {claim.setting}: {claim.quote}",
+                verdict,
+                f"{r['seeds_k']} of {r['n_seeds']} ({r['seeds']})",
+                f"{r['worlds_k']} of {r['n_worlds']} ({r['worlds']})",
+                str(r["pooled"]),
+            )
+        )
     c8, statistic = decide_robustness(data_dir)
-    rows.append(("C8 all settings: BBN is robust to its hyper-parameters (its stated goal)", f"**{c8}**",
-                 "not studied (decided from the sweeps)", "not studied", "-"))
+    rows.append(
+        (
+            "C8 all settings: BBN is robust to its hyper-parameters (its stated goal)",
+            f"**{c8}**",
+            "not studied (decided from the sweeps)",
+            "not studied",
+            "-",
+        )
+    )
     lines = ["| " + " | ".join(_HEAD) + " |", "|" + "---|" * len(_HEAD)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     return "\n".join(lines) + "\n"

@@ -113,6 +113,7 @@ _STYLE_RC = {
     "path.simplify": True,
 }
 
+
 @contextlib.contextmanager
 def style(**rc: object) -> Iterator[None]:
     """Matplotlib's defaults plus the artifact's settings (and `rc`), only inside the block.
@@ -140,7 +141,7 @@ def agent_style(agent: str) -> AgentStyle:
     h = zlib.crc32(agent.encode())
     base = max((k for k in AGENT_STYLES if agent.startswith(k + "-")), key=len, default=None)
     return AgentStyle(
-        agent if base is None else AGENT_STYLES[base].label + agent[len(base):],  # bbn-klucb -> BBN-klucb
+        agent if base is None else AGENT_STYLES[base].label + agent[len(base) :],  # bbn-klucb -> BBN-klucb
         _FALLBACK_COLORS[h % len(_FALLBACK_COLORS)],
         _FALLBACK_LINESTYLES[(h // len(_FALLBACK_COLORS)) % len(_FALLBACK_LINESTYLES)],
         _FALLBACK_MARKERS[(h // 7) % len(_FALLBACK_MARKERS)],

@@ -59,8 +59,11 @@ class Result:
 def data_files(root: Path) -> dict[str, Path]:
     """``{path under data/: file}`` of every ``.npz`` result in ``root/data`` (not `EXCLUDED`)."""
     data = Path(root) / "data"
-    return {p.relative_to(data).as_posix(): p for p in sorted(data.rglob("*.npz"))
-            if p.relative_to(data).parts[0] not in EXCLUDED}
+    return {
+        p.relative_to(data).as_posix(): p
+        for p in sorted(data.rglob("*.npz"))
+        if p.relative_to(data).parts[0] not in EXCLUDED
+    }
 
 
 def table_path(root: Path, name: str) -> Path:
@@ -101,10 +104,13 @@ def compare_trees(committed: Path, regenerated: Path) -> list[Result]:
 
 def summary(results: Sequence[Result]) -> str:
     """``verify: 143 identical, 12 within tolerance, 0 differ`` (and the missing and extra files, if any)."""
-    count = {s: sum(r.status == s for r in results) for s in ("identical", "within tolerance", "differs",
-                                                              "missing", "extra")}
-    line = f"verify: {count['identical']} identical, {count['within tolerance']} within tolerance, " \
-           f"{count['differs']} differ"
+    count = {
+        s: sum(r.status == s for r in results) for s in ("identical", "within tolerance", "differs", "missing", "extra")
+    }
+    line = (
+        f"verify: {count['identical']} identical, {count['within tolerance']} within tolerance, "
+        f"{count['differs']} differ"
+    )
     return line + "".join(f", {count[s]} {s}" for s in ("missing", "extra") if count[s])
 
 
@@ -122,12 +128,21 @@ def _made_on(root: Path) -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m bbn.report.verify", description=(
-        "Compare the results of two trees (a repository, or a `make figures OUT=DIR` folder): every .npz "
-        "under data/ by the rule of bbn.report.compare, and the generated tables as text. `make verify` "
-        "regenerates everything into build/verify first, then runs this."))
-    ap.add_argument("--compare", nargs=2, metavar=("COMMITTED_ROOT", "SCRATCH_ROOT"), required=True,
-                    help="the tree of the committed results (usually .) and the regenerated one")
+    ap = argparse.ArgumentParser(
+        prog="python -m bbn.report.verify",
+        description=(
+            "Compare the results of two trees (a repository, or a `make figures OUT=DIR` folder): every .npz "
+            "under data/ by the rule of bbn.report.compare, and the generated tables as text. `make verify` "
+            "regenerates everything into build/verify first, then runs this."
+        ),
+    )
+    ap.add_argument(
+        "--compare",
+        nargs=2,
+        metavar=("COMMITTED_ROOT", "SCRATCH_ROOT"),
+        required=True,
+        help="the tree of the committed results (usually .) and the regenerated one",
+    )
     ap.add_argument("--arrays", action="store_true", help="also print the verdict of every array")
     return ap
 
@@ -144,8 +159,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"# regenerated: {regenerated} (made on {_made_on(regenerated)})")
     results = compare_trees(committed, regenerated)
     if not results:
-        print(f"python -m bbn.report.verify: no result files under {committed}/data or {regenerated}/data",
-              file=sys.stderr)
+        print(
+            f"python -m bbn.report.verify: no result files under {committed}/data or {regenerated}/data",
+            file=sys.stderr,
+        )
         return 2
     for r in results:
         print(f"{r.what}: {r.text}")

@@ -121,16 +121,34 @@ def _cell_marks(ax: Axes, mdp, V: np.ndarray | None, ink: np.ndarray, numbers: b
     for s in range(layout.shape[0] * cols):
         r, c = divmod(s, cols)
         if s == mdp.start or s in goal:
-            ax.text(c - 0.42, r - 0.40, "I" if s == mdp.start else "G", ha="left", va="top", fontsize=11,
-                    fontweight="bold", color=ink[s], zorder=5)
+            ax.text(
+                c - 0.42,
+                r - 0.40,
+                "I" if s == mdp.start else "G",
+                ha="left",
+                va="top",
+                fontsize=11,
+                fontweight="bold",
+                color=ink[s],
+                zorder=5,
+            )
         if numbers:
-            ax.text(c + 0.44, r + 0.44, str(s), ha="right", va="bottom", fontsize=6.5, color=ink[s], alpha=0.7,
-                    zorder=5)
+            ax.text(
+                c + 0.44, r + 0.44, str(s), ha="right", va="bottom", fontsize=6.5, color=ink[s], alpha=0.7, zorder=5
+            )
         if V is not None:
             ax.text(c - 0.44, r + 0.44, f"{V[s]:.2f}", ha="left", va="bottom", fontsize=7, color=ink[s], zorder=5)
         elif s in red:
-            ax.plot(c + 0.32, r - 0.32, marker="o", markersize=6.5, color=_RED_DOT, markeredgecolor="white",
-                    markeredgewidth=0.6, zorder=5)
+            ax.plot(
+                c + 0.32,
+                r - 0.32,
+                marker="o",
+                markersize=6.5,
+                color=_RED_DOT,
+                markeredgecolor="white",
+                markeredgewidth=0.6,
+                zorder=5,
+            )
 
 
 def _policy_arrows(ax: Axes, mdp, policy: np.ndarray, ink: np.ndarray, half: float) -> None:
@@ -143,13 +161,31 @@ def _policy_arrows(ax: Axes, mdp, policy: np.ndarray, ink: np.ndarray, half: flo
         dr, dc = MOVES[int(policy[s])]
         bold = s in on_path
         if (dr, dc) == (0, 0):
-            ax.plot(c, r, marker="o", markersize=7 if bold else 5, markerfacecolor="none",
-                    markeredgecolor=ink[s], markeredgewidth=2.0 if bold else 1.2, zorder=4)
+            ax.plot(
+                c,
+                r,
+                marker="o",
+                markersize=7 if bold else 5,
+                markerfacecolor="none",
+                markeredgecolor=ink[s],
+                markeredgewidth=2.0 if bold else 1.2,
+                zorder=4,
+            )
             continue
-        ax.annotate("", xy=(c + half * dc, r + half * dr), xytext=(c - half * dc, r - half * dr),
-                    arrowprops=dict(arrowstyle="-|>", color=ink[s], linewidth=2.4 if bold else 1.1,
-                                    mutation_scale=14 if bold else 9, shrinkA=0, shrinkB=0),
-                    zorder=4)
+        ax.annotate(
+            "",
+            xy=(c + half * dc, r + half * dr),
+            xytext=(c - half * dc, r - half * dr),
+            arrowprops=dict(
+                arrowstyle="-|>",
+                color=ink[s],
+                linewidth=2.4 if bold else 1.1,
+                mutation_scale=14 if bold else 9,
+                shrinkA=0,
+                shrinkB=0,
+            ),
+            zorder=4,
+        )
 
 
 def world_figure(
@@ -188,15 +224,35 @@ def world_figure(
         handles = [
             Patch(facecolor=_CELL_COLORS["low"], edgecolor="#555555", label=f"low noise (α = {alpha_low:g})"),
             Patch(facecolor=_CELL_COLORS["noisy"], edgecolor="#555555", label=f"noisy (α = {alpha_noisy:g})"),
-            Patch(facecolor=_CELL_COLORS["gray"], edgecolor="#555555",
-                  label=f"penalty ({penalty:g} on arrival)".replace("-", "\u2212")),  # a true minus sign
+            Patch(
+                facecolor=_CELL_COLORS["gray"],
+                edgecolor="#555555",
+                label=f"penalty ({penalty:g} on arrival)".replace("-", "\u2212"),
+            ),  # a true minus sign
             Line2D([], [], linestyle="none", marker="o", markersize=6.5, color=_RED_DOT, label="cells that change"),
-            Line2D([], [], linestyle="none", marker=r"$\rightarrow$", markersize=11, color="black",
-                   label="optimal action (bold: path from I)"),
+            Line2D(
+                [],
+                [],
+                linestyle="none",
+                marker=r"$\rightarrow$",
+                markersize=11,
+                color="black",
+                label="optimal action (bold: path from I)",
+            ),
         ]
         if np.any(np.asarray(policy) == MOVES.index((0, 0))):
-            handles.append(Line2D([], [], linestyle="none", marker="o", markerfacecolor="none",
-                                  markeredgecolor="black", markersize=6, label="optimal action: stay"))
+            handles.append(
+                Line2D(
+                    [],
+                    [],
+                    linestyle="none",
+                    marker="o",
+                    markerfacecolor="none",
+                    markeredgecolor="black",
+                    markersize=6,
+                    label="optimal action: stay",
+                )
+            )
         fig.legend(handles=handles, loc="outside lower center", ncols=3, handlelength=1.6, columnspacing=1.2)
         if title:
             fig.suptitle(wrap_text(title, fig.get_figwidth()), x=0.01, ha="left", fontsize=10.5)

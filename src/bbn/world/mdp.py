@@ -143,7 +143,6 @@ class TabularMDP(ArrayWorld):
         return expected_reward(self.P, self.R)
 
 
-
 def check_rows(P: np.ndarray) -> None:
     """`P` (..., n) holds distributions over its last axis: finite, non-negative, rows summing
     to 1 within `ROW_SUM_TOL` (ValueError naming `P`)."""
@@ -169,6 +168,7 @@ def check_states(R: np.ndarray, start: int, horizon: int, layout: "GridLayout | 
         raise ValueError(f"`horizon` must be a positive integer; got {horizon}")
     if layout is not None and layout.n_states != S:
         raise ValueError(f"`layout` has {layout.n_states} cells but `{by}` has {S} states")
+
 
 def expected_reward(P: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Expected arrival reward ``r[..., s, a] = sum_s' P[..., s, a, s'] R[..., s']``.
@@ -228,9 +228,7 @@ def value_iteration(
     return Q, Q.max(axis=-1)
 
 
-def policy_evaluation(
-    r_sa: np.ndarray, P: np.ndarray, policy: np.ndarray, gamma: float
-) -> np.ndarray:
+def policy_evaluation(r_sa: np.ndarray, P: np.ndarray, policy: np.ndarray, gamma: float) -> np.ndarray:
     """Exact value of a deterministic policy: solve ``(I - gamma P_pi) V = r_pi``.
 
     Parameters
@@ -255,7 +253,12 @@ def policy_evaluation(
 
 
 def policy_iteration(
-    r_sa: np.ndarray, P: np.ndarray, gamma: float, *, policy0: np.ndarray | None = None, max_iter: int = 1000,
+    r_sa: np.ndarray,
+    P: np.ndarray,
+    gamma: float,
+    *,
+    policy0: np.ndarray | None = None,
+    max_iter: int = 1000,
     tie_tol: float = TIE_TOL,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Optimal deterministic policy and its exact value by Howard's policy iteration.
@@ -278,8 +281,11 @@ def policy_iteration(
     n = int(np.prod(batch))
     r_f = np.broadcast_to(r_sa, batch + (S, A)).reshape(n, S, A)
     P_f = np.broadcast_to(P, batch + (S, A, S)).reshape(n, S, A, S)
-    pi = np.zeros((n, S), dtype=np.intp) if policy0 is None else np.array(
-        np.broadcast_to(policy0, batch + (S,)), dtype=np.intp).reshape(n, S)
+    pi = (
+        np.zeros((n, S), dtype=np.intp)
+        if policy0 is None
+        else np.array(np.broadcast_to(policy0, batch + (S,)), dtype=np.intp).reshape(n, S)
+    )
     V_out = np.empty((n, S))
     active = np.arange(n)  # the elements whose policy may still improve
     for _ in range(max_iter):
@@ -306,23 +312,39 @@ def _layout_arrays(mdp: TabularMDP) -> dict[str, np.ndarray]:
     if mdp.layout is None:
         return {}
     L = mdp.layout
-    return {"grid_shape": np.array(L.shape), "goal": np.array(L.goal, dtype=int), "gray": np.array(L.gray, dtype=int),
-            "noisy": np.array(L.noisy, dtype=int), "red": np.array(L.red, dtype=int)}
+    return {
+        "grid_shape": np.array(L.shape),
+        "goal": np.array(L.goal, dtype=int),
+        "gray": np.array(L.gray, dtype=int),
+        "noisy": np.array(L.noisy, dtype=int),
+        "red": np.array(L.red, dtype=int),
+    }
 
 
 def world_arrays(mdp: TabularMDP, **extra: np.ndarray) -> dict[str, Any]:  # arrays and NumPy scalars
     """The arrays of a world file (``P``, ``R``, ``start``, ``horizon``, the layout, `extra`)."""
-    return {"P": mdp.P, "R": mdp.R, "start": np.int64(mdp.start), "horizon": np.int64(mdp.horizon),
-            **_layout_arrays(mdp), **extra}
+    return {
+        "P": mdp.P,
+        "R": mdp.R,
+        "start": np.int64(mdp.start),
+        "horizon": np.int64(mdp.horizon),
+        **_layout_arrays(mdp),
+        **extra,
+    }
 
 
 def worlds_arrays(mdps: list[TabularMDP], runs: np.ndarray) -> dict[str, Any]:  # arrays and NumPy scalars
     """The arrays of a file of several runs' worlds: ``P`` (n, S, A, S), ``R`` (n, S), ``runs`` (n,)
     and the shared ``start``, ``horizon`` and layout (read one back with ``load_world(path, run=i)``)."""
     first = mdps[0]
-    return {"P": np.stack([m.P for m in mdps]), "R": np.stack([m.R for m in mdps]),
-            "runs": np.asarray(runs, dtype=np.int64), "start": np.int64(first.start),
-            "horizon": np.int64(first.horizon), **_layout_arrays(first)}
+    return {
+        "P": np.stack([m.P for m in mdps]),
+        "R": np.stack([m.R for m in mdps]),
+        "runs": np.asarray(runs, dtype=np.int64),
+        "start": np.int64(first.start),
+        "horizon": np.int64(first.horizon),
+        **_layout_arrays(first),
+    }
 
 
 def save_world(mdp: TabularMDP, path: str | Path, **extra: np.ndarray) -> None:
@@ -359,8 +381,10 @@ def load_world(path: str | Path, run: int | None = None) -> TabularMDP:
     if P.ndim == 4 and "runs" in arrays:  # one world per run (save_worlds)
         runs = [int(r) for r in arrays["runs"]]
         if run is None or run not in runs:
-            raise ValueError(f"`--world` {path} holds one world per run (runs {runs[0]}..{runs[-1]}); pick one with "
-                             f"bbn.world.mdp.load_world(path, run=i) or write it with `python -m bbn world --seed N --run i`")
+            raise ValueError(
+                f"`--world` {path} holds one world per run (runs {runs[0]}..{runs[-1]}); pick one with "
+                f"bbn.world.mdp.load_world(path, run=i) or write it with `python -m bbn world --seed N --run i`"
+            )
         i = runs.index(run)
         P, arrays["R"] = P[i], arrays["R"][i]
     elif run is not None:
@@ -372,8 +396,10 @@ def load_world(path: str | Path, run: int | None = None) -> TabularMDP:
     for name, default in (("start", 0), ("horizon", 30)):
         v = np.asarray(arrays.get(name, default))
         if v.ndim != 0 or v.dtype.kind not in "iu":  # 1.5 would be truncated, an array is not a state
-            raise ValueError(f"`--world` {path}: `{name}` must be an integer scalar; got "
-                             f"{v.tolist() if v.size <= 4 else f'an array of shape {v.shape}'} ({v.dtype})")
+            raise ValueError(
+                f"`--world` {path}: `{name}` must be an integer scalar; got "
+                f"{v.tolist() if v.size <= 4 else f'an array of shape {v.shape}'} ({v.dtype})"
+            )
         scalars[name] = int(v)
     start, horizon = scalars["start"], scalars["horizon"]
     layout = None

@@ -25,8 +25,14 @@ import numpy as np
 from .gridworld import ACTIONS, GridConfig, intended_cell, reachable_cells
 from .mdp import ROW_SUM_TOL, ArrayWorld, GridLayout, TabularMDP, check_rows, check_states
 
-__all__ = ["SlotWorld", "first_occurrence", "grid_successors", "scaled_layout", "make_large_gridworld",
-           "DENSE_MAX_STATES"]
+__all__ = [
+    "SlotWorld",
+    "first_occurrence",
+    "grid_successors",
+    "scaled_layout",
+    "make_large_gridworld",
+    "DENSE_MAX_STATES",
+]
 
 
 #: Largest world `SlotWorld.to_dense` builds by default (P alone is S * A * S * 8 bytes).
@@ -112,8 +118,10 @@ class SlotWorld(ArrayWorld):
         """
         S, A = self.n_states, self.n_actions
         if S > max_states:
-            raise ValueError(f"`max_states`: a dense copy of {S} states needs {S * A * S * 8 / 1e9:.1f} GB; "
-                             f"raise max_states (now {max_states}) to build it anyway")
+            raise ValueError(
+                f"`max_states`: a dense copy of {S} states needs {S * A * S * 8 / 1e9:.1f} GB; "
+                f"raise max_states (now {max_states}) to build it anyway"
+            )
         P = np.zeros((S, A, S))
         s_idx, a_idx = np.arange(S)[:, None], np.arange(A)[None, :]
         for k in range(self.n_slots):  # padding slots add an exact 0.0
