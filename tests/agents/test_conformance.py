@@ -24,15 +24,15 @@ from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.mdp import TabularMDP
 from bbn.world.slots import make_large_gridworld
 
+from ..conftest import random_world as shared_random_world
+
 DENSE = sorted(REGISTRY)
 SLOT = sorted(SLOT_AGENTS)
 R, S, A = 3, 7, 5
 
 
 def random_world(seed: int = 0, n_states: int = S, n_actions: int = A) -> TabularMDP:
-    rng = np.random.default_rng(seed)
-    P = rng.dirichlet(np.full(n_states, 0.3), size=(n_states, n_actions))
-    return TabularMDP(P=P, R=rng.random(n_states), start=0)
+    return shared_random_world(seed, n_states, n_actions)
 
 
 def _run(name, world, **kw):

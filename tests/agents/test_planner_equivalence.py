@@ -25,6 +25,7 @@ from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world.mdp import policy_iteration
 from bbn.world.schedules import SingleChange
 
+from ..conftest import random_transitions
 from . import reference_planners
 
 PLANNING = ("zeta-rmax", "zeta-eb", "rmax", "beb", "epsilon-greedy")
@@ -75,7 +76,7 @@ def test_planner_is_policy_iteration(name, convention):
 def test_first_evaluation_reuses_only_unchanged_systems():
     rng = np.random.default_rng(0)
     R, S, A = 3, 6, 2
-    P = rng.dirichlet(np.ones(S), size=(R, S, A))
+    P = random_transitions(rng, S, A, (R,))
     r = rng.random((R, S, A))
     planner = PolicyIteration(R, S, A)
     pi, Q = planner.plan(P.reshape(-1, S), r, np.zeros((R, S), dtype=np.intp), 0.9)
@@ -167,7 +168,7 @@ def _tied_mdps(seed: int, R: int = 6, S: int = 9, A: int = 4):
     """Random MDPs with exact ties: action 1 duplicates action 0, some pairs are self-loops with
     equal rewards, and a few rewards are equal across a state's actions."""
     rng = np.random.default_rng(seed)
-    P = rng.dirichlet(np.full(S, 0.3), size=(R, S, A))
+    P = random_transitions(rng, S, A, (R,), concentration=0.3)
     r = rng.integers(-1, 2, size=(R, S, A)).astype(float)
     P[:, :, 1], r[:, :, 1] = P[:, :, 0], r[:, :, 0]  # duplicated actions
     loops = rng.random((R, S)) < 0.3

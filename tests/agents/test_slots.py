@@ -16,6 +16,8 @@ from bbn.world.mdp import value_iteration
 from bbn.world.schedules import PeriodicChange
 from bbn.world.slots import SlotWorld, first_occurrence, grid_successors, make_large_gridworld
 
+from ..conftest import random_transitions
+
 QUICK = dict(progress=False, measure=False, keep_agents=True)
 
 
@@ -27,7 +29,7 @@ def world_100():
 def full_world(seed: int, S: int = 5, A: int = 5) -> SlotWorld:
     """A world where every state reaches every state (K = S): slot and dense counts coincide."""
     rng = np.random.default_rng(seed)
-    P = rng.dirichlet(np.full(S, 0.5), size=(S, A))
+    P = random_transitions(rng, S, A, concentration=0.5)
     R = rng.choice([-1.0, 0.0, 1.0], size=S)
     return SlotWorld(succ=np.tile(np.arange(S), (S, 1)), P=P, R=R, horizon=7)
 

@@ -5,7 +5,7 @@ import pytest
 
 from bbn.world.mdp import expected_reward, policy_evaluation, policy_iteration, value_iteration
 
-from ..conftest import random_mdp
+from ..conftest import random_mdp, random_transitions
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -64,7 +64,7 @@ def test_policy_iteration_evaluates_only_unstable_elements_with_the_same_bits():
     """A (2, 3) batch, warm-started from a policy some elements already hold: each element's
     policy and value are bit-identical to the element solved alone (they stop at different times)."""
     rng = np.random.default_rng(7)
-    P = rng.dirichlet(np.ones(6), size=(2, 3, 6, 3))
+    P = random_transitions(rng, 6, 3, (2, 3))
     r = rng.normal(size=(2, 3, 6, 3))
     pi0 = np.zeros((2, 3, 6), dtype=np.intp)
     pi0[0, 0], _ = policy_iteration(r[0, 0], P[0, 0], 0.9)  # this element is stable from the start
