@@ -106,6 +106,12 @@ _L1 = Rule(
 _INTERNAL = Rule(TOLERANT, "internal reward: entropies, logarithms and zeta (transcendental functions)")
 _SOLVE = Rule(TOLERANT, "V*(s0) - V^pi(s0) from linear solves (LAPACK and BLAS kernels chosen by CPU)")
 _TIMING = Rule(REPORTED, "a wall time: depends on the machine and its load")
+_STATISTIC = Rule(
+    TOLERANT,
+    "a difference of per-run means or a Holm-adjusted permutation p-value of the stability study "
+    "(of rewards, exact, and of L1 errors, within tolerance)",
+)
+_DECIDED = Rule(EXACT, "what the stability study decided: the parts' names, studies, indices and verdicts")
 _SCALING = Rule(
     REPORTED,
     "the scaling study is a timing: its times, their fits and the diagnostics measured "
@@ -125,6 +131,10 @@ RULES: tuple[tuple[str, tuple[str, ...], Rule], ...] = (
     ("*", ("cell_wall_time_s", "*wall_time*"), _TIMING),
     ("*.world.npz", ("P",), _WORLD_P),
     ("*.world.npz", ("*",), _WORLD),
+    ("stability/worlds/drawn/*.npz", ("P",), _WORLD_P),
+    ("stability/worlds/drawn/*.npz", ("*",), _WORLD),
+    ("stability/verdicts.npz", ("diff", "p_holm"), _STATISTIC),
+    ("stability/verdicts.npz", ("*",), _DECIDED),
     ("*", ("reward_ext", "cum_reward_*", "metric__cum_reward_*", "metric__reward_after_change"), _REWARD),
     ("*", ("metric__recovery_time",), _COUNT),
     ("*", ("transition_error_l1", "l1_*", "metric__l1_*"), _L1),
