@@ -165,6 +165,20 @@ def test_inject_parameters_goes_after_the_parameters_cell():
         notebooks.inject_parameters(_notebook("x = 1", tagged=None), False, None)
 
 
+def test_a_relative_out_reaches_the_kernel_as_an_absolute_folder(tmp_path, monkeypatch):
+    """The kernel runs in the notebook's folder: a relative `out` (make's `OUT=build/verify`) must
+    not be read against it."""
+    nb_dir = tmp_path / "notebooks"
+    nb_dir.mkdir()
+    nb = _notebook("QUICK = False\nOUT = None", "import pathlib\npathlib.Path(OUT, 'seen.txt').write_text(str(OUT))")
+    nbformat.write(nb, nb_dir / "t.ipynb")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "rel").mkdir()
+    notebooks.execute(nb_dir / "t.ipynb", out="rel")
+    seen = (tmp_path / "rel" / "seen.txt").read_text()
+    assert seen == str((tmp_path / "rel").resolve())
+
+
 def test_stable_drops_timestamps_and_the_injected_cell():
     nb = notebooks.inject_parameters(_notebook("QUICK = False\nOUT = None", "1"), False, None)
     for k, cell in enumerate(c for c in nb.cells if c.cell_type == "code"):

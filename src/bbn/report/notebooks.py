@@ -209,7 +209,9 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
     ----------
     path : the ``.ipynb`` file.
     quick : run the quick preset (``QUICK = True``).
-    out : output folder (data, figures and the executed notebook); None: the project's.
+    out : output folder (data, figures and the executed notebook); None: the project's.  A
+        relative folder is relative to the working directory of this call (the kernel runs in
+        the notebook's folder, so it is given the absolute path).
     timeout : seconds a single cell may run.
 
     Returns
@@ -224,6 +226,7 @@ def execute(path: str | Path, *, quick: bool = False, out: str | Path | None = N
         and the cell.  A notebook written in place is then left as it was.
     """
     path = Path(path)
+    out = None if out is None else Path(out).resolve()  # the kernel's working directory is the notebook's
     source = read_notebook(path)
     try:
         nb = inject_parameters(source, quick, out)
