@@ -264,3 +264,36 @@ def test_a_run_is_reused_after_a_docstring_edit_and_recomputed_after_a_code_edit
     assert "up to date" in run()
     _edit(pkg / "engine" / "experiments.py", "_MODEL_COPIES = 8", "_MODEL_COPIES = 9")
     assert "wrote" in run()
+
+
+# -- the same hash under every supported Python ---------------------------------------------------
+_SAMPLE = '''"""Doc."""
+import numpy as np
+
+
+def f(x: int = 1, *a, **k) -> int:
+    """Doc."""
+    return f"{x!r:>3}" + "a" "b"
+
+
+class C(np.ndarray, metaclass=type):
+    y: int = 2
+'''
+
+#: `normalised_source(_SAMPLE)`, the same text under Python 3.11, 3.12 and 3.13 (`ast.dump` is not:
+#: 3.12 adds ``type_params``, 3.13 omits empty fields), so committed results are current on each.
+_SAMPLE_NORMALISED = (
+    "Module(body=[Import(names=[alias(name='numpy', asname='np')]), FunctionDef(name='f', "
+    "args=arguments(args=[arg(arg='x', annotation=Name(id='int', ctx=Load()))], vararg=arg(arg='a'), "
+    "kwarg=arg(arg='k'), defaults=[Constant(value=1)]), body=[Return(value=BinOp(left=JoinedStr("
+    "values=[FormattedValue(value=Name(id='x', ctx=Load()), conversion=114, format_spec=JoinedStr("
+    "values=[Constant(value='>3')]))]), op=Add(), right=Constant(value='ab')))], returns=Name(id='int', "
+    "ctx=Load())), ClassDef(name='C', bases=[Attribute(value=Name(id='np', ctx=Load()), attr='ndarray', "
+    "ctx=Load())], keywords=[keyword(arg='metaclass', value=Name(id='type', ctx=Load()))], "
+    "body=[AnnAssign(target=Name(id='y', ctx=Store()), annotation=Name(id='int', ctx=Load()), "
+    "value=Constant(value=2), simple=1)])])"
+)
+
+
+def test_the_normalised_source_is_the_same_under_every_python():
+    assert io.normalised_source(_SAMPLE) == _SAMPLE_NORMALISED

@@ -25,9 +25,13 @@ PACKAGE = "bbn"
 
 
 def normalised_source(text: str) -> str:
-    """`text`, a module's source, as what can change what it computes: its syntax tree (``ast.dump``,
-    without positions) with every statement that is a bare string removed (docstrings of the
-    module, classes, functions and attributes).  Comments and layout are gone with parsing.
+    """`text`, a module's source, as what can change what it computes: its syntax tree (without
+    positions) with every statement that is a bare string removed (docstrings of the module,
+    classes, functions and attributes).  Comments and layout are gone with parsing.
+
+    The tree is written by `_stable_dump`, not ``ast.dump``, whose text depends on the Python
+    version (3.12 adds fields such as ``type_params``, 3.13 omits empty ones): the same source
+    hashes the same under Python 3.11, 3.12 and 3.13 (``tests/test_engine_hash.py`` pins it).
 
     >>> normalised_source("'Doc.'\\nX = 1  # why\\n") == normalised_source("X = (\\n    1)\\n")
     True
@@ -40,7 +44,22 @@ def normalised_source(text: str) -> str:
             block = getattr(node, name, None)
             if isinstance(block, list):
                 setattr(node, name, [s for s in block if not _is_bare_string(s)])
-    return ast.dump(tree, annotate_fields=False)
+    return _stable_dump(tree)
+
+
+def _stable_dump(node: object) -> str:
+    """A syntax tree as text, the same under every supported Python: each node as its type and its
+    named fields, leaving out the fields that are None or empty (the ones versions add or drop)."""
+    if isinstance(node, ast.AST):
+        fields = [
+            f"{name}={_stable_dump(value)}"
+            for name, value in ast.iter_fields(node)
+            if value is not None and value != []
+        ]
+        return f"{type(node).__name__}({', '.join(fields)})"
+    if isinstance(node, list):
+        return "[" + ", ".join(_stable_dump(v) for v in node) + "]"
+    return repr(node)
 
 
 def _is_bare_string(stmt: ast.stmt) -> bool:
