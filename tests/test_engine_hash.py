@@ -78,7 +78,7 @@ def test_a_docstring_or_comment_edit_reuses_the_cache(pkg, module, old, new):
     [
         ("engine/experiments.py", "_MODEL_COPIES = 8", "_MODEL_COPIES = 9"),  # a constant of an engine module
         ("engine/runner.py", '"env": 1,', '"env": 5,'),
-        ("agents/compiled.py", "EPS = 2.0**-52", "EPS = 2.0**-51"),  # the compiled planner of the baselines
+        ("world/compiled.py", "EPS = 2.0**-52", "EPS = 2.0**-51"),  # the compiled planner of the baselines
         ("world/mdp.py", "\n\ndef ", "\n\nEXTRA = 1\n\n\ndef "),
         ("io/files.py", "\n\ndef ", "\n\nEXTRA = 1\n\n\ndef "),
     ],

@@ -37,8 +37,8 @@ LAZY = {
     ("bbn.io.resources", "scipy"): "only the environment record needs scipy's version; io loads at CLI start",
     ("bbn.engine.runner", "tqdm.auto"): "progress bars only when asked for, in a try (the run loop runs without)",
     ("bbn.agents.slots", "scipy.sparse"): "only the slot zeta-R-Max planner needs sparse matrices",
-    ("bbn.agents.planners", "bbn.agents.compiled"): "numba and the compiled kernels load (about 1 s) only when a "
-    "planner is built; a missing or broken numba is then one ImportError naming the fix",
+    ("bbn.world.kernels", "bbn.world.compiled"): "numba and the compiled kernels load (about 1 s) only when a "
+    "planner is built or a stack is multiplied; a missing or broken numba is then one ImportError naming the fix",
     ("bbn.report.figures", "matplotlib.pyplot"): "pyplot chooses a backend at import; only one figure uses it",
     ("bbn.report.notebooks", "nbformat"): "notebooks import this module for paths: no Jupyter at kernel start",
     ("bbn.report.notebooks", "jupyter_client"): "as nbformat: Jupyter loads only to execute notebooks",

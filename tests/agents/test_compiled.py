@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import bbn
-import bbn.agents
 import bbn.agents.planners as planners
+import bbn.world
+from bbn.world import kernels
 
 
 def test_cache_is_outside_the_installed_package():
@@ -25,9 +26,9 @@ def test_cache_is_outside_the_installed_package():
 
 def test_missing_numba_is_one_line_naming_the_fix(monkeypatch):
     monkeypatch.setitem(sys.modules, "numba", None)  # what `import numba` does when it is not installed
-    monkeypatch.delitem(sys.modules, "bbn.agents.compiled")
-    monkeypatch.delattr(bbn.agents, "compiled")
-    monkeypatch.setattr(planners, "_COMPILED", None)
+    monkeypatch.delitem(sys.modules, "bbn.world.compiled")
+    monkeypatch.delattr(bbn.world, "compiled")
+    monkeypatch.setattr(kernels, "_COMPILED", None)
     with pytest.raises(ImportError, match="numba.*make venv") as info:
         planners.PolicyIteration(2, 3, 2)
     assert "\n" not in str(info.value) and info.value.__cause__ is None
@@ -44,3 +45,15 @@ def test_lu_solve_solves(seed):
     assert planners.kernels().lu_solve(M.copy(), x)
     np.testing.assert_allclose(x, np.linalg.solve(M, b), rtol=1e-12, atol=1e-13)
     assert not planners.kernels().lu_solve(np.zeros((n, n)), b.copy())  # singular
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_lu_inverse_inverts(seed):
+    rng = np.random.default_rng(seed)
+    n = 25
+    M = np.eye(n) - 0.95 * rng.dirichlet(np.ones(n), size=n)
+    M[[0, 3]] = M[[3, 0]]  # pivoting needed
+    inv = np.empty((n, n))
+    assert planners.kernels().lu_inverse(M.copy(), inv, np.empty(n, dtype=np.int64))
+    np.testing.assert_allclose(inv, np.linalg.inv(M), rtol=1e-12, atol=1e-13)
+    assert not planners.kernels().lu_inverse(np.zeros((n, n)), inv, np.empty(n, dtype=np.int64))  # singular

@@ -73,25 +73,52 @@ def test_planner_is_policy_iteration(name, convention):
     assert seen["steps"] == 300 and seen["switches"] > 0  # the policies did change along the way
 
 
-def test_first_evaluation_reuses_only_unchanged_systems():
+def test_unchanged_systems_are_reused_and_changed_rows_are_rank_one_updates():
     rng = np.random.default_rng(0)
     R, S, A = 3, 6, 2
     P = random_transitions(rng, S, A, (R,))
     r = rng.random((R, S, A))
     planner = PolicyIteration(R, S, A)
     pi, Q = planner.plan(P.reshape(-1, S), r, np.zeros((R, S), dtype=np.intp), 0.9)
-    solves = planner.solves
-    pi2, Q2 = planner.plan(P.reshape(-1, S), r, pi, 0.9)  # nothing changed: no solve at all
-    assert planner.solves == solves and np.array_equal(pi2, pi) and Q2.tobytes() == Q.tobytes()
-    r[1, 0, pi[1, 0]] += 0.5  # one reward on run 1's policy: only run 1 is solved again, once per evaluation
-    evaluations = planner.evaluations
-    planner.plan(P.reshape(-1, S), r, pi, 0.9)
-    assert planner.solves - solves == planner.evaluations - evaluations >= 1
-    fresh = PolicyIteration(R, S, A)
-    assert all(
-        np.array_equal(a, b)
-        for a, b in zip(planner.plan(P.reshape(-1, S), r, pi, 0.9), fresh.plan(P.reshape(-1, S), r, pi, 0.9))
-    )
+    solves, updates = planner.solves, planner.updates
+    pi2, Q2 = planner.plan(P.reshape(-1, S), r, pi, 0.9)  # nothing changed: no solve, no update
+    assert (planner.solves, planner.updates) == (solves, updates)
+    assert np.array_equal(pi2, pi) and Q2.tobytes() == Q.tobytes()
+    r[1, 0, pi[1, 0]] += 0.5  # one reward on run 1's policy: its inverse serves as it is
+    pi3, Q3 = planner.plan(P.reshape(-1, S), r, pi, 0.9)
+    assert planner.solves == solves
+    assert Q3[[0, 2]].tobytes() == Q[[0, 2]].tobytes() and not np.array_equal(Q3[1], Q[1])
+    row = rng.dirichlet(np.ones(S))
+    P[2, 3, pi3[2, 3]] = row  # one row of run 2's policy: a rank-one update, no new solve
+    before = planner.updates
+    pi4, Q4 = planner.plan(P.reshape(-1, S), r, pi3, 0.9)
+    assert planner.solves == solves and planner.updates > before
+    fresh = PolicyIteration(R, S, A)  # a fresh inverse makes the same decisions, to the last bits
+    pi_f, Q_f = fresh.plan(P.reshape(-1, S), r, pi3, 0.9)
+    assert np.array_equal(pi4, pi_f)
+    np.testing.assert_allclose(Q4, Q_f, rtol=1e-13, atol=0)
+
+
+def test_rank_one_updates_stay_within_rounding_of_a_fresh_solve():
+    """Hundreds of one-row changes and policy switches on 25-state systems: the updated inverse is
+    renewed after `SM_REFRESH` updates, and every value stays within a relative 1e-11 of a fresh solve
+    (the tie rule's tolerance is 1e-9)."""
+    rng = np.random.default_rng(3)
+    R, S, A, gamma = 4, 25, 4, 0.95
+    P = random_transitions(rng, S, A, (R,))
+    r = rng.random((R, S, A))
+    planner, pi = PolicyIteration(R, S, A), np.zeros((R, S), dtype=np.intp)
+    for step in range(400):
+        for i in range(R):  # each run: one pair's row and reward change, as after a step
+            s, a = rng.integers(S), rng.integers(A)
+            P[i, s, a] = rng.dirichlet(np.full(S, 0.3))
+            r[i, s, a] = rng.random()
+        pi, Q = planner.plan(P.reshape(-1, S), r, pi, gamma)
+        pi_ref, V_ref = policy_iteration(r, P, gamma, policy0=pi)
+        assert np.array_equal(pi, pi_ref)
+        Q_ref = r + gamma * np.einsum("rsat,rt->rsa", P, V_ref)
+        assert np.abs(Q - Q_ref).max() <= 1e-11 * np.abs(Q_ref).max()
+    assert planner.updates > 10 * planner.solves  # mostly updates, some fresh inverses
 
 
 def test_gamma_per_run_equals_each_run_alone():

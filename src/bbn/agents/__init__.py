@@ -170,9 +170,9 @@ def convention_overrides(profile: str, name: str) -> dict[str, Any]:
 ENTRY_POINT_GROUP = "bbn.agents"
 
 
-#: Modules of this package that register nothing and are imported only when used: the planners'
-#: compiled kernels (`bbn.agents.planners` imports them on first use; numba takes a second to load).
-NOT_DISCOVERED = ("compiled",)
+#: Modules of this package that register nothing and are imported only when used (none at present;
+#: the compiled kernels live in `bbn.world.compiled`, loaded on first use by `bbn.world.kernels.compiled`).
+NOT_DISCOVERED: tuple[str, ...] = ()
 
 
 def discover() -> list[str]:

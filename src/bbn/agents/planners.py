@@ -5,7 +5,7 @@ incremental between calls: a run's first evaluation reuses the value of its prev
 the evaluated system ``(P_pi, r_pi, gamma)`` is bit-for-bit unchanged (a step changes one pair of
 each run; when it is off the policy, or its row and reward did not change, the linear solve would
 repeat identical inputs).  `value_iteration` is warm-started value iteration.  Both run in the
-compiled kernels of `bbn.agents.compiled`, one run after the other; they make the decisions of
+compiled kernels of `bbn.world.compiled`, one run after the other; they make the decisions of
 `bbn.world.mdp.policy_iteration` (the same tie rule, `bbn.world.ties`, with the same tolerance
 formulas), and their values agree with numpy's linear algebra to the last few bits.
 
@@ -14,45 +14,20 @@ formulas), and their values agree with numpy's linear algebra to the last few bi
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
+from ..world import kernels as _kernels
 from ..world.ties import TIE_TOL
 
-__all__ = ["ULP_NOISE", "PolicyIteration", "value_iteration", "kernels", "compile_seconds"]
+__all__ = ["ULP_NOISE", "PolicyIteration", "policy_evaluation", "value_iteration", "kernels", "compile_seconds"]
 
 #: Integers k in {-2..2} of the rounding test (empty in use): the compiled kernels multiply every
-#: solve output and every ``P @ V`` product by ``1 + k * 2**-52``, k taken in turn (`bbn.agents.compiled`).
+#: solve output and every ``P @ V`` product by ``1 + k * 2**-52``, k taken in turn (`bbn.world.compiled`).
 ULP_NOISE = np.zeros(0, dtype=np.int64)
 
-_FIX = "install the pinned environment: `make venv`, or `pip install -r environment.txt`"
-_COMPILED = None
-_COMPILE_S: float | None = None
-
-
-def kernels():
-    """The module of compiled kernels, `bbn.agents.compiled`, imported (so compiled, or read from
-    numba's cache) on first use; a missing or broken numba raises one ImportError naming the fix."""
-    global _COMPILED, _COMPILE_S
-    if _COMPILED is None:
-        t0 = time.perf_counter()
-        try:
-            from . import compiled
-        except (ImportError, OSError) as exc:  # numba missing, or llvmlite's library does not load
-            raise ImportError(f"the planners need numba ({type(exc).__name__}: {exc}); {_FIX}") from None
-        except Exception as exc:  # a broken compiler: one line, not a compiler trace
-            if type(exc).__name__ == "TypingError":  # a bug of the kernels, not of the installation
-                raise
-            first = (str(exc).strip().splitlines() or [""])[0]
-            raise ImportError(f"numba could not compile the planners ({type(exc).__name__}: {first}); {_FIX}") from None
-        _COMPILED, _COMPILE_S = compiled, time.perf_counter() - t0
-    return _COMPILED
-
-
-def compile_seconds() -> float | None:
-    """Seconds the first `kernels` call took (compiling, or loading from the cache); None before."""
-    return _COMPILE_S
+#: The compiled kernels (`bbn.world.compiled`), loaded on first use; `compile_seconds` is how long that took.
+kernels = _kernels.compiled
+compile_seconds = _kernels.compile_seconds
 
 
 #: Evaluations after which a run's policy iteration is declared stuck (as `bbn.world.mdp.policy_iteration`).
@@ -98,7 +73,9 @@ class PolicyIteration:
         self._cV = np.zeros((R, S))
         self._cg = np.zeros(R)
         self._valid = np.zeros(R, dtype=bool)
-        self._stats = np.zeros(2, dtype=np.int64)  # evaluations, solves
+        self._cInv = np.zeros((R, S, S))  # the inverse of I - gamma P_pi of the cached system
+        self._cn = np.zeros(R, dtype=np.int64)  # rank-one updates made to it since it was computed afresh
+        self._stats = np.zeros(3, dtype=np.int64)  # evaluations, solves, rank-one updates
 
     @property
     def evaluations(self) -> int:
@@ -106,7 +83,13 @@ class PolicyIteration:
 
     @property
     def solves(self) -> int:
+        """Inverses computed afresh (LU with partial pivoting)."""
         return int(self._stats[1])
+
+    @property
+    def updates(self) -> int:
+        """Rank-one (Sherman-Morrison) updates of an inverse."""
+        return int(self._stats[2])
 
     def plan(
         self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray, tie_tol: float = TIE_TOL
@@ -130,10 +113,13 @@ class PolicyIteration:
             float(tie_tol),
             Q,
             self._cP,
+            self._cP.view(np.float64),
             self._cr,
             self._cV,
             self._cg,
             self._valid,
+            self._cInv,
+            self._cn,
             noise,
             pos,
             MAX_ITER,
@@ -144,6 +130,27 @@ class PolicyIteration:
         if status == kernels().NO_CONVERGENCE:
             raise RuntimeError(f"policy iteration did not stabilise in {MAX_ITER} evaluations")
         return pi.astype(np.intp, copy=False), Q
+
+
+def policy_evaluation(P: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray) -> np.ndarray:
+    """V (R, S): the exact value of each run's deterministic `policy` (R, S) on ``P (R, S, A, S)``,
+    ``r (R, S, A)``: ``(I - gamma P_pi) V = r_pi`` solved by LU with partial pivoting (the compiled
+    twin of `bbn.world.mdp.policy_evaluation`; values agree to the last few bits)."""
+    R, S, A = r.shape
+    V = np.empty((R, S))
+    noise, pos = _noise()
+    status = kernels().policy_evaluation(
+        _f64(P).reshape(R, S * A, S),
+        _f64(r),
+        np.ascontiguousarray(policy, dtype=np.int64),
+        _per_run(gamma, R),
+        V,
+        noise,
+        pos,
+    )
+    if status == kernels().SINGULAR:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return V
 
 
 def value_iteration(

@@ -21,9 +21,11 @@ from typing import Any, Sequence, cast, overload
 import numpy as np
 
 from ..agents import Agent, AgentConfig
+from ..agents.planners import PolicyIteration
+from ..agents.planners import policy_evaluation as compiled_policy_evaluation
 from ..agents.slots import check_slot_run, make_world_agent
 from ..world.gridworld import GridConfig, make_gridworld
-from ..world.mdp import TabularMDP, expected_reward, policy_evaluation, policy_iteration
+from ..world.mdp import TabularMDP, expected_reward
 from ..world.schedules import Schedule, Stationary
 from ..world.slots import SlotWorld
 from .config import ExperimentConfig
@@ -380,7 +382,10 @@ class _Measures(_NoMeasures):
         self.plan, self.agent, self.truth, self.l1, self.pve = plan, agent, truth, l1, pve
         R, S, A = plan.n_runs, plan.n_states, plan.n_actions
         self._P_f = truth.P.reshape(R * S * A, S)  # a view: follows the schedule's changes
-        self._pi_eval: np.ndarray | None = None
+        # the compiled planner (`bbn.agents.planners`: the decisions of `bbn.world.mdp.policy_iteration`,
+        # same tie rule and tolerance) of the true worlds (V*) and of the learned models (pi)
+        self._v_planner, self._pi_planner = PolicyIteration(R, S, A), PolicyIteration(R, S, A)
+        self._pi_eval = np.zeros((R, S), dtype=np.intp)
         self._e = 0  # the next evaluation
         self.refresh()
 
@@ -388,7 +393,9 @@ class _Measures(_NoMeasures):
         """V* and the per-pair L1 errors of the current true worlds (at the start and after a change)."""
         P, gamma = self.truth.P, self.plan.eval_gamma
         self.r_sa = expected_reward(P, self.plan.state_rewards)
-        _, v_star = policy_iteration(self.r_sa, P, gamma)  # exact V* of the current world
+        R, S, A = self.plan.n_runs, self.plan.n_states, self.plan.n_actions
+        pi_star, _ = self._v_planner.plan(P.reshape(R * S * A, S), self.r_sa, np.zeros((R, S), dtype=np.intp), gamma)
+        v_star = compiled_policy_evaluation(P, self.r_sa, pi_star, gamma)  # exact V* of the current world
         self.v_star0 = v_star[:, self.plan.start]
         p_hat, _ = cast(tuple[np.ndarray, np.ndarray], self.agent.learned_model())  # not None: `_run_agent` checked
         self.err = np.abs(p_hat - P).sum(axis=-1)  # (R, S, A) L1 error of each pair
@@ -407,8 +414,10 @@ class _Measures(_NoMeasures):
         if self._e < len(plan.eval_steps) and t + 1 == plan.eval_steps[self._e]:
             p_hat, r_hat = cast(tuple[np.ndarray, np.ndarray], agent.learned_model())
             P, gamma = self.truth.P, plan.eval_gamma
-            self._pi_eval, _ = policy_iteration(r_hat, p_hat, gamma, policy0=self._pi_eval)  # learned MDP
-            v_pi = policy_evaluation(self.r_sa, P, self._pi_eval, gamma)  # ... evaluated in the true one
+            self._pi_eval, _ = self._pi_planner.plan(p_hat.reshape(self._P_f.shape), r_hat, self._pi_eval, gamma)
+            v_pi = compiled_policy_evaluation(
+                P, self.r_sa, self._pi_eval, gamma
+            )  # pi of the learned MDP, in the true one
             self.pve[:, self._e] = self.v_star0 - v_pi[:, plan.start]
             self._e += 1
 

@@ -8,16 +8,53 @@ the tie rule of `bbn.world.ties`), and the test that proves it (``tests/test_ulp
 the output of each kernel listed in `KERNELS` by a few ulps and checks that every trajectory is
 unchanged.  Call them as ``kernels.solve(...)`` (an attribute of this module), not by a name
 imported from it, so that the test's perturbation reaches every caller.
+
+The planners' kernels are compiled (`bbn.world.compiled`, numba): `compiled` loads them (compiling
+them, or reading numba's cache) on first use, and turns a missing or broken numba into one ImportError.
+A compiled stacked product was measured and not kept: on the agents' stacks of 25-column matrices
+it was no faster than numpy's (1.01 ms against 0.99 ms for 700 runs x 100 rows) and slower for 20
+runs (the call's overhead).
 """
 
 from __future__ import annotations
 
 import math
+import time
+from types import ModuleType
 from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["KERNELS", "solve", "matvec"]
+__all__ = ["KERNELS", "solve", "matvec", "compiled", "compile_seconds"]
+
+_FIX = "install the pinned environment: `make venv`, or `pip install -r environment.txt`"
+_COMPILED: ModuleType | None = None
+_COMPILE_S: float | None = None
+
+
+def compiled() -> ModuleType:
+    """The module of compiled kernels, `bbn.world.compiled`, imported (so compiled, or read from
+    numba's cache) on first use; a missing or broken numba raises one ImportError naming the fix."""
+    global _COMPILED, _COMPILE_S
+    if _COMPILED is None:
+        t0 = time.perf_counter()
+        try:
+            from . import compiled as module
+        except (ImportError, OSError) as exc:  # numba missing, or llvmlite's library does not load
+            raise ImportError(f"the compiled kernels need numba ({type(exc).__name__}: {exc}); {_FIX}") from None
+        except Exception as exc:  # a broken compiler: one line, not a compiler trace
+            if type(exc).__name__ == "TypingError":  # a bug of the kernels, not of the installation
+                raise
+            first = (str(exc).strip().splitlines() or [""])[0]
+            raise ImportError(f"numba could not compile the kernels ({type(exc).__name__}: {first}); {_FIX}") from None
+        _COMPILED, _COMPILE_S = module, time.perf_counter() - t0
+    return _COMPILED
+
+
+def compile_seconds() -> float | None:
+    """Seconds the first `compiled` call took (compiling, or loading from the cache); None before."""
+    return _COMPILE_S
+
 
 # The gufunc behind np.linalg.solve, called without its per-call checks (the same LAPACK routine,
 # the same numbers; about 2x faster on the planners' stacks of 25x25 systems).  numpy has no public

@@ -1,0 +1,368 @@
+"""Compiled kernels: the planners' policy iteration, policy evaluation and value iteration
+(`bbn.agents.planners`), one run after the other inside one compiled call.
+
+The planning agents re-plan after every step on 25-state models; in numpy each evaluation was a
+dozen array calls whose overhead outweighed the arithmetic.  Here each run is planned by plain
+loops compiled by numba (no ``fastmath``: every sum is done in the order written, no FMA
+contraction, so the results are the textbook formulas rounded step by step; they differ from
+LAPACK's and BLAS's in the last bits only, which the tie rule of `bbn.world.ties` makes harmless).
+The numpy implementation is kept only as the tested reference (``tests/agents/reference_planners.py``):
+without numba the planners do not run, they raise one `ImportError` naming the fix.
+
+Compiled code is cached (``cache=True``) in ``NUMBA_CACHE_DIR``, which this module sets, when it
+is unset, before numba is imported: ``build/numba`` of the source checkout, else
+``$XDG_CACHE_HOME/bbn/numba`` (``~/.cache/bbn/numba``), never inside the installed package.
+
+Rounding test hook: the kernels take an int64 array `noise` (empty in use); integers k in
+{-2..2} there multiply every linear-solve output and every ``P @ V`` product by ``1 + k * 2**-52``
+(k taken in turn, cyclically), as ``tests/test_ulp.py`` does to the numpy kernels of
+`bbn.world.kernels` (the planners pass `bbn.agents.planners.ULP_NOISE`).
+
+Importing this module compiles the kernels, or loads them from the cache: `bbn.world.kernels.compiled`
+imports it on first use and turns a missing or broken numba into one `ImportError`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "OK",
+    "SINGULAR",
+    "NO_CONVERGENCE",
+    "cache_dir",
+    "lu_inverse",
+    "lu_solve",
+    "policy_evaluation",
+    "policy_iteration",
+    "value_iteration",
+]
+
+# status codes of the kernels
+OK, SINGULAR, NO_CONVERGENCE = 0, 1, 2
+
+
+def cache_dir() -> Path:
+    """Where numba caches the compiled kernels: ``build/numba`` of the source checkout holding this
+    module, else the user's cache folder (``$XDG_CACHE_HOME/bbn/numba``)."""
+    repo = Path(__file__).resolve().parents[3]
+    if (repo / "pyproject.toml").is_file() and (repo / "src" / "bbn").is_dir():
+        return repo / "build" / "numba"
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "bbn" / "numba"
+
+
+os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))  # read by numba when it is first imported
+
+import numba  # noqa: E402
+
+# Eager signatures: C-contiguous float64 / int64 arrays, compiled once (or read from the cache);
+# no other types are compiled later.
+f1, f2, f3 = numba.float64[::1], numba.float64[:, ::1], numba.float64[:, :, ::1]
+i1, i2, i3 = numba.int64[::1], numba.int64[:, ::1], numba.int64[:, :, ::1]
+b1 = numba.boolean[::1]
+EPS = 2.0**-52
+
+
+def _jit(signature, **kw):
+    return numba.njit(signature, cache=True, nogil=True, fastmath=False, error_model="numpy", **kw)
+
+
+@_jit(numba.float64(numba.float64, i1, i1), inline="always")
+def _noisy(x, noise, pos):
+    """x times 1 + k eps, k the next integer of `noise`; x itself when empty."""
+    n = noise.size
+    if n == 0 or not np.isfinite(x):
+        return x
+    k = noise[pos[0] % n]
+    pos[0] += 1
+    return x * (1.0 + k * EPS)
+
+
+@_jit(numba.boolean(f2, f1))
+def lu_solve(M, x):
+    """Solve ``M x = b`` in place (`x` holds b): LU with partial pivoting (the first row of the
+    largest |pivot|, as LAPACK's idamax), rows swapped in M and x as they are found; False
+    when singular."""
+    n = M.shape[0]
+    for k in range(n):
+        p, big = k, abs(M[k, k])
+        for i in range(k + 1, n):
+            if abs(M[i, k]) > big:
+                p, big = i, abs(M[i, k])
+        if not big > 0.0:  # zero or NaN pivot
+            return False
+        if p != k:
+            for j in range(n):
+                M[k, j], M[p, j] = M[p, j], M[k, j]
+            x[k], x[p] = x[p], x[k]
+        piv = M[k, k]
+        for i in range(k + 1, n):
+            f = M[i, k] / piv
+            M[i, k] = f
+            for j in range(k + 1, n):
+                M[i, j] -= f * M[k, j]
+            x[i] -= f * x[k]
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for j in range(i + 1, n):
+            acc -= M[i, j] * x[j]
+        x[i] = acc / M[i, i]
+    return True
+
+
+@_jit(numba.float64(f2, numba.int64, f1), inline="always")
+def _dot(P, row, V):
+    """``P[row] @ V`` with four partial sums (so that it is not latency-bound)."""
+    n = V.size
+    a0 = a1 = a2 = a3 = 0.0
+    j = 0
+    while j + 4 <= n:
+        a0 += P[row, j] * V[j]
+        a1 += P[row, j + 1] * V[j + 1]
+        a2 += P[row, j + 2] * V[j + 2]
+        a3 += P[row, j + 3] * V[j + 3]
+        j += 4
+    while j < n:
+        a0 += P[row, j] * V[j]
+        j += 1
+    return (a0 + a1) + (a2 + a3)
+
+
+#: Rank-one updates of a run's inverse: at most `SM_ROWS` changed rows per evaluation, and a fresh
+#: inverse after `SM_REFRESH` updates (each update adds a rounding error of the order of the
+#: system's condition number, at most (1 + gamma) / (1 - gamma), times 2**-52; see `policy_iteration`).
+SM_ROWS, SM_REFRESH = 8, 32
+#: A rank-one update whose denominator is below this is not made: the inverse is computed afresh.
+SM_MIN_DENOMINATOR = 1e-8
+
+
+@_jit(numba.boolean(f2, f2, i1))
+def lu_inverse(M, inv, perm):
+    """``inv = M^-1`` by LU with partial pivoting (as `lu_solve`; `M` is overwritten by the factors,
+    `perm` (n,) is scratch), then one forward and back substitution per unit vector; False when
+    singular."""
+    n = M.shape[0]
+    for k in range(n):
+        perm[k] = k
+    for k in range(n):
+        p, big = k, abs(M[k, k])
+        for i in range(k + 1, n):
+            if abs(M[i, k]) > big:
+                p, big = i, abs(M[i, k])
+        if not big > 0.0:  # zero or NaN pivot
+            return False
+        if p != k:
+            for j in range(n):
+                M[k, j], M[p, j] = M[p, j], M[k, j]
+            perm[k], perm[p] = perm[p], perm[k]
+        piv = M[k, k]
+        for i in range(k + 1, n):
+            f = M[i, k] / piv
+            M[i, k] = f
+            for j in range(k + 1, n):
+                M[i, j] -= f * M[k, j]
+    for c in range(n):  # column c of the inverse: solve L U x = (row-permuted) e_c
+        for i in range(n):
+            acc = 1.0 if perm[i] == c else 0.0
+            for j in range(i):
+                acc -= M[i, j] * inv[j, c]
+            inv[i, c] = acc
+        for i in range(n - 1, -1, -1):
+            acc = inv[i, c]
+            for j in range(i + 1, n):
+                acc -= M[i, j] * inv[j, c]
+            inv[i, c] = acc / M[i, i]
+    return True
+
+
+@_jit(numba.int64(f3, i3, f3, i3, i2, f1, numba.float64, f3, i3, f3, i2, f2, f1, b1, f3, i1, i1, i1, numba.int64, i1))
+def policy_iteration(
+    P, P_bits, r, r_bits, pi, gamma, tie_tol, Q, cP, cPf, cr, cV, cg, valid, cInv, cn, noise, pos, max_iter, stats
+):
+    """Howard's policy iteration of every run, warm-started from `pi` (updated in place), Q out.
+
+    ``P (R, S*A, S)``, ``r (R, S, A)``; `P_bits`, `r_bits` are their int64 views.  Each run keeps its
+    last evaluated system: ``cP (R, S, S)`` (bits of its P_pi rows; `cPf` is the same memory as
+    float64), ``cr (R, S)`` (bits of r_pi), ``cV (R, S)`` (its value), ``cg (R,)`` (its gamma),
+    ``valid (R,)``, and ``cInv (R, S, S)``, the inverse of ``I - gamma P_pi``, with ``cn (R,)`` the
+    rank-one updates made to it since it was computed afresh.
+
+    An evaluation compares the run's system with the cached one, row by row:
+
+    * nothing changed: the cached value is the value;
+    * at most `SM_ROWS` rows of ``P_pi`` changed (a step changes one pair; a policy switch one row
+      per state) and at most `SM_REFRESH` updates were made: each changed row is a rank-one change
+      ``e_s d^T`` of the system, and the inverse is updated by the Sherman-Morrison formula
+      ``M^-1 - (M^-1 e_s)(d^T M^-1) / (1 + d^T M^-1 e_s)`` (O(S^2) instead of a new O(S^3) solve);
+    * otherwise (or a denominator below `SM_MIN_DENOMINATOR`) the inverse is computed afresh by LU
+      with partial pivoting;
+
+    and the value is ``V = M^-1 r_pi``.  ``stats`` += (batched evaluations = the most of any run,
+    solves (fresh inverses), rank-one updates)."""
+    R, S, A = r.shape
+    M = np.empty((S, S))
+    perm = np.empty(S, dtype=np.int64)
+    V = np.empty(S)
+    x = np.empty(S)
+    d = np.empty(S)
+    w = np.empty(S)
+    u = np.empty(S)
+    diff = np.empty(S, dtype=np.int64)
+    tol_imp = max(tie_tol, 1e-12)
+    most = 0
+    for i in range(R):
+        g = gamma[i]
+        Pi, ri, Qi, Inv = P[i], r[i], Q[i], cInv[i]
+        n_eval = 0
+        while True:
+            n_eval += 1
+            # which rows of the evaluated system differ from the cached one
+            known = valid[i] and cg[i] == g
+            nd = 0
+            r_same = known
+            if known:
+                for s in range(S):
+                    row = s * A + pi[i, s]
+                    if r_bits[i, s, pi[i, s]] != cr[i, s]:
+                        r_same = False
+                    for t in range(S):
+                        if P_bits[i, row, t] != cP[i, s, t]:
+                            diff[nd] = s
+                            nd += 1
+                            break
+            if known and nd == 0 and r_same:
+                for s in range(S):
+                    V[s] = cV[i, s]
+            else:
+                fresh = not known or nd > SM_ROWS or cn[i] + nd > SM_REFRESH
+                if not fresh:
+                    for j in range(nd):  # Sherman-Morrison, one changed row after the other
+                        s = diff[j]
+                        row = s * A + pi[i, s]
+                        for t in range(S):  # d = (new row - old row) of I - g P_pi
+                            d[t] = -g * (Pi[row, t] - cPf[i, s, t])
+                        for c in range(S):  # w = d^T M^-1
+                            acc = 0.0
+                            for t in range(S):
+                                acc += d[t] * Inv[t, c]
+                            w[c] = acc
+                        den = 1.0 + w[s]
+                        if not abs(den) >= SM_MIN_DENOMINATOR:
+                            fresh = True
+                            break
+                        for t in range(S):
+                            u[t] = Inv[t, s] / den
+                        for t in range(S):
+                            ut = u[t]
+                            for c in range(S):
+                                Inv[t, c] -= ut * w[c]
+                        for t in range(S):
+                            cP[i, s, t] = P_bits[i, row, t]
+                        cn[i] += 1
+                        stats[2] += 1
+                if fresh:
+                    for s in range(S):
+                        row = s * A + pi[i, s]
+                        for t in range(S):
+                            M[s, t] = (1.0 if s == t else 0.0) - Pi[row, t] * g  # I - g P_pi
+                            cP[i, s, t] = P_bits[i, row, t]
+                    if not lu_inverse(M, Inv, perm):
+                        valid[i] = False
+                        return SINGULAR
+                    cn[i] = 0
+                    stats[1] += 1
+                for s in range(S):
+                    x[s] = ri[s, pi[i, s]]
+                    cr[i, s] = r_bits[i, s, pi[i, s]]
+                for s in range(S):  # V = M^-1 r_pi
+                    acc = 0.0
+                    for t in range(S):
+                        acc += Inv[s, t] * x[t]
+                    V[s] = _noisy(acc, noise, pos)
+                    cV[i, s] = V[s]
+                cg[i] = g
+                valid[i] = True
+            for s in range(S):
+                for a in range(A):
+                    Qi[s, a] = ri[s, a] + g * _noisy(_dot(Pi, s * A + a, V), noise, pos)
+            switched = False
+            for s in range(S):  # improvement: keep pi(s) unless the best is better by more than the tolerance
+                q_pi = Qi[s, pi[i, s]]
+                best = Qi[s, 0]
+                for a in range(1, A):
+                    if Qi[s, a] > best:
+                        best = Qi[s, a]
+                if best > q_pi + tol_imp * (1.0 + abs(q_pi)):
+                    cut = best - tie_tol * (1.0 + abs(best))
+                    for a in range(A):  # the lowest index tied with the best (bbn.world.ties.argmax_first)
+                        if Qi[s, a] == best or (tie_tol != 0.0 and Qi[s, a] >= cut):
+                            pi[i, s] = a
+                            break
+                    switched = True
+            if not switched:
+                break
+            if n_eval >= max_iter:
+                return NO_CONVERGENCE
+        most = max(most, n_eval)
+    stats[0] += most
+    return OK
+
+
+@_jit(numba.int64(f3, f3, i2, f1, f2, i1, i1))
+def policy_evaluation(P, r, pi, gamma, V_out, noise, pos):
+    """The exact value of each run's policy `pi` (R, S): solve ``(I - gamma P_pi) V = r_pi`` into
+    `V_out` (R, S), with ``P (R, S*A, S)``, ``r (R, S, A)``; SINGULAR when a system is."""
+    R, S, A = r.shape
+    M = np.empty((S, S))
+    V = np.empty(S)
+    for i in range(R):
+        g = gamma[i]
+        for s in range(S):
+            row = s * A + pi[i, s]
+            for t in range(S):
+                M[s, t] = (1.0 if s == t else 0.0) - P[i, row, t] * g  # I - g P_pi
+            V[s] = r[i, s, pi[i, s]]
+        if not lu_solve(M, V):
+            return SINGULAR
+        for s in range(S):
+            V_out[i, s] = _noisy(V[s], noise, pos)
+    return OK
+
+
+@_jit(numba.int64(f3, f3, f3, f1, f1, i1, i1, f2))
+def value_iteration(P, r, Q, gamma, tol, noise, pos, work):
+    """Value iteration of every run from its Q (updated in place): ``Q <- r + gamma P max_a Q``
+    until the run's sup-norm change is below its `tol`; returns the sweeps of the slowest run."""
+    R, S, A = r.shape
+    V = np.empty(S)
+    most = 0
+    for i in range(R):
+        g, Pi, ri, Qi = gamma[i], P[i], r[i], Q[i]
+        sweeps = 0
+        while True:
+            sweeps += 1
+            for s in range(S):
+                best = Qi[s, 0]
+                for a in range(1, A):
+                    if Qi[s, a] > best:
+                        best = Qi[s, a]
+                V[s] = best
+            residual = 0.0
+            for s in range(S):
+                for a in range(A):
+                    q = ri[s, a] + g * _noisy(_dot(Pi, s * A + a, V), noise, pos)
+                    d = abs(q - Qi[s, a])
+                    if not d <= residual:  # NaN propagates, as in np.max
+                        residual = d
+                    work[s, a] = q
+            for s in range(S):
+                for a in range(A):
+                    Qi[s, a] = work[s, a]
+            if not residual >= tol[i]:
+                break
+        most = max(most, sweeps)
+    return most
