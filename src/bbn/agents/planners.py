@@ -19,7 +19,15 @@ import numpy as np
 from ..world import kernels as _kernels
 from ..world.ties import TIE_TOL
 
-__all__ = ["ULP_NOISE", "PolicyIteration", "policy_evaluation", "value_iteration", "kernels", "compile_seconds"]
+__all__ = [
+    "ULP_NOISE",
+    "PolicyIteration",
+    "policy_evaluation",
+    "value_iteration",
+    "kernels",
+    "compile_seconds",
+    "ulp_noise",
+]
 
 #: Integers k in {-2..2} of the rounding test (empty in use): the compiled kernels multiply every
 #: solve output and every ``P @ V`` product by ``1 + k * 2**-52``, k taken in turn (`bbn.world.compiled`).
@@ -48,8 +56,9 @@ def _f64(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
-def _noise() -> tuple[np.ndarray, np.ndarray]:
-    """The rounding test's perturbations (`ULP_NOISE`, read at each call) and a fresh position in them."""
+def ulp_noise() -> tuple[np.ndarray, np.ndarray]:
+    """The rounding test's perturbations (`ULP_NOISE`, read at each call) and a fresh position in
+    them, for a compiled kernel's ``noise, pos`` arguments."""
     return np.ascontiguousarray(ULP_NOISE, dtype=np.int64), np.zeros(1, dtype=np.int64)
 
 
@@ -102,7 +111,7 @@ class PolicyIteration:
         P3, r3 = _f64(P_f).reshape(R, S * A, S), _f64(r)
         pi = np.array(policy, dtype=np.int64)  # a copy, C-contiguous
         Q = np.empty((R, S, A))
-        noise, pos = _noise()
+        noise, pos = ulp_noise()
         status = self._kernel(
             P3,
             P3.view(np.int64),
@@ -138,7 +147,7 @@ def policy_evaluation(P: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: f
     twin of `bbn.world.mdp.policy_evaluation`; values agree to the last few bits)."""
     R, S, A = r.shape
     V = np.empty((R, S))
-    noise, pos = _noise()
+    noise, pos = ulp_noise()
     status = kernels().policy_evaluation(
         _f64(P).reshape(R, S * A, S),
         _f64(r),
@@ -163,7 +172,7 @@ def value_iteration(
     sweeps of the slowest run (the batched passes)."""
     R, S, A = Q.shape
     Q = np.array(Q, dtype=np.float64)  # a copy, updated in place
-    noise, pos = _noise()
+    noise, pos = ulp_noise()
     sweeps = kernels().value_iteration(
         _f64(P).reshape(R, S * A, S),
         _f64(r),

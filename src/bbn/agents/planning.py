@@ -22,16 +22,16 @@ from typing import ClassVar
 
 import numpy as np
 
+from . import planners
 from .base import CountModel, check_run_lengths, run_values
 from .equations import (
     argmax_random,
     beb_reward,
     rmax_reward,
     zeta_eb_reward,
-    zeta_from_counts,
     zeta_rmax_reward,
 )
-from .planners import PolicyIteration, value_iteration
+from .planners import PolicyIteration, kernels, value_iteration
 from .planning_config import BEBConfig, PlanningConfig, RMaxConfig, ZetaConfig, ZetaEBConfig
 
 __all__ = [
@@ -154,32 +154,41 @@ class _ZetaAgent(PlanningAgent):
         self.zeta_plan = self.zeta if config.zeta_timing == "current" else self.zeta.copy()
         self._k = run_values(config.k, R)  # an int, or (R,) ints: run i's window is its first k_i slots
         width = int(np.max(self._k))
-        self._k_mask = None if np.ndim(self._k) == 0 else (np.arange(width) < self._k[:, None])[:, :, None]
         self.recent = np.zeros((R * S * A, width), dtype=np.intp)  # ring buffer of the last k s'
         super().__init__(config, n_runs, n_states, n_actions)
 
     def _after_observe(self, f: np.ndarray, s_next: np.ndarray) -> None:
-        cfg = self.config
-        n = self._n_sa_f[f]
-        self.recent[f, (n.astype(np.intp) - 1) % self._k] = s_next
-        window = self.recent[f]  # (R, k); holds exactly the last k samples once n >= k
-        hits = window[:, :, None] == np.arange(self.n_states)
-        if self._k_mask is not None:  # per-run k: only the first k_i slots are run i's window
-            hits &= self._k_mask
-        recent_counts = hits.sum(axis=1)
-        z = zeta_from_counts(
-            self._n_sas_f[f],
-            recent_counts,
-            k=self._k,
-            alpha=self._field("alpha", 0),
-            prior=self._field("prior", 1),
-            initial=self._field("zeta_initial", 0),
-            floor=self._field("zeta_floor", 0),
+        """zeta of the visited pairs (`bbn.agents.equations.zeta_from_counts`, eq. 4's criterion) after
+        their ring buffers of the last k next states took `s_next`: one compiled call for every run
+        (`bbn.world.compiled.zeta_update`, the equation's operations in numpy's order)."""
+        z = np.empty(self.n_runs)
+        noise, pos = planners.ulp_noise()
+        kernels().zeta_update(
+            self._n_sas_f,
+            self.recent,
+            np.ascontiguousarray(f, dtype=np.int64),
+            np.ascontiguousarray(s_next, dtype=np.int64),
+            self._n_sa_f,
+            *self._zeta_params,
+            z,
+            noise,
+            pos,
         )
         self.internal_reward = z  # the fresh zeta of the visited pair, whatever the timing
-        if cfg.zeta_timing == "previous":  # Re23: plan with the zeta from before this visit, until the next one
+        if self.config.zeta_timing == "previous":  # Re23: plan with the zeta from before this visit, until the next one
             self.zeta_plan.reshape(-1)[f] = self.zeta.reshape(-1)[f]
         self.zeta.reshape(-1)[f] = z
+
+    @cached_property
+    def _zeta_params(self) -> tuple[np.ndarray, ...]:
+        """(k, alpha, prior, initial, floor) of zeta, one value per run (writable C-contiguous copies)."""
+        R = self.n_runs
+        k = np.array(np.broadcast_to(np.asarray(self._k), (R,)), dtype=np.int64)
+        floats = [
+            np.array(np.broadcast_to(np.asarray(run_values(getattr(self.config, n), R), dtype=float), (R,)))
+            for n in ("alpha", "prior", "zeta_initial", "zeta_floor")
+        ]
+        return (k, *floats)
 
 
 class ZetaRMaxAgent(_ZetaAgent):

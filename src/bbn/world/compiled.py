@@ -24,6 +24,7 @@ imports it on first use and turns a missing or broken numba into one `ImportErro
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -39,6 +40,7 @@ __all__ = [
     "policy_evaluation",
     "policy_iteration",
     "value_iteration",
+    "zeta_update",
 ]
 
 # status codes of the kernels
@@ -366,3 +368,88 @@ def value_iteration(P, r, Q, gamma, tol, noise, pos, work):
                 break
         most = max(most, sweeps)
     return most
+
+
+@_jit(numba.float64(f1, numba.int64, numba.int64))
+def _sum(a, lo, n):
+    """``a[lo:lo+n].sum()`` in numpy's order (its pairwise summation of a contiguous row: eight
+    partial sums in blocks of 8, then the rest; rows over 128 split in halves), so that it gives
+    numpy's bits."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    if n > 128:
+        n2 = n // 2
+        n2 -= n2 % 8
+        return _sum(a, lo, n2) + _sum(a, lo + n2, n - n2)
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@_jit(numba.types.UniTuple(numba.float64, 3)(f1, numba.float64, f1, f1))
+def _loo(c, prior, loss, work):
+    """(N, CV, var) of `bbn.agents.equations.loo_log_losses` for one count row `c`, the same
+    operations in the same order (`loss` and `work` are scratch of c's size)."""
+    S = c.size
+    n = _sum(c, 0, S)
+    denom = max(n - 1.0, 0.0) + S * prior
+    log_denom = math.log(denom)
+    for t in range(S):
+        loss[t] = -math.log(max(c[t] - 1.0, 0.0) + prior) + log_denom
+        work[t] = c[t] * loss[t]
+    safe_n = n if n > 0 else 1.0
+    cv = _sum(work, 0, S) / safe_n
+    for t in range(S):
+        dev = loss[t] - cv
+        work[t] = c[t] * (dev * dev)
+    return n, cv, _sum(work, 0, S) / safe_n
+
+
+@_jit(numba.void(f2, i2, i1, i1, f1, i1, f1, f1, f1, f1, f1, i1, i1))
+def zeta_update(n_sas, recent, f, s_next, n_sa, k, alpha, prior, initial, floor, out, noise, pos):
+    """The zeta agents' update after a step (`bbn.agents.planning`), one run after the other: the
+    visited pair ``f[j]`` of run j records `s_next[j]` in its ring buffer of the last ``k[j]``
+    next states (`recent`, slot ``(n - 1) % k``), and its empirical learning progress
+    (`bbn.agents.equations.zeta_from_counts`, the same operations in the same order) goes to
+    ``out[j]``.  ``n_sas (R*S*A, S)``, ``n_sa (R*S*A,)`` are the counts after the step; the other
+    arrays hold one value per run."""
+    R = f.size
+    S = n_sas.shape[1]
+    c = np.empty(S)
+    old = np.empty(S)
+    work = np.empty(S)
+    loss = np.empty(S)
+    for j in range(R):
+        fj, kj = f[j], k[j]
+        recent[fj, (int(n_sa[fj]) - 1) % kj] = s_next[j]
+        for t in range(S):
+            c[t] = n_sas[fj, t]
+            old[t] = c[t]
+        for q in range(kj):  # D without its last k samples
+            old[recent[fj, q]] -= 1.0
+        n, cv_all, var_all = _loo(c, prior[j], loss, work)
+        _, cv_old, _ = _loo(old, prior[j], loss, work)
+        z = cv_old - cv_all + alpha[j] * math.sqrt(var_all)
+        if n > kj:
+            z = z if not z < floor[j] else floor[j]  # np.maximum (NaN stays NaN)
+        else:
+            z = initial[j]
+        out[j] = _noisy(z, noise, pos)
