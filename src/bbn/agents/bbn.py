@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Callable, ClassVar, Literal
 
 import numpy as np
 
+from ..world.ties import max_last
 from .base import AgentConfig, CountModel, check_choice, check_nonneg, check_open_unit, check_run_lengths, run_values
 from .equations import argmax_random, entropy_from_counts, ucb_index
 
@@ -212,7 +213,7 @@ class BBNArrays:
     @staticmethod
     def _state_values(Q: np.ndarray) -> np.ndarray:
         """``V = max_a Q`` (R, S)."""
-        return Q.max(axis=2)
+        return max_last(Q)
 
     def _set_base(self, f: np.ndarray, r_i: np.ndarray) -> None:
         """Record the internal reward `r_i` of the visited pairs `f` (flat indices) and set their

@@ -82,8 +82,9 @@ class PolicyIteration:
         self._cV = np.zeros((R, S))
         self._cg = np.zeros(R)
         self._valid = np.zeros(R, dtype=bool)
-        self._cInv = np.zeros((R, S, S))  # the inverse of I - gamma P_pi of the cached system
-        self._cn = np.zeros(R, dtype=np.int64)  # rank-one updates made to it since it was computed afresh
+        self._cInv = np.zeros((R, S, S))  # the LU factors, or the inverse, of I - gamma P_pi of the cached system
+        self._cperm = np.zeros((R, S), dtype=np.int64)  # the factors' row order
+        self._cn = np.zeros(R, dtype=np.int64)  # -1: factors; else rank-one updates made to the inverse
         self._stats = np.zeros(3, dtype=np.int64)  # evaluations, solves, rank-one updates
 
     @property
@@ -92,7 +93,7 @@ class PolicyIteration:
 
     @property
     def solves(self) -> int:
-        """Inverses computed afresh (LU with partial pivoting)."""
+        """Systems factored afresh (LU with partial pivoting)."""
         return int(self._stats[1])
 
     @property
@@ -128,6 +129,7 @@ class PolicyIteration:
             self._cg,
             self._valid,
             self._cInv,
+            self._cperm,
             self._cn,
             noise,
             pos,

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..world.mdp import TabularMDP
 from ..world.slots import SlotWorld
+from ..world.ties import max_last
 from . import AgentSpec, make_agent
 from .base import CountModel, check_run_lengths, per_run_fields, successor_table
 from .bbn import BBNArrays, BBNConfig
@@ -46,15 +47,6 @@ __all__ = [
 
 
 # --- agents ------------------------------------------------------------------------------------
-
-
-def _max_actions(Q: np.ndarray) -> np.ndarray:
-    """``Q.max(axis=-1)`` for a short action axis (an elementwise maximum per action is
-    ~10x faster than numpy's reduction over 5 entries; max is exact, so the values are equal)."""
-    out = Q[..., 0].copy()
-    for a in range(1, Q.shape[-1]):
-        np.maximum(out, Q[..., a], out=out)
-    return out
 
 
 class SlotModel(CountModel):
@@ -125,7 +117,6 @@ class SparseBBNAgent(BBNArrays, SlotModel):
     """
 
     has_internal_reward: ClassVar[bool] = True
-    _state_values = staticmethod(_max_actions)  # V = max_a Q, faster over a short action axis
 
     def __init__(self, config: BBNConfig, n_runs: int, succ: np.ndarray, n_actions: int) -> None:
         if type(config) is not BBNConfig:
@@ -217,14 +208,14 @@ class SparseZetaRMaxAgent(SlotModel):
         A row's sum is the same whichever way it is computed: the numbers are identical."""
         g, tol = self.config.gamma, self.config.vi_tol
         S, A = self.n_states, self.n_actions
-        Q = self.r_plan + g * self.expectation(self.p_plan, _max_actions(self.Q))
+        Q = self.r_plan + g * self.expectation(self.p_plan, max_last(self.Q))
         residual = np.abs(Q - self.Q).reshape(self.n_runs, -1).max(axis=1)
         self.run_sweeps += self.n_runs
         most = 0
         for r in np.flatnonzero(residual >= tol):
             M, q, extra = self._run_matrix(r), Q[r], 0
             while True:
-                q_new = self.r_plan[r] + g * (M @ _max_actions(q)).reshape(S, A)
+                q_new = self.r_plan[r] + g * (M @ max_last(q)).reshape(S, A)
                 extra += 1
                 done = np.abs(q_new - q).max() < tol
                 q = q_new

@@ -35,8 +35,11 @@ __all__ = [
     "SINGULAR",
     "NO_CONVERGENCE",
     "cache_dir",
+    "lu_factor",
+    "lu_invert_factored",
     "lu_inverse",
     "lu_solve",
+    "lu_solve_factored",
     "policy_evaluation",
     "policy_iteration",
     "value_iteration",
@@ -142,11 +145,10 @@ SM_ROWS, SM_REFRESH = 8, 32
 SM_MIN_DENOMINATOR = 1e-8
 
 
-@_jit(numba.boolean(f2, f2, i1))
-def lu_inverse(M, inv, perm):
-    """``inv = M^-1`` by LU with partial pivoting (as `lu_solve`; `M` is overwritten by the factors,
-    `perm` (n,) is scratch), then one forward and back substitution per unit vector; False when
-    singular."""
+@_jit(numba.boolean(f2, i1))
+def lu_factor(M, perm):
+    """LU with partial pivoting of `M` in place (as `lu_solve`: unit lower factor below the diagonal,
+    upper factor on and above it), the row order in `perm` (n,); False when singular."""
     n = M.shape[0]
     for k in range(n):
         perm[k] = k
@@ -167,49 +169,102 @@ def lu_inverse(M, inv, perm):
             M[i, k] = f
             for j in range(k + 1, n):
                 M[i, j] -= f * M[k, j]
-    for c in range(n):  # column c of the inverse: solve L U x = (row-permuted) e_c
-        for i in range(n):
-            acc = 1.0 if perm[i] == c else 0.0
-            for j in range(i):
-                acc -= M[i, j] * inv[j, c]
-            inv[i, c] = acc
-        for i in range(n - 1, -1, -1):
-            acc = inv[i, c]
-            for j in range(i + 1, n):
-                acc -= M[i, j] * inv[j, c]
-            inv[i, c] = acc / M[i, i]
     return True
 
 
-@_jit(numba.int64(f3, i3, f3, i3, i2, f1, numba.float64, f3, i3, f3, i2, f2, f1, b1, f3, i1, i1, i1, numba.int64, i1))
+@_jit(numba.void(f2, i1, f1, f1))
+def lu_solve_factored(LU, perm, b, x):
+    """``x = M^-1 b`` from the factors of `lu_factor` (forward, then back substitution)."""
+    n = LU.shape[0]
+    for i in range(n):
+        acc = b[perm[i]]
+        for j in range(i):
+            acc -= LU[i, j] * x[j]
+        x[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for j in range(i + 1, n):
+            acc -= LU[i, j] * x[j]
+        x[i] = acc / LU[i, i]
+
+
+@_jit(numba.void(f2, i1, f2, f1, f1))
+def lu_invert_factored(LU, perm, inv, e, x):
+    """``inv = M^-1`` from the factors of `lu_factor`, one unit vector after the other (`e`, `x`
+    (n,) are scratch)."""
+    n = LU.shape[0]
+    for c in range(n):
+        for k in range(n):
+            e[k] = 1.0 if k == c else 0.0
+        lu_solve_factored(LU, perm, e, x)
+        for k in range(n):
+            inv[k, c] = x[k]
+
+
+@_jit(numba.boolean(f2, f2, i1))
+def lu_inverse(M, inv, perm):
+    """``inv = M^-1`` by `lu_factor` (`M` is overwritten by the factors, `perm` (n,) is scratch) and
+    `lu_invert_factored`; False when singular."""
+    if not lu_factor(M, perm):
+        return False
+    n = M.shape[0]
+    lu_invert_factored(M, perm, inv, np.empty(n), np.empty(n))
+    return True
+
+
+@_jit(
+    numba.int64(f3, i3, f3, i3, i2, f1, numba.float64, f3, i3, f3, i2, f2, f1, b1, f3, i2, i1, i1, i1, numba.int64, i1)
+)
 def policy_iteration(
-    P, P_bits, r, r_bits, pi, gamma, tie_tol, Q, cP, cPf, cr, cV, cg, valid, cInv, cn, noise, pos, max_iter, stats
+    P,
+    P_bits,
+    r,
+    r_bits,
+    pi,
+    gamma,
+    tie_tol,
+    Q,
+    cP,
+    cPf,
+    cr,
+    cV,
+    cg,
+    valid,
+    cInv,
+    cperm,
+    cn,
+    noise,
+    pos,
+    max_iter,
+    stats,
 ):
     """Howard's policy iteration of every run, warm-started from `pi` (updated in place), Q out.
 
     ``P (R, S*A, S)``, ``r (R, S, A)``; `P_bits`, `r_bits` are their int64 views.  Each run keeps its
     last evaluated system: ``cP (R, S, S)`` (bits of its P_pi rows; `cPf` is the same memory as
     float64), ``cr (R, S)`` (bits of r_pi), ``cV (R, S)`` (its value), ``cg (R,)`` (its gamma),
-    ``valid (R,)``, and ``cInv (R, S, S)``, the inverse of ``I - gamma P_pi``, with ``cn (R,)`` the
-    rank-one updates made to it since it was computed afresh.
+    ``valid (R,)``; and either the LU factors of ``M = I - gamma P_pi`` (in ``cInv (R, S, S)``, the
+    row order in ``cperm (R, S)``), marked by ``cn = -1``, or its inverse ``M^-1`` (in `cInv`), with
+    ``cn (R,)`` the rank-one updates made to it since it was computed from fresh factors.
 
     An evaluation compares the run's system with the cached one, row by row:
 
     * nothing changed: the cached value is the value;
     * at most `SM_ROWS` rows of ``P_pi`` changed (a step changes one pair; a policy switch one row
       per state) and at most `SM_REFRESH` updates were made: each changed row is a rank-one change
-      ``e_s d^T`` of the system, and the inverse is updated by the Sherman-Morrison formula
+      ``e_s d^T`` of the system, and the inverse (computed from the cached factors first, if need
+      be) is updated by the Sherman-Morrison formula
       ``M^-1 - (M^-1 e_s)(d^T M^-1) / (1 + d^T M^-1 e_s)`` (O(S^2) instead of a new O(S^3) solve);
-    * otherwise (or a denominator below `SM_MIN_DENOMINATOR`) the inverse is computed afresh by LU
-      with partial pivoting;
+    * otherwise (or a denominator below `SM_MIN_DENOMINATOR`) the system is factored afresh by LU
+      with partial pivoting (its inverse is computed only if a later evaluation updates it);
 
-    and the value is ``V = M^-1 r_pi``.  ``stats`` += (batched evaluations = the most of any run,
-    solves (fresh inverses), rank-one updates)."""
+    and the value is ``V = M^-1 r_pi`` (by the inverse, or by substitution with the factors).
+    ``stats`` += (batched evaluations = the most of any run, fresh factorisations, rank-one updates)."""
     R, S, A = r.shape
     M = np.empty((S, S))
-    perm = np.empty(S, dtype=np.int64)
     V = np.empty(S)
     x = np.empty(S)
+    e = np.empty(S)
     d = np.empty(S)
     w = np.empty(S)
     u = np.empty(S)
@@ -218,7 +273,7 @@ def policy_iteration(
     most = 0
     for i in range(R):
         g = gamma[i]
-        Pi, ri, Qi, Inv = P[i], r[i], Q[i], cInv[i]
+        Pi, ri, Qi, Inv, perm = P[i], r[i], Q[i], cInv[i], cperm[i]
         n_eval = 0
         while True:
             n_eval += 1
@@ -240,18 +295,26 @@ def policy_iteration(
                 for s in range(S):
                     V[s] = cV[i, s]
             else:
-                fresh = not known or nd > SM_ROWS or cn[i] + nd > SM_REFRESH
+                fresh = not known or nd > SM_ROWS or max(cn[i], 0) + nd > SM_REFRESH
+                if not fresh and nd > 0 and cn[i] < 0:  # the inverse from the cached factors
+                    for t in range(S):
+                        for c in range(S):
+                            M[t, c] = Inv[t, c]
+                    lu_invert_factored(M, perm, Inv, e, x)
+                    cn[i] = 0
                 if not fresh:
                     for j in range(nd):  # Sherman-Morrison, one changed row after the other
                         s = diff[j]
                         row = s * A + pi[i, s]
                         for t in range(S):  # d = (new row - old row) of I - g P_pi
                             d[t] = -g * (Pi[row, t] - cPf[i, s, t])
-                        for c in range(S):  # w = d^T M^-1
-                            acc = 0.0
-                            for t in range(S):
-                                acc += d[t] * Inv[t, c]
-                            w[c] = acc
+                        for c in range(S):
+                            w[c] = 0.0
+                        for t in range(S):  # w = d^T M^-1 (a changed row has few non-zero entries)
+                            dt = d[t]
+                            if dt != 0.0:
+                                for c in range(S):
+                                    w[c] += dt * Inv[t, c]
                         den = 1.0 + w[s]
                         if not abs(den) >= SM_MIN_DENOMINATOR:
                             fresh = True
@@ -270,21 +333,26 @@ def policy_iteration(
                     for s in range(S):
                         row = s * A + pi[i, s]
                         for t in range(S):
-                            M[s, t] = (1.0 if s == t else 0.0) - Pi[row, t] * g  # I - g P_pi
+                            Inv[s, t] = (1.0 if s == t else 0.0) - Pi[row, t] * g  # I - g P_pi
                             cP[i, s, t] = P_bits[i, row, t]
-                    if not lu_inverse(M, Inv, perm):
+                    if not lu_factor(Inv, perm):
                         valid[i] = False
                         return SINGULAR
-                    cn[i] = 0
+                    cn[i] = -1
                     stats[1] += 1
                 for s in range(S):
                     x[s] = ri[s, pi[i, s]]
                     cr[i, s] = r_bits[i, s, pi[i, s]]
-                for s in range(S):  # V = M^-1 r_pi
-                    acc = 0.0
-                    for t in range(S):
-                        acc += Inv[s, t] * x[t]
-                    V[s] = _noisy(acc, noise, pos)
+                if cn[i] < 0:
+                    lu_solve_factored(Inv, perm, x, V)
+                else:
+                    for s in range(S):  # V = M^-1 r_pi
+                        acc = 0.0
+                        for t in range(S):
+                            acc += Inv[s, t] * x[t]
+                        V[s] = acc
+                for s in range(S):
+                    V[s] = _noisy(V[s], noise, pos)
                     cV[i, s] = V[s]
                 cg[i] = g
                 valid[i] = True

@@ -13,12 +13,29 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["TIE_TOL", "tied_with_max", "argmax_first"]
+__all__ = ["TIE_TOL", "tied_with_max", "argmax_first", "max_last"]
 
 #: Relative tolerance of the tie rule.  1e-9 is about 10^7 times the
 #: rounding error of these computations (a few ulps of values of order 1 to 100) and far below any
 #: difference the algorithms mean (rewards are 0, +-1; UCB bonuses are of order 0.1 to 10).
 TIE_TOL = 1e-9
+
+
+def max_last(values: np.ndarray) -> np.ndarray:
+    """``values.max(axis=-1)``, for a short last axis (the actions) as an elementwise maximum per
+    entry: about 10x faster than numpy's reduction over 4 or 5 entries, and the same values (max is
+    exact; NaN propagates as in the reduction).  A last axis over 16 entries is numpy's reduction.
+
+    >>> max_last(np.array([[1.0, 3.0, 2.0], [0.0, -1.0, np.nan]]))
+    array([ 3., nan])
+    """
+    n = values.shape[-1]
+    if n > 16 or n < 2:
+        return values.max(axis=-1)
+    out = np.maximum(values[..., 0], values[..., 1])
+    for a in range(2, n):
+        np.maximum(out, values[..., a], out=out)
+    return out
 
 
 def tied_with_max(values: np.ndarray, tol: float = TIE_TOL) -> np.ndarray:
@@ -31,7 +48,7 @@ def tied_with_max(values: np.ndarray, tol: float = TIE_TOL) -> np.ndarray:
     array([[False,  True,  True],
            [ True, False,  True]])
     """
-    best = values.max(axis=-1, keepdims=True)
+    best = max_last(values)[..., None]
     if tol == 0.0:
         return values == best
     with np.errstate(invalid="ignore"):  # inf - inf: such rows are decided by equality alone
