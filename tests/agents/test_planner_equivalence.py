@@ -22,7 +22,7 @@ from bbn.agents import CONVENTIONS, convention_overrides, make_config
 from bbn.agents.planners import PolicyIteration, value_iteration
 from bbn.agents.planning import PlanningAgent
 from bbn.engine.runner import RunSpec, run_experiment
-from bbn.world.mdp import policy_iteration
+from bbn.world.mdp import policy_evaluation, policy_iteration
 from bbn.world.schedules import SingleChange
 
 from ..conftest import random_transitions
@@ -247,3 +247,21 @@ def test_singular_system_raises():
     P[0, :, 0, :] = np.eye(2)
     with pytest.raises(np.linalg.LinAlgError):
         PolicyIteration(1, 2, 1).plan(P.reshape(-1, 2), np.zeros((1, 2, 1)), np.zeros((1, 2), dtype=np.intp), 1.0)
+
+
+def test_evaluate_is_the_exact_value_of_changing_policies():
+    """`PolicyIteration.evaluate` on one fixed system and a policy that changes in a few states at a
+    time (as the policy value error's learned policies do): each value within a relative 1e-11 of
+    a fresh solve, by rank-one updates mostly."""
+    rng = np.random.default_rng(5)
+    R, S, A, gamma = 3, 25, 4, 0.95
+    P = random_transitions(rng, S, A, (R,))
+    r = rng.random((R, S, A))
+    evaluator, pi = PolicyIteration(R, S, A), rng.integers(0, A, (R, S))
+    for _ in range(200):
+        for i in range(R):
+            pi[i, rng.integers(S, size=rng.integers(0, 4))] = rng.integers(A)
+        V = evaluator.evaluate(P.reshape(-1, S), r, pi, gamma)
+        want = policy_evaluation(r, P, pi, gamma)
+        assert np.abs(V - want).max() <= 1e-11 * np.abs(want).max()
+    assert evaluator.updates > 5 * evaluator.solves

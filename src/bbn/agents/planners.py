@@ -108,10 +108,31 @@ class PolicyIteration:
 
         `P_f` is the (R*S*A, S) planning model, `r` the (R, S, A) planning reward, `gamma` a
         float or one discount per run (R,), `tie_tol` the tie rule's tolerance."""
+        pi = np.array(policy, dtype=np.int64)  # a copy, C-contiguous
+        Q = np.empty(self.shape)
+        self._run(P_f, r, pi, gamma, tie_tol, Q, improve=True)
+        return pi.astype(np.intp, copy=False), Q
+
+    def evaluate(self, P_f: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray) -> np.ndarray:
+        """V (R, S): the exact value of each run's `policy` (R, S) on ``P_f (R*S*A, S)``, ``r (R, S, A)``,
+        with the same cache (a policy that changed in a few states is a few rank-one updates)."""
+        pi = np.array(policy, dtype=np.int64)
+        self._run(P_f, r, pi, gamma, TIE_TOL, np.empty(self.shape), improve=False)
+        return self._cV.copy()
+
+    def _run(
+        self,
+        P_f: np.ndarray,
+        r: np.ndarray,
+        pi: np.ndarray,
+        gamma: float | np.ndarray,
+        tie_tol: float,
+        Q: np.ndarray,
+        *,
+        improve: bool,
+    ) -> None:
         R, S, A = self.shape
         P3, r3 = _f64(P_f).reshape(R, S * A, S), _f64(r)
-        pi = np.array(policy, dtype=np.int64)  # a copy, C-contiguous
-        Q = np.empty((R, S, A))
         noise, pos = ulp_noise()
         status = self._kernel(
             P3,
@@ -135,12 +156,12 @@ class PolicyIteration:
             pos,
             MAX_ITER,
             self._stats,
+            improve,
         )
         if status == kernels().SINGULAR:
             raise np.linalg.LinAlgError("Singular matrix")
         if status == kernels().NO_CONVERGENCE:
             raise RuntimeError(f"policy iteration did not stabilise in {MAX_ITER} evaluations")
-        return pi.astype(np.intp, copy=False), Q
 
 
 def policy_evaluation(P: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: float | np.ndarray) -> np.ndarray:

@@ -385,6 +385,7 @@ class _Measures(_NoMeasures):
         # the compiled planner (`bbn.agents.planners`: the decisions of `bbn.world.mdp.policy_iteration`,
         # same tie rule and tolerance) of the true worlds (V*) and of the learned models (pi)
         self._v_planner, self._pi_planner = PolicyIteration(R, S, A), PolicyIteration(R, S, A)
+        self._pi_evaluator = PolicyIteration(R, S, A)  # the learned policies in the true worlds
         self._pi_eval = np.zeros((R, S), dtype=np.intp)
         self._e = 0  # the next evaluation
         self.refresh()
@@ -396,6 +397,7 @@ class _Measures(_NoMeasures):
         R, S, A = self.plan.n_runs, self.plan.n_states, self.plan.n_actions
         pi_star, _ = self._v_planner.plan(P.reshape(R * S * A, S), self.r_sa, np.zeros((R, S), dtype=np.intp), gamma)
         v_star = compiled_policy_evaluation(P, self.r_sa, pi_star, gamma)  # exact V* of the current world
+        self.pi_star = pi_star
         self.v_star0 = v_star[:, self.plan.start]
         p_hat, _ = cast(tuple[np.ndarray, np.ndarray], self.agent.learned_model())  # not None: `_run_agent` checked
         self.err = np.abs(p_hat - P).sum(axis=-1)  # (R, S, A) L1 error of each pair
@@ -413,12 +415,13 @@ class _Measures(_NoMeasures):
         self.l1[:, t] = self.err.reshape(plan.n_runs, -1).mean(axis=1)
         if self._e < len(plan.eval_steps) and t + 1 == plan.eval_steps[self._e]:
             p_hat, r_hat = cast(tuple[np.ndarray, np.ndarray], agent.learned_model())
-            P, gamma = self.truth.P, plan.eval_gamma
+            gamma = plan.eval_gamma
             self._pi_eval, _ = self._pi_planner.plan(p_hat.reshape(self._P_f.shape), r_hat, self._pi_eval, gamma)
-            v_pi = compiled_policy_evaluation(
-                P, self.r_sa, self._pi_eval, gamma
-            )  # pi of the learned MDP, in the true one
-            self.pve[:, self._e] = self.v_star0 - v_pi[:, plan.start]
+            v_pi = self._pi_evaluator.evaluate(self._P_f, self.r_sa, self._pi_eval, gamma)  # ... in the true MDP
+            # the policy that gave V* has exactly V* (the cached evaluation of another route would
+            # only add rounding noise around 0)
+            optimal = (self._pi_eval == self.pi_star).all(axis=1)
+            self.pve[:, self._e] = np.where(optimal, 0.0, self.v_star0 - v_pi[:, plan.start])
             self._e += 1
 
 

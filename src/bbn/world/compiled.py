@@ -213,7 +213,30 @@ def lu_inverse(M, inv, perm):
 
 
 @_jit(
-    numba.int64(f3, i3, f3, i3, i2, f1, numba.float64, f3, i3, f3, i2, f2, f1, b1, f3, i2, i1, i1, i1, numba.int64, i1)
+    numba.int64(
+        f3,
+        i3,
+        f3,
+        i3,
+        i2,
+        f1,
+        numba.float64,
+        f3,
+        i3,
+        f3,
+        i2,
+        f2,
+        f1,
+        b1,
+        f3,
+        i2,
+        i1,
+        i1,
+        i1,
+        numba.int64,
+        i1,
+        numba.boolean,
+    )
 )
 def policy_iteration(
     P,
@@ -237,8 +260,10 @@ def policy_iteration(
     pos,
     max_iter,
     stats,
+    improve,
 ):
-    """Howard's policy iteration of every run, warm-started from `pi` (updated in place), Q out.
+    """Howard's policy iteration of every run, warm-started from `pi` (updated in place), Q out;
+    with ``improve=False``, only the evaluation of `pi`: its value in `cV`, Q not computed.
 
     ``P (R, S*A, S)``, ``r (R, S, A)``; `P_bits`, `r_bits` are their int64 views.  Each run keeps its
     last evaluated system: ``cP (R, S, S)`` (bits of its P_pi rows; `cPf` is the same memory as
@@ -356,6 +381,8 @@ def policy_iteration(
                     cV[i, s] = V[s]
                 cg[i] = g
                 valid[i] = True
+            if not improve:
+                break
             for s in range(S):
                 for a in range(A):
                     Qi[s, a] = ri[s, a] + g * _noisy(_dot(Pi, s * A + a, V), noise, pos)
