@@ -34,7 +34,7 @@ export INSTALLER UV_VERSION
 QUICK_TESTS := -m "not slow"
 
 .DEFAULT_GOAL := help
-.PHONY: help venv figures data verify test test-matrix bench bench-figures lab kernel clean clean-data FORCE
+.PHONY: help venv figures data verify test test-matrix bench bench-figures bench-test lab kernel clean clean-data FORCE
 
 help: ## list the targets and the variables
 	@echo "Targets:"
@@ -122,6 +122,9 @@ bench: $(ENV) ## print agent-steps per second of every agent and the experiments
 
 bench-figures: $(ENV) ## time `make figures` from an empty data/ in a scratch copy of the repository
 	$(PY) -m bbn.report.bench --figures
+
+bench-test: $(ENV) ## time `make test` on a fresh clone of the committed code, with its slowest tests
+	$(PY) -m bbn.report.bench --test
 
 test-matrix: ## the quick tests under every supported Python on PATH (3.11, 3.12, 3.13), each in build/venv-X.Y
 	@env/test-matrix.sh $(QUICK_TESTS)

@@ -297,3 +297,31 @@ _SAMPLE_NORMALISED = (
 
 def test_the_normalised_source_is_the_same_under_every_python():
     assert io.normalised_source(_SAMPLE) == _SAMPLE_NORMALISED
+
+
+def test_module_digests_are_kept_on_disk_by_content(tmp_path, monkeypatch):
+    """A process reads each module's digest from the disk cache instead of parsing it again; the key
+    is the module's exact bytes, a malformed entry is computed again, an unwritable folder is no cache."""
+    from bbn.io import source
+
+    monkeypatch.setattr(source, "digest_cache_dir", lambda: tmp_path / "digests")
+    source._parsed.cache_clear()
+    want = CFG.source_hash()
+    entries = sorted((tmp_path / "digests").glob("*.json"))
+    assert entries and all(json.loads(e.read_text())["digest"] for e in entries)
+
+    def no_parsing(*args):
+        raise AssertionError("parsed although the digest is kept")
+
+    source._parsed.cache_clear()
+    with monkeypatch.context() as m:
+        m.setattr(source, "_parse", no_parsing)
+        assert CFG.source_hash() == want  # a new process: every digest read from disk
+    entries[0].write_text("{not json")
+    source._parsed.cache_clear()
+    assert CFG.source_hash() == want and json.loads(entries[0].read_text())["digest"]  # recomputed, rewritten
+    monkeypatch.setattr(source, "digest_cache_dir", lambda: tmp_path / "file" / "digests")
+    (tmp_path / "file").write_text("a file, not a folder")
+    source._parsed.cache_clear()
+    assert CFG.source_hash() == want  # no cache at all
+    source._parsed.cache_clear()

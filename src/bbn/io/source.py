@@ -9,6 +9,13 @@ normalised form (`normalised_source`): its syntax tree without docstrings, so an
 docstring, a comment or the layout leaves every cached result valid, and any other edit of a
 module the computation can reach invalidates it.  A module the computation cannot reach (a
 figure, a table, the command line) is not hashed at all.
+
+Parsing and normalising the closure's modules takes about half a second, at the start of every
+process that checks a cache.  So each module's digest is also kept on disk, under the SHA-256 of
+its exact bytes (and of this module's own code, which defines the normalisation): ``build/source-hash``
+of the source checkout, else ``$XDG_CACHE_HOME/bbn/source-hash``.  The same bytes always give the
+same digest, so a kept digest can only be the one parsing would give; an unreadable or malformed
+entry is computed again, and a folder that cannot be written is simply not used.
 """
 
 from __future__ import annotations
@@ -16,7 +23,10 @@ from __future__ import annotations
 import ast
 import functools
 import hashlib
+import json
+import os
 import sys
+import tempfile
 from pathlib import Path
 from typing import Iterable
 
@@ -85,9 +95,44 @@ def _module_file(name: str, pkg: Path) -> Path | None:
     return Path(path) if path and str(path).endswith(".py") and Path(path).is_file() else None
 
 
+def digest_cache_dir() -> Path:
+    """Where the modules' digests are kept: ``build/source-hash`` of the source checkout holding
+    this module, else the user's cache folder (``$XDG_CACHE_HOME/bbn/source-hash``)."""
+    repo = Path(__file__).resolve().parents[3]
+    if (repo / "pyproject.toml").is_file() and (repo / "src" / "bbn").is_dir():
+        return repo / "build" / "source-hash"
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "bbn" / "source-hash"
+
+
+#: This module's code, part of every kept digest's key: a change of the normalisation renews them all.
+_NORMALISATION = hashlib.sha256(Path(__file__).read_bytes()).digest()
+
+
 @functools.lru_cache(maxsize=256)
 def _parsed(name: str, is_package: bool, source: bytes) -> tuple[bytes, frozenset[str]]:
-    """(SHA-256 of the normalised source, names every import statement may load) of module `name`."""
+    """(SHA-256 of the normalised source, names every import statement may load) of module `name`:
+    kept on disk under the SHA-256 of the exact inputs (`digest_cache_dir`), computed on a miss."""
+    key = hashlib.sha256(b"\0".join([_NORMALISATION, name.encode(), b"%d" % is_package, source])).hexdigest()
+    entry = digest_cache_dir() / f"{key}.json"
+    try:
+        kept = json.loads(entry.read_text())
+        return bytes.fromhex(kept["digest"]), frozenset(kept["imports"])
+    except (OSError, ValueError, KeyError, TypeError):  # no entry, or an unusable one: compute it
+        pass
+    digest, imported = _parse(name, is_package, source)
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("w", dir=entry.parent, suffix=".tmp", delete=False) as f:
+            json.dump({"module": name, "digest": digest.hex(), "imports": sorted(imported)}, f)
+        os.replace(f.name, entry)  # whole or not at all
+    except OSError:  # a read-only or missing folder: no cache
+        pass
+    return digest, imported
+
+
+def _parse(name: str, is_package: bool, source: bytes) -> tuple[bytes, frozenset[str]]:
+    """`_parsed` computed: parse, normalise, hash, and collect the import statements."""
     tree_text = normalised_source(source.decode("utf-8"))
     package = name if is_package else name.rpartition(".")[0]
     imported: set[str] = set()

@@ -3,6 +3,12 @@
 ``python -m bbn.report.bench [--steps N] [--repeat K] [--agents NAME ...] [--no-experiments]``
 ``python -m bbn.report.bench --figures`` (``make bench-figures``): ``make figures`` from an empty data
 folder in a scratch copy of the repository, timed step by step.
+``python -m bbn.report.bench --test`` (``make bench-test``): ``make test`` on a fresh clone of the
+committed code, its pytest time and slowest tests.
+
+Every target is printed as met or missed, with what was measured and, for the run-loop rows, the
+profile: the functions that took the largest shares of the time (cProfile, own time) and the
+Python function calls per step (the interpreter's share of a step of 20 runs).
 
 An *agent-step* is one run advancing one time step: the world step, the agent's
 update (counts, internal reward, planning) and its action choice.  The agent rows
@@ -21,7 +27,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import cProfile  # noqa: E402
 import platform  # noqa: E402
+import pstats  # noqa: E402
 import re  # noqa: E402
 import shutil  # noqa: E402
 import subprocess  # noqa: E402
@@ -29,7 +37,7 @@ import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import IO, Any, cast  # noqa: E402
+from typing import IO, Any, Callable, cast  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -42,7 +50,16 @@ from ..analysis.sweeps import run_batch  # noqa: E402
 from ..engine.config import EXPERIMENTS, ExperimentConfig  # noqa: E402
 from ..engine.runner import RunSpec, run_experiment  # noqa: E402
 
-__all__ = ["agent_steps_per_second", "experiment_wall_time", "scratch_copy", "bench_figures", "main"]
+__all__ = [
+    "agent_steps_per_second",
+    "experiment_wall_time",
+    "profile_top",
+    "replication_workload",
+    "scratch_copy",
+    "bench_figures",
+    "bench_test",
+    "main",
+]
 
 
 def agent_steps_per_second(name: str, n_runs: int, n_steps: int, repeat: int = 3) -> float:
@@ -114,6 +131,8 @@ def experiment_wall_time(name: str, repeat: int = 1) -> float:
 #: 35-cell sweep (20 runs x 3000 steps per cell) and ``make figures`` from an empty data folder, in
 #: seconds on the 2-core reference machine.
 AGENT_TARGET = 200_000
+#: The runs of a batch of the agent rows (the experiments' 20 runs).
+BATCH = 20
 AGENT_TARGETS = {"bbn": 400_000}
 SWEEP_TARGET_S = 10.0
 FIGURES_TARGET_S = 180.0
@@ -128,6 +147,116 @@ def sweep_wall_time(agent: str = "bbn", experiment: str = "stationary") -> tuple
     t0 = time.perf_counter()
     run_batch(sweep, idxs)
     return len(idxs), time.perf_counter() - t0
+
+
+def profile_top(fn: Callable[[], object], k: int = 3) -> tuple[list[tuple[str, float]], int]:
+    """([(function, share of the time)] of the `k` functions with the most own time while `fn`
+    runs under cProfile, the number of Python-level function calls)."""
+    prof = cProfile.Profile()
+    prof.enable()
+    fn()
+    prof.disable()
+    st = pstats.Stats(prof)
+    rows = cast(dict[tuple[str, int, str], tuple[int, int, float, float, Any]], st.stats)  # type: ignore[attr-defined]
+    total = sum(r[2] for r in rows.values()) or 1.0
+    top = sorted(rows.items(), key=lambda kv: -kv[1][2])[:k]
+    out = []
+    for (file, _, func), r in top:
+        mod = Path(file).stem if file.startswith(("/", ".")) or file.endswith(".py") else ""
+        name = func.strip("<>").replace("method '", "").replace("' of 'numpy.ufunc' objects", " (numpy)")
+        out.append((f"{mod}.{name}" if mod else name, r[2] / total))
+    calls = sum(r[1] for r in rows.values())
+    return out, calls
+
+
+def _profile_line(fn: Callable[[], object], steps: int) -> str:
+    top, calls = profile_top(fn)
+    shares = ", ".join(f"{name} {share:.0%}" for name, share in top)
+    return f"profile: {shares}; {calls / steps:,.0f} Python calls per step"
+
+
+#: The replication's code on this machine (one 3000-step run, depending on the agent), restated in
+#: paper/sources.md: the yardstick of the 20x target.
+REPLICATION_STEPS_PER_S = (2_600, 6_100)
+REPLICATION_TARGET = 20
+#: The re23-profile workload: the replication's first world, its conventions, 20 runs x 3000 steps.
+REPLICATION_AGENTS = ("zeta-rmax", "zeta-eb", "rmax", "beb", "epsilon-greedy")
+
+
+def replication_workload(agent: str, python: str = sys.executable) -> float:
+    """Whole-process seconds of ``python -m bbn run stationary`` for `agent` on the replication's
+    world ``Stationary_-1_1`` under its conventions (``--conventions re23``), 20 runs x 3000 steps,
+    every measurement, no cache (a scratch output folder)."""
+    world = io.paths().root / "data" / "external" / "re23" / "Stationary_-1_1.npz"
+    with tempfile.TemporaryDirectory(prefix="bbn-bench-re23-") as out:
+        cmd = [python, "-m", "bbn", "run", "stationary", "--world", str(world), "--conventions", "re23"]
+        cmd += ["--agents", agent, "--runs", "20", "--steps", "3000", "--out", out, "--force", "--quiet"]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        return time.perf_counter() - t0
+
+
+def startup_seconds(python: str = sys.executable) -> float:
+    """Whole-process seconds of a 1-run, 1-step ``python -m bbn run`` (the start-up of a run:
+    imports and the compiled kernels read from their cache)."""
+    with tempfile.TemporaryDirectory(prefix="bbn-bench-start-") as out:
+        cmd = [python, "-m", "bbn", "run", "stationary", "--agents", "zeta-rmax", "--runs", "1", "--steps", "10"]
+        t0 = time.perf_counter()
+        subprocess.run([*cmd, "--out", out, "--force", "--quiet"], check=True, capture_output=True)
+        return time.perf_counter() - t0
+
+
+#: `make test` on a fresh clone, seconds of pytest.
+TEST_TARGET_S = 90.0
+
+
+def bench_test() -> int:
+    """``make test`` on a fresh clone of the committed code: ``make venv`` first (its environment,
+    timed apart), then ``make test``; prints pytest's time against the target and the slowest tests."""
+    root = io.paths().root
+    with tempfile.TemporaryDirectory(prefix="bbn-bench-test-") as tmp:
+        clone = Path(tmp) / "clone"
+        subprocess.run(["git", "clone", "-q", str(root), str(clone)], check=True)
+        print(f"# make test on a fresh clone ({clone}, commit {_head(root)}); {_machine()}", flush=True)
+        t0 = time.perf_counter()
+        subprocess.run(["make", "--no-print-directory", "-C", str(clone), "venv"], check=True, capture_output=True)
+        setup = time.perf_counter() - t0
+        env = {**os.environ, "PYTEST_ADDOPTS": "--durations=8"}
+        t0 = time.perf_counter()
+        cmd = ["make", "--no-print-directory", "-C", str(clone), "test"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        wall = time.perf_counter() - t0
+    out = proc.stdout
+    m = re.search(r"=+ (.*) in ([\d.]+)s", out)
+    if proc.returncode != 0 or m is None:
+        print(out[-3000:], proc.stderr[-2000:], sep="\n")
+        print(f"bbn.report.bench: error: make test failed with status {proc.returncode}", file=sys.stderr)
+        return 1
+    seconds = float(m.group(2))
+    print("# slowest tests (seconds, pytest --durations):")
+    slow = re.search(r"slowest \d+ durations =+\n(.*?)\n(?:=|\n)", out, flags=re.S)
+    for line in slow.group(1).splitlines() if slow else []:
+        print(f"#   {line.strip()}")
+    print(f"{'make venv (fresh clone)':<24}{setup:>9.1f}s")
+    print(
+        f"{'make test (pytest)':<24}{seconds:>9.1f}s   target <= {TEST_TARGET_S:.0f} s: "
+        f"{_met(seconds <= TEST_TARGET_S)}: {m.group(1)}; {wall:.0f} s with make's checks"
+    )
+    return 0
+
+
+def _own_code(repo: Path) -> dict[str, str]:
+    """The environment of a command run in the copy `repo` with this interpreter: the copy's own
+    ``src`` first on the path (an editable install would import the working tree's code)."""
+    return {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join(filter(None, [str(repo / "src"), os.environ.get("PYTHONPATH")])),
+    }
+
+
+def _head(root: Path) -> str:
+    proc = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return proc.stdout.strip() or "unknown"
 
 
 def _met(ok: bool) -> str:
@@ -159,6 +288,7 @@ def bench_figures(python: str = sys.executable, jobs: int = 2) -> int:
             ["make", "--no-print-directory", "-C", str(repo), "figures", "NO_VENV=1", f"PY={python}", f"JOBS={jobs}"],
             stdout=subprocess.PIPE,
             text=True,
+            env=_own_code(repo),
         )
         lines = []
         for line in cast(IO[str], proc.stdout):  # (PIPE) shown as it comes (the data steps' bars go to stderr as usual)
@@ -199,10 +329,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agents", nargs="+", default=list(ALL_AGENTS), help="agents to time (default: all)")
     p.add_argument("--no-experiments", action="store_true", help="skip the three full experiments")
     p.add_argument("--no-sweep", action="store_true", help="skip the 35-cell sweep")
+    p.add_argument("--no-replication", action="store_true", help="skip the five re23-profile runs")
+    p.add_argument("--no-profile", action="store_true", help="no profile lines")
     p.add_argument("--figures", action="store_true", help="time `make figures` from an empty data/ instead")
+    p.add_argument("--test", action="store_true", help="time `make test` on a fresh clone instead")
     args = p.parse_args(argv)
     if args.figures:
         return bench_figures()
+    if args.test:
+        return bench_test()
     for a in args.agents:
         if a not in REGISTRY:
             print(f"bbn.report.bench: error: `--agents`: unknown agent {a!r}")
@@ -230,6 +365,9 @@ def main(argv: list[str] | None = None) -> int:
         if share:
             why += f"; planning {share:.0%} of the time, {1e6 * share * 20 / many:.0f} us of each step of 20 runs"
         print(f"{a:<16}{many:>12,.0f}{one:>12,.0f}   {_met(many >= target)}: {why}", flush=True)
+        if not args.no_profile:
+            spec = RunSpec(n_runs=BATCH, n_steps=1000, seed=0, progress=False, measure=False)
+            print(f"#   {_profile_line(lambda: run_experiment([(a, None)], spec), 1000)}", flush=True)
     if not args.no_sweep:
         n, wall = sweep_wall_time()
         print(f"# one sweep: bbn, C x gamma, stationary, {n} cells of 20 runs x 3000 steps, one process, no cache")
@@ -238,6 +376,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{n * 20 * 3000 / wall:,.0f} agent-steps/s",
             flush=True,
         )
+        if not args.no_profile:
+            sweep = Sweep("stationary", "bbn", GRIDS["bbn"])
+            idxs = [idx for idx, _ in sweep.cells()][:7]
+            print(f"#   7 of the cells, {_profile_line(lambda: run_batch(sweep, idxs), 3000)}", flush=True)
     if not args.no_experiments:
         print("# full experiments: all agents, 20 runs x 3000 steps, with measurements (best of 1)")
         total = 0.0
@@ -246,6 +388,22 @@ def main(argv: list[str] | None = None) -> int:
             total += wall
             print(f"{e:<16}{wall:>11.1f}s", flush=True)
         print(f"{'total':<16}{total:>11.1f}s")
+    if not args.no_replication:
+        lo, hi = (REPLICATION_TARGET * v for v in REPLICATION_STEPS_PER_S)
+        start = startup_seconds()
+        print(
+            "# the re23 workload: world Stationary_-1_1, --conventions re23, 20 runs x 3000 steps, every "
+            f"measurement, the whole process ({start:.1f} s of it is the start-up of a 10-step run)"
+        )
+        print(
+            f"# target: {REPLICATION_TARGET}x the replication's code, which ran {REPLICATION_STEPS_PER_S[0]:,} to "
+            f"{REPLICATION_STEPS_PER_S[1]:,} agent-steps/s on this machine: {lo:,} to {hi:,} agent-steps/s"
+        )
+        for a in REPLICATION_AGENTS:
+            wall = replication_workload(a)
+            rate = 20 * 3000 / wall
+            verdict = "met" if rate >= hi else "missed" if rate < lo else "met for the slower of its agents"
+            print(f"{a:<16}{wall:>11.1f}s {rate:>10,.0f} agent-steps/s   {verdict}", flush=True)
     return 0
 
 

@@ -14,6 +14,7 @@ the intended move is always the most likely outcome.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,19 +111,34 @@ def reachable_cells(s: int, shape: tuple[int, int]) -> list[int]:
     return sorted({intended_cell(s, a, shape) for a in range(len(MOVES))})
 
 
+@functools.lru_cache(maxsize=16)
+def _moves(shape: tuple[int, int]) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """Per cell s: its reachable cells (sorted) and, per action, the index among them of the
+    intended cell."""
+    S = shape[0] * shape[1]
+    out = []
+    for s in range(S):
+        cells = reachable_cells(s, shape)
+        out.append((np.array(cells), np.array([cells.index(intended_cell(s, a, shape)) for a in range(len(MOVES))])))
+    return tuple(out)
+
+
 def _draw_transitions(cfg: GridConfig, rng: np.random.Generator) -> np.ndarray:
+    """Each pair's next-cell distribution: a Dirichlet draw over the reachable cells, its largest
+    entry swapped onto the intended cell.  One draw of A rows per cell (the same random stream as A
+    draws of one row)."""
     S, A = cfg.shape[0] * cfg.shape[1], len(ACTIONS)
     P = np.zeros((S, A, S))
     noisy = set(cfg.noisy)
-    for s in range(S):
-        cells = reachable_cells(s, cfg.shape)
+    rows = np.arange(A)
+    for s, (cells, target) in enumerate(_moves(cfg.shape)):
         alpha = cfg.alpha_noisy if s in noisy else cfg.alpha_low
-        for a in range(A):
-            p = rng.dirichlet(np.full(len(cells), alpha))
-            target = cells.index(intended_cell(s, a, cfg.shape))
-            top = int(np.argmax(p))
-            p[[target, top]] = p[[top, target]]  # the intended move is the most likely
-            P[s, a, cells] = p
+        p = rng.dirichlet(np.full(len(cells), alpha), size=A)
+        top = np.argmax(p, axis=1)
+        at_target = p[rows, target]
+        p[rows, target] = p[rows, top]  # the intended move is the most likely
+        p[rows, top] = at_target
+        P[s][:, cells] = p
     return P
 
 

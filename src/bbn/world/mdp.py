@@ -17,7 +17,7 @@ import numpy as np
 
 from ..io import atomic_write_npz
 from . import kernels
-from .ties import TIE_TOL, argmax_first
+from .ties import TIE_TOL, argmax_first, max_last
 
 __all__ = [
     "ROW_SUM_TOL",
@@ -218,14 +218,14 @@ def value_iteration(
     Q = np.zeros_like(r_sa) if Q0 is None else np.array(Q0, dtype=float)
     active = np.ones(batch, dtype=bool)
     for _ in range(max_iter):
-        V = Q.max(axis=-1)
+        V = max_last(Q)
         Q_new = r_sa + gamma * kernels.matvec(Pf, V[..., None]).reshape(batch + (S, A))
         delta = np.abs(Q_new - Q).reshape(batch + (-1,)).max(axis=-1)
         Q = np.where(active[..., None, None], Q_new, Q)
         active &= delta >= tol
         if not active.any():
             break
-    return Q, Q.max(axis=-1)
+    return Q, max_last(Q)
 
 
 def policy_evaluation(r_sa: np.ndarray, P: np.ndarray, policy: np.ndarray, gamma: float) -> np.ndarray:
