@@ -57,3 +57,21 @@ def test_lu_inverse_inverts(seed):
     assert planners.kernels().lu_inverse(M.copy(), inv, np.empty(n, dtype=np.int64))
     np.testing.assert_allclose(inv, np.linalg.inv(M), rtol=1e-12, atol=1e-13)
     assert not planners.kernels().lu_inverse(np.zeros((n, n)), inv, np.empty(n, dtype=np.int64))  # singular
+
+
+@pytest.mark.parametrize("S", [3, 8, 25, 130])
+def test_l1_errors_are_numpys_bits(S):
+    """The compiled transition error gives the bits of the numpy expressions it replaces (its sums
+    in numpy's pairwise order), for some rows and for every row."""
+    rng = np.random.default_rng(S)
+    R, A = 4, 5
+    p_hat, P = rng.dirichlet(np.ones(S), size=R * S * A), rng.dirichlet(np.ones(S), size=R * S * A)
+    err, l1 = np.abs(p_hat - P).sum(axis=1), np.zeros((R, 7))
+    p_hat[[3, 40]] = rng.dirichlet(np.ones(S), size=2)
+    want = err.copy()
+    want[[3, 40]] = np.abs(p_hat[[3, 40]] - P[[3, 40]]).sum(axis=1)
+    planners.kernels().l1_errors(p_hat, P, np.array([3, 40]), err, l1, 2)
+    assert err.tobytes() == want.tobytes()
+    assert l1[:, 2].tobytes() == want.reshape(R, -1).mean(axis=1).tobytes()
+    planners.kernels().l1_errors(p_hat, P, np.zeros(0, dtype=np.int64), err, l1, 6)  # every row
+    assert err.tobytes() == np.abs(p_hat - P).sum(axis=1).tobytes()

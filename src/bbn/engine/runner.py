@@ -21,7 +21,7 @@ from typing import Any, Sequence, cast, overload
 import numpy as np
 
 from ..agents import Agent, AgentConfig
-from ..agents.planners import PolicyIteration
+from ..agents.planners import PolicyIteration, kernels
 from ..agents.planners import policy_evaluation as compiled_policy_evaluation
 from ..agents.slots import check_slot_run, make_world_agent
 from ..world.gridworld import GridConfig, make_gridworld
@@ -378,6 +378,8 @@ class _Measures(_NoMeasures):
     """The transition error (every step) and policy value error (every `eval_every` steps) of one
     agent against the current true worlds (dense layout), written into `l1 (R, T)` and `pve (R, n_evals)`."""
 
+    _NO_ROWS = np.zeros(0, dtype=np.int64)  # `changed_rows` None: every row
+
     def __init__(self, plan: RunPlan, agent: Agent, truth: _TrueWorlds, l1: np.ndarray, pve: np.ndarray) -> None:
         self.plan, self.agent, self.truth, self.l1, self.pve = plan, agent, truth, l1, pve
         R, S, A = plan.n_runs, plan.n_states, plan.n_actions
@@ -388,6 +390,7 @@ class _Measures(_NoMeasures):
         self._pi_evaluator = PolicyIteration(R, S, A)  # the learned policies in the true worlds
         self._pi_eval = np.zeros((R, S), dtype=np.intp)
         self._e = 0  # the next evaluation
+        self._l1_errors = kernels().l1_errors
         self.refresh()
 
     def refresh(self) -> None:
@@ -408,11 +411,9 @@ class _Measures(_NoMeasures):
         plan, agent = self.plan, self.agent
         rows = agent.changed_rows
         p_hat_f = cast(tuple[np.ndarray, np.ndarray], agent.learned_model())[0].reshape(self._P_f.shape)
-        if rows is None:
-            self._err_f[:] = np.abs(p_hat_f - self._P_f).sum(axis=1)
-        else:
-            self._err_f[rows] = np.abs(p_hat_f[rows] - self._P_f[rows]).sum(axis=1)
-        self.l1[:, t] = self.err.reshape(plan.n_runs, -1).mean(axis=1)
+        # err[rows] = |p_hat - P| summed over s', then l1[:, t] = each run's mean, in one compiled call
+        # (numpy's operations in numpy's order: the bits of the numpy expressions)
+        self._l1_errors(p_hat_f, self._P_f, self._NO_ROWS if rows is None else rows, self._err_f, self.l1, t)
         if self._e < len(plan.eval_steps) and t + 1 == plan.eval_steps[self._e]:
             p_hat, r_hat = cast(tuple[np.ndarray, np.ndarray], agent.learned_model())
             gamma = plan.eval_gamma

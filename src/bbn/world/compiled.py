@@ -44,6 +44,7 @@ __all__ = [
     "policy_iteration",
     "value_iteration",
     "zeta_update",
+    "l1_errors",
 ]
 
 # status codes of the kernels
@@ -548,3 +549,22 @@ def zeta_update(n_sas, recent, f, s_next, n_sa, k, alpha, prior, initial, floor,
         else:
             z = initial[j]
         out[j] = _noisy(z, noise, pos)
+
+
+@_jit(numba.void(f2, f2, i1, f1, f2, numba.int64))
+def l1_errors(p_hat, P, rows, err, l1, t):
+    """The transition error after step `t`: ``err[f] = sum_s' |p_hat[f, s'] - P[f, s']|`` for the rows
+    `rows` (flat pair indices; empty: every row), then ``l1[i, t]`` = the mean of run i's (S*A) errors.
+    numpy's operations in numpy's order (its pairwise sums), so the same bits as
+    ``np.abs(p_hat - P).sum(axis=1)`` and ``err.reshape(R, -1).mean(axis=1)``."""
+    S = P.shape[1]
+    R = l1.shape[0]
+    n = err.size // R
+    work = np.empty(S)
+    for j in range(rows.size if rows.size else err.size):
+        f = rows[j] if rows.size else j
+        for k in range(S):
+            work[k] = abs(p_hat[f, k] - P[f, k])
+        err[f] = _sum(work, 0, S)
+    for i in range(R):
+        l1[i, t] = _sum(err, i * n, n) / n
