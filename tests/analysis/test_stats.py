@@ -255,3 +255,32 @@ def test_compare_family_seeds_and_holm():
         stats.compare_family(samples, "missing")
     with pytest.raises(ValueError, match="`samples`"):
         stats.compare_family({"ours": samples["ours"]}, "ours")
+
+
+def test_permutation_test_gives_scipys_numbers():
+    """`permutation_test_mean_diff` draws its permutations in one call; its difference, p-value and
+    the generator's state after it are those of `scipy.stats.permutation_test` (exact splits too)."""
+
+    def mean_diff(x, y, axis=-1):
+        return np.mean(x, axis=axis) - np.mean(y, axis=axis)
+
+    rng = np.random.default_rng(0)
+    for trial in range(60):
+        na, nb = rng.integers(2, 25, size=2)
+        a, b = rng.normal(size=na) * rng.uniform(0.1, 10), rng.normal(size=nb) + 0.3 * rng.normal()
+        if trial % 3 == 0:
+            a, b = np.round(a), np.round(b)  # ties in the null distribution
+        n_resamples = int(rng.choice([20, 999, 9999]))
+        g1, g2 = np.random.default_rng(trial), np.random.default_rng(trial)
+        ours = stats.permutation_test_mean_diff(a, b, n_resamples, g1)
+        res = sps.permutation_test(
+            (a, b),
+            mean_diff,
+            permutation_type="independent",
+            vectorized=True,
+            n_resamples=n_resamples,
+            alternative="two-sided",
+            rng=g2,
+        )
+        assert ours == (float(res.statistic), float(min(res.pvalue, 1.0)))
+        assert g1.random() == g2.random()  # the bootstrap that follows draws the same numbers

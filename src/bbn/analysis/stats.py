@@ -19,6 +19,7 @@ array([0.03, 0.06, 0.06])
 
 from __future__ import annotations
 
+import math
 import zlib
 
 import numpy as np
@@ -79,8 +80,13 @@ def permutation_test_mean_diff(
 ) -> tuple[float, float]:
     """Two-sided permutation test of ``mean(a) - mean(b)``.
 
-    Uses :func:`scipy.stats.permutation_test` with independent samples (the
-    test is exact when the number of distinct splits is ``<= n_resamples``).
+    The test of :func:`scipy.stats.permutation_test` with independent samples, and its numbers: the
+    pooled runs are permuted `n_resamples` times, each permutation the one
+    ``Generator.permutation`` would draw next (all drawn in one ``Generator.permuted`` call: the
+    same stream, without scipy's one call per permutation), and
+    ``p = 2 min(#{null <= d + g} + 1, #{null >= d - g} + 1) / (n_resamples + 1)``, clipped to 1,
+    with scipy's tolerance ``g = 100 eps |d|`` for values equal but for rounding.  When the
+    distinct splits number at most `n_resamples`, the test is exact and scipy enumerates them.
 
     Returns
     -------
@@ -88,16 +94,26 @@ def permutation_test_mean_diff(
     """
     a, b = _sample(a, "a", 1), _sample(b, "b", 1)
     n_resamples = check_int_in(n_resamples, "n_resamples", 1, 10**9)
-    res = stats.permutation_test(
-        (a, b),
-        _mean_diff,
-        permutation_type="independent",
-        vectorized=True,
-        n_resamples=n_resamples,
-        alternative="two-sided",
-        rng=np.random.default_rng(seed),
-    )
-    return float(res.statistic), float(min(res.pvalue, 1.0))
+    rng = np.random.default_rng(seed)
+    n = a.size + b.size
+    if math.comb(n, a.size) <= n_resamples:  # exact: every split, as scipy enumerates them
+        res = stats.permutation_test(
+            (a, b),
+            _mean_diff,
+            permutation_type="independent",
+            vectorized=True,
+            n_resamples=n_resamples,
+            alternative="two-sided",
+            rng=rng,
+        )
+        return float(res.statistic), float(min(res.pvalue, 1.0))
+    observed = _mean_diff(a, b)
+    pooled = np.concatenate([a, b])[rng.permuted(np.tile(np.arange(n), (n_resamples, 1)), axis=-1)]
+    null = _mean_diff(pooled[:, : a.size], pooled[:, a.size :])
+    gamma = abs(np.finfo(float).eps * 100 * observed)
+    low = (np.count_nonzero(null <= observed + gamma) + 1) / (n_resamples + 1)
+    high = (np.count_nonzero(null >= observed - gamma) + 1) / (n_resamples + 1)
+    return float(observed), float(min(2 * min(low, high), 1.0))
 
 
 def bootstrap_ci_mean_diff(
