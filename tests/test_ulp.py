@@ -5,7 +5,7 @@ bandit indices with other last bits.  This test plays that machine: it wraps eac
 kernel (`bbn.world.kernels.KERNELS` and the transcendental functions of the equations and the
 indices) so that its output is multiplied, element by element, by ``1 + k * 2**-52`` with k drawn
 from {-2, ..., 2} (the compiled planners' solves and products take their k from
-`bbn.agents.planners.ULP_NOISE`, which the test fills the same way), and checks that every
+`bbn.world.kernels.ULP_NOISE`, which the test fills the same way), and checks that every
 registered agent, under both convention profiles, takes
 the same actions: the rewards, the internal rewards' decisions, the counts and the transition
 errors are bit-identical; the policy value error (a value of solves) agrees to a relative 1e-9.
@@ -24,7 +24,6 @@ import pytest
 
 import bbn.agents.equations as equations
 import bbn.agents.klucb_agents as klucb_agents
-import bbn.agents.planners as planners
 from bbn.agents import CONVENTIONS, INDICES, REGISTRY, CountModel, convention_overrides, make_config
 from bbn.engine.runner import RunSpec, run_experiment
 from bbn.world import kernels
@@ -77,7 +76,7 @@ def _perturb_everything(monkeypatch, rng):
             monkeypatch.setitem(INDICES, key, wrapped[id(fn)])
     expectation = CountModel.expectation
     monkeypatch.setattr(CountModel, "expectation", lambda self, model, V: _perturbed(expectation, rng)(self, model, V))
-    monkeypatch.setattr(planners, "ULP_NOISE", rng.integers(-2, 3, size=100_003))  # a prime: no short cycle
+    monkeypatch.setattr(kernels, "ULP_NOISE", rng.integers(-2, 3, size=100_003))  # a prime: no short cycle
     return len(wrapped) + 1
 
 

@@ -75,3 +75,23 @@ def test_l1_errors_are_numpys_bits(S):
     assert l1[:, 2].tobytes() == want.reshape(R, -1).mean(axis=1).tobytes()
     planners.kernels().l1_errors(p_hat, P, np.zeros(0, dtype=np.int64), err, l1, 6)  # every row
     assert err.tobytes() == np.abs(p_hat - P).sum(axis=1).tobytes()
+
+
+@pytest.mark.parametrize("K", [1, 5, 25, 200])
+def test_entropy_update_is_the_equation(K):
+    """BBN's compiled internal reward: the entropy of each visited pair's counts as
+    `bbn.agents.equations.entropy_from_counts` gives it (to the last bit but where the C library's
+    logarithm and numpy's differ), its change since the last visit, the entropy stored."""
+    from bbn.agents.equations import entropy_from_counts
+
+    rng = np.random.default_rng(K)
+    counts = rng.integers(0, 4, size=(12, K)).astype(float)
+    counts[0] = 0.0  # an untried pair
+    entropy = rng.random(12)
+    f = np.array([0, 3, 7, 11])
+    old, want = entropy[f].copy(), entropy_from_counts(counts[f])
+    r_int = np.empty(4)
+    planners.kernels().entropy_update(counts, f, entropy, r_int, np.zeros(0, dtype=np.int64), np.zeros(1, np.int64))
+    np.testing.assert_allclose(entropy[f], want, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(r_int, want - old, rtol=1e-14, atol=1e-15)
+    assert entropy[0] == 0.0

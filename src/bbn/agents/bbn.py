@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Callable, ClassVar, Literal
 
 import numpy as np
 
+from ..world.kernels import compiled, ulp_noise
 from ..world.ties import max_last
 from .base import AgentConfig, CountModel, check_choice, check_nonneg, check_open_unit, check_run_lengths, run_values
 from .equations import argmax_random, entropy_from_counts, ucb_index
@@ -182,9 +183,13 @@ class BBNArrays:
     def _internal_reward(self, f: np.ndarray) -> np.ndarray:
         """r^(i) of eq. 7 for the visited pairs `f`; the entropy of a distribution does not
         depend on how its support is indexed, so slot counts give the dense value."""
-        h_new = entropy_from_counts(self._n_sas_f[f])  # eq. 7, Entropy_t(s, a)
-        r_i = h_new - self._entropy_f[f]  # r^(i) = Entropy_t - Entropy_{t-1}
-        self._entropy_f[f] = h_new
+        # eq. 7: Entropy_t(s, a) (`entropy_from_counts`), r^(i) = Entropy_t - Entropy_{t-1}, in one
+        # compiled call for every run (numpy's operations in numpy's order)
+        r_i = np.empty(self.n_runs)
+        noise, pos = ulp_noise()
+        compiled().entropy_update(
+            self._n_sas_f, np.ascontiguousarray(f, dtype=np.int64), self._entropy_f, r_i, noise, pos
+        )
         return r_i
 
     def _backup(self, f: np.ndarray, model: np.ndarray) -> None:

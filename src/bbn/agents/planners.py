@@ -20,18 +20,13 @@ from ..world import kernels as _kernels
 from ..world.ties import TIE_TOL
 
 __all__ = [
-    "ULP_NOISE",
     "PolicyIteration",
     "policy_evaluation",
     "value_iteration",
     "kernels",
     "compile_seconds",
-    "ulp_noise",
 ]
 
-#: Integers k in {-2..2} of the rounding test (empty in use): the compiled kernels multiply every
-#: solve output and every ``P @ V`` product by ``1 + k * 2**-52``, k taken in turn (`bbn.world.compiled`).
-ULP_NOISE = np.zeros(0, dtype=np.int64)
 
 #: The compiled kernels (`bbn.world.compiled`), loaded on first use; `compile_seconds` is how long that took.
 kernels = _kernels.compiled
@@ -54,12 +49,6 @@ def _per_run(value: float | np.ndarray, n_runs: int, name: str = "gamma") -> np.
 
 def _f64(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def ulp_noise() -> tuple[np.ndarray, np.ndarray]:
-    """The rounding test's perturbations (`ULP_NOISE`, read at each call) and a fresh position in
-    them, for a compiled kernel's ``noise, pos`` arguments."""
-    return np.ascontiguousarray(ULP_NOISE, dtype=np.int64), np.zeros(1, dtype=np.int64)
 
 
 class PolicyIteration:
@@ -133,7 +122,7 @@ class PolicyIteration:
     ) -> None:
         R, S, A = self.shape
         P3, r3 = _f64(P_f).reshape(R, S * A, S), _f64(r)
-        noise, pos = ulp_noise()
+        noise, pos = _kernels.ulp_noise()
         status = self._kernel(
             P3,
             P3.view(np.int64),
@@ -170,7 +159,7 @@ def policy_evaluation(P: np.ndarray, r: np.ndarray, policy: np.ndarray, gamma: f
     twin of `bbn.world.mdp.policy_evaluation`; values agree to the last few bits)."""
     R, S, A = r.shape
     V = np.empty((R, S))
-    noise, pos = ulp_noise()
+    noise, pos = _kernels.ulp_noise()
     status = kernels().policy_evaluation(
         _f64(P).reshape(R, S * A, S),
         _f64(r),
@@ -195,7 +184,7 @@ def value_iteration(
     sweeps of the slowest run (the batched passes)."""
     R, S, A = Q.shape
     Q = np.array(Q, dtype=np.float64)  # a copy, updated in place
-    noise, pos = ulp_noise()
+    noise, pos = _kernels.ulp_noise()
     sweeps = kernels().value_iteration(
         _f64(P).reshape(R, S * A, S),
         _f64(r),

@@ -22,7 +22,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from . import planners
+from ..world.kernels import ulp_noise
 from .base import CountModel, check_run_lengths, run_values
 from .equations import (
     argmax_random,
@@ -162,7 +162,7 @@ class _ZetaAgent(PlanningAgent):
         their ring buffers of the last k next states took `s_next`: one compiled call for every run
         (`bbn.world.compiled.zeta_update`, the equation's operations in numpy's order)."""
         z = np.empty(self.n_runs)
-        noise, pos = planners.ulp_noise()
+        noise, pos = ulp_noise()
         kernels().zeta_update(
             self._n_sas_f,
             self.recent,

@@ -16,7 +16,7 @@ is unset, before numba is imported: ``build/numba`` of the source checkout, else
 Rounding test hook: the kernels take an int64 array `noise` (empty in use); integers k in
 {-2..2} there multiply every linear-solve output and every ``P @ V`` product by ``1 + k * 2**-52``
 (k taken in turn, cyclically), as ``tests/test_ulp.py`` does to the numpy kernels of
-`bbn.world.kernels` (the planners pass `bbn.agents.planners.ULP_NOISE`).
+`bbn.world.kernels` (the callers pass `bbn.world.kernels.ULP_NOISE`).
 
 Importing this module compiles the kernels, or loads them from the cache: `bbn.world.kernels.compiled`
 imports it on first use and turns a missing or broken numba into one `ImportError`.
@@ -45,6 +45,7 @@ __all__ = [
     "value_iteration",
     "zeta_update",
     "l1_errors",
+    "entropy_update",
 ]
 
 # status codes of the kernels
@@ -568,3 +569,28 @@ def l1_errors(p_hat, P, rows, err, l1, t):
         err[f] = _sum(work, 0, S)
     for i in range(R):
         l1[i, t] = _sum(err, i * n, n) / n
+
+
+@_jit(numba.void(f2, i1, f1, f1, i1, i1))
+def entropy_update(n_sas, f, entropy, r_int, noise, pos):
+    """BBN's internal reward after a step (eq. 7), one run after the other: the entropy of the
+    visited pair ``f[j]``'s next-state counts (`bbn.agents.equations.entropy_from_counts`, numpy's
+    operations in numpy's order), ``r_int[j]`` = its change since the pair's last visit, and
+    ``entropy[f[j]]`` = the new entropy.  ``n_sas (R*S*A, K)`` holds the counts after the step."""
+    K = n_sas.shape[1]
+    work = np.empty(K)
+    for j in range(f.size):
+        fj = f[j]
+        for k in range(K):
+            c = n_sas[fj, k]
+            work[k] = c * math.log(c) if c > 0 else 0.0
+        n = _sum(n_sas[fj], 0, K)
+        safe = n if n > 0 else 1.0
+        h = math.log(safe) - _sum(work, 0, K) / safe
+        if n > 0:
+            h = h if not h < 0.0 else 0.0  # np.maximum(h, 0) (NaN stays NaN)
+        else:
+            h = 0.0
+        h = _noisy(h, noise, pos)
+        r_int[j] = h - entropy[fj]
+        entropy[fj] = h

@@ -25,7 +25,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["KERNELS", "solve", "matvec", "compiled", "compile_seconds"]
+__all__ = ["KERNELS", "ULP_NOISE", "solve", "matvec", "compiled", "compile_seconds", "ulp_noise"]
 
 _FIX = "install the pinned environment: `make venv`, or `pip install -r environment.txt`"
 _COMPILED: ModuleType | None = None
@@ -49,6 +49,18 @@ def compiled() -> ModuleType:
             raise ImportError(f"numba could not compile the kernels ({type(exc).__name__}: {first}); {_FIX}") from None
         _COMPILED, _COMPILE_S = module, time.perf_counter() - t0
     return _COMPILED
+
+
+#: Integers k in {-2..2} of the rounding test (empty in use): the compiled kernels multiply every
+#: float they output (each linear-solve value, ``P @ V`` product, zeta, entropy) by ``1 + k * 2**-52``,
+#: k taken in turn (``tests/test_ulp.py`` fills it; `bbn.world.compiled`).
+ULP_NOISE = np.zeros(0, dtype=np.int64)
+
+
+def ulp_noise() -> tuple[np.ndarray, np.ndarray]:
+    """The rounding test's perturbations (`ULP_NOISE`, read at each call) and a fresh position in
+    them, for a compiled kernel's ``noise, pos`` arguments."""
+    return np.ascontiguousarray(ULP_NOISE, dtype=np.int64), np.zeros(1, dtype=np.int64)
 
 
 def compile_seconds() -> float | None:
