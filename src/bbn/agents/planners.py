@@ -1,13 +1,17 @@
 """Exact planners of the model-based agents (`bbn.agents.planning`), batched over runs.
 
 `PolicyIteration` is Howard's policy iteration, warm-started from the previous policy and
-incremental between calls: a run's first evaluation reuses the value of its previous call when
-the evaluated system ``(P_pi, r_pi, gamma)`` is bit-for-bit unchanged (a step changes one pair of
-each run; when it is off the policy, or its row and reward did not change, the linear solve would
-repeat identical inputs).  `value_iteration` is warm-started value iteration.  Both run in the
-compiled kernels of `bbn.world.compiled`, one run after the other; they make the decisions of
-`bbn.world.mdp.policy_iteration` (the same tie rule, `bbn.world.ties`, with the same tolerance
-formulas), and their values agree with numpy's linear algebra to the last few bits.
+incremental between calls.  Each run keeps its last evaluated system ``I - gamma P_pi`` (its bits,
+its value, and its LU factors or its inverse): an unchanged system reuses its value; a system
+whose rows changed in a few places (a step changes one pair of each run, a policy switch one row
+per state) is updated by Sherman-Morrison rank-one updates of the inverse, in O(S^2) instead of a
+new O(S^3) solve; a system changed in more than 8 rows, or after 32 updates, is factored afresh.
+`PolicyIteration.evaluate` evaluates a given policy through the same cache (the policy value
+error's learned policies in the true worlds).  `value_iteration` is warm-started value iteration.
+All run in the compiled kernels of `bbn.world.compiled`, one run after the other; they make the
+decisions of `bbn.world.mdp.policy_iteration` (the same tie rule, `bbn.world.ties`, with the same
+tolerance formulas), and their values agree with numpy's linear algebra to about 1e-13 relative
+(``tests/agents/test_planner_equivalence.py``), far inside the tie rule's 1e-9.
 
 ``gamma`` (and ``tol``) may be a float or an array of shape (R,), one value per run.
 """

@@ -179,7 +179,8 @@ ALTERNATIVES: tuple[Alternative, ...] = (
         "exact-ties",
         "B6 ties",
         "every agent breaks ties only between exactly equal values (`tie_tol=0`), so rounding in the "
-        "last bits, which differs between CPUs, decides near-ties (on this machine's BLAS kernel)",
+        "last bits decides near-ties: its numbers hold for this machine's arithmetic only (its BLAS "
+        "kernel, the order of the planners' compiled operations) and change with either",
         EXPERIMENTS,
         overrides=tuple((a, "tie_tol", 0.0) for a in AGENTS),
     ),
