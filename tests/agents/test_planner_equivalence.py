@@ -265,3 +265,34 @@ def test_evaluate_is_the_exact_value_of_changing_policies():
         want = policy_evaluation(r, P, pi, gamma)
         assert np.abs(V - want).max() <= 1e-11 * np.abs(want).max()
     assert evaluator.updates > 5 * evaluator.solves
+
+
+def test_value_iteration_on_sparse_models_keeps_the_dense_bits():
+    """Value iteration runs its products over the non-zero entries of each row only; each product
+    still goes to the partial sum of the dense four-sum product, in the same order, so the values are
+    those of the dense arithmetic bit for bit (written out here in numpy, one column after the other)."""
+    rng = np.random.default_rng(11)
+    R, S, A, gamma, tol = 3, 25, 5, 0.95, 1e-3
+    P = np.zeros((R, S, A, S))
+    for i, s, a in np.ndindex(R, S, A):  # a few successors per pair, some rows empty (untried)
+        if rng.random() < 0.8:
+            succ = rng.choice(S, size=rng.integers(1, 5), replace=False)
+            P[i, s, a, succ] = rng.dirichlet(np.ones(succ.size))
+    r, Q0 = rng.random((R, S, A)), rng.random((R, S, A)) * 20
+    got, _ = value_iteration(P.reshape(R, S * A, S), r, Q0, gamma, tol)
+    full = S - S % 4
+    want = Q0.copy()
+    for i in range(R):
+        Q = Q0[i].copy()
+        while True:
+            V = Q.max(axis=1)
+            acc = np.zeros((4, S, A))
+            for j in range(S):  # the dense kernel's partial sums: column j to sum j % 4 (the tail to 0)
+                acc[j % 4 if j < full else 0] += P[i, :, :, j] * V[j]
+            Q_new = r[i] + gamma * ((acc[0] + acc[1]) + (acc[2] + acc[3]))
+            done = not np.abs(Q_new - Q).max() >= tol
+            Q = Q_new
+            if done:
+                break
+        want[i] = Q
+    assert got.tobytes() == want.tobytes()

@@ -432,28 +432,69 @@ def policy_evaluation(P, r, pi, gamma, V_out, noise, pos):
     return OK
 
 
+@_jit(numba.float64(f2, numba.int64, i2, i1, f1), inline="always")
+def _sparse_dot(P, row, cols, ncols, V):
+    """`_dot` over the non-zero entries of ``P[row]`` only (their columns ``cols[row, :ncols[row]]``,
+    increasing): each product goes to the partial sum `_dot` gives it, in the same order, and a
+    zero entry adds nothing to a sum of finite values, so the result is `_dot`'s, bit for bit."""
+    n = V.size
+    full = n - n % 4
+    a0 = a1 = a2 = a3 = 0.0
+    for k in range(ncols[row]):
+        j = cols[row, k]
+        x = P[row, j] * V[j]
+        m = j % 4 if j < full else 0
+        if m == 0:
+            a0 += x
+        elif m == 1:
+            a1 += x
+        elif m == 2:
+            a2 += x
+        else:
+            a3 += x
+    return (a0 + a1) + (a2 + a3)
+
+
 @_jit(numba.int64(f3, f3, f3, f1, f1, i1, i1, f2))
 def value_iteration(P, r, Q, gamma, tol, noise, pos, work):
     """Value iteration of every run from its Q (updated in place): ``Q <- r + gamma P max_a Q``
-    until the run's sup-norm change is below its `tol`; returns the sweeps of the slowest run."""
+    until the run's sup-norm change is below its `tol`; returns the sweeps of the slowest run.
+
+    A learned model's rows have few non-zero entries (the next states seen), and a run sweeps many
+    times per call: each run's non-zero columns are listed once, and every sweep's products run
+    over them only (`_sparse_dot`: the bits of the dense products, for finite values)."""
     R, S, A = r.shape
     V = np.empty(S)
+    cols = np.empty((S * A, S), dtype=np.int64)
+    ncols = np.empty(S * A, dtype=np.int64)
     most = 0
     for i in range(R):
         g, Pi, ri, Qi = gamma[i], P[i], r[i], Q[i]
+        for row in range(S * A):
+            n = 0
+            for j in range(S):
+                if Pi[row, j] != 0.0:
+                    cols[row, n] = j
+                    n += 1
+            ncols[row] = n
         sweeps = 0
         while True:
             sweeps += 1
+            finite = True
             for s in range(S):
                 best = Qi[s, 0]
                 for a in range(1, A):
                     if Qi[s, a] > best:
                         best = Qi[s, a]
                 V[s] = best
+                if not np.isfinite(best):
+                    finite = False
             residual = 0.0
             for s in range(S):
                 for a in range(A):
-                    q = ri[s, a] + g * _noisy(_dot(Pi, s * A + a, V), noise, pos)
+                    row = s * A + a
+                    dot = _sparse_dot(Pi, row, cols, ncols, V) if finite else _dot(Pi, row, V)
+                    q = ri[s, a] + g * _noisy(dot, noise, pos)
                     d = abs(q - Qi[s, a])
                     if not d <= residual:  # NaN propagates, as in np.max
                         residual = d
