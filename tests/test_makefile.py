@@ -85,7 +85,9 @@ def test_the_slow_marker_is_registered_and_marks_the_notebooks_and_the_regenerat
     assert not any("test_inject_parameters" in i for i in ids)  # the cheap tests of the same file stay quick
 
 
-@pytest.mark.parametrize("target", ["venv", "figures", "data", "test", "bench", "bench-figures", "lab", "kernel"])
+@pytest.mark.parametrize(
+    "target", ["venv", "figures", "data", "test", "bench", "bench-figures", "bench-test", "lab", "kernel"]
+)
 def test_every_target_dry_runs_with_a_path_with_spaces(target):
     proc = _make("-n", target, "QUICK=1", "OUT=my dir/q", "NO_VENV=1", f"PY={sys.executable}")
     assert proc.returncode == 0 and "No rule to make target" not in proc.stderr, proc.stderr

@@ -227,10 +227,11 @@ def bench_test() -> int:
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t0
     out = proc.stdout
-    m = re.search(r"=+ (.*) in ([\d.]+)s", out)
+    m = re.search(r"^=*\s*(\d+ (?:passed|failed).*?) in ([\d.]+)s", out, flags=re.M)  # pytest's summary line
     if proc.returncode != 0 or m is None:
         print(out[-3000:], proc.stderr[-2000:], sep="\n")
-        print(f"bbn.report.bench: error: make test failed with status {proc.returncode}", file=sys.stderr)
+        why = f"failed with status {proc.returncode}" if proc.returncode else "printed no pytest summary line"
+        print(f"bbn.report.bench: error: make test {why}", file=sys.stderr)
         return 1
     seconds = float(m.group(2))
     print("# slowest tests (seconds, pytest --durations):")
