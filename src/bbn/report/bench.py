@@ -235,9 +235,8 @@ def bench_test() -> int:
         return 1
     seconds = float(m.group(2))
     print("# slowest tests (seconds, pytest --durations):")
-    slow = re.search(r"slowest \d+ durations =+\n(.*?)\n(?:=|\n)", out, flags=re.S)
-    for line in slow.group(1).splitlines() if slow else []:
-        print(f"#   {line.strip()}")
+    for line in re.findall(r"^[\d.]+s (?:setup|call|teardown) +\S+$", out, flags=re.M):
+        print(f"#   {line}")
     print(f"{'make venv (fresh clone)':<24}{setup:>9.1f}s")
     print(
         f"{'make test (pytest)':<24}{seconds:>9.1f}s   target <= {TEST_TARGET_S:.0f} s: "
