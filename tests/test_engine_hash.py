@@ -325,3 +325,14 @@ def test_module_digests_are_kept_on_disk_by_content(tmp_path, monkeypatch):
     source._parsed.cache_clear()
     assert CFG.source_hash() == want  # no cache at all
     source._parsed.cache_clear()
+
+
+def test_the_census_hashes_its_computation_and_not_the_benchmark():
+    """The census's module imports the world generator and value iteration only: an edit of the
+    benchmark (which the KL-UCB speed step imports) leaves the committed census valid."""
+    from bbn.io import import_closure
+
+    closure = import_closure(["bbn.pipeline.census"])
+    assert "bbn.world.gridworld" in closure and "bbn.world.mdp" in closure
+    assert "bbn.report.bench" not in closure and "bbn.pipeline.steps" not in closure
+    assert "bbn.report.bench" in import_closure(["bbn.pipeline.steps"])

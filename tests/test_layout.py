@@ -52,6 +52,7 @@ LAZY_TOP = {
     "bbn.pipeline",
     "bbn.pipeline.cache",
     "bbn.pipeline.steps",
+    "bbn.pipeline.census",
     "bbn.pipeline.scaling",
     "bbn.__main__",
 }

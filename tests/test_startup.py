@@ -121,7 +121,7 @@ def test_light_commands_load_neither_scipy_pandas_nor_matplotlib(argv):
 
 
 def test_the_child_sees_a_heavy_import():  # the check above can fail: a data step loads scipy
-    probe = CHILD.replace("main(sys.argv[1:])", "import bbn.pipeline.steps")
+    probe = CHILD.replace("main(sys.argv[1:])", "import bbn.pipeline.census")
     res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
     assert "scipy" in res.stdout.split(), res.stdout + res.stderr
 

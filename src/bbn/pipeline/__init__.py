@@ -64,9 +64,9 @@ __all__ = [
 #: Names of `steps` and `scaling` offered here, imported on first use: the command line builds its
 #: parser from `STEPS` without loading scipy and pandas, which those modules import.
 _LAZY = {
-    "CensusConfig": "steps",
+    "CensusConfig": "census",
     "SpeedConfig": "steps",
-    "world_census": "steps",
+    "world_census": "census",
     "KLUCB_AGENTS": "steps",
     "ScalingConfig": "scaling",
     "run_scaling": "scaling",
@@ -116,7 +116,7 @@ class Step:
 STEPS: dict[str, Step] = {
     s.name: s
     for s in (
-        Step("census", "share of generated worlds with the figure's optimal path", "00_world", "steps:census_step"),
+        Step("census", "share of generated worlds with the figure's optimal path", "00_world", "census:census_step"),
         Step("experiments", "the paper's three experiments, all agents", "01-04", "steps:experiments_step"),
         Step("kl-ucb", "UCB against KL-UCB in the three settings, and their speed", "05_kl_ucb", "steps:klucb_step"),
         Step(
