@@ -55,12 +55,12 @@ def test_the_copy_hashes_like_the_package(pkg):
             '"""The setting."""',
         ),  # a field's
         (
-            "agents/planners.py",
+            "world/planners.py",
             '"""(Q, sweeps): value iteration',
             '"""(Q, sweeps): plain value iteration',
         ),  # a function's
         ("engine/runner.py", "\n\n", "\n\n# a new comment\n\n"),
-        ("agents/planners.py", "  # evaluations, solves", "  # counts of evaluations and solves"),
+        ("world/planners.py", "  # evaluations, solves", "  # counts of evaluations and solves"),
         ("agents/bbn.py", "import numpy as np\n", "import numpy as np  # arrays\n\n\n"),  # layout
     ],
     ids=["module-docstring", "field-docstring", "function-docstring", "new-comment", "edited-comment", "layout"],
@@ -259,7 +259,7 @@ def test_a_run_is_reused_after_a_docstring_edit_and_recomputed_after_a_code_edit
     assert "wrote" in run()
     meta = json.loads((tmp_path / "out" / "stationary.json").read_text())
     assert meta["source_hash"] == ExperimentConfig("stationary", agents=("bbn",)).source_hash(pkg)
-    _edit(pkg / "agents" / "planners.py", '"""(Q, sweeps): value iteration', '"""(Q, sweeps): value iteration,')
+    _edit(pkg / "world" / "planners.py", '"""(Q, sweeps): value iteration', '"""(Q, sweeps): value iteration,')
     _edit(pkg / "engine" / "runner.py", "\n\n", "\n\n# why: nothing\n\n")
     assert "up to date" in run()
     _edit(pkg / "engine" / "experiments.py", "_MODEL_COPIES = 8", "_MODEL_COPIES = 9")

@@ -73,3 +73,26 @@ def test_policy_iteration_evaluates_only_unstable_elements_with_the_same_bits():
     for i in np.ndindex(2, 3):
         pij, Vj = policy_iteration(r[i], P[i], 0.9, policy0=pi0[i])
         assert np.array_equal(pib[i], pij) and np.array_equal(Vb[i], Vj)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_world_planners_are_the_numpy_reference_planners(seed):
+    """`bbn.world.mdp`'s value and policy iteration run the compiled planners; they make the numpy
+    reference planners' decisions (``tests/agents/reference_planners.py``), their values within
+    1e-11 relative."""
+    from ..agents import reference_planners
+
+    rng = np.random.default_rng(seed)
+    Ps, rs = zip(*(random_mdp(rng, S=25, A=5) for _ in range(6)))
+    P, r = np.stack(Ps), np.stack(rs)
+    R, S, A, _ = P.shape
+    pi, V = policy_iteration(r, P, 0.95)
+    pi_ref, Q_ref = reference_planners.PolicyIteration(R, S, A).plan(
+        P.reshape(-1, S), r, np.zeros((R, S), dtype=np.intp), 0.95
+    )
+    assert np.array_equal(pi, pi_ref)
+    np.testing.assert_allclose(V, np.take_along_axis(Q_ref, pi_ref[..., None], axis=-1)[..., 0], rtol=1e-11)
+    np.testing.assert_allclose(policy_evaluation(r, P, pi, 0.95), V, rtol=1e-11)
+    Q, _ = value_iteration(r, P, 0.95, tol=1e-10)
+    Q_vi, _ = reference_planners.value_iteration(P.reshape(R, S * A, S), r, np.zeros((R, S, A)), 0.95, 1e-10)
+    np.testing.assert_allclose(Q, Q_vi, rtol=1e-11)

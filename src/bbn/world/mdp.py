@@ -17,6 +17,7 @@ import numpy as np
 
 from ..io import atomic_write_npz
 from . import kernels
+from .planners import PolicyIteration
 from .ties import TIE_TOL, argmax_first, max_last
 
 __all__ = [
@@ -195,7 +196,9 @@ def value_iteration(
 
     Iterates ``Q <- r_sa + gamma * P @ max_a Q`` until the sup-norm change of every
     batch element is below `tol`.  Each batch element stops on its own residual,
-    so its result does not depend on what it is batched with.
+    so its result does not depend on what it is batched with.  It runs in the planners'
+    compiled kernel (`bbn.world.compiled.value_iteration`): the one implementation of value
+    iteration (`max_iter` is kept for callers; with gamma < 1 the iteration always converges).
 
     Parameters
     ----------
@@ -214,18 +217,26 @@ def value_iteration(
     r_sa = np.asarray(r_sa, dtype=float)
     batch = r_sa.shape[:-2]
     S, A = r_sa.shape[-2:]
-    Pf = np.broadcast_to(P, batch + (S, A, S)).reshape(batch + (S * A, S))
-    Q = np.zeros_like(r_sa) if Q0 is None else np.array(Q0, dtype=float)
-    active = np.ones(batch, dtype=bool)
-    for _ in range(max_iter):
-        V = max_last(Q)
-        Q_new = r_sa + gamma * kernels.matvec(Pf, V[..., None]).reshape(batch + (S, A))
-        delta = np.abs(Q_new - Q).reshape(batch + (-1,)).max(axis=-1)
-        Q = np.where(active[..., None, None], Q_new, Q)
-        active &= delta >= tol
-        if not active.any():
-            break
-    return Q, max_last(Q)
+    n = int(np.prod(batch))
+    Pf = np.require(np.broadcast_to(P, batch + (S, A, S)), np.float64, ("C", "W")).reshape(n, S * A, S)
+    Q = (
+        np.zeros((n, S, A))
+        if Q0 is None
+        else np.array(np.broadcast_to(Q0, batch + (S, A)), dtype=float).reshape(n, S, A)
+    )
+    noise, pos = kernels.ulp_noise()
+    kernels.compiled().value_iteration(
+        Pf,
+        np.require(r_sa, np.float64, ("C", "W")).reshape(n, S, A),
+        Q,
+        np.full(n, float(gamma)),
+        np.full(n, float(tol)),
+        noise,
+        pos,
+        np.empty((S, A)),
+    )  # the planners' kernel: each element stops on its own residual
+    Q_out: np.ndarray = Q.reshape(batch + (S, A))
+    return Q_out, max_last(Q_out)
 
 
 def policy_evaluation(r_sa: np.ndarray, P: np.ndarray, policy: np.ndarray, gamma: float) -> np.ndarray:
@@ -239,17 +250,24 @@ def policy_evaluation(r_sa: np.ndarray, P: np.ndarray, policy: np.ndarray, gamma
     -------
     V : (..., S).
     """
-    policy = np.asarray(policy)
+    r_sa, P, policy = np.asarray(r_sa, dtype=float), np.asarray(P, dtype=float), np.asarray(policy)
     batch = np.broadcast_shapes(r_sa.shape[:-2], P.shape[:-3], policy.shape[:-1])
-    S = r_sa.shape[-2]
-    r_sa = np.broadcast_to(r_sa, batch + r_sa.shape[-2:])
-    P = np.broadcast_to(P, batch + P.shape[-3:])
-    policy = np.broadcast_to(policy, batch + (S,))
-    idx = policy[..., None]
-    r_pi = np.take_along_axis(r_sa, idx, axis=-1)[..., 0]
-    P_pi = np.take_along_axis(P, idx[..., None], axis=-2)[..., 0, :]
-    system = np.eye(S) - gamma * P_pi
-    return kernels.solve(system, r_pi[..., None])[..., 0]
+    S, A = r_sa.shape[-2:]
+    n = int(np.prod(batch))
+    V = np.empty((n, S))
+    noise, pos = kernels.ulp_noise()
+    status = kernels.compiled().policy_evaluation(
+        np.require(np.broadcast_to(P, batch + (S, A, S)), np.float64, ("C", "W")).reshape(n, S * A, S),
+        np.require(np.broadcast_to(r_sa, batch + (S, A)), np.float64, ("C", "W")).reshape(n, S, A),
+        np.array(np.broadcast_to(policy, batch + (S,)), dtype=np.int64).reshape(n, S),
+        np.full(n, float(gamma)),
+        V,
+        noise,
+        pos,
+    )  # the planners' kernel: LU with partial pivoting, one system after the other
+    if status:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return V.reshape(batch + (S,))
 
 
 def policy_iteration(
@@ -270,7 +288,8 @@ def policy_iteration(
     elements whose policy may still improve are evaluated again (an element's numbers
     never depend on its batch), so a large batch pays for its slowest element only on
     that element.  Warm-started from `policy0`, it usually stops after one or two
-    evaluations.
+    evaluations.  It runs in the planners' compiled kernel (`bbn.world.planners.PolicyIteration`):
+    the one implementation of policy iteration.
 
     Returns
     -------
@@ -279,28 +298,17 @@ def policy_iteration(
     S, A = r_sa.shape[-2:]
     batch = np.broadcast_shapes(r_sa.shape[:-2], P.shape[:-3])
     n = int(np.prod(batch))
-    r_f = np.broadcast_to(r_sa, batch + (S, A)).reshape(n, S, A)
-    P_f = np.broadcast_to(P, batch + (S, A, S)).reshape(n, S, A, S)
-    pi = (
+    r_f = np.require(np.broadcast_to(r_sa, batch + (S, A)), np.float64, ("C", "W")).reshape(n, S, A)
+    P_f = np.require(np.broadcast_to(P, batch + (S, A, S)), np.float64, ("C", "W")).reshape(n * S * A, S)
+    pi0 = (
         np.zeros((n, S), dtype=np.intp)
         if policy0 is None
         else np.array(np.broadcast_to(policy0, batch + (S,)), dtype=np.intp).reshape(n, S)
     )
-    V_out = np.empty((n, S))
-    active = np.arange(n)  # the elements whose policy may still improve
-    for _ in range(max_iter):
-        every = active.size == n
-        r_a, P_a, pi_a = (r_f, P_f, pi) if every else (r_f[active], P_f[active], pi[active])
-        V = policy_evaluation(r_a, P_a, pi_a, gamma)
-        Q = r_a + gamma * kernels.matvec(P_a.reshape(-1, S * A, S), V[..., None]).reshape(-1, S, A)
-        q_pi = np.take_along_axis(Q, pi_a[..., None], axis=-1)[..., 0]
-        better = Q.max(axis=-1) > q_pi + max(tie_tol, 1e-12) * (1.0 + np.abs(q_pi))
-        V_out[active] = V
-        pi[active] = np.where(better, argmax_first(Q, tie_tol), pi_a)
-        active = active[better.any(axis=1)]
-        if not active.size:
-            return pi.reshape(batch + (S,)), V_out.reshape(batch + (S,))
-    raise RuntimeError(f"policy iteration did not stabilise in {max_iter} iterations (`max_iter`)")
+    planner = PolicyIteration(n, S, A)  # the planners' kernel, with a fresh cache
+    planner.max_iter = max_iter
+    pi, _ = planner.plan(P_f, r_f, pi0, gamma, tie_tol)
+    return pi.reshape(batch + (S,)), planner.values.reshape(batch + (S,))
 
 
 def greedy_policy(Q: np.ndarray, tie_tol: float = TIE_TOL) -> np.ndarray:
