@@ -35,28 +35,20 @@ def test_missing_numba_is_one_line_naming_the_fix(monkeypatch):
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_lu_solve_solves(seed):
+def test_lu_factors_solve_and_invert(seed):
     rng = np.random.default_rng(seed)
     n = 25
     M = np.eye(n) - 0.95 * rng.dirichlet(np.ones(n), size=n)
     M[[0, 3]] = M[[3, 0]]  # pivoting needed
     b = rng.normal(size=n)
-    x = b.copy()
-    assert planners.kernels().lu_solve(M.copy(), x)
+    k = planners.kernels()
+    LU, perm, x, inv = M.copy(), np.empty(n, dtype=np.int64), np.empty(n), np.empty((n, n))
+    assert k.lu_factor(LU, perm)
+    k.lu_solve_factored(LU, perm, b, x)
     np.testing.assert_allclose(x, np.linalg.solve(M, b), rtol=1e-12, atol=1e-13)
-    assert not planners.kernels().lu_solve(np.zeros((n, n)), b.copy())  # singular
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_lu_inverse_inverts(seed):
-    rng = np.random.default_rng(seed)
-    n = 25
-    M = np.eye(n) - 0.95 * rng.dirichlet(np.ones(n), size=n)
-    M[[0, 3]] = M[[3, 0]]  # pivoting needed
-    inv = np.empty((n, n))
-    assert planners.kernels().lu_inverse(M.copy(), inv, np.empty(n, dtype=np.int64))
+    k.lu_invert_factored(LU, perm, inv, np.empty(n), np.empty(n))
     np.testing.assert_allclose(inv, np.linalg.inv(M), rtol=1e-12, atol=1e-13)
-    assert not planners.kernels().lu_inverse(np.zeros((n, n)), inv, np.empty(n, dtype=np.int64))  # singular
+    assert not k.lu_factor(np.zeros((n, n)), perm)  # singular
 
 
 @pytest.mark.parametrize("S", [3, 8, 25, 130])

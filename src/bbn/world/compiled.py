@@ -37,8 +37,6 @@ __all__ = [
     "cache_dir",
     "lu_factor",
     "lu_invert_factored",
-    "lu_inverse",
-    "lu_solve",
     "lu_solve_factored",
     "policy_evaluation",
     "policy_iteration",
@@ -89,38 +87,6 @@ def _noisy(x, noise, pos):
     return x * (1.0 + k * EPS)
 
 
-@_jit(numba.boolean(f2, f1))
-def lu_solve(M, x):
-    """Solve ``M x = b`` in place (`x` holds b): LU with partial pivoting (the first row of the
-    largest |pivot|, as LAPACK's idamax), rows swapped in M and x as they are found; False
-    when singular."""
-    n = M.shape[0]
-    for k in range(n):
-        p, big = k, abs(M[k, k])
-        for i in range(k + 1, n):
-            if abs(M[i, k]) > big:
-                p, big = i, abs(M[i, k])
-        if not big > 0.0:  # zero or NaN pivot
-            return False
-        if p != k:
-            for j in range(n):
-                M[k, j], M[p, j] = M[p, j], M[k, j]
-            x[k], x[p] = x[p], x[k]
-        piv = M[k, k]
-        for i in range(k + 1, n):
-            f = M[i, k] / piv
-            M[i, k] = f
-            for j in range(k + 1, n):
-                M[i, j] -= f * M[k, j]
-            x[i] -= f * x[k]
-    for i in range(n - 1, -1, -1):
-        acc = x[i]
-        for j in range(i + 1, n):
-            acc -= M[i, j] * x[j]
-        x[i] = acc / M[i, i]
-    return True
-
-
 @_jit(numba.float64(f2, numba.int64, f1), inline="always")
 def _dot(P, row, V):
     """``P[row] @ V`` with four partial sums (so that it is not latency-bound)."""
@@ -149,7 +115,8 @@ SM_MIN_DENOMINATOR = 1e-8
 
 @_jit(numba.boolean(f2, i1))
 def lu_factor(M, perm):
-    """LU with partial pivoting of `M` in place (as `lu_solve`: unit lower factor below the diagonal,
+    """LU with partial pivoting of `M` in place (the first row of the largest |pivot|, as LAPACK's
+    idamax; unit lower factor below the diagonal,
     upper factor on and above it), the row order in `perm` (n,); False when singular."""
     n = M.shape[0]
     for k in range(n):
@@ -201,17 +168,6 @@ def lu_invert_factored(LU, perm, inv, e, x):
         lu_solve_factored(LU, perm, e, x)
         for k in range(n):
             inv[k, c] = x[k]
-
-
-@_jit(numba.boolean(f2, f2, i1))
-def lu_inverse(M, inv, perm):
-    """``inv = M^-1`` by `lu_factor` (`M` is overwritten by the factors, `perm` (n,) is scratch) and
-    `lu_invert_factored`; False when singular."""
-    if not lu_factor(M, perm):
-        return False
-    n = M.shape[0]
-    lu_invert_factored(M, perm, inv, np.empty(n), np.empty(n))
-    return True
 
 
 @_jit(
@@ -417,6 +373,8 @@ def policy_evaluation(P, r, pi, gamma, V_out, noise, pos):
     `V_out` (R, S), with ``P (R, S*A, S)``, ``r (R, S, A)``; SINGULAR when a system is."""
     R, S, A = r.shape
     M = np.empty((S, S))
+    perm = np.empty(S, dtype=np.int64)
+    b = np.empty(S)
     V = np.empty(S)
     for i in range(R):
         g = gamma[i]
@@ -424,9 +382,10 @@ def policy_evaluation(P, r, pi, gamma, V_out, noise, pos):
             row = s * A + pi[i, s]
             for t in range(S):
                 M[s, t] = (1.0 if s == t else 0.0) - P[i, row, t] * g  # I - g P_pi
-            V[s] = r[i, s, pi[i, s]]
-        if not lu_solve(M, V):
+            b[s] = r[i, s, pi[i, s]]
+        if not lu_factor(M, perm):
             return SINGULAR
+        lu_solve_factored(M, perm, b, V)
         for s in range(S):
             V_out[i, s] = _noisy(V[s], noise, pos)
     return OK
