@@ -533,20 +533,29 @@ def test_ctrl_c_in_the_notebook_runner_exits_130(tmp_path, capsys, monkeypatch):
 
 
 # --- interrupts and pipes, as a user meets them -----------------------------------------------------
+_LONG_RUN = ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"]
+
+
 @pytest.mark.parametrize(
-    "module,argv,delay",
+    "module,argv,delay,empty_kernel_cache",
     [
-        ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 0.3),  # loading
-        ("bbn", ["run", "stationary", "--runs", "2", "--steps", "100000", "--agents", "bbn"], 1.5),  # computing
-        ("bbn.analysis.sweeps", ["--jobs", "2", "--quiet"], 2.5),  # the full sweeps: joblib workers are busy
+        ("bbn", _LONG_RUN, 0.3, False),  # loading
+        ("bbn", _LONG_RUN, 1.5, False),  # computing
+        # numba compiling the kernels into an empty cache, as on a fresh clone: its compiler's callbacks
+        # would swallow the KeyboardInterrupt
+        pytest.param("bbn", _LONG_RUN, 1.5, True, marks=pytest.mark.slow),
+        ("bbn.analysis.sweeps", ["--jobs", "2", "--quiet"], 2.5, False),  # the full sweeps: joblib workers busy
     ],
-    ids=["bbn-loading", "bbn-computing", "bbn.analysis.sweeps-joblib"],
+    ids=["bbn-loading", "bbn-computing", "bbn-compiling", "bbn.analysis.sweeps-joblib"],
 )
-def test_sigint_exits_130_with_one_line_and_no_partial_file(tmp_path, module, argv, delay):
+def test_sigint_exits_130_with_one_line_and_no_partial_file(tmp_path, module, argv, delay, empty_kernel_cache):
     out = tmp_path / "out"
+    env = subprocess_env()
+    if empty_kernel_cache:
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
     p = subprocess.Popen(
         [sys.executable, "-m", module, *argv, "--out", str(out)],
-        env=subprocess_env(),
+        env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

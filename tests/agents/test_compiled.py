@@ -3,7 +3,10 @@ line naming the fix, and the LU solve is a linear solve."""
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +35,28 @@ def test_missing_numba_is_one_line_naming_the_fix(monkeypatch):
     with pytest.raises(ImportError, match="numba.*make venv") as info:
         planners.PolicyIteration(2, 3, 2)
     assert "\n" not in str(info.value) and info.value.__cause__ is None
+
+
+def test_ctrl_c_while_compiling_is_delivered_after_loading(monkeypatch):
+    """numba's compiler calls back into Python, and a KeyboardInterrupt raised in such a callback is
+    swallowed ("Exception ignored ..."): the load holds Ctrl-C back and delivers it when it is done."""
+    loaded = []
+
+    def compiling_with_a_callback():
+        try:  # what a ctypes callback does with the exception of a signal handler
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here
+        except KeyboardInterrupt:
+            pass
+        loaded.append(True)
+        return object(), None
+
+    before = signal.getsignal(signal.SIGINT)
+    monkeypatch.setattr(kernels, "_COMPILED", None)
+    monkeypatch.setattr(kernels, "_import_compiled", compiling_with_a_callback)
+    with pytest.raises(KeyboardInterrupt):
+        kernels.compiled()
+    assert loaded and kernels._COMPILED is None and signal.getsignal(signal.SIGINT) is before
 
 
 @pytest.mark.parametrize("seed", range(5))

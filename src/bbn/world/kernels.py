@@ -18,10 +18,13 @@ runs (the call's overhead).
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import time
 from types import ModuleType
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -34,21 +37,57 @@ _COMPILE_S: float | None = None
 
 def compiled() -> ModuleType:
     """The module of compiled kernels, `bbn.world.compiled`, imported (so compiled, or read from
-    numba's cache) on first use; a missing or broken numba raises one ImportError naming the fix."""
+    numba's cache) on first use; a missing or broken numba raises one ImportError naming the fix.
+
+    Ctrl-C while numba compiles is held back until the kernels are loaded, then delivered to the
+    handler that was in place: a KeyboardInterrupt raised inside numba's compiler callbacks is
+    swallowed there ("Exception ignored ...") and the process would go on, or end with a compiler
+    trace. The wait is the compile time, once per machine (`compile_seconds`)."""
     global _COMPILED, _COMPILE_S
     if _COMPILED is None:
         t0 = time.perf_counter()
-        try:
-            from . import compiled as module
-        except (ImportError, OSError) as exc:  # numba missing, or llvmlite's library does not load
-            raise ImportError(f"the compiled kernels need numba ({type(exc).__name__}: {exc}); {_FIX}") from None
-        except Exception as exc:  # a broken compiler: one line, not a compiler trace
-            if type(exc).__name__ == "TypingError":  # a bug of the kernels, not of the installation
-                raise
-            first = (str(exc).strip().splitlines() or [""])[0]
-            raise ImportError(f"numba could not compile the kernels ({type(exc).__name__}: {first}); {_FIX}") from None
+        with _sigint_held() as held:
+            module, error = _import_compiled()
+        if held:
+            signal.raise_signal(signal.SIGINT)  # to the restored handler: KeyboardInterrupt, or its exit
+            raise KeyboardInterrupt  # a handler that returned: the load was still interrupted
+        if error is not None:
+            raise error
         _COMPILED, _COMPILE_S = module, time.perf_counter() - t0
     return _COMPILED
+
+
+def _import_compiled() -> tuple[ModuleType | None, BaseException | None]:
+    """Import `bbn.world.compiled`: (module, None), or (None, the one-line error to raise)."""
+    try:
+        from . import compiled as module
+    except (ImportError, OSError) as exc:  # numba missing, or llvmlite's library does not load
+        return None, ImportError(f"the compiled kernels need numba ({type(exc).__name__}: {exc}); {_FIX}")
+    except Exception as exc:  # a broken compiler: one line, not a compiler trace
+        if type(exc).__name__ == "TypingError":  # a bug of the kernels, not of the installation
+            raise
+        first = (str(exc).strip().splitlines() or [""])[0]
+        return None, ImportError(f"numba could not compile the kernels ({type(exc).__name__}: {first}); {_FIX}")
+    return module, None
+
+
+@contextlib.contextmanager
+def _sigint_held() -> Iterator[list[int]]:
+    """Record SIGINT instead of acting on it, for the block (main thread only: elsewhere Python
+    runs no signal handler); yields the list of signals seen."""
+    held: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield held
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if previous in (signal.SIG_IGN, None):  # ignored (or set outside Python): nothing to hold back
+        yield held
+        return
+    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield held
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 #: Integers k in {-2..2} of the rounding test (empty in use): the compiled kernels multiply every
