@@ -51,8 +51,8 @@ def compiled() -> ModuleType:
         if held:
             signal.raise_signal(signal.SIGINT)  # to the restored handler: KeyboardInterrupt, or its exit
             raise KeyboardInterrupt  # a handler that returned: the load was still interrupted
-        if error is not None:
-            raise error
+        if module is None:
+            raise error or ImportError(_FIX)
         _COMPILED, _COMPILE_S = module, time.perf_counter() - t0
     return _COMPILED
 
