@@ -31,7 +31,7 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -39,7 +39,7 @@ from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
 from ..engine.config import EXPERIMENTS, ExperimentConfig
-from ..engine.experiments import data_paths, load, run
+from ..engine.experiments import config_from_meta, current_config, data_paths, load, run
 from . import claims as cl
 from .alternatives import AGENTS, ALTERNATIVES, C8_YARDSTICKS, DEFAULT, Alternative
 from .robustness import VERDICT_METRICS, local_verdict, robustness_table, robustness_verdict
@@ -75,21 +75,6 @@ VERDICT_CODES = {"supported": "S", "not supported": "N", "contradicted": "C", "i
 
 
 # --- configs and runs -----------------------------------------------------------------------------
-def config_from_meta(meta: Mapping[str, Any]) -> ExperimentConfig:
-    """The `ExperimentConfig` recorded in a sidecar (checked against its config hash)."""
-    d = dict(meta.get("config") or {})
-    if not d:
-        raise ValueError("`meta` has no 'config': the default data have no sidecar")
-    d.pop("agent_configs", None)
-    d["agents"] = tuple(d["agents"])
-    d["red"] = None if d.get("red") is None else tuple(d["red"])
-    d["overrides"] = tuple(tuple(o) for o in d.get("overrides", ()))
-    cfg = ExperimentConfig(**d)
-    if meta.get("config_hash") not in (None, cfg.hash()):
-        raise ValueError(f"sidecar of {cfg.name}: its config does not reproduce its config hash")
-    return cfg
-
-
 def alternative_config(base: ExperimentConfig, alt: Alternative) -> ExperimentConfig:
     """`base` with the alternative applied, restricted to the claims' `AGENTS`, and of those to
     the agents the alternative changes (`Alternative.agents_changed`; all of them when it changes
@@ -136,13 +121,8 @@ def jobs(
     out = []
     for alt in alternatives:
         for name in alt.experiments:
-            _, meta = load(name, Path(data_dir))
-            if meta.get("source_hash") != config_from_meta(meta).source_hash():
-                raise ValueError(
-                    f"the default data of {name} in {data_dir} were made by another version of the "
-                    "engine: rerun the experiments (bbn.engine.experiments.run) before the alternatives"
-                )
-            out.append((alt, alternative_config(config_from_meta(meta), alt), alternative_dir(data_dir, alt)))
+            base = current_config(name, Path(data_dir), "the alternatives")
+            out.append((alt, alternative_config(base, alt), alternative_dir(data_dir, alt)))
     # 'converge' sweeps to a tolerance every step (~20 s per experiment, the others ~7 s): start them first
     return sorted(out, key=lambda j: ("converge" not in str(j[1].overrides), j[0].label, j[1].name))
 
@@ -280,16 +260,6 @@ def c_map_dir(data_dir: Path, C: float) -> Path:
     return Path(data_dir) / "c-map" / f"C-{float(C):g}"
 
 
-def _main_config(data_dir: Path, name: str) -> ExperimentConfig:
-    _, meta = load(name, Path(data_dir))
-    if meta.get("source_hash") != config_from_meta(meta).source_hash():
-        raise ValueError(
-            f"the default data of {name} in {data_dir} were made by another version of the "
-            "engine: rerun the experiments (bbn.engine.experiments.run) before the C map"
-        )
-    return config_from_meta(meta)
-
-
 def compute_c_map(
     data_dir: Path,
     quick: bool = False,
@@ -315,7 +285,7 @@ def compute_c_map(
                 f"{' --quick' if quick else ''} --out {shlex.quote(str(data_dir))}` first"
             )
     todo = [
-        (c_map_config(_main_config(data_dir, name), C), c_map_dir(data_dir, C))
+        (c_map_config(current_config(name, Path(data_dir), "the C map"), C), c_map_dir(data_dir, C))
         for C in c_values
         for name in EXPERIMENTS
     ]

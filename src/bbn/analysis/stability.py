@@ -53,12 +53,12 @@ from joblib import Parallel, delayed
 
 from .. import io
 from ..engine.config import EXPERIMENTS, ExperimentConfig
-from ..engine.experiments import check_resources, compute, data_paths, experiment_cached, load, summary_id
+from ..engine.experiments import current_config, experiment_cached, load, run
 from ..engine.runner import worlds_for_runs
 from ..world.gridworld import GridConfig
 from ..world.mdp import save_world, world_arrays
 from . import claims as cl
-from .sensitivity import c_map_variants, config_from_meta
+from .sensitivity import c_map_variants
 from .verdicts import BASELINES, N_RESAMPLES, N_RESAMPLES_QUICK
 
 __all__ = [
@@ -194,21 +194,11 @@ def _npz_hash(path: Path) -> str | None:
         return None
 
 
-def _primary_config(data_dir: Path, name: str) -> ExperimentConfig:
-    _, meta = load(name, Path(data_dir))
-    if meta.get("source_hash") != config_from_meta(meta).source_hash():
-        raise ValueError(
-            f"the primary data of {name} in {data_dir} were made by another version of the engine: "
-            "rerun `python -m bbn data experiments` before the stability study"
-        )
-    return config_from_meta(meta)
-
-
 def _configs(data_dir: Path, cfg: StabilityConfig, write: bool = True) -> list[tuple[str, ExperimentConfig, Path]]:
     """(study, config, output folder) of every batch, the slowest (most agents) first."""
     out = []
     for name in EXPERIMENTS:
-        base = _primary_config(data_dir, name)
+        base = current_config(name, Path(data_dir), "the stability study")
         out.append(("seeds", seeds_config(base, cfg), study_dir(data_dir, "seeds")))
         files = write_worlds(data_dir, base, cfg) if write else _world_names(data_dir, base, cfg)
         out.append(("worlds", worlds_config(base, files, cfg), study_dir(data_dir, "worlds")))
@@ -229,38 +219,9 @@ def _run_summarised(cfg: ExperimentConfig, out: Path, force: bool) -> tuple[bool
     """`bbn.engine.experiments.run` with ``summarise=bbn.analysis.claims.summarise``, without a copy of
     the worlds beside the data (the config names them: root seed 0's world, or the world files, whose
     bytes its hash covers).  Returns (computed, wall time in s)."""
-    if not force and experiment_cached(cfg, out, cl.summarise):
-        return False, 0.0
-    out.mkdir(parents=True, exist_ok=True)
-    check_resources(cfg, out)
-    config_hash = cfg.hash()
-    cpu = time.process_time()
-    res, wall = compute(cfg, progress=False)
-    cpu = time.process_time() - cpu  # beside the wall time: the machine may be shared
-    if cfg.hash() != config_hash:
-        raise ValueError(f"a world file of {cfg.name} changed while the study ran: nothing was written")
-    arrays = cl.summarise(res.arrays())
-    world = (
-        f"run i on world_files[i mod {len(cfg.world_files)}]"
-        if cfg.world_files
-        else f"generated from root seed {cfg.seed}, shared by all runs (the world of <experiment>.world.npz)"
-    )
-    meta = {
-        "experiment": cfg.name,
-        "config": cfg.to_dict(),
-        "config_hash": config_hash,
-        "source_hash": cfg.source_hash(),
-        "root_seed": cfg.seed,
-        "world": world,
-        "arrays": {k: list(v.shape) for k, v in arrays.items()},
-        "array_layout": "per-run metrics (agent, run) of bbn.analysis.claims.summarise",
-        "summary": summary_id(cl.summarise),
-        **io.provenance(),
-        "wall_time_s": round(wall, 3),
-        "cpu_time_s": round(cpu, 3),
-    }
-    io.write_result(*data_paths(cfg.name, out), arrays, meta)
-    return True, wall
+    t0 = time.perf_counter()
+    _, computed = run(cfg, out, force=force, progress=False, summarise=cl.summarise, save_worlds=False)
+    return computed, (time.perf_counter() - t0 if computed else 0.0)
 
 
 def compute_stability(

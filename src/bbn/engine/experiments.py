@@ -17,7 +17,7 @@ import shlex
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable, Sequence, cast
+from typing import Any, Callable, Mapping, Sequence, cast
 
 import numpy as np
 
@@ -31,6 +31,8 @@ __all__ = [
     "compute",
     "run",
     "load",
+    "config_from_meta",
+    "current_config",
     "data_paths",
     "world_path",
     "summary_id",
@@ -170,12 +172,15 @@ def run(
     force: bool = False,
     progress: bool | None = None,
     summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
+    save_worlds: bool = True,
 ) -> tuple[Path, bool]:
     """Compute `cfg` (unless cached) and write its data file and sidecar.
 
     `summarise`: keep ``summarise(arrays)`` instead of the per-step arrays (a derived study that
     needs only per-run metrics, e.g. `bbn.analysis.claims.summarise`); the sidecar records it (`summary_id`)
     and a cached file is reused only by a call with the same function and source.
+    `save_worlds`: write the world(s) beside the data (`world_path`); a study whose configs name
+    their world files (whose bytes the config hash covers) may leave them out.
     `out`: the folder (default: the project's data folder, ``bbn.io.paths().data``, resolved now).
     Returns the path of the ``.npz`` and whether it was computed (False: reused).
     """
@@ -185,9 +190,12 @@ def run(
         return npz, False
     check_resources(cfg, out)
     config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below
+    cpu = time.process_time()
     res, wall = compute(cfg, progress=progress)
-    if cfg.world_file and cfg.hash() != config_hash:
-        raise ValueError(f"`world_file` {cfg.world_file} changed while the experiment ran: nothing was written")
+    cpu = time.process_time() - cpu  # beside the wall time: the machine may be shared
+    if (cfg.world_file or cfg.world_files) and cfg.hash() != config_hash:
+        which = f"`world_file` {cfg.world_file}" if cfg.world_file else "a file of `world_files`"
+        raise ValueError(f"{which} changed while the experiment ran: nothing was written")
     arrays = res.arrays() if summarise is None else summarise(res.arrays())
     meta = {
         "experiment": cfg.name,
@@ -209,7 +217,11 @@ def run(
         "summary": summary_id(summarise),
         **io.provenance(),  # versions, git_commit, code_dirty, platform
         "wall_time_s": round(wall, 3),
+        "cpu_time_s": round(cpu, 3),
     }
+    if not save_worlds:
+        io.write_result(npz, side, arrays, {**meta, "world_saved": None})
+        return npz, True
     # the world(s) beside the data, in the same verified unit: rerun with --world FILE (one shared
     # world), or load_world(FILE, run=i) for one world per run
     worlds = res.meta["worlds"]
@@ -223,6 +235,35 @@ def run(
         extra={meta["world_saved"]: (worlds_arrays(worlds, res.runs) if per_run else world_arrays(worlds[0]))},
     )
     return npz, True
+
+
+def config_from_meta(meta: Mapping[str, Any]) -> ExperimentConfig:
+    """The `ExperimentConfig` recorded in a sidecar (checked against its config hash)."""
+    d = dict(meta.get("config") or {})
+    if not d:
+        raise ValueError("`meta` has no 'config': the default data have no sidecar")
+    d.pop("agent_configs", None)
+    d["agents"] = tuple(d["agents"])
+    d["red"] = None if d.get("red") is None else tuple(d["red"])
+    d["overrides"] = tuple(tuple(o) for o in d.get("overrides", ()))
+    cfg = ExperimentConfig(**d)
+    if meta.get("config_hash") not in (None, cfg.hash()):
+        raise ValueError(f"sidecar of {cfg.name}: its config does not reproduce its config hash")
+    return cfg
+
+
+def current_config(name: str, out: Path, before: str) -> ExperimentConfig:
+    """The config of the verified data of experiment `name` in `out` (`load`), which a derived study
+    (`before`, e.g. "the C map") builds on: ValueError naming the remedy when this version of the
+    engine did not make them."""
+    _, meta = load(name, Path(out))
+    cfg = config_from_meta(meta)
+    if meta.get("source_hash") != cfg.source_hash():
+        raise ValueError(
+            f"the default data of {name} in {out} were made by another version of the engine: "
+            f"rerun `python -m bbn data experiments` before {before}"
+        )
+    return cfg
 
 
 def load(name: str, out: Path | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
