@@ -13,7 +13,10 @@ The planners' kernels are compiled (`bbn.world.compiled`, numba): `compiled` loa
 them, or reading numba's cache) on first use, and turns a missing or broken numba into one ImportError.
 A compiled stacked product was measured and not kept: on the agents' stacks of 25-column matrices
 it was no faster than numpy's (1.01 ms against 0.99 ms for 700 runs x 100 rows) and slower for 20
-runs (the call's overhead).
+runs (the call's overhead). Nor was a fused compiled Bellman sweep over each row's non-zero entries
+(a learned row has about 5 of 25): for 700 runs x 100 rows of 5 non-zeros, 0.99 ms summing them in
+order and 3.4 ms keeping the four-sum's bits (a branch per product), against numpy's 0.74 ms for
+``max``, the product and the masked sum (the column lists double the memory the sweep reads).
 """
 
 from __future__ import annotations
