@@ -556,6 +556,7 @@ def test_sigint_exits_130_with_one_line_and_no_partial_file(tmp_path, module, ar
     p = subprocess.Popen(
         [sys.executable, "-m", module, *argv, "--out", str(out)],
         env=env,
+        preexec_fn=_default_sigint,  # Python installs its Ctrl-C handler only if SIGINT is not ignored
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -572,6 +573,21 @@ def test_sigint_exits_130_with_one_line_and_no_partial_file(tmp_path, module, ar
     ):  # only finished results (a sweep
         io.read_result(npz, npz.with_suffix(".json"))  # done before the interrupt), each one verified
     assert not out.exists() or not [f for f in files(out) if f.endswith(".tmp")]
+    if empty_kernel_cache:  # the interrupt waited for the compilation: every kernel is in the cache
+        from bbn.world import kernels
+
+        made = {p.name.split(".")[1].rsplit("-", 1)[0] for p in (tmp_path / "numba").rglob("*.nbi")}
+        assert made >= set(_dispatchers(kernels.compiled())), sorted(made)
+
+
+def _default_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _dispatchers(module):
+    import numba
+
+    return [name for name, v in vars(module).items() if isinstance(v, numba.core.registry.CPUDispatcher)]
 
 
 def test_a_closed_pipe_ends_quietly():

@@ -37,7 +37,21 @@ def test_missing_numba_is_one_line_naming_the_fix(monkeypatch):
     assert "\n" not in str(info.value) and info.value.__cause__ is None
 
 
-def test_ctrl_c_while_compiling_is_delivered_after_loading(monkeypatch):
+@pytest.fixture
+def default_sigint():
+    """Ctrl-C raises KeyboardInterrupt, however pytest was started (SIGINT may be ignored)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def _loading(monkeypatch, import_compiled):
+    monkeypatch.setattr(kernels, "_COMPILED", None)
+    monkeypatch.setattr(kernels, "_COMPILE_S", None)
+    monkeypatch.setattr(kernels, "_import_compiled", import_compiled)
+
+
+def test_ctrl_c_while_compiling_is_delivered_after_loading(monkeypatch, default_sigint):
     """numba's compiler calls back into Python, and a KeyboardInterrupt raised in such a callback is
     swallowed ("Exception ignored ..."): the load holds Ctrl-C back and delivers it when it is done."""
     loaded = []
@@ -51,12 +65,41 @@ def test_ctrl_c_while_compiling_is_delivered_after_loading(monkeypatch):
         loaded.append(True)
         return object(), None
 
-    before = signal.getsignal(signal.SIGINT)
-    monkeypatch.setattr(kernels, "_COMPILED", None)
-    monkeypatch.setattr(kernels, "_import_compiled", compiling_with_a_callback)
+    _loading(monkeypatch, compiling_with_a_callback)
     with pytest.raises(KeyboardInterrupt):
         kernels.compiled()
-    assert loaded and kernels._COMPILED is None and signal.getsignal(signal.SIGINT) is before
+    assert loaded and kernels._COMPILED is None and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_second_ctrl_c_while_compiling_is_not_held(monkeypatch, default_sigint):
+    def compiling():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # held
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # delivered at once: KeyboardInterrupt here
+        pytest.fail("the second Ctrl-C was held too")
+
+    _loading(monkeypatch, compiling)
+    with pytest.raises(KeyboardInterrupt):
+        kernels.compiled()
+    assert kernels._COMPILED is None and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_handler_that_returns_lets_the_load_finish(monkeypatch):
+    seen, module = [], object()
+
+    def compiling():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        return module, None
+
+    _loading(monkeypatch, compiling)
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))
+    try:
+        assert kernels.compiled() is module
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert seen == [signal.SIGINT] and kernels.compile_seconds() is not None
 
 
 @pytest.mark.parametrize("seed", range(5))

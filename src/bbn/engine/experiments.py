@@ -186,7 +186,12 @@ def run(
     """
     out = io.check_writable(io.paths().data if out is None else Path(out), "out")
     npz, side = data_paths(cfg.name, out)
-    if not force and experiment_cached(cfg, out, summarise):
+    # a result written without its worlds is not reused by a call that wants them beside it
+    if (
+        not force
+        and experiment_cached(cfg, out, summarise)
+        and (not save_worlds or world_path(cfg.name, out).is_file())
+    ):
         return npz, False
     check_resources(cfg, out)
     config_hash = cfg.hash()  # before reading the world: a world rewritten meanwhile is caught below

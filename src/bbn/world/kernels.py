@@ -42,18 +42,18 @@ def compiled() -> ModuleType:
     """The module of compiled kernels, `bbn.world.compiled`, imported (so compiled, or read from
     numba's cache) on first use; a missing or broken numba raises one ImportError naming the fix.
 
-    Ctrl-C while numba compiles is held back until the kernels are loaded, then delivered to the
-    handler that was in place: a KeyboardInterrupt raised inside numba's compiler callbacks is
-    swallowed there ("Exception ignored ...") and the process would go on, or end with a compiler
-    trace. The wait is the compile time, once per machine (`compile_seconds`)."""
+    A first Ctrl-C while numba compiles is held back until the kernels are loaded, then delivered
+    to the handler that was in place: a KeyboardInterrupt raised inside numba's compiler callbacks
+    is swallowed there ("Exception ignored ...") and the process would go on, or end with a
+    compiler trace. The wait is the compile time, once per machine (`compile_seconds`); a second
+    Ctrl-C goes to that handler at once."""
     global _COMPILED, _COMPILE_S
     if _COMPILED is None:
         t0 = time.perf_counter()
         with _sigint_held() as held:
             module, error = _import_compiled()
-        if held:
-            signal.raise_signal(signal.SIGINT)  # to the restored handler: KeyboardInterrupt, or its exit
-            raise KeyboardInterrupt  # a handler that returned: the load was still interrupted
+        if held:  # to the restored handler: KeyboardInterrupt, or its exit (a handler may also return)
+            signal.raise_signal(signal.SIGINT)
         if module is None:
             raise error or ImportError(_FIX)
         _COMPILED, _COMPILE_S = module, time.perf_counter() - t0
@@ -76,8 +76,9 @@ def _import_compiled() -> tuple[ModuleType | None, BaseException | None]:
 
 @contextlib.contextmanager
 def _sigint_held() -> Iterator[list[int]]:
-    """Record SIGINT instead of acting on it, for the block (main thread only: elsewhere Python
-    runs no signal handler); yields the list of signals seen."""
+    """Record a first SIGINT instead of acting on it, for the block (main thread only: elsewhere
+    Python runs no signal handler); yields the list of signals held.  A second one restores the
+    handler that was in place and calls it (the user insists)."""
     held: list[int] = []
     if threading.current_thread() is not threading.main_thread():
         yield held
@@ -86,7 +87,17 @@ def _sigint_held() -> Iterator[list[int]]:
     if previous in (signal.SIG_IGN, None):  # ignored (or set outside Python): nothing to hold back
         yield held
         return
-    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+
+    def hold(signum: int, frame: Any) -> None:
+        held.append(signum)
+        if len(held) > 1:  # (and again after the block, should a compiler callback swallow it)
+            signal.signal(signal.SIGINT, previous)
+            if callable(previous):
+                previous(signum, frame)
+            else:  # SIG_DFL
+                signal.raise_signal(signum)
+
+    signal.signal(signal.SIGINT, hold)
     try:
         yield held
     finally:
