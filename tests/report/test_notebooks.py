@@ -191,6 +191,26 @@ def test_stable_drops_timestamps_and_the_injected_cell():
     assert "execution" not in json.dumps([c.metadata for c in out.cells])
 
 
+def test_stable_merges_the_stream_outputs_the_kernel_split():
+    """Two prints may reach the notebook as one stream output or two (a timing matter): the same file."""
+    nb = _notebook("QUICK = False\nOUT = None", "print(1); print(2)")
+    cell = nb.cells[1]
+    cell.outputs = [
+        nbformat.v4.new_output("stream", name="stdout", text="1\n"),
+        nbformat.v4.new_output("stream", name="stdout", text=["2\n"]),
+        nbformat.v4.new_output("stream", name="stderr", text="w\n"),
+        nbformat.v4.new_output("execute_result", {"text/plain": "3"}, execution_count=1),
+        nbformat.v4.new_output("stream", name="stdout", text="4\n"),
+    ]
+    out = notebooks._stable(nb).cells[1].outputs
+    assert [(o.output_type, o.get("name"), o.get("text")) for o in out] == [
+        ("stream", "stdout", "1\n2\n"),
+        ("stream", "stderr", "w\n"),
+        ("execute_result", None, None),
+        ("stream", "stdout", "4\n"),
+    ]
+
+
 def test_quick_runs_never_default_to_the_project_folders():
     assert notebooks.output_dirs(True, None) == io.output_dirs(io.paths().quick)
     assert notebooks.output_dirs(False, None) == (io.paths().data, io.paths().figures)

@@ -119,13 +119,16 @@ def inject_parameters(nb, quick: bool, out: str | Path | None):
 
 
 def _stable(nb, keep_injected: bool = False):
-    """Drop what changes from one execution to the next (timestamps) and, unless
-    `keep_injected`, the injected cell (renumbering the execution counts)."""
+    """Drop what changes from one execution to the next (timestamps), merge the consecutive
+    stream outputs of a cell (how the kernel splits printed text depends on timing) and, unless
+    `keep_injected`, drop the injected cell (renumbering the execution counts)."""
     if not keep_injected:
         nb.cells = [c for c in nb.cells if INJECTED_TAG not in _tags(c)]
     count = 0
     for cell in nb.cells:
         cell.get("metadata", {}).pop("execution", None)
+        if cell.cell_type == "code":
+            cell["outputs"] = _merged_streams(cell.get("outputs", []))
         if cell.cell_type == "code" and cell.get("execution_count") is not None:
             count += 1  # renumber without the dropped cell: 1, 2, 3, ...
             cell["execution_count"] = count
@@ -134,6 +137,27 @@ def _stable(nb, keep_injected: bool = False):
                     output["execution_count"] = count
     nb.metadata.pop("papermill", None)
     return nb
+
+
+def _merged_streams(outputs: list) -> list:
+    """`outputs` with each run of stream outputs to the same stream (stdout, stderr) as one."""
+    merged: list = []
+    for output in outputs:
+        last = merged[-1] if merged else None
+        if (
+            output.get("output_type") == "stream"
+            and last is not None
+            and last.get("output_type") == "stream"
+            and last.get("name") == output.get("name")
+        ):
+            last["text"] = _text(last["text"]) + _text(output["text"])
+        else:
+            merged.append(output)
+    return merged
+
+
+def _text(text: str | list[str]) -> str:
+    return text if isinstance(text, str) else "".join(text)
 
 
 def _kernel_manager(sockets: Path | None = None):
