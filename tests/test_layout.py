@@ -53,6 +53,7 @@ LAZY_TOP = {
     "bbn.pipeline.cache",
     "bbn.pipeline.steps",
     "bbn.pipeline.census",
+    "bbn.pipeline.exploration",
     "bbn.pipeline.scaling",
     "bbn.__main__",
 }

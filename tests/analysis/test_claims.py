@@ -38,9 +38,9 @@ def fake_arrays(final_l1=None, reward=None, n_steps=5, change_steps=()):
     }
 
 
-def decide(claim_id, arrays, setting="stationary"):
+def decide(claim_id, arrays, setting="stationary", constants=None):
     spec = next(c for c in cl.CLAIMS if c.id == claim_id)
-    res = cl.decide_claims({setting: arrays}, claims=[spec], n_resamples=FAST)
+    res = cl.decide_claims({setting: arrays}, claims=[spec], n_resamples=FAST, constants=constants)
     return next(r for r in res if r.role == "primary")
 
 
@@ -49,35 +49,35 @@ NOISE = np.linspace(-1.0, 1.0, 12)  # deterministic "noise", mean 0, SD ~0.63
 
 # --- the verdict rule on single parts -------------------------------------------------------------
 @pytest.mark.parametrize(
-    "relation, hib, diff, lo, hi, p, mde, expected",
+    "relation, hib, diff, lo, hi, p, margin, expected",
     [
         ("better", True, 5.0, 2.0, 8.0, 0.001, 3.0, "supported"),
         ("better", True, -5.0, -8.0, -2.0, 0.001, 3.0, "contradicted"),
-        ("better", True, 0.5, -1.0, 2.0, 0.30, 3.0, "not supported"),  # CI upper bound 2 < MDE 3
-        ("better", True, 0.5, -1.0, 4.0, 0.30, 3.0, "inconclusive"),  # CI reaches the MDE
+        ("better", True, 0.5, -1.0, 2.0, 0.30, 3.0, "not supported"),  # CI upper bound 2 < margin 3
+        ("better", True, 0.5, -1.0, 4.0, 0.30, 3.0, "inconclusive"),  # CI reaches the margin
         ("better", False, -5.0, -8.0, -2.0, 0.001, 3.0, "supported"),  # lower is better
         ("worse", True, -5.0, -8.0, -2.0, 0.001, 3.0, "supported"),
         ("worse", False, -5.0, -8.0, -2.0, 0.001, 3.0, "contradicted"),
-        ("worse", True, 0.0, -2.0, 2.0, 0.9, 3.0, "not supported"),  # lower bound -2 > -MDE
+        ("worse", True, 0.0, -2.0, 2.0, 0.9, 3.0, "not supported"),  # lower bound -2 > -margin
         ("better", True, 5.0, 2.0, 8.0, 0.06, 3.0, "inconclusive"),  # Holm p decides, not the CI
         ("better", True, 0.0, np.nan, np.nan, np.nan, 0.0, "inconclusive"),  # undefined test
-        ("not worse", True, -1.0, -2.0, 0.5, 0.4, 3.0, "supported"),  # any shortfall < MDE
+        ("not worse", True, -1.0, -2.0, 0.5, 0.4, 3.0, "supported"),  # any shortfall < margin
         ("not worse", True, -1.0, -4.0, 0.5, 0.4, 3.0, "inconclusive"),
         ("not worse", True, -5.0, -8.0, -2.0, 0.001, 3.0, "contradicted"),
         ("not worse", True, 5.0, 2.0, 8.0, 0.001, 3.0, "supported"),
         ("not worse", False, 1.0, -0.5, 4.0, 0.4, 3.0, "inconclusive"),  # error may be 4 higher
     ],
 )
-def test_part_verdict(relation, hib, diff, lo, hi, p, mde, expected):
-    got = cl.part_verdict(relation, higher_is_better=hib, diff=diff, ci_low=lo, ci_high=hi, p=p, mde=mde)
+def test_part_verdict(relation, hib, diff, lo, hi, p, margin, expected):
+    got = cl.part_verdict(relation, higher_is_better=hib, diff=diff, ci_low=lo, ci_high=hi, p=p, margin=margin)
     assert got == expected
 
 
 def test_part_verdict_rejects_bad_input():
     with pytest.raises(ValueError, match="relation"):
-        cl.part_verdict("faster", higher_is_better=True, diff=0, ci_low=0, ci_high=0, p=1, mde=1)
-    with pytest.raises(ValueError, match="mde"):
-        cl.part_verdict("better", higher_is_better=True, diff=0, ci_low=0, ci_high=0, p=1, mde=-1)
+        cl.part_verdict("faster", higher_is_better=True, diff=0, ci_low=0, ci_high=0, p=1, margin=1)
+    with pytest.raises(ValueError, match="margin"):
+        cl.part_verdict("better", higher_is_better=True, diff=0, ci_low=0, ci_high=0, p=1, margin=-1)
 
 
 @pytest.mark.parametrize(
@@ -146,23 +146,45 @@ def test_inconclusive_claim():
 
 
 def test_not_supported_claim():
-    # twenty runs, identical distributions: the CI excludes effects as large as the MDE
+    # twenty runs; BBN as good as zeta-R-Max and zeta-EB, whose spread to epsilon-greedy (0.3) sets the
+    # margin (0.03): the CI excludes effects as large as the margin, however few the runs
     x = 0.30 + 0.01 * np.linspace(-1, 1, 20)
-    arrays = fake_arrays({a: x for a in ("bbn", "zeta-rmax", "zeta-eb", "epsilon-greedy")})
+    arrays = fake_arrays({"bbn": x, "zeta-rmax": x, "zeta-eb": x, "epsilon-greedy": x + 0.3})
     r = decide("C2", arrays)
     assert r.verdict == "not supported"
-    assert all(abs(p.row["diff"]) < 1e-12 and p.row["ci_low"] > -p.row["mde"] for p in r.parts)
+    assert [p.verdict for p in r.parts] == ["not supported", "not supported", "supported"]
+    for p in r.parts[:2]:
+        assert abs(p.row["diff"]) < 1e-12 and p.row["margin"] == pytest.approx(0.03)
+        assert -p.row["margin"] < p.row["ci_low"] and p.row["ci_high"] < p.row["mde"]  # the MDE would not say it
+
+
+def test_margins_are_fixed_by_the_published_runs():
+    # the same comparison decided with the margins of other (published) runs: a larger margin says
+    # "not supported" where the data's own margin (0: identical baselines) cannot
+    x = 0.30 + 0.01 * np.linspace(-1, 1, 20)
+    same = fake_arrays({a: x for a in ("bbn", "zeta-rmax", "zeta-eb", "epsilon-greedy")})
+    spec = next(c for c in cl.CLAIMS if c.id == "C2")
+    own = cl.decide_claims({"stationary": same}, claims=[spec], n_resamples=FAST)[0]
+    assert own.verdict == "inconclusive" and all(p.row["margin"] == 0 for p in own.parts)
+    wide = cl.rule_constants(
+        {"stationary": fake_arrays({"bbn": x, "zeta-rmax": x, "zeta-eb": x, "epsilon-greedy": x + 0.3})}
+    )
+    fixed = cl.decide_claims({"stationary": same}, claims=[spec], n_resamples=FAST, constants=wide)[0]
+    assert fixed.verdict == "not supported"
+    mde = cl.decide_claims({"stationary": same}, claims=[spec], n_resamples=FAST, rule="mde-margin")[0]
+    assert mde.verdict == "not supported" and all(p.row["margin"] == p.row["mde"] for p in mde.parts)
 
 
 def test_compound_claim_only_zeta_rmax_better():
-    # C1: BBN below zeta-R-Max, equal to zeta-EB (not worse within the MDE), above epsilon-greedy
+    # C1: BBN below zeta-R-Max, equal to zeta-EB (not worse within the margin), above epsilon-greedy
     base = 10.0 + NOISE[:, None] * np.ones((1, 4))
     reward = {"bbn": base, "zeta-rmax": base + 5, "zeta-eb": base.copy(), "epsilon-greedy": base - 5}
+    published = cl.rule_constants({"stationary": fake_arrays(reward=reward)})
     r = decide("C1", fake_arrays(reward=reward))
     assert [p.verdict for p in r.parts] == ["supported", "supported", "supported"]
     assert r.verdict == "supported"
     reward["epsilon-greedy"] = base + 5  # now a second baseline beats BBN: "only" fails
-    r = decide("C1", fake_arrays(reward=reward))
+    r = decide("C1", fake_arrays(reward=reward), constants=published)
     assert [p.verdict for p in r.parts] == ["supported", "supported", "contradicted"]
     assert r.verdict == "contradicted"
 

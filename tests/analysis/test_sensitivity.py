@@ -81,7 +81,7 @@ def test_tiny_end_to_end(tmp_path):
     # an alternative keeps per-run metrics only, of the agents it changes; spliced into the default
     # data, they are bit for bit what a run of every agent under the alternative gives
     a1, m1 = load("single-change", se.alternative_dir(tmp_path, alts[0]))
-    assert "reward_ext" not in a1 and m1["summary"].startswith("bbn.analysis.claims.summarise:")
+    assert "reward_ext" not in a1 and m1["summary"].startswith("bbn.analysis.claims.summarise[recovery_threshold=")
     assert list(a1["agents"]) == ["zeta-rmax"]
     spliced = se._spliced(
         "single-change",
@@ -92,7 +92,8 @@ def test_tiny_end_to_end(tmp_path):
         "rerun",
     )
     full_cfg = replace(se.config_from_meta(m1), agents=se.AGENTS, overrides=se.config_from_meta(m1).overrides)
-    full, _ = load("single-change", run(full_cfg, tmp_path / "full", progress=False, summarise=cl.summarise)[0].parent)
+    summariser = cl.Summariser(cl.published_constants(tmp_path))
+    full, _ = load("single-change", run(full_cfg, tmp_path / "full", progress=False, summarise=summariser)[0].parent)
     assert list(full["agents"]) == list(se.AGENTS) and sorted(spliced) == sorted(full)
     for key in (k for k in full if k.startswith(cl.SUMMARY_PREFIX)):
         assert np.array_equal(spliced[key], full[key]), key
@@ -103,7 +104,7 @@ def test_tiny_end_to_end(tmp_path):
     assert set(np.unique(wide.to_numpy())) <= set(verdicts.VERDICTS)
     # the default column is exactly bbn.analysis.claims on the default data
     data = {n: load(n, tmp_path)[0] for n in EXPERIMENTS}
-    ref = cl.decide_claims(data, secondary_metrics=False, n_resamples=99)
+    ref = cl.decide_claims(data, secondary_metrics=False, readings=False, n_resamples=99)
     assert [r.verdict for r in ref] == list(wide["default"])
     # unaffected rows carry the default's verdict
     un = long[~long["affected"]]
@@ -236,7 +237,9 @@ def test_c_map_tiny_end_to_end(tmp_path):
     wide = se.c_map_table(long)
     assert list(wide.columns) == ["C = 2.5", "C = 5"]
     # at the paper's C the map is exactly the claims on the default data
-    ref = cl.decide_claims({n: load(n, tmp_path)[0] for n in EXPERIMENTS}, secondary_metrics=False, n_resamples=99)
+    ref = cl.decide_claims(
+        {n: load(n, tmp_path)[0] for n in EXPERIMENTS}, secondary_metrics=False, readings=False, n_resamples=99
+    )
     assert [r.verdict for r in ref] == list(wide["C = 5"])
     jt = se.joint_table(long)
     assert list(jt["C"]) == [2.5, 5.0] and set(jt.columns) >= set(se.JOINT_CLAIMS)
@@ -318,12 +321,14 @@ def test_c8_under_its_yardsticks(tmp_path, monkeypatch):
     assert list(c8["yardstick"].unique()) == list(se.C8_YARDSTICKS)
     assert list(c8.loc[c8["yardstick"] == "default", "setting"]) == [*EXPERIMENTS] * 2  # the settings in order
     defaults = [BASES["bbn"] + 10.0 * 5, *list(BASES.values())[1:]]
-    default = c8[c8["yardstick"] == "default"]
+    default, absolute = c8[c8["yardstick"] == "default"], c8[c8["yardstick"] == "c8-absolute"]
     assert np.allclose(default["local_spread"], 40.0) and np.allclose(default["between_agents"], np.ptp(defaults))
-    assert np.allclose(default["local_ratio"], 40.0 / np.ptp(defaults)) and (default["verdict"] == "supported").all()
+    assert np.allclose(absolute["local_ratio"], 40.0 / np.ptp(defaults)) and (absolute["verdict"] == "supported").all()
+    # the comparative reading: the zeta baselines' grids are flat (spread 0), BBN's moves by 40: contradicted
+    assert (default["verdict"] == "contradicted").all() and np.allclose(default["ratio_zeta-rmax"], 0.0)
     for r in c8[c8["yardstick"] == "c8-with-epsilon-greedy"].itertuples():
         assert np.isclose(r.between_agents, np.ptp([*defaults, eps[r.metric][r.setting]["epsilon-greedy"]]))
-    assert c8["statistic"].iloc[0].startswith("local ratio of bbn")
+    assert c8["statistic"].iloc[0].startswith("local ratio of bbn [zeta-R-Max, zeta-EB]")
     # spread 4 against a gap of 5 - 1 = 4: ratio 1, not noise: contradicted; a far epsilon-greedy widens the gap
     _synthetic_sweeps(monkeypatch, tmp_path, 1.0)
     monkeypatch.setattr(
@@ -335,10 +340,10 @@ def test_c8_under_its_yardsticks(tmp_path, monkeypatch):
     )
     c8 = se.decide_c8(tmp_path)
     verdicts = c8.groupby("yardstick", sort=False)["verdict"].first()
-    assert list(verdicts) == ["contradicted", "supported"]
+    assert list(verdicts) == ["contradicted", "contradicted", "supported"]
     text = markdown.sensitivity_markdown(_empty_long(), [], ("contradicted", "x"), c8)
     assert "## C8 and its yardstick" in text and "| `c8-with-epsilon-greedy` |" in text
     assert "C8's verdict changes under `c8-with-epsilon-greedy`." in text
-    assert "**C8's verdict depends on which agents the yardstick spans" in markdown._c8_dependence(c8)[0]
+    assert "**C8's verdict depends on how the paper's stated goal is read" in markdown._c8_dependence(c8)[0]
     assert markdown._c8_dependence(c8[c8["yardstick"] == "default"])[0].startswith("C8's verdict is the same")
     assert se.decide_c8(tmp_path / "nothing").empty  # no sweeps yet: nothing to decide

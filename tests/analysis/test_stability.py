@@ -2,6 +2,7 @@
 quick study: block 0 is the published runs bit for bit, the world study's worlds, the cached step."""
 
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -74,6 +75,7 @@ def _long(study, index, c1_parts, c2_parts, roles=("primary", "secondary (metric
             for b, v in zip(("zeta-rmax", "zeta-eb"), parts):
                 rows.append(
                     {
+                        "column": "default",
                         "study": study,
                         "index": index,
                         "claim": claim,
@@ -84,7 +86,11 @@ def _long(study, index, c1_parts, c2_parts, roles=("primary", "secondary (metric
                         "verdict": v,
                         "claim_verdict": verdict,
                         "diff": 0.0,
+                        "se": 0.0,
+                        "ci_low": 0.0,
+                        "ci_high": 0.0,
                         "p_holm": 1.0,
+                        "margin": 0.0,
                     }
                 )
     return pd.DataFrame(rows)
@@ -180,7 +186,10 @@ def test_verdicts_are_stored_and_published_verdicts_are_the_claims(quick, tmp_pa
     assert sorted(set(long["study"])) == ["pooled", "seeds", "worlds"]
     assert sorted(set(long.loc[long["study"] == "seeds", "index"])) == list(range(cfg.n_seeds))
     assert sorted(set(long.loc[long["study"] == "worlds", "index"])) == list(cfg.world_seeds())
-    assert set(long.loc[long["study"] == "pooled", "role"]) == {"primary"}
+    pooled_roles = set(long.loc[long["study"] == "pooled", "role"])
+    assert "primary" in pooled_roles and not any(r.startswith("secondary (metric") for r in pooled_roles)
+    assert set(long["column"]) == {c.label for c in sb.COLUMNS}
+    assert set(long.loc[long["study"] == "worlds", "column"]) == {"default"}  # the other worlds decide the default
     data, metas = cl.load_data(quick)
     results = cl.decide_claims(data, n_resamples=cfg.n_resamples)
     pub = stab.agreement("seeds")
@@ -217,14 +226,16 @@ def test_step_is_cached_verified_and_checks_block_0(quick, capsys):
     before = npz.stat().st_mtime_ns
     pipeline.require("stability", quick, quick=True)
     assert cli.main(args) == 0
-    assert "7 parts (0 computed now)" in capsys.readouterr().out and npz.stat().st_mtime_ns == before
+    out = capsys.readouterr().out
+    n_parts = int(re.search(r"(\d+) parts \(0 computed now\)", out).group(1))
+    assert n_parts > 7 and npz.stat().st_mtime_ns == before
     # a damaged verdict file: the step says so and decides again; then it is up to date
     npz.write_bytes(npz.read_bytes()[:100])
     with pytest.raises(ValueError, match="python -m bbn data stability"):
         st.load_stability(quick)
     assert cli.main(args) == 0
     captured = capsys.readouterr()
-    assert "7 parts (1 computed now)" in captured.out and "verdicts.npz" in captured.err
+    assert f"{n_parts} parts (1 computed now)" in captured.out and "verdicts.npz" in captured.err
     assert st.load_stability(quick) is not None
     # verdicts decided from other primary data are refused by the report
     meta = json.loads(side.read_text())

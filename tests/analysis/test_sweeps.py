@@ -245,15 +245,31 @@ def test_robustness_verdict_follows_the_rule():
         for e in ("stationary", "single-change", "periodic-change"):
             results.append(_fake(e, "bbn", grid, [0.0, 0.0, spread]))
             results.append(_fake(e, "zeta-rmax", {"m": (0.45, 0.9)}, [20.0, 20.0]))  # gap 20
-        verdict, statistic = robustness.robustness_verdict(results)
+        verdict, statistic = robustness.robustness_verdict(results, reading="absolute")
         assert verdict == expected and "stationary" in statistic, statistic
     # a large ratio within the noise (sem 1 per cell here: 3 sem = 3 > spread 2.5 > gap 2) is inconclusive
     results = []
     for e in ("stationary", "single-change", "periodic-change"):
         results.append(_fake(e, "bbn", grid, [0.0, 0.0, 2.5]))
         results.append(_fake(e, "zeta-rmax", {"m": (0.45, 0.9)}, [2.0, 2.0]))
-    assert robustness.robustness_verdict(results)[0] == "inconclusive"
+    assert robustness.robustness_verdict(results, reading="absolute")[0] == "inconclusive"
     assert robustness.robustness_verdict(results[:2])[0] == "inconclusive"  # settings missing
+    with pytest.raises(ValueError, match="reading"):
+        robustness.robustness_verdict(results, reading="relative")
+
+
+def test_comparative_robustness_follows_the_rule():
+    """C8's comparative reading: BBN's local spread against the zeta baselines' (each with its noise)."""
+    grid, zgrid = {"C": (2.5, 5.0, 10.0)}, {"m": (0.45, 0.9, 1.8)}
+    cases = {"supported": (5.0, 20.0), "contradicted": (50.0, 20.0), "inconclusive": (21.0, 20.0)}
+    for expected, (bbn, zeta) in cases.items():
+        results = []
+        for e in ("stationary", "single-change", "periodic-change"):
+            results.append(_fake(e, "bbn", grid, [0.0, 0.0, bbn]))
+            results.append(_fake(e, "zeta-rmax", zgrid, [0.0, 0.0, zeta]))
+            results.append(_fake(e, "zeta-eb", {"beta": (1.5, 3.0, 6.0)}, [0.0, 0.0, zeta + 10]))
+        verdict, statistic = robustness.robustness_verdict(results)
+        assert verdict == expected and "[" in statistic, (expected, statistic)
 
 
 def test_sweep_files_read_by_path(tmp_path):

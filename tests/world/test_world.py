@@ -94,7 +94,10 @@ def test_single_change_permutes_actions_of_red_cells_only(grid_world):
     np.testing.assert_allclose(P.sum(axis=2), 1.0)
 
 
-@pytest.mark.parametrize("schedule", [PeriodicChange(period=200), SingleChange(step=900, mode="swap-states")])
+@pytest.mark.parametrize(
+    "schedule",
+    [PeriodicChange(period=200, frame="relative"), SingleChange(step=900, mode="swap-states", frame="relative")],
+)
 def test_swaps_keep_rows_distributions_in_the_relative_frame(grid_world, schedule):
     P = grid_world.P.copy()
     rng = np.random.default_rng(1)
@@ -112,9 +115,25 @@ def test_swaps_keep_rows_distributions_in_the_relative_frame(grid_world, schedul
 
 def test_relative_swap_rejects_border_cells(grid_world):
     with pytest.raises(ValueError, match="`red`"):
-        PeriodicChange(period=200, cells=(0, 6)).apply(
+        PeriodicChange(period=200, cells=(0, 6), frame="relative").apply(
             grid_world.P.copy(), 200, np.random.default_rng(0), grid_world.layout
         )
+
+
+@pytest.mark.parametrize(
+    "schedule", [PeriodicChange(period=200), SingleChange(step=900, mode="swap-states")], ids=["periodic", "single"]
+)
+def test_swaps_move_whole_distributions_by_default(grid_world, schedule):
+    """The default swap (absolute frame) moves each red cell's P[s, a, :] unchanged to another red cell."""
+    P = grid_world.P.copy()
+    schedule.apply(P, 900, np.random.default_rng(2), grid_world.layout)
+    moved = [s for s in (6, 7, 8, 12) if not np.array_equal(P[s], grid_world.P[s])]
+    assert len(moved) >= 2
+    for s in moved:
+        assert any(np.array_equal(P[s], grid_world.P[t]) for t in (6, 7, 8, 12) if t != s)
+    assert all(np.array_equal(P[s], grid_world.P[s]) for s in range(25) if s not in (6, 7, 8, 12))
+    with pytest.raises(ValueError, match="frame"):
+        PeriodicChange(period=200, frame="sideways")
 
 
 def test_periodic_change_steps():

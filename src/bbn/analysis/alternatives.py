@@ -97,7 +97,8 @@ DEFAULT = Alternative(
     "default",
     "-",
     "one world shared by the 20 runs; bbn backup 'sync'; eq. 6 'as-written'; zeta-R-Max m = 0.9; "
-    "red cells = the gray cells 6, 7, 8, 12; single change 'derange-actions'",
+    "red cells = the gray cells 6, 7, 8, 12; single change 'derange-actions'; swaps move whole "
+    "distributions (`change_frame='absolute'`); the L1 error over all pairs",
     (),
 )
 
@@ -148,16 +149,41 @@ ALTERNATIVES: tuple[Alternative, ...] = (
         "red-7-11-13-17",
         "N1 the red cells",
         "red cells 7, 11, 13, 17: the two noisy interior cells (11, 13) and the interior cells above and "
-        "below the centre (7, 17); all interior, so swaps in the frame of relative moves are defined",
+        "below the centre (7, 17); all interior, so swaps in the frame of relative moves are defined too",
         _NON_STATIONARY,
         config=(("red", (7, 11, 13, 17)),),
     ),
     Alternative(
         "swap-states",
         "N2 the single change",
-        "at t = 900 the red cells' distributions are permuted among the cells (`change_mode='swap-states'`)",
+        "at t = 900 the red cells' transition distributions are permuted, whole, among the cells "
+        "(`change_mode='swap-states'`; co-primary with the derangement in the headline)",
         ("single-change",),
         config=(("change_mode", "swap-states"),),
+    ),
+    Alternative(
+        "swap-states-relative",
+        "N2 the single change",
+        "as `swap-states`, in the frame of relative moves (the probability of each move travels, so "
+        "transitions stay local; `change_mode='swap-states'`, `change_frame='relative'`)",
+        ("single-change",),
+        config=(("change_mode", "swap-states"), ("change_frame", "relative")),
+    ),
+    Alternative(
+        "periodic-relative",
+        "N3 the periodic change",
+        "every 200 steps two red cells swap their distributions in the frame of relative moves "
+        "(`change_frame='relative'`; the default of this artifact's first version)",
+        ("periodic-change",),
+        config=(("change_frame", "relative"),),
+    ),
+    Alternative(
+        "l1-visited-pairs",
+        "M3 unvisited pairs in the L1 error",
+        "the average L1 transition error over the pairs the run has tried, not over all 125 "
+        "(`l1_pairs='visited'`; the trajectories are those of the default)",
+        EXPERIMENTS,
+        config=(("l1_pairs", "visited"),),
     ),
     Alternative(
         "re23-worlds",
@@ -202,14 +228,20 @@ if "conventions" in {f.name for f in fields(ExperimentConfig)}:
 else:  # pending: needs the convention profiles (`ExperimentConfig.conventions`)
     PENDING_ALTERNATIVES[RE23_BASELINES["label"]] = "needs the field `ExperimentConfig.conventions` ('re23')"
 
-#: The yardsticks of C8's rule (`bbn.analysis.robustness.ROBUSTNESS_RULE`; decided by
-#: `bbn.analysis.sensitivity.decide_c8`): label -> (what the between-agent gap spans, the agents
-#: added to the four swept ones, with their means in the experiments).
-C8_YARDSTICKS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "default": ("the four swept agents (BBN, BBN-ns, zeta-R-Max, zeta-EB)", ()),
+#: The readings of C8's rule (`bbn.analysis.robustness.ROBUSTNESS_RULE`; decided by
+#: `bbn.analysis.sensitivity.decide_c8`): label -> (description, its reading, the agents added to the
+#: four swept ones in the between-agent gap, with their means in the experiments).  The first decides C8.
+C8_YARDSTICKS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "default": ("comparative: BBN's local spread against zeta-R-Max's and zeta-EB's", "comparative", ()),
+    "c8-absolute": (
+        "absolute: BBN's local ratio below 1, the gap spanning the four swept agents (the first version's rule)",
+        "absolute",
+        (),
+    ),
     "c8-with-epsilon-greedy": (
-        "those four and epsilon-greedy, the baseline of every other claim (its mean in "
-        "the experiments, which share the sweeps' seed and world)",
+        "absolute, the gap spanning those four and epsilon-greedy, the baseline of every other claim (its "
+        "mean in the experiments, which share the sweeps' seed and world)",
+        "absolute",
         ("epsilon-greedy",),
     ),
 }

@@ -16,7 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RecoveryResult", "area_under_curve", "cumulative_at", "final_value", "time_to_recover", "window_sum"]
+__all__ = [
+    "RecoveryResult",
+    "area_under_curve",
+    "cumulative_at",
+    "final_value",
+    "kaplan_meier",
+    "time_to_recover",
+    "window_sum",
+]
 
 
 def _runs_steps(x: np.ndarray, name: str) -> np.ndarray:
@@ -101,13 +109,17 @@ class RecoveryResult:
     """Result of :func:`time_to_recover` (arrays of shape ``(runs,)``).
 
     ``steps`` (int): steps after the change until recovery, censored at
-    ``n_steps - change_step``; ``recovered`` (bool): whether the run
-    recovered; ``threshold`` (float): ``(1 + margin) * pre-change level``.
+    ``horizon = n_steps - change_step`` (their mean is a restricted mean time to
+    recovery); ``recovered`` (bool): whether the run recovered; ``threshold``
+    (float): ``(1 + margin) * pre-change level``, or the common threshold given;
+    ``level`` (float): the pre-change level.
     """
 
     steps: np.ndarray
     recovered: np.ndarray
     threshold: np.ndarray
+    level: np.ndarray
+    horizon: int
 
 
 def time_to_recover(
@@ -115,6 +127,7 @@ def time_to_recover(
     change_step: int,
     margin: float = 0.05,
     baseline_window: int = 50,
+    threshold: float | None = None,
 ) -> RecoveryResult:
     """Steps needed for the error to return to its pre-change level.
 
@@ -138,6 +151,8 @@ def time_to_recover(
         Relative tolerance, ``margin >= 0``.
     baseline_window : int, default 50
         Number of pre-change steps defining the pre-change level (>= 1).
+    threshold : float or None, default None
+        A threshold common to every run (and agent) instead of ``(1 + margin) * level``.
 
     Returns
     -------
@@ -157,11 +172,37 @@ def time_to_recover(
     if not np.isfinite(margin) or margin < 0:
         raise ValueError("`margin` must be a finite number >= 0")
     level = e[:, change_step - baseline_window : change_step].mean(axis=1)
-    threshold = (1.0 + margin) * level
-    bad = e[:, change_step:] > threshold[:, None]
+    if threshold is not None and not (np.isfinite(threshold) and threshold >= 0):
+        raise ValueError(f"`threshold` must be a finite number >= 0; got {threshold}")
+    band = (1.0 + margin) * level if threshold is None else np.full(e.shape[0], float(threshold))
+    bad = e[:, change_step:] > band[:, None]
     # index (relative to change_step) of the last violation, -1 if none
     last_bad = bad.shape[1] - 1 - np.argmax(bad[:, ::-1], axis=1)
     last_bad = np.where(bad.any(axis=1), last_bad, -1)
     steps = (last_bad + 1).astype(int)
     recovered = steps < n - change_step
-    return RecoveryResult(steps=steps, recovered=recovered, threshold=threshold)
+    return RecoveryResult(steps=steps, recovered=recovered, threshold=band, level=level, horizon=n - change_step)
+
+
+def kaplan_meier(steps: np.ndarray, recovered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Kaplan-Meier estimate of the share of runs not yet recovered: ``(times, survival)``, the
+    step function that is ``survival[i]`` from ``times[i]`` on (``times[0] = 0``, ``survival[0] = 1``).
+    Runs with ``recovered`` False are censored at their `steps`.
+
+    >>> kaplan_meier(np.array([2, 3, 5]), np.array([True, False, True]))
+    (array([0, 2, 5]), array([1.        , 0.66666667, 0.        ]))
+    """
+    t = np.asarray(steps, dtype=int)
+    ok = np.asarray(recovered, dtype=bool)
+    if t.ndim != 1 or t.shape != ok.shape or t.size == 0:
+        raise ValueError("`steps` and `recovered` must be 1-D arrays of the same non-zero length")
+    times, surv, s = [0], [1.0], 1.0
+    for u in np.unique(t[ok]):
+        at_risk = np.count_nonzero(t >= u)
+        s *= 1.0 - np.count_nonzero((t == u) & ok) / at_risk
+        if u == 0:  # recovered at once (the error never left its band)
+            surv[0] = s
+            continue
+        times.append(int(u))
+        surv.append(s)
+    return np.array(times), np.array(surv)

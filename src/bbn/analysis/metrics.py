@@ -26,6 +26,7 @@ __all__ = [
     "WINDOW_AFTER_CHANGE",
     "RECOVERY_MARGIN",
     "RECOVERY_BASELINE",
+    "pre_change_level",
 ]
 
 T_EARLY = 1000
@@ -57,11 +58,15 @@ class Metric:
     settings: tuple[str, ...]
     """Experiments where it is defined."""
     fn: Callable[..., np.ndarray] | None = None
-    """``fn(reward, l1, changes, pve) -> (runs,)``; None for a spread (see `spread_of`)."""
+    """``fn(reward, l1, changes, pve, **constants) -> (runs,)``; None for a spread (see `spread_of`)."""
     spread_of: str | None = None
     """For a variance metric: the metric whose spread (|x - median|) it is."""
     in_claims: bool = True
     """Whether the claims' summaries (`bbn.analysis.claims.summarise`) keep it."""
+    needs: tuple[str, ...] = ()
+    """Rule constants (`bbn.analysis.claims.RuleConstants` fields) `fn` takes as keyword arguments."""
+    decides: bool = True
+    """Whether a claim (or a reading of one) is decided on it; False: reported only."""
 
     @property
     def higher_is_better(self) -> bool:
@@ -91,13 +96,13 @@ def _windows(name: str, reward: np.ndarray, changes: np.ndarray) -> list[tuple[i
     return change_windows(changes, reward.shape[1])
 
 
-def _reward_after_change(reward, l1, changes, pve=None):
+def _reward_after_change(reward, l1, changes, pve=None, **_):
     return np.mean(
         [curves.window_sum(reward, a, b) for a, b in _windows("reward_after_change", reward, changes)], axis=0
     )
 
 
-def _l1_excess_after_change(reward, l1, changes, pve=None):
+def _l1_excess_after_change(reward, l1, changes, pve=None, **_):
     windows = _windows("l1_excess_after_change", reward, changes)
     # pre-change level: the RECOVERY_BASELINE steps before the change, cut at the previous change
     starts = [max(a - RECOVERY_BASELINE, prev) for (a, _), prev in zip(windows, [0, *changes[:-1]])]
@@ -110,12 +115,38 @@ def _l1_excess_after_change(reward, l1, changes, pve=None):
     )
 
 
-def _recovery_time(reward, l1, changes, pve=None):
+def _recovery_time(reward, l1, changes, pve=None, **_):
     _windows("recovery_time", reward, changes)
     return curves.time_to_recover(l1, int(changes[0]), RECOVERY_MARGIN, RECOVERY_BASELINE).steps.astype(float)
 
 
-def _policy_value_error_final(reward, l1, changes, pve=None):
+def _recovery_time_common(reward, l1, changes, pve=None, *, recovery_threshold=None, **_):
+    _windows("recovery_time_common", reward, changes)
+    if recovery_threshold is None:
+        raise ValueError("`recovery_threshold`: the metric recovery_time_common needs the common threshold")
+    res = curves.time_to_recover(l1, int(changes[0]), RECOVERY_MARGIN, RECOVERY_BASELINE, recovery_threshold)
+    return res.steps.astype(float)
+
+
+def pre_change_level(l1: np.ndarray, changes: np.ndarray) -> np.ndarray:
+    """Each run's L1 error level before the (first) change: its mean over the `RECOVERY_BASELINE`
+    steps before it (the level `recovery_time` returns to)."""
+    c = int(changes[0])
+    return curves.area_under_curve(l1, c - RECOVERY_BASELINE, c)
+
+
+def _l1_jump(reward, l1, changes, pve=None, **_):
+    _windows("l1_jump", reward, changes)
+    c = np.asarray(changes, dtype=int)
+    return (l1[:, c] - l1[:, c - 1]).mean(axis=1)
+
+
+def _cum_reward_from(reward, l1, changes, pve=None, **_):
+    start = min(T_EARLY, reward.shape[1] - 1)
+    return curves.area_under_curve(np.cumsum(reward, axis=1), start)
+
+
+def _policy_value_error_final(reward, l1, changes, pve=None, **_):
     return pve[:, -1] if pve is not None and pve.shape[-1] else np.full(reward.shape[0], np.nan)
 
 
@@ -131,7 +162,7 @@ METRIC_REGISTRY: dict[str, Metric] = {
             "higher",
             f"sum of the rewards of steps 0..{T_EARLY - 1} (cut at the end of shorter runs)",
             EXPERIMENTS,
-            lambda reward, l1, changes, pve=None: curves.cumulative_at(reward, min(T_EARLY, reward.shape[1])),
+            lambda reward, l1, changes, pve=None, **_: curves.cumulative_at(reward, min(T_EARLY, reward.shape[1])),
         ),
         Metric(
             "cum_reward_final",
@@ -142,7 +173,7 @@ METRIC_REGISTRY: dict[str, Metric] = {
             "higher",
             "sum of the rewards of every step",
             EXPERIMENTS,
-            lambda reward, l1, changes, pve=None: curves.cumulative_at(reward, reward.shape[1]),
+            lambda reward, l1, changes, pve=None, **_: curves.cumulative_at(reward, reward.shape[1]),
         ),
         Metric(
             "cum_reward_auc",
@@ -154,7 +185,19 @@ METRIC_REGISTRY: dict[str, Metric] = {
             "mean over steps of the running cumulative reward (the area under the curve of the "
             "paper's left panels, divided by the number of steps)",
             EXPERIMENTS,
-            lambda reward, l1, changes, pve=None: curves.area_under_curve(np.cumsum(reward, axis=1)),
+            lambda reward, l1, changes, pve=None, **_: curves.area_under_curve(np.cumsum(reward, axis=1)),
+        ),
+        Metric(
+            "cum_reward_auc_from_1000",
+            "AUC of the cumulative-reward curve from t = 1000 on",
+            "reward",
+            ".1f",
+            ".0f",
+            "higher",
+            f"mean over the steps {T_EARLY}..T-1 of the running cumulative reward (the curve of the paper's "
+            f"left panels from step {T_EARLY} on; from the last step in shorter runs)",
+            EXPERIMENTS,
+            _cum_reward_from,
         ),
         Metric(
             "reward_after_change",
@@ -177,7 +220,7 @@ METRIC_REGISTRY: dict[str, Metric] = {
             "lower",
             "average L1 transition error at the last step",
             EXPERIMENTS,
-            lambda reward, l1, changes, pve=None: curves.final_value(l1),
+            lambda reward, l1, changes, pve=None, **_: curves.final_value(l1),
         ),
         Metric(
             "l1_auc",
@@ -188,7 +231,7 @@ METRIC_REGISTRY: dict[str, Metric] = {
             "lower",
             "mean over steps of the average L1 transition error",
             EXPERIMENTS,
-            lambda reward, l1, changes, pve=None: curves.area_under_curve(l1),
+            lambda reward, l1, changes, pve=None, **_: curves.area_under_curve(l1),
         ),
         Metric(
             "l1_excess_after_change",
@@ -214,6 +257,47 @@ METRIC_REGISTRY: dict[str, Metric] = {
             "(`bbn.analysis.curves.time_to_recover`); runs that never recover count as the remaining run length",
             ("single-change",),
             _recovery_time,
+        ),
+        Metric(
+            "recovery_time_common",
+            "time to recover a common L1 level",
+            "steps",
+            ".1f",
+            ".0f",
+            "lower",
+            "steps after the change until the L1 error is at or below a threshold common to every agent, "
+            f"(1 + {RECOVERY_MARGIN}) x the lowest mean pre-change level among the paper's four agents in the "
+            "published runs (`RuleConstants.recovery_threshold`), and stays there; runs that never get there "
+            "count as the remaining run length (a restricted mean)",
+            ("single-change",),
+            _recovery_time_common,
+            needs=("recovery_threshold",),
+        ),
+        Metric(
+            "l1_pre_change",
+            "pre-change L1 level",
+            "",
+            ".4f",
+            ".3f",
+            "lower",
+            f"mean L1 error over the {RECOVERY_BASELINE} steps before the change (the level `recovery_time` "
+            "returns to; reported, and the basis of the common threshold)",
+            ("single-change",),
+            lambda reward, l1, changes, pve=None, **_: pre_change_level(l1, changes),
+            decides=False,
+        ),
+        Metric(
+            "l1_jump",
+            "jump of the L1 error at a change",
+            "",
+            ".4f",
+            ".3f",
+            "higher",
+            "L1 error after the first step of the changed world minus the step before, the mean over the "
+            "changes (how much of the change the agent's error sees; reported with the change sizes)",
+            _CHANGING,
+            _l1_jump,
+            decides=False,
         ),
         Metric(
             "spread_cum_reward_final",

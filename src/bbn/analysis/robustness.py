@@ -1,5 +1,5 @@
-"""Robustness to the hyper-parameters (claim C8), decided from the sweeps of `bbn.analysis.sweeps`
-by the rule `ROBUSTNESS_RULE`, stated in notebook 06 before the numbers."""
+"""Robustness to the hyper-parameters (C8, the paper's stated goal), decided from the sweeps of
+`bbn.analysis.sweeps` by the rule `ROBUSTNESS_RULE`, stated in notebook 06 before the numbers."""
 
 from __future__ import annotations
 
@@ -22,6 +22,9 @@ __all__ = [
     "robustness_verdict",
     "robustness_from_files",
     "local_verdict",
+    "comparative_verdict",
+    "ZETA_BASELINES",
+    "READINGS",
 ]
 
 
@@ -102,30 +105,42 @@ VERDICT_METRICS = ("cum_reward_final", "l1_final")
 #: A local spread below this many median standard errors of a cell mean may be noise.
 NOISE_SEMS = 3.0
 
+#: The zeta baselines C8's comparative reading measures BBN against (the paper compares BBN with them).
+ZETA_BASELINES = ("zeta-rmax", "zeta-eb")
+#: C8's readings: "comparative" decides it (the paper's stated goal, read against the zeta baselines);
+#: "absolute" is the rule of this artifact's first version.
+READINGS = ("comparative", "absolute")
+
 #: The rule of `robustness_verdict`, stated before any number (notebook 06 shows it verbatim).
 ROBUSTNESS_RULE = """\
-**Rule (robustness to hyper-parameters).** For each setting, each agent and each of two metrics
-(final cumulative reward, final L1 transition error), take the cells of the agent's sweep within
-one grid step of its paper values: each of the two parameters halved, kept or doubled (gamma and
-delta through their horizon 1/(1 - gamma)), a 3 x 3 block. Its *local spread* is max - min of the
-cell means (20 runs per cell). The yardstick is the *between-agent gap*: max - min, over the four
-swept agents (BBN, BBN-ns, zeta-R-Max, zeta-EB), of their means at their paper values in the same
-setting. The *local ratio* is local spread / gap: below 1, halving or doubling the agent's
-parameters moves its result less than the choice of algorithm does.
+**Rule (robustness to hyper-parameters).** The paper states the robustness of BBN w.r.t. its
+hyper-parameters as the goal of its experiments, and its conclusion reads its results as showing it;
+it states no yardstick. For each setting, each agent and each of two metrics (final cumulative
+reward, final L1 transition error), take the cells of the agent's sweep within one grid step of its
+paper values: each of the two parameters halved, kept or doubled (gamma and delta through their
+horizon 1/(1 - gamma)), a 3 x 3 block. Its *local spread* is max - min of the cell means (20 runs per
+cell); the *local ratio* divides it by the *between-agent gap* (max - min, over the four swept agents
+BBN, BBN-ns, zeta-R-Max and zeta-EB, of their means at their paper values in the same setting), so
+that the ratios of all agents share one scale.
 
-- The paper's claim (BBN, eq. 5) is **supported** if BBN's local ratio is below 1 on both metrics
-  in all three settings;
-- **contradicted** if in some setting, on some metric, the ratio is at least 1 and the local spread
-  is more than 3 median standard errors of a cell mean (so it is not noise);
-- **inconclusive** otherwise.
+- **Comparative reading (decides C8).** BBN is more robust than the baselines it is compared with:
+  **supported** if BBN's local spread is below both zeta baselines' (zeta-R-Max, zeta-EB) on both
+  metrics in all three settings; **contradicted** if, in some setting and metric, a zeta baseline's
+  local spread is below BBN's by more than 3 median standard errors of a cell mean (the larger of the
+  two agents'; so it is not noise); **inconclusive** otherwise.
+- **Absolute reading** (the rule of this artifact's first version, an alternative): **supported** if
+  BBN's local ratio is below 1 on both metrics in all three settings (halving or doubling its
+  parameters moves its result less than the choice of algorithm does); **contradicted** if in some
+  setting, on some metric, the ratio is at least 1 and the local spread is more than 3 median
+  standard errors of a cell mean; **inconclusive** otherwise.
 
-BBN-ns and the two baselines get the same numbers for context (is BBN more or less robust than
-them?), and so does the whole grid (factor 8 each way for C, 4 for the others).
+BBN-ns and the two baselines get the same numbers, and so does the whole grid (factor 8 each way for
+C, 4 for the others).
 """
 
 
 def local_verdict(local_ratio: float, local_spread: float, sem_median: float) -> str:
-    """The verdict of one (setting, metric) under `ROBUSTNESS_RULE`.
+    """The verdict of one (setting, metric) under the absolute reading of `ROBUSTNESS_RULE`.
 
     >>> local_verdict(0.7, 50.0, 5.0), local_verdict(1.3, 50.0, 5.0), local_verdict(1.3, 10.0, 5.0)
     ('supported', 'contradicted', 'inconclusive')
@@ -135,38 +150,65 @@ def local_verdict(local_ratio: float, local_spread: float, sem_median: float) ->
     return "contradicted" if local_spread > NOISE_SEMS * sem_median else "inconclusive"
 
 
+def comparative_verdict(spread: float, sem: float, others: Sequence[tuple[float, float]]) -> str:
+    """The verdict of one (setting, metric) under the comparative reading: BBN's local `spread` (and
+    the median SEM of its cells) against each ``(spread, sem)`` of `others`.
+
+    >>> comparative_verdict(10.0, 1.0, [(20.0, 1.0), (15.0, 2.0)])
+    'supported'
+    >>> comparative_verdict(20.0, 1.0, [(10.0, 1.0)]), comparative_verdict(11.0, 1.0, [(10.0, 1.0)])
+    ('contradicted', 'inconclusive')
+    """
+    if all(spread < s for s, _ in others):
+        return "supported"
+    if any(spread - s > NOISE_SEMS * max(sem, e) for s, e in others):
+        return "contradicted"
+    return "inconclusive"
+
+
+def _combine(verdicts: Sequence[str]) -> str:
+    if "contradicted" in verdicts:
+        return "contradicted"
+    return "supported" if all(v == "supported" for v in verdicts) else "inconclusive"
+
+
 def robustness_verdict(
     results: Sequence[SweepResult],
     variant: str = "bbn",
     metrics: Sequence[str] = VERDICT_METRICS,
     extra_agents: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None,
+    reading: str = "comparative",
 ) -> tuple[str, str]:
-    """``(verdict, statistic)`` of `ROBUSTNESS_RULE` for agent `variant`; `extra_agents`
-    ``{metric: {setting: {agent: mean}}}`` widens the yardstick (`robustness_table`).
+    """``(verdict, statistic)`` of `ROBUSTNESS_RULE` (its `reading`) for agent `variant`; `extra_agents`
+    ``{metric: {setting: {agent: mean}}}`` widens the yardstick of the absolute reading
+    (`robustness_table`).
 
     ``statistic`` lists the local ratio per metric and setting, e.g.
-    ``"cum_reward_final: stationary 0.31, ...; l1_final: ..."``.
+    ``"cum_reward_final: stationary 0.31, ...; l1_final: ..."`` (comparative: with the zeta baselines'
+    ratios in brackets).
     """
+    if reading not in READINGS:
+        raise ValueError(f"`reading` must be one of {', '.join(READINGS)}; got {reading!r}")
     parts, verdicts = [], []
     for metric in metrics:
-        df = robustness_table(results, metric, (extra_agents or {}).get(metric))
-        rows = df[df["agent"] == variant].set_index("setting")
-        missing = [e for e in EXPERIMENTS if e not in rows.index]
+        df = robustness_table(results, metric, (extra_agents or {}).get(metric)).set_index(["agent", "setting"])
+        missing = [e for e in EXPERIMENTS if (variant, e) not in df.index]
         if missing:
             return "inconclusive", f"no {variant} sweep for {', '.join(missing)}"
         cells = []
         for e in EXPERIMENTS:
-            r = rows.loc[e]
-            cells.append(f"{e} {r['local_ratio']:.2f}")
-            verdicts.append(local_verdict(r["local_ratio"], r["local_spread"], r["sem_median"]))
+            r = df.loc[(variant, e)]
+            if reading == "absolute":
+                cells.append(f"{e} {r['local_ratio']:.2f}")
+                verdicts.append(local_verdict(r["local_ratio"], r["local_spread"], r["sem_median"]))
+                continue
+            others = [df.loc[(z, e)] for z in ZETA_BASELINES if (z, e) in df.index]
+            cells.append(f"{e} {r['local_ratio']:.2f} [" + ", ".join(f"{o['local_ratio']:.2f}" for o in others) + "]")
+            pairs = [(o["local_spread"], o["sem_median"]) for o in others]
+            verdicts.append(comparative_verdict(r["local_spread"], r["sem_median"], pairs))
         parts.append(f"{metric}: " + ", ".join(cells))
-    if "contradicted" in verdicts:
-        verdict = "contradicted"
-    elif all(v == "supported" for v in verdicts):
-        verdict = "supported"
-    else:
-        verdict = "inconclusive"
-    return verdict, f"local ratio of {variant} (local spread / between-agent gap); " + "; ".join(parts)
+    what = "local ratio of " + variant + (" [zeta-R-Max, zeta-EB]" if reading == "comparative" else "")
+    return _combine(verdicts), f"{what} (local spread / between-agent gap); " + "; ".join(parts)
 
 
 def robustness_from_files(files: Sequence[str | Path], variant: str = "bbn") -> tuple[str, str] | None:

@@ -42,7 +42,14 @@ from ..engine.config import EXPERIMENTS, ExperimentConfig
 from ..engine.experiments import config_from_meta, current_config, data_paths, load, run
 from . import claims as cl
 from .alternatives import AGENTS, ALTERNATIVES, C8_YARDSTICKS, DEFAULT, Alternative
-from .robustness import VERDICT_METRICS, local_verdict, robustness_table, robustness_verdict
+from .robustness import (
+    VERDICT_METRICS,
+    ZETA_BASELINES,
+    comparative_verdict,
+    local_verdict,
+    robustness_table,
+    robustness_verdict,
+)
 from .sweep_grid import GRIDS
 from .sweeps import load_sweep_file
 
@@ -101,7 +108,7 @@ def _spliced(
     a1, m1 = load(name, src)
     if m1.get("source_hash") != m0.get("source_hash") or config_from_meta(m1) != derive(config_from_meta(m0)):
         raise ValueError(f"the {what} data of {name} were not made from the default data in {data_dir}: {remedy}")
-    merged = cl.summarise(a0)
+    merged = cl.summarise(a0, cl.published_constants(data_dir))
     agents0 = [str(a) for a in a0["agents"]]
     for k1, agent in enumerate(str(a) for a in a1["agents"]):
         for key in merged:
@@ -127,11 +134,12 @@ def jobs(
     return sorted(out, key=lambda j: ("converge" not in str(j[1].overrides), j[0].label, j[1].name))
 
 
-def _run_one(cfg: ExperimentConfig, out: Path, force: bool = False) -> tuple[str, str, bool, float]:
-    """Run one derived experiment, keeping only its per-run metrics (`bbn.analysis.claims.summarise`):
-    the claims decided from them are the claims decided from the per-step arrays."""
+def _run_one(cfg: ExperimentConfig, out: Path, force: bool, summariser: cl.Summariser) -> tuple[str, str, bool, float]:
+    """Run one derived experiment, keeping only its per-run metrics (`bbn.analysis.claims.summarise`,
+    with the rule constants of the published runs): the claims decided from them are the claims
+    decided from the per-step arrays."""
     t0 = time.perf_counter()
-    _, computed = run(cfg, out, force=force, progress=False, summarise=cl.summarise)
+    _, computed = run(cfg, out, force=force, progress=False, summarise=summariser)
     return out.name, cfg.name, computed, time.perf_counter() - t0
 
 
@@ -147,18 +155,25 @@ def run_alternatives(
     with ``computed`` and ``wall_s`` (the wall time of that job, in its worker).
     `progress`: a bar over the experiments (None: when stderr is a terminal)."""
     todo = [(cfg, out) for _, cfg, out in jobs(data_dir, alternatives)]
-    return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="sensitivity")
+    summariser = cl.Summariser(cl.published_constants(data_dir))
+    return _run_jobs(todo, summariser, n_jobs=n_jobs, force=force, progress=progress, desc="sensitivity")
 
 
 def _run_jobs(
-    todo: Sequence[tuple[ExperimentConfig, Path]], *, n_jobs: int, force: bool, progress: bool | None, desc: str
+    todo: Sequence[tuple[ExperimentConfig, Path]],
+    summariser: cl.Summariser,
+    *,
+    n_jobs: int,
+    force: bool,
+    progress: bool | None,
+    desc: str,
 ) -> pd.DataFrame:
     """`_run_one` over `todo` (in `n_jobs` processes), with a progress bar; one row per job."""
     if n_jobs == 1:
-        results = (_run_one(cfg, out, force) for cfg, out in todo)
+        results = (_run_one(cfg, out, force, summariser) for cfg, out in todo)
     else:
         results = Parallel(n_jobs=n_jobs, return_as="generator")(
-            delayed(_run_one)(cfg, out, force) for cfg, out in todo
+            delayed(_run_one)(cfg, out, force, summariser) for cfg, out in todo
         )
     enabled = sys.stderr.isatty() if progress is None else progress
     rows = list(tqdm(results, total=len(todo), desc=desc, unit="experiment", disable=not enabled))
@@ -176,8 +191,10 @@ def _affected(alt: Alternative, claim: cl.ClaimSpec, variant: str) -> bool:
     return changed is None or any(a in changed for a in (variant, *(p.baseline for p in claim.parts)))
 
 
-def decide_alternative(data_dir: Path, alt: Alternative, *, n_resamples: int = cl.N_RESAMPLES) -> pd.DataFrame:
-    """The claims decided under `alt` (default data for the experiments it does not touch):
+def decide_alternative(
+    data_dir: Path, alt: Alternative, *, n_resamples: int = cl.N_RESAMPLES, rule: str = "default"
+) -> pd.DataFrame:
+    """The claims decided under `alt` (default data for the experiments it does not touch) by `rule`:
     one row per part, with the claim's verdict and whether `alt` changes the row's data."""
     data = {}
     for name in EXPERIMENTS:
@@ -192,7 +209,10 @@ def decide_alternative(data_dir: Path, alt: Alternative, *, n_resamples: int = c
             f"`{alt.label}`",
             "rerun run_alternatives (python -m bbn data sensitivity)",
         )
-    results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
+    constants = cl.published_constants(data_dir)
+    results = cl.decide_claims(
+        data, secondary_metrics=False, readings=False, n_resamples=n_resamples, constants=constants, rule=rule
+    )
     df = cl.parts_table(results)
     df.insert(0, "alternative", alt.label)
     df["affected"] = [_affected(alt, r.claim, r.variant) for r in results for _ in r.parts]
@@ -289,7 +309,8 @@ def compute_c_map(
         for C in c_values
         for name in EXPERIMENTS
     ]
-    return _run_jobs(todo, n_jobs=n_jobs, force=force, progress=progress, desc="C map")
+    summariser = cl.Summariser(cl.published_constants(data_dir))
+    return _run_jobs(todo, summariser, n_jobs=n_jobs, force=force, progress=progress, desc="C map")
 
 
 def c_map_data(data_dir: Path, C: float) -> dict[str, dict[str, np.ndarray]]:
@@ -311,9 +332,10 @@ def c_map_data(data_dir: Path, C: float) -> dict[str, dict[str, np.ndarray]]:
 
 def _decide_c(data_dir: Path, C: float, n_resamples: int) -> pd.DataFrame:
     data = c_map_data(data_dir, C)
+    constants = cl.published_constants(data_dir)
     for name in EXPERIMENTS:  # the reuse of the baselines is sound only if this holds
         a0, m0 = load(name, Path(data_dir))
-        s0 = cl.summarise(a0)
+        s0 = cl.summarise(a0, constants)
         default_c = {a: getattr(c, "C", None) for a, c in config_from_meta(m0).agent_configs()}
         agents0 = [str(a) for a in a0["agents"]]
         for agent in c_map_variants(name):
@@ -326,7 +348,9 @@ def _decide_c(data_dir: Path, C: float, n_resamples: int) -> pd.DataFrame:
                         f"{agent} alone at C = {C:g} differs from {agent} in the default data of "
                         f"{name}: its runs depend on the other agents, so baselines cannot be reused"
                     )
-    results = cl.decide_claims(data, secondary_metrics=False, n_resamples=n_resamples)
+    results = cl.decide_claims(
+        data, secondary_metrics=False, readings=False, n_resamples=n_resamples, constants=constants
+    )
     df = cl.parts_table(results)
     df.insert(0, "alternative", f"C = {float(C):g}")
     df.insert(1, "C", float(C))
@@ -405,6 +429,14 @@ def experiment_means(
     return out
 
 
+def _c8_part(df: pd.DataFrame, r: Any, reading: str, variant: str) -> str:
+    """The verdict of one (setting, metric) row `r` of `variant` under C8's `reading`."""
+    if reading == "absolute":
+        return local_verdict(r.local_ratio, r.local_spread, r.sem_median)
+    z = df[(df["setting"] == r.setting) & df["agent"].isin(ZETA_BASELINES)]
+    return comparative_verdict(r.local_spread, r.sem_median, list(zip(z["local_spread"], z["sem_median"])))
+
+
 def decide_c8(data_dir: Path, variant: str = "bbn") -> pd.DataFrame:
     """C8 under each yardstick of `C8_YARDSTICKS`, from the sweeps in ``data_dir/sweeps`` and the
     experiments: one row per (yardstick, metric, setting) with ``local_spread``, ``between_agents``,
@@ -415,9 +447,9 @@ def decide_c8(data_dir: Path, variant: str = "bbn") -> pd.DataFrame:
     if not {(e, a) for e in EXPERIMENTS for a in GRIDS} <= {(r.sweep.experiment, r.sweep.agent) for r in results}:
         return pd.DataFrame()
     rows = []
-    for label, (description, extra) in C8_YARDSTICKS.items():
+    for label, (description, reading, extra) in C8_YARDSTICKS.items():
         means = experiment_means(data_dir, extra) if extra else None
-        verdict, statistic = robustness_verdict(results, variant, extra_agents=means)
+        verdict, statistic = robustness_verdict(results, variant, extra_agents=means, reading=reading)
         for m in VERDICT_METRICS:
             df = robustness_table(results, m, None if means is None else means[m])
             for r in df[df["agent"] == variant].set_index("setting").loc[list(EXPERIMENTS)].reset_index().itertuples():
@@ -431,7 +463,13 @@ def decide_c8(data_dir: Path, variant: str = "bbn") -> pd.DataFrame:
                         "between_agents": r.between_agents,
                         "local_ratio": r.local_ratio,
                         "sem_median": r.sem_median,
-                        "part_verdict": local_verdict(r.local_ratio, r.local_spread, r.sem_median),
+                        "part_verdict": _c8_part(df, r, reading, variant),
+                        **{
+                            f"ratio_{z}": float(
+                                df.loc[(df["agent"] == z) & (df["setting"] == r.setting), "local_ratio"].iloc[0]
+                            )
+                            for z in ZETA_BASELINES
+                        },
                         "verdict": verdict,
                         "statistic": statistic,
                     }

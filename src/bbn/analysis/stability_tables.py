@@ -20,14 +20,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
 import pandas as pd
 
 from .. import io
 from ..engine.config import EXPERIMENTS
 from ..engine.experiments import load
+from . import stats
+from .claims import CLAIM_METRICS
 from .sensitivity import VERDICT_CODES
-from .stability import FRAGILE_SHARE, STUDIES, StabilityConfig, study_dir, verdict_paths
-from .verdicts import VERDICTS
+from .stability import FRAGILE_SHARE, STUDIES, StabilityConfig, stability_dir, study_dir, verdict_paths
+from .stats import clopper_pearson
+from .verdicts import CLAIMS, VERDICTS, combine_verdicts, part_verdict
 
 __all__ = [
     "KEY",
@@ -37,6 +41,7 @@ __all__ = [
     "verdict_units",
     "agreement",
     "Stability",
+    "random_effects_verdicts",
     "load_stability",
     "seed_fragile_claims",
     "study_costs",
@@ -96,58 +101,130 @@ def agreement(units: pd.DataFrame, published: pd.DataFrame, share: float = FRAGI
     return pd.DataFrame(rows, columns=[*KEY, "published", "k", "n", "distribution", "fragile"])
 
 
+def random_effects_verdicts(long: pd.DataFrame) -> pd.DataFrame:
+    """The other worlds aggregated by a random-effects estimate, not by a vote: for every part of every
+    row of `long` (the worlds' decided parts: diff, se, margin per world), `bbn.analysis.stats.
+    random_effects` of d over the worlds, its p Holm-adjusted within each family (the parts of a row
+    on one metric), and the part's verdict by the rule of `bbn.analysis.verdicts` on that estimate and
+    its interval; then the row's verdict (part `CLAIM_PART`).  Columns `KEY`, ``mu``, ``ci_low``,
+    ``ci_high``, ``p_holm``, ``tau2``, ``verdict``."""
+    relations = {
+        (c.id, p.metric, p.baseline): p.relation
+        for c in CLAIMS
+        for parts in (c.parts, *(r.parts for r in c.readings))
+        for p in parts
+    }
+    by_baseline = {(c.id, p.baseline): p.relation for c in CLAIMS for p in c.parts}  # a secondary metric's parts
+    rows = []
+    for (claim, role), sub in long.groupby(["claim", "role"], sort=False):
+        parts = []
+        for (metric, baseline), g in sub.groupby(["metric", "baseline"], sort=False):
+            re = stats.random_effects(g["diff"].to_numpy(), g["se"].to_numpy())
+            parts.append({"metric": metric, "baseline": baseline, "margin": float(g["margin"].iloc[0]), **re})
+        frame = pd.DataFrame(parts)
+        frame["p_holm"] = np.nan
+        for _, fam in frame.groupby("metric", sort=False):
+            frame.loc[fam.index, "p_holm"] = stats.holm(fam["p"].to_numpy())
+        verdicts = []
+        for r in frame.itertuples():
+            v = part_verdict(
+                relations.get((claim, r.metric, r.baseline), by_baseline[(claim, r.baseline)]),
+                higher_is_better=CLAIM_METRICS[r.metric].higher_is_better,
+                diff=r.mu,
+                ci_low=r.ci_low,
+                ci_high=r.ci_high,
+                p=r.p_holm,
+                margin=r.margin,
+            )
+            verdicts.append(v)
+            rows.append((claim, role, f"{r.metric} vs {r.baseline}", r.mu, r.ci_low, r.ci_high, r.p_holm, r.tau2, v))
+        rows.append((claim, role, CLAIM_PART, np.nan, np.nan, np.nan, np.nan, np.nan, combine_verdicts(verdicts)))
+    out = pd.DataFrame(rows, columns=[*KEY, "mu", "ci_low", "ci_high", "p_holm", "tau2", "verdict"])
+    # the row's verdict first, then its parts (the order of `verdict_units`)
+    order = {k: i for i, k in enumerate(dict.fromkeys(zip(out["claim"], out["role"])))}
+    out["_row"] = [order[k] for k in zip(out["claim"], out["role"])]
+    out["_part"] = (out["part"] != CLAIM_PART).astype(int)
+    return out.sort_values(["_row", "_part"], kind="stable").drop(columns=["_row", "_part"]).reset_index(drop=True)
+
+
 @dataclass(frozen=True)
 class Stability:
-    """The stored verdicts of both studies (`bbn.analysis.stability.decide_stability`)."""
+    """The stored verdicts of the stability study (`bbn.analysis.stability.decide_stability`)."""
 
     long: pd.DataFrame
-    """One row per decided part: study (seeds, worlds, pooled), index (block, world seed, 0), claim, role,
-    variant, metric, baseline, verdict, claim_verdict, diff, p_holm."""
+    """One row per decided part: column, study (seeds, worlds, pooled), index (block, world seed, 0), claim,
+    role, variant, metric, baseline, verdict, claim_verdict, diff, se, ci_low, ci_high, p_holm, margin."""
     config: StabilityConfig
     meta: dict[str, Any] = field(default_factory=dict, repr=False)
 
-    def units(self, study: str) -> pd.DataFrame:
-        """`verdict_units` of `study` (seeds, worlds or pooled)."""
+    def columns(self) -> list[str]:
+        """The decided columns, in the order of `bbn.analysis.stability.COLUMNS`."""
+        return list(dict.fromkeys(self.long["column"]))
+
+    def units(self, study: str, column: str = "default") -> pd.DataFrame:
+        """`verdict_units` of `study` (seeds, worlds or pooled) in `column`."""
         if study not in (*STUDIES, "pooled"):
             raise ValueError(f"`study` must be one of {', '.join(STUDIES)} or pooled; got {study!r}")
-        return verdict_units(self.long[self.long["study"] == study])
+        if column not in self.columns():
+            raise ValueError(f"`column` must be one of {', '.join(self.columns())}; got {column!r}")
+        long = self.long
+        return verdict_units(long[(long["study"] == study) & (long["column"] == column)])
 
-    def published(self) -> pd.DataFrame:
-        """The published verdicts: those of seed block 0, the published runs (checked bit for bit)."""
-        u = self.units("seeds")
+    def published(self, column: str = "default") -> pd.DataFrame:
+        """The published verdicts of `column`: those of seed block 0, the published runs (checked bit for bit)."""
+        u = self.units("seeds", column)
         return u[u["index"] == 0][[*KEY, "verdict"]].reset_index(drop=True)
 
-    def agreement(self, study: str) -> pd.DataFrame:
-        """`agreement` of `study` with the published verdicts; for the seeds, also ``pooled``: the
-        verdict on all the seed blocks pooled (primary rows only; '' elsewhere).  Seed-fragile is a property
-        of the seed study: the worlds' table has no ``fragile`` column."""
-        out = agreement(self.units(study), self.published())
+    def agreement(self, study: str, column: str = "default") -> pd.DataFrame:
+        """`agreement` of `study` with the published verdicts of `column`; for the seeds, also ``ci_low``,
+        ``ci_high`` (the 95% Clopper-Pearson interval of k / n) and ``pooled``: the verdict on all the seed
+        blocks pooled ('' where it was not decided).  Seed-fragile is a property of the seed study: the
+        worlds' table has no ``fragile`` column."""
+        out = agreement(self.units(study, column), self.published(column))
         if study == "worlds":
-            out = out.drop(columns="fragile")
+            return out.drop(columns="fragile")
         if study == "seeds":
-            pooled = {tuple(getattr(r, c) for c in KEY): r.verdict for r in self.units("pooled").itertuples()}
+            ci = [clopper_pearson(int(k), int(n)) for k, n in zip(out["k"], out["n"])]
+            out["ci_low"], out["ci_high"] = [c[0] for c in ci], [c[1] for c in ci]
+            pooled = {tuple(getattr(r, c) for c in KEY): r.verdict for r in self.units("pooled", column).itertuples()}
             out["pooled"] = [pooled.get(tuple(r), "") for r in out[list(KEY)].itertuples(index=False)]
         return out
 
-    def primary(self) -> pd.DataFrame:
-        """One row per claim (its primary verdict), indexed by claim: published, seeds_k, n_seeds,
-        seeds (distribution), seed_fragile, worlds_k, n_worlds, worlds, pooled."""
-        s, w = self.agreement("seeds"), self.agreement("worlds")
+    def worlds_random_effects(self) -> pd.DataFrame:
+        """`random_effects_verdicts` of the default column's other worlds."""
+        long = self.long
+        return random_effects_verdicts(long[(long["study"] == "worlds") & (long["column"] == "default")])
+
+    def primary(self, column: str = "default") -> pd.DataFrame:
+        """One row per claim (its primary verdict in `column`), indexed by claim: published, seeds_k, n_seeds,
+        seeds (distribution), ci_low, ci_high, seed_fragile, pooled; for the default column also worlds_k,
+        n_worlds, worlds (the vote) and worlds_re (the random-effects verdict)."""
+        s = self.agreement("seeds", column)
         pick = lambda t: t[(t["role"] == "primary") & (t["part"] == CLAIM_PART)].set_index("claim")  # noqa: E731
-        s, w = pick(s), pick(w)
-        return pd.DataFrame(
+        s = pick(s)
+        out = pd.DataFrame(
             {
                 "published": s["published"],
                 "seeds_k": s["k"],
                 "n_seeds": s["n"],
                 "seeds": s["distribution"],
+                "ci_low": s["ci_low"],
+                "ci_high": s["ci_high"],
                 "seed_fragile": s["fragile"],
-                "worlds_k": w["k"],
-                "n_worlds": w["n"],
-                "worlds": w["distribution"],
                 "pooled": s["pooled"],
             }
         )
+        if column == "default":
+            w = pick(self.agreement("worlds"))
+            re = pick(self.worlds_random_effects())
+            out["worlds_k"], out["n_worlds"], out["worlds"] = w["k"], w["n"], w["distribution"]
+            out["worlds_re"] = re["verdict"]
+        return out
+
+    def rows(self, column: str = "default") -> pd.DataFrame:
+        """`agreement` of the seeds of `column` restricted to the claim rows (part `CLAIM_PART`)."""
+        s = self.agreement("seeds", column)
+        return s[s["part"] == CLAIM_PART].reset_index(drop=True)
 
     def fragile_claims(self) -> tuple[str, ...]:
         """The claims whose primary verdict is seed-fragile."""
@@ -191,6 +268,15 @@ def study_costs(data_dir: Path) -> pd.DataFrame:
             _, meta = load(name, study_dir(data_dir, study))
             cfg = meta["config"]
             rows.append((study, name, cfg["n_runs"], len(cfg["agents"]), meta["wall_time_s"], meta.get("cpu_time_s")))
+    for folder in sorted((stability_dir(Path(data_dir)) / "columns").glob("*")):
+        for name in EXPERIMENTS:
+            if (folder / f"{name}.npz").is_file():
+                _, meta = load(name, folder)
+                cfg = meta["config"]
+                part = f"column {folder.name}"
+                rows.append(
+                    (part, name, cfg["n_runs"], len(cfg["agents"]), meta["wall_time_s"], meta.get("cpu_time_s"))
+                )
     _, meta = io.read_result(*verdict_paths(Path(data_dir)))
     rows.append(("verdicts", "all", None, None, meta["wall_time_s"], meta.get("cpu_time_s")))
     return pd.DataFrame(rows, columns=["part", "experiment", "runs", "agents", "wall_s", "cpu_s"])

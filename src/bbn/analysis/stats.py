@@ -32,11 +32,15 @@ __all__ = [
     "a12",
     "bootstrap_ci_mean_diff",
     "brown_forsythe",
+    "clopper_pearson",
     "compare",
     "compare_family",
     "holm",
     "min_detectable_effect",
+    "paired_bootstrap_ci",
+    "paired_permutation_test",
     "permutation_test_mean_diff",
+    "random_effects",
     "welch_t",
 ]
 
@@ -241,8 +245,11 @@ def compare(
     n_resamples: int = 10_000,
     seed: int | np.random.Generator = 0,
     alpha: float = 0.05,
+    paired: bool = False,
 ) -> dict[str, float]:
-    """Bundle of statistics comparing independent samples ``a`` and ``b``.
+    """Bundle of statistics comparing samples ``a`` and ``b``, independent (default) or `paired`
+    by position (then the permutation test flips the signs of the differences and the bootstrap
+    resamples pairs).
 
     Keys: ``mean_a, mean_b, diff, welch_t, welch_p, perm_p, ci_low, ci_high,
     a12, bf_stat, bf_p, sd_a, sd_b``.  ``diff = mean_a - mean_b``; the
@@ -255,8 +262,12 @@ def compare(
         raise ValueError("`alpha` must be in (0, 1)")
     rng = np.random.default_rng(seed)
     t, p = welch_t(a, b)
-    diff, perm_p = permutation_test_mean_diff(a, b, n_resamples, rng)
-    lo, hi = bootstrap_ci_mean_diff(a, b, 1 - alpha, n_resamples, rng)
+    if paired:
+        diff, perm_p = paired_permutation_test(a, b, n_resamples, rng)
+        lo, hi = paired_bootstrap_ci(a, b, 1 - alpha, n_resamples, rng)
+    else:
+        diff, perm_p = permutation_test_mean_diff(a, b, n_resamples, rng)
+        lo, hi = bootstrap_ci_mean_diff(a, b, 1 - alpha, n_resamples, rng)
     bf_stat, bf_p = brown_forsythe(a, b)
     return {
         "mean_a": float(a.mean()),
@@ -281,8 +292,9 @@ def compare_family(
     *,
     n_resamples: int = 10_000,
     seed: int | np.random.Generator = 0,
+    paired: bool = False,
 ) -> pd.DataFrame:
-    """Compare ``samples[reference]`` (as ``a``) with every other sample.
+    """Compare ``samples[reference]`` (as ``a``) with every other sample (`paired`: see `compare`).
 
     One row per baseline (in dict order) with a ``baseline`` column, the
     :func:`compare` columns and ``welch_p_holm``, ``perm_p_holm`` (Holm
@@ -302,9 +314,122 @@ def compare_family(
     rows = []
     for name in baselines:
         ss = np.random.SeedSequence([seed, zlib.crc32(str(name).encode())])
-        res = compare(samples[reference], samples[name], n_resamples=n_resamples, seed=np.random.default_rng(ss))
+        res = compare(
+            samples[reference], samples[name], n_resamples=n_resamples, seed=np.random.default_rng(ss), paired=paired
+        )
         rows.append({"baseline": name, **res})
     df = pd.DataFrame(rows)
     df["welch_p_holm"] = holm(df["welch_p"].to_numpy())
     df["perm_p_holm"] = holm(df["perm_p"].to_numpy())
     return df
+
+
+def paired_permutation_test(
+    a: np.ndarray, b: np.ndarray, n_resamples: int = 10_000, seed: int | np.random.Generator = 0
+) -> tuple[float, float]:
+    """Two-sided sign-flip permutation test of the mean of the paired differences ``a - b``
+    (:func:`scipy.stats.permutation_test`, ``permutation_type="samples"``; exact when the
+    ``2**n`` flips number at most `n_resamples`).  Returns ``(mean difference, p)``."""
+    a, b = _sample(a, "a"), _sample(b, "b")
+    if a.size != b.size:
+        raise ValueError(f"`a` and `b` must be paired (the same length); got {a.size} and {b.size}")
+    n_resamples = check_int_in(n_resamples, "n_resamples", 1, 10**9)
+    d = a - b
+    if np.ptp(d) == 0 and d[0] == 0:
+        return 0.0, 1.0
+    res = stats.permutation_test(
+        (d,),
+        lambda x, axis=-1: np.mean(x, axis=axis),
+        permutation_type="samples",
+        vectorized=True,
+        n_resamples=n_resamples,
+        alternative="two-sided",
+        rng=np.random.default_rng(seed),
+    )
+    return float(res.statistic), float(min(res.pvalue, 1.0))
+
+
+def paired_bootstrap_ci(
+    a: np.ndarray,
+    b: np.ndarray,
+    confidence: float = 0.95,
+    n_resamples: int = 10_000,
+    seed: int | np.random.Generator = 0,
+) -> tuple[float, float]:
+    """BCa bootstrap interval of the mean of the paired differences ``a - b`` (runs resampled as
+    pairs); ``(d, d)`` when the differences are constant."""
+    a, b = _sample(a, "a"), _sample(b, "b")
+    if a.size != b.size:
+        raise ValueError(f"`a` and `b` must be paired (the same length); got {a.size} and {b.size}")
+    d = a - b
+    if np.ptp(d) == 0:
+        return float(d[0]), float(d[0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        res = stats.bootstrap(
+            (d,),
+            lambda x, axis=-1: np.mean(x, axis=axis),
+            n_resamples=check_int_in(n_resamples, "n_resamples", 1, 10**9),
+            vectorized=True,
+            confidence_level=confidence,
+            method="BCa",
+            rng=np.random.default_rng(seed),
+        )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) interval of a binomial proportion ``k / n``.
+
+    >>> [round(x, 2) for x in clopper_pearson(6, 10)]
+    [0.26, 0.88]
+    >>> clopper_pearson(10, 10)[1]
+    1.0
+    """
+    n = check_int_in(n, "n", 1, 10**9)
+    k = check_int_in(k, "k", 0, n)
+    if not 0 < confidence < 1:
+        raise ValueError("`confidence` must be in (0, 1)")
+    tail = (1 - confidence) / 2
+    low = 0.0 if k == 0 else float(stats.beta.ppf(tail, k, n - k + 1))
+    high = 1.0 if k == n else float(stats.beta.ppf(1 - tail, k + 1, n - k))
+    return low, high
+
+
+def random_effects(d: np.ndarray, se: np.ndarray, confidence: float = 0.95) -> dict[str, float]:
+    """Random-effects estimate of a mean difference over studies (here: worlds).
+
+    DerSimonian-Laird between-study variance ``tau2``; the estimate ``mu`` weighs study i by
+    ``1 / (se_i^2 + tau2)``; its interval and two-sided p are Hartung-Knapp-Sidik-Jonkman's
+    (a t distribution with k - 1 degrees of freedom and the weighted residual variance), which
+    keeps its coverage with few studies.  Keys: ``mu``, ``ci_low``, ``ci_high``, ``p``, ``tau2``,
+    ``k``.
+
+    >>> r = random_effects(np.array([1.0, 2.0, 3.0]), np.array([0.5, 0.5, 0.5]))
+    >>> round(r["mu"], 3), round(r["tau2"], 3)
+    (2.0, 0.75)
+    """
+    d, se = np.asarray(d, dtype=float), np.asarray(se, dtype=float)
+    if d.ndim != 1 or d.shape != se.shape or d.size < 2:
+        raise ValueError("`d` and `se` must be 1-D arrays of the same length >= 2")
+    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(se)) and np.all(se >= 0)):
+        raise ValueError("`d` must be finite and `se` finite and >= 0")
+    k = d.size
+    v = se**2
+    if not np.any(v > 0):  # every study exact (e.g. constant samples): no sampling error to weigh
+        mu = float(d.mean())
+        spread = float(np.ptp(d))
+        p = 1.0 if spread == 0 and mu == 0 else (0.0 if spread == 0 else np.nan)
+        return {"mu": mu, "ci_low": float(d.min()), "ci_high": float(d.max()), "p": p, "tau2": 0.0, "k": k}
+    v = np.where(v > 0, v, v[v > 0].min())  # an exact study weighs as the most precise other one
+    w = 1.0 / v
+    mu_fixed = np.sum(w * d) / np.sum(w)
+    q = float(np.sum(w * (d - mu_fixed) ** 2))
+    c = float(np.sum(w) - np.sum(w**2) / np.sum(w))
+    tau2 = max(0.0, (q - (k - 1)) / c) if c > 0 else 0.0
+    ws = 1.0 / (v + tau2)
+    mu = float(np.sum(ws * d) / np.sum(ws))
+    var_hk = float(np.sum(ws * (d - mu) ** 2) / ((k - 1) * np.sum(ws)))
+    se_mu = math.sqrt(var_hk)
+    tcrit = float(stats.t.ppf(1 - (1 - confidence) / 2, k - 1))
+    p = float(2 * stats.t.sf(abs(mu) / se_mu, k - 1)) if se_mu > 0 else (0.0 if mu != 0 else 1.0)
+    return {"mu": mu, "ci_low": mu - tcrit * se_mu, "ci_high": mu + tcrit * se_mu, "p": p, "tau2": tau2, "k": k}

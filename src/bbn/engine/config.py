@@ -49,12 +49,13 @@ def _stationary(cfg: "ExperimentConfig") -> Schedule:
 
 def _single_change(cfg: "ExperimentConfig") -> Schedule:
     """Setting ii: one change before step `change_step`, of the `red` cells, as `change_mode` says."""
-    return SingleChange(step=cfg.change_step, mode=cfg.change_mode, cells=None if cfg.red is None else tuple(cfg.red))
+    cells = None if cfg.red is None else tuple(cfg.red)
+    return SingleChange(step=cfg.change_step, mode=cfg.change_mode, cells=cells, frame=cfg.change_frame)
 
 
 def _periodic_change(cfg: "ExperimentConfig") -> Schedule:
-    """Setting iii: two `red` cells swapped every `period` steps."""
-    return PeriodicChange(period=cfg.period, cells=None if cfg.red is None else tuple(cfg.red))
+    """Setting iii: two `red` cells swapped every `period` steps, in the frame `change_frame`."""
+    return PeriodicChange(period=cfg.period, cells=None if cfg.red is None else tuple(cfg.red), frame=cfg.change_frame)
 
 
 #: The paper's three settings: experiment name -> the builder of its change schedule.
@@ -97,10 +98,17 @@ class ExperimentConfig:
     """Single change: how the red cells change (see `bbn.world.schedules.SingleChange`)."""
     period: int = 200
     """Periodic change: steps between two swaps."""
+    change_frame: Literal["absolute", "relative"] = "absolute"
+    """How a swap moves a cell's transition distributions to another cell (periodic change, and the single
+    change's swap-states): "absolute" whole, "relative" in the frame of relative moves (see
+    `bbn.world.schedules`)."""
     red: tuple[int, ...] | None = None
     """Cells the changes touch (None: the gray cells)."""
     eval_every: int = 10
     """Steps between two measurements of the policy value error."""
+    l1_pairs: Literal["all", "visited"] = "all"
+    """Pairs the average L1 transition error is taken over: "all" (an unvisited pair counts with the
+    uniform model) or "visited" (the pairs the agent has tried; 0 before any)."""
     overrides: tuple[tuple[str, str, Any], ...] = ()
     """(agent, parameter, value) settings applied on top of the agent defaults."""
     conventions: str = "default"

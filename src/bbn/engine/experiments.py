@@ -60,7 +60,9 @@ def summary_id(summarise: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray
     metrics invalidates the stored summaries, and a docstring edit does not)."""
     if summarise is None:
         return None
-    return f"{summarise.__module__}.{summarise.__qualname__}:{io.source_hash([], [summarise])[:16]}"
+    fn = getattr(summarise, "function", summarise)  # a callable object names its function and a label
+    label = getattr(summarise, "label", f"{fn.__module__}.{fn.__qualname__}")
+    return f"{label}:{io.source_hash([], [fn])[:16]}"
 
 
 def experiment_cached(
@@ -126,6 +128,7 @@ def compute(
     *,
     progress: bool | None = None,
     runs: Sequence[int] | np.ndarray | None = None,
+    keep_agents: bool = False,
 ) -> tuple[RunResult, float]:
     """The one way to compute a configuration: its world(s), schedule and agents through
     `bbn.engine.runner.run_experiment`.  Returns the result and its wall time in seconds
@@ -134,7 +137,8 @@ def compute(
     `runs`: explicit run indices, one per run of the batch (``cfg.n_runs`` of them; default
     ``0..n_runs-1``).  An index may repeat: a batched sweep (`bbn.analysis.sweeps`) holds cells
     x runs, run indices ``0..R-1`` per cell and the swept fields as per-run values; each run's
-    numbers depend only on (root seed, agent, run index, its parameters)."""
+    numbers depend only on (root seed, agent, run index, its parameters).  `keep_agents`: the final
+    agents in ``meta["final"]`` (`bbn.engine.runner.RunSpec.keep_agents`)."""
     if runs is not None and len(runs) != cfg.n_runs:
         raise ValueError(f"`runs` must hold one run index per run (`n_runs` {cfg.n_runs}); got {len(runs)}")
     world = load_world(resolve_world_file(cfg.world_file)) if cfg.world_file else None
@@ -159,6 +163,8 @@ def compute(
         progress=progress,
         worlds=worlds,
         runs=runs,
+        l1_pairs=cfg.l1_pairs,
+        keep_agents=keep_agents,
     )
     res = run_experiment(cfg.agent_configs(), spec)
     wall = time.perf_counter() - t0

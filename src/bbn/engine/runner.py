@@ -61,12 +61,17 @@ class RunResult:
     reward_int : the agent's internal reward (BBN: entropy change; zeta agents: zeta of
         the visited pair; 0 for the others).
     transition_error_l1 : ``mean over all (s, a) of sum_s' |P(s,a,s') - p_hat(s,a,s')|``
-        against the *current* true P; an unvisited pair counts with the uniform p_hat.
+        against the *current* true P; an unvisited pair counts with the uniform p_hat
+        (``RunSpec.l1_pairs="visited"``: the mean over the pairs the run has tried instead).
     policy_value_error : ``V*(s0) - V^pi(s0)`` in the current true MDP, pi the optimal
         policy of the agent's learned MDP (p_hat, r_hat); >= 0.
 
     Both model measures are NaN for a model-free agent (its ``learned_model()`` is None,
     `bbn.agents.protocol.Agent`): not defined, rather than a value that reads as a model.
+
+    The size of each change of the true world, the same for every agent (run, change):
+    ``change_l1_all`` the mean over all (s, a) of ``sum_s' |P_after - P_before|``, and
+    ``change_l1_changed`` that mean over the pairs the change moved.
     """
 
     agents: list[str]
@@ -77,6 +82,8 @@ class RunResult:
     eval_steps: np.ndarray
     change_steps: np.ndarray
     runs: np.ndarray
+    change_l1_all: np.ndarray
+    change_l1_changed: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -89,6 +96,8 @@ class RunResult:
             "eval_steps": self.eval_steps,
             "change_steps": self.change_steps,
             "runs": self.runs,
+            "change_l1_all": self.change_l1_all,
+            "change_l1_changed": self.change_l1_changed,
         }
 
 
@@ -200,6 +209,8 @@ class RunSpec:
     measure: bool = True
     """Compute the transition and policy value errors (False: rewards only, for the benchmark of
     the agents themselves)."""
+    l1_pairs: str = _DEFAULT["l1_pairs"]
+    """The pairs the transition error averages over: "all" or "visited" (those the run has tried)."""
 
 
 def run_experiment(agents: Sequence[tuple[str, AgentConfig | None]], spec: RunSpec = RunSpec()) -> RunResult:
@@ -219,7 +230,10 @@ def run_experiment(agents: Sequence[tuple[str, AgentConfig | None]], spec: RunSp
     worlds, n_draws = worlds_for_runs(
         list(run_ids), spec.seed, world=world, world_per_run=world_per_run, grid=spec.grid, worlds=spec.worlds
     )
+    if spec.l1_pairs not in ("all", "visited"):
+        raise ValueError(f"`l1_pairs` must be 'all' or 'visited'; got {spec.l1_pairs!r}")
     plan = RunPlan(worlds, n_draws, run_ids, T, spec.seed, schedule, eval_every, spec.eval_gamma)
+    plan.l1_pairs = spec.l1_pairs
     res = plan.empty_result([n for n, _ in agents])
     bar = _progress(len(agents) * T, sys.stderr.isatty() if spec.progress is None else spec.progress, schedule.name)
     kept: list[tuple[Any, np.ndarray]] = []
@@ -288,6 +302,23 @@ class RunPlan:
         self.changes = schedule.change_steps(T)
         self.eval_steps = np.arange(eval_every, T + 1, eval_every)
         self.eval_gamma = eval_gamma
+        self.l1_pairs = "all"
+
+    def change_sizes(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(change_l1_all, change_l1_changed)`` (run, change) of `RunResult`: the schedule replayed
+        on the runs' worlds with the runs' own change streams, exactly as every agent meets it."""
+        n = len(self.changes)
+        size_all, size_changed = np.zeros((self.n_runs, n)), np.zeros((self.n_runs, n))
+        rngs = [_rng(seed_sequence(self.seed, "changes", r)) for r in self.run_ids]
+        for j in range(self.n_runs):
+            P = self.base_P[j].copy()
+            for c, t in enumerate(self.changes):
+                before = P.copy()
+                self.schedule.apply(P, t, rngs[j], self.layout)
+                d = np.abs(P - before).sum(axis=-1)  # (S, A)
+                size_all[j, c] = d.mean()
+                size_changed[j, c] = d[d > 0].mean() if (d > 0).any() else 0.0
+        return size_all, size_changed
 
     def meta(self, wall_time_s: float, kept: list[tuple[Any, np.ndarray]] | None) -> dict[str, Any]:
         """The ``meta`` of the result (``final``: the kept agents and true models, if any)."""
@@ -307,6 +338,7 @@ class RunPlan:
     def empty_result(self, names: list[str]) -> RunResult:
         """A `RunResult` of zeros for agents `names` (filled agent by agent)."""
         shape = (len(names), self.n_runs, self.T)
+        size_all, size_changed = self.change_sizes()
         return RunResult(
             agents=names,
             reward_ext=np.zeros(shape),
@@ -316,6 +348,8 @@ class RunPlan:
             eval_steps=self.eval_steps,
             change_steps=np.array(self.changes, dtype=int),
             runs=self.run_ids,
+            change_l1_all=size_all,
+            change_l1_changed=size_changed,
         )
 
 
@@ -370,8 +404,8 @@ class _NoMeasures:
     def refresh(self) -> None:
         """Nothing to recompute after a change."""
 
-    def record(self, t: int) -> None:
-        """Nothing to measure after step `t`."""
+    def record(self, t: int, s: np.ndarray, a: np.ndarray) -> None:
+        """Nothing to measure after step `t` (the pairs `s`, `a` of the runs)."""
 
 
 class _Measures(_NoMeasures):
@@ -391,6 +425,9 @@ class _Measures(_NoMeasures):
         self._pi_eval = np.zeros((R, S), dtype=np.intp)
         self._e = 0  # the next evaluation
         self._l1_errors = kernels().l1_errors
+        # l1_pairs "visited": the pairs each run has tried, kept by the measure itself (`record`)
+        self.tried = np.zeros((R, S * A), dtype=bool) if plan.l1_pairs == "visited" else None
+        self._runs = np.arange(R)
         self.refresh()
 
     def refresh(self) -> None:
@@ -406,14 +443,19 @@ class _Measures(_NoMeasures):
         self.err = np.abs(p_hat - P).sum(axis=-1)  # (R, S, A) L1 error of each pair
         self._err_f = self.err.reshape(-1)
 
-    def record(self, t: int) -> None:
-        """After step `t`: only the rows `changed_rows` of the learned model changed (None: any)."""
+    def record(self, t: int, s: np.ndarray, a: np.ndarray) -> None:
+        """After step `t`, in which each run tried the pair (`s`, `a`): only the rows `changed_rows` of
+        the learned model changed (None: any)."""
         plan, agent = self.plan, self.agent
+        if self.tried is not None:
+            self.tried[self._runs, s * plan.n_actions + a] = True
         rows = agent.changed_rows
         p_hat_f = cast(tuple[np.ndarray, np.ndarray], agent.learned_model())[0].reshape(self._P_f.shape)
         # err[rows] = |p_hat - P| summed over s', then l1[:, t] = each run's mean, in one compiled call
         # (numpy's operations in numpy's order: the bits of the numpy expressions)
         self._l1_errors(p_hat_f, self._P_f, self._NO_ROWS if rows is None else rows, self._err_f, self.l1, t)
+        if self.tried is not None:  # the mean over the tried pairs instead (at least the one just visited)
+            self.l1[:, t] = (self.err.reshape(self.tried.shape) * self.tried).sum(axis=1) / self.tried.sum(axis=1)
         if self._e < len(plan.eval_steps) and t + 1 == plan.eval_steps[self._e]:
             p_hat, r_hat = cast(tuple[np.ndarray, np.ndarray], agent.learned_model())
             gamma = plan.eval_gamma
@@ -456,7 +498,7 @@ def _loop(
         update(s, a, r, s_next, t)  # 3. learn and plan
         rew[:, t] = r
         rint[:, t] = agent.internal_reward
-        record(t)  # 4. measure
+        record(t, s, a)  # 4. measure
         s = s_next  # 5. next state; a new episode every `horizon` steps
         if (t + 1) % horizon == 0:
             s = np.full(plan.n_runs, plan.start, dtype=np.intp)

@@ -23,11 +23,14 @@ step                    what it writes (under the data folder)                  
 ``scaling``             ``scaling.npz``: time per agent-step against states     07
 ``sensitivity``         ``sensitivity/<alternative>/*.npz``                     08
 ``c-map``               ``c-map/C-<value>/*.npz``: BBN at every C of the grid   08
+``exploration``         ``exploration.json``: BBN's UCB bonus against its Q      08
+                        gaps at every C of the grid
 ``crossval``            ``crossval/<variant>/*.npz``: the baselines against     09
                         the independent replication's code
-``stability``           ``stability/{seeds,worlds}/*.npz`` and                  04
+``stability``           ``stability/{seeds,worlds,columns}/`` and               04
                         ``stability/verdicts.npz``: every claim decided again
-                        on 10 seed blocks of the runs and on 10 other worlds
+                        on 10 seed blocks of the runs (every headline column)
+                        and on 10 other worlds
 ======================  =====================================================  ==========
 """
 
@@ -141,6 +144,12 @@ STEPS: dict[str, Step] = {
             needs=("experiments",),
         ),
         Step(
+            "exploration",
+            "BBN's UCB bonus against its Q gaps at every C (why it loses reward)",
+            "08_interpretations",
+            "exploration:exploration_step",
+        ),
+        Step(
             "crossval",
             "the baselines on the replication's world, under its conventions and ours",
             "09_cross_validation",
@@ -151,7 +160,7 @@ STEPS: dict[str, Step] = {
             "every claim decided again on 10 seed blocks of the runs and on 10 other worlds",
             "04_statistics",
             "steps:stability_step",
-            needs=("experiments",),
+            needs=("experiments", "sensitivity"),
         ),
     )
 }

@@ -29,6 +29,15 @@ from ..analysis.sensitivity import JOINT_CLAIMS, VERDICT_CODES, decide_c8, joint
 from ..analysis.stability import FRAGILE_SHARE
 from ..analysis.stability_tables import CLAIM_PART, Stability, is_fragile, load_stability
 from ..analysis.verdicts import BASELINES, CLAIMS, N_RESAMPLES, ROBUSTNESS_CLAIM, VARIANTS, VERDICT_RULE
+from .claims_extras import (
+    ClaimsExtras,
+    changes_section,
+    claims_extras,
+    correlations_section,
+    headline_section,
+    margins_section,
+    rule_changes_section,
+)
 
 __all__ = [
     "claims_markdown",
@@ -85,13 +94,17 @@ def claims_markdown(
     robustness: tuple[str, str],
     c8: pd.DataFrame | None = None,
     stability: Stability | None = None,
+    *,
+    extras: ClaimsExtras | None = None,
 ) -> str:
     """The text of ``paper/claims.md`` (deterministic: fixed formats, no dates, no paths); `c8`:
-    C8 under each yardstick (`bbn.analysis.sensitivity.decide_c8`), to say how its verdict depends on it.
+    C8 under each reading of its rule (`bbn.analysis.sensitivity.decide_c8`).
 
     `stability`: the verdicts of the stability study (`bbn.analysis.stability_tables.load_stability`);
-    when given, each verdict row gets the seed blocks that agree with it, and a section gives k of N
-    for every verdict, across seeds of the runs and across worlds."""
+    when given, the headline tables, each verdict row's seed blocks, and a section with k of N for every
+    verdict, across seeds of the runs and across worlds.  `extras` (`bbn.report.claims_extras`): the rule
+    constants, the change sizes, the rule versions and the pairing correlations, each a section."""
+    extras = extras or ClaimsExtras()
     L = [
         "# The claims of section 5, decided",
         "",
@@ -102,14 +115,17 @@ def claims_markdown(
         "",
     ]
     L += _data_section(data, metas)
+    L += changes_section(extras)
     L += ["", "## Verdict rule (stated before the numbers)", "", VERDICT_RULE.rstrip(), ""]
     L += [
         "Which BBN: `bbn` (eq. 5) gives the primary row of every claim. In the two non-stationary "
         "settings, `bbn-ns` (eq. 6) gives a secondary row, because the paper defines eq. 6 for "
         "non-stationary worlds but does not say which variant its figures show. Secondary metric rows "
-        "use the same parts on another reasonable metric. Only the primary row gives the claim's verdict.",
+        "use the same parts on another reasonable metric; reading rows decide the claim under another "
+        "reading of its words (`paper/interpretation.md`). Only the primary row gives the claim's verdict.",
         "",
     ]
+    L += margins_section(extras)
     L += ["## C8's rule (robustness, decided from the hyper-parameter sweeps)", "", ROBUSTNESS_RULE.rstrip(), ""]
     L += _c8_dependence(c8)
     L += ["## Metrics (one value per run)", ""]
@@ -119,14 +135,17 @@ def claims_markdown(
     )
     if stability is not None:
         _check_published(stability, results)
+        L += headline_section(stability, robustness)
+    L += rule_changes_section(extras)
     L += _verdicts_section(results, robustness, stability)
+    L += correlations_section(extras)
     if stability is not None:
         L += _stability_section(stability)
     L += ["", "## Every part", ""]
     for c in CLAIMS:
         rs = [r for r in results if r.claim.id == c.id]
         if rs:
-            L += _claim_parts_section(c, rs, data)
+            L += _claim_parts_section(c, rs, data, extras)
     L += [
         "A12 = P(BBN > baseline) + P(tie)/2 over all pairs of runs. The p-value of a variance part is the "
         "Holm-adjusted Brown-Forsythe p. Its d, CI and A12 are computed on the absolute deviations from "
@@ -137,17 +156,22 @@ def claims_markdown(
 
 
 def _c8_table(c8: pd.DataFrame) -> list[str]:
-    """C8 under each yardstick (`C8_YARDSTICKS`): BBN's local ratios per metric and the verdict."""
+    """C8 under each reading (`C8_YARDSTICKS`): BBN's local ratios per metric (with the zeta baselines'
+    in brackets) and the verdict."""
     rows = []
     for label, sub in c8.groupby("yardstick", sort=False):
-        ratios = [", ".join(_f(v, ".2f") for v in sub.loc[sub["metric"] == m, "local_ratio"]) for m in VERDICT_METRICS]
+        ratios = []
+        for m in VERDICT_METRICS:
+            cells = sub[sub["metric"] == m]
+            ratios.append(", ".join(_c8_ratios(r) for _, r in cells.iterrows()))
         rows.append([f"`{label}`", C8_YARDSTICKS[label][0], *ratios, sub["verdict"].iloc[0]])
     return _md_table(
         [
-            "yardstick",
-            "the between-agent gap spans",
+            "reading",
+            "what is compared",
             *(
-                f"local ratio, {CLAIM_METRICS[m].label} (stationary, single change, periodic change)"
+                f"local ratio of BBN [zeta-R-Max, zeta-EB], {CLAIM_METRICS[m].label} (stationary, single change, "
+                "periodic change)"
                 for m in VERDICT_METRICS
             ),
             "C8",
@@ -156,18 +180,23 @@ def _c8_table(c8: pd.DataFrame) -> list[str]:
     )
 
 
+def _c8_ratios(r: pd.Series) -> str:
+    """BBN's local ratio, with the zeta baselines' in brackets."""
+    return f"{_f(r['local_ratio'], '.2f')} [{_f(r['ratio_zeta-rmax'], '.2f')}, {_f(r['ratio_zeta-eb'], '.2f')}]"
+
+
 def _c8_dependence(c8: pd.DataFrame | None) -> list[str]:
-    """Whether C8's verdict depends on its yardstick, and the table that shows it."""
+    """Whether C8's verdict depends on its reading, and the table that shows it."""
     if c8 is None or c8.empty:
         return []
     verdicts = "; ".join(f"`{k}` {v}" for k, v in c8.groupby("yardstick", sort=False)["verdict"].first().items())
     head = (
-        "C8's verdict is the same under every yardstick tried"
+        "C8's verdict is the same under every reading tried"
         if c8["verdict"].nunique() == 1
-        else "**C8's verdict depends on which agents the yardstick spans, which the paper does not fix**"
+        else "**C8's verdict depends on how the paper's stated goal is read, which the paper does not fix**"
     )
     return [
-        f"{head} ({verdicts}; `default` is the rule above). The alternative is also in "
+        f"{head} ({verdicts}; `default` is the comparative reading above). The readings are also in "
         "`paper/sensitivity.md` and `paper/interpretation.md` (K4).",
         "",
         *_c8_table(c8),
@@ -306,7 +335,8 @@ def _part_label(part: str) -> str:
 
 
 def _stability_section(stab: Stability) -> list[str]:
-    """``## How stable the verdicts are``: k of N of every verdict across seed blocks, then across worlds."""
+    """``## How stable the verdicts are``: k of N of every verdict across seed blocks (with its interval and
+    the pooled verdict), then the other worlds (the random-effects verdict, and the vote beside it)."""
     cfg = stab.config
     seeds = stab.agreement("seeds")
     L = [
@@ -314,17 +344,20 @@ def _stability_section(stab: Stability) -> list[str]:
         "## How stable the verdicts are (seeds of the runs; other worlds)",
         "",
         "The verdicts above come from one set of runs on one generated world. Two separate questions are asked "
-        "of them, each by deciding every claim row and every part again with the same rule "
+        "of them, each by deciding every claim row and every part again with the same rule and the same margins "
         "(`bbn.analysis.stability`; the data are in `data/stability/`):",
         "",
         f"1. **Seeds of the runs.** The world is the paper's (the world of the primary data), and the runs are "
         f"{cfg.n_seeds} disjoint blocks of run indices of root seed 0, each as large as the primary data; "
-        "block 0 is the published runs (checked bit for bit), so it always agrees. The last column decides the "
-        f"primary rows once on all {cfg.n_seeds} blocks pooled, a check with a much smaller MDE.",
+        "block 0 is the published runs (checked bit for bit), so it always agrees. The interval is the 95% "
+        "Clopper-Pearson interval of k / N. The last column decides the rows once on all "
+        f"{cfg.n_seeds} blocks pooled, a check with a much smaller MDE.",
         f"2. **Other worlds.** {cfg.n_worlds} worlds drawn by the same generator (those of root seeds "
         f"{cfg.first_world_seed} to {cfg.world_seeds()[-1]}), each with as many runs as the primary data "
-        f"(root seed {cfg.world_runs_seed}; run r on world r mod {cfg.n_worlds}). The published verdict is the one "
-        "on the paper's world.",
+        f"(root seed {cfg.world_runs_seed}; run r on world r mod {cfg.n_worlds}). They are aggregated by a "
+        "random-effects estimate of each part's d (DerSimonian-Laird between-world variance, Hartung-Knapp "
+        f"interval with {cfg.n_worlds - 1} degrees of freedom), Holm-adjusted within each family and decided "
+        "by the rule; the count of worlds giving the paper's-world verdict is reported beside it.",
         "",
         "*k of N*: the number of the N blocks (or worlds) whose verdict is the published one. The distribution "
         "lists all N verdicts: S supported, N not supported, C contradicted, I inconclusive. " + _fragile_rule(stab),
@@ -337,7 +370,7 @@ def _stability_section(stab: Stability) -> list[str]:
             "row",
             "part",
             "published verdict",
-            f"k of {cfg.n_seeds}",
+            f"k of {cfg.n_seeds} [95% CI]",
             "verdicts of the blocks",
             "seed-fragile",
             f"all {cfg.n_seeds} blocks pooled",
@@ -348,7 +381,7 @@ def _stability_section(stab: Stability) -> list[str]:
                 r.role,
                 _part_label(r.part),
                 r.published,
-                str(r.k),
+                f"{r.k} [{r.ci_low:.2f}, {r.ci_high:.2f}]",
                 r.distribution,
                 "**yes**" if r.fragile else "no",
                 r.pooled or "-",
@@ -357,15 +390,46 @@ def _stability_section(stab: Stability) -> list[str]:
         ],
     )
     worlds = stab.agreement("worlds")
+    re = stab.worlds_random_effects().set_index(["claim", "role", "part"])
     L += ["", f"### Other worlds: {cfg.n_worlds} worlds of the same generator", ""]
+    rows = []
+    for r in worlds.itertuples():
+        e = re.loc[(r.claim, r.role, r.part)]
+        m = None if r.part == CLAIM_PART else CLAIM_METRICS[r.part.split(" vs ")[0]]
+        est = "-" if m is None else f"{_f(e['mu'], m.fmt)} [{_f(e['ci_low'], m.fmt)}, {_f(e['ci_high'], m.fmt)}]"
+        rows.append(
+            [
+                r.claim,
+                r.role,
+                _part_label(r.part),
+                r.published,
+                est,
+                "-" if m is None else _fp(e["p_holm"]),
+                f"**{e['verdict']}**" if m is None else e["verdict"],
+                str(r.k),
+                r.distribution,
+            ]
+        )
     L += _md_table(
-        ["claim", "row", "part", "published verdict (paper's world)", f"k of {cfg.n_worlds}", "verdicts of the worlds"],
-        [[r.claim, r.role, _part_label(r.part), r.published, str(r.k), r.distribution] for r in worlds.itertuples()],
+        [
+            "claim",
+            "row",
+            "part",
+            "published verdict (paper's world)",
+            "random-effects d [95% CI]",
+            "Holm p",
+            "random-effects verdict",
+            f"k of {cfg.n_worlds}",
+            "verdicts of the worlds",
+        ],
+        rows,
     )
     return L
 
 
-def _claim_parts_section(c, rs: Sequence[ClaimResult], data: Mapping[str, Mapping[str, np.ndarray]]) -> list[str]:
+def _claim_parts_section(
+    c, rs: Sequence[ClaimResult], data: Mapping[str, Mapping[str, np.ndarray]], extras: ClaimsExtras
+) -> list[str]:
     """``### <claim>``: every decided part of claim `c` (rows `rs`), and who recovered for a recovery claim."""
     L = [
         f"### {c.id} ({c.setting}): \"{c.quote}\"",
@@ -390,6 +454,7 @@ def _claim_parts_section(c, rs: Sequence[ClaimResult], data: Mapping[str, Mappin
                     _f(row["sd_b"], m.fmt),
                     _f(row["diff"], m.fmt),
                     f"[{_f(row['ci_low'], m.fmt)}, {_f(row['ci_high'], m.fmt)}]",
+                    _f(row["margin"], m.fmt),
                     _f(row["mde"], m.fmt),
                     _fp(row["p"]),
                     _f(row["a12"], ".2f"),
@@ -409,6 +474,7 @@ def _claim_parts_section(c, rs: Sequence[ClaimResult], data: Mapping[str, Mappin
             "SD baseline",
             "d",
             "95% BCa CI",
+            "margin",
             "MDE",
             "Holm p",
             "A12",
@@ -419,14 +485,33 @@ def _claim_parts_section(c, rs: Sequence[ClaimResult], data: Mapping[str, Mappin
     if any(pr.part.metric == "recovery_time" for r in rs for pr in r.parts):
         arrays = data[c.setting]
         agents = [str(a) for a in arrays["agents"]]
-        rec = []
-        for a in (*VARIANTS, *BASELINES):
-            k = agents.index(a)
-            res = curves.time_to_recover(
-                arrays["transition_error_l1"][k], int(arrays["change_steps"][0]), RECOVERY_MARGIN, RECOVERY_BASELINE
-            )
-            rec.append(f"{a} {int(res.recovered.sum())}/{res.recovered.size}")
-        L += ["", "Runs that recovered (the others count as censored at the end of the run): " + ", ".join(rec) + "."]
+        theta = None if extras.constants is None else extras.constants.recovery_threshold
+        bits = []
+        for label, threshold in (("to its own level", None), ("to the common threshold", theta)):
+            if label != "to its own level" and threshold is None:
+                continue
+            rec = []
+            for a in (*VARIANTS, *BASELINES):
+                k = agents.index(a)
+                res = curves.time_to_recover(
+                    arrays["transition_error_l1"][k],
+                    int(arrays["change_steps"][0]),
+                    RECOVERY_MARGIN,
+                    RECOVERY_BASELINE,
+                    threshold,
+                )
+                rec.append(f"{a} {int(res.recovered.sum())}/{res.recovered.size}")
+            bits.append(f"{label}: " + ", ".join(rec))
+        horizon = arrays["reward_ext"].shape[2] - int(arrays["change_steps"][0])
+        L += [
+            "",
+            f"Recovery times are restricted means with horizon {horizon} steps: a run that has not recovered "
+            f"by the end counts as {horizon} (censored). Runs that recovered, "
+            + "; ".join(bits)
+            + "."
+            + ("" if theta is None else f" The common threshold is {theta:.4f}.")
+            + " Kaplan-Meier curves of the recovery: `figures/fig2_top_recovery.png`.",
+        ]
     return L + [""]
 
 
@@ -435,13 +520,15 @@ def write_claims_markdown(data_dir: Path, path: Path, *, n_resamples: int = N_RE
     stability study's verdicts when `data_dir` holds them: ``python -m bbn data stability``)."""
     data, metas = load_data(Path(data_dir))
     results = decide_claims(data, n_resamples=n_resamples)
+    c8 = decide_c8(Path(data_dir))
     text = claims_markdown(
         data,
         metas,
         results,
         decide_robustness(Path(data_dir)),
-        decide_c8(Path(data_dir)),
+        c8,
         load_stability(Path(data_dir)),
+        extras=claims_extras(Path(data_dir), data, results, c8, n_resamples=n_resamples),
     )
     io.atomic_write_text(Path(path), text)
     return text

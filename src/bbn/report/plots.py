@@ -130,11 +130,16 @@ def curve_band(
     return line
 
 
-def mark_changes(ax: Axes, change_steps: Sequence[int] | np.ndarray) -> Line2D | None:
+def mark_changes(
+    ax: Axes, change_steps: Sequence[int] | np.ndarray, size: tuple[float, float] | None = None
+) -> Line2D | None:
     """Mark every change of the world: a dashed vertical line at each step count in
     `change_steps` (the world changes after that many steps) and a triangle on top.
 
-    Returns one proxy line labelled "world changes" for the legend (None without changes).
+    Returns one proxy line labelled "world changes" for the legend (None without changes); with
+    `size` (the mean L1 distance between the true models before and after a change, over all pairs
+    and over the pairs it moved), a note in the panel's lower left says how much each change moves
+    the world.
     """
     change_steps = [int(c) for c in np.asarray(change_steps, dtype=int).ravel()]
     if not change_steps:
@@ -154,6 +159,16 @@ def mark_changes(ax: Axes, change_steps: Sequence[int] | np.ndarray) -> Line2D |
         zorder=4,
     )
     label = "world changes" if len(change_steps) > 1 else f"world change (after step {change_steps[0]})"
+    if size is not None:
+        ax.text(
+            0.02,
+            0.03,
+            f"each change moves the true model by\nL1 {size[0]:.2f} per pair, {size[1]:.2f} per pair it moves",
+            transform=ax.transAxes,
+            fontsize=7,
+            color=CHANGE_COLOR,
+            va="bottom",
+        )
     return Line2D(
         [], [], color=CHANGE_COLOR, linestyle=(0, (4, 3)), linewidth=0.9, marker="v", markersize=6, label=label
     )
@@ -260,7 +275,10 @@ def _finish(ax: Axes, arrays: Mapping[str, np.ndarray], lines: list[Line2D], mea
     ax.set_ylabel(LABELS[measure])
     ax.set_xlim(0, np.asarray(arrays["reward_ext"]).shape[-1])
     if changes:
-        marker = mark_changes(ax, arrays.get("change_steps", ()))
+        size = None
+        if measure == "transition_error" and "change_l1_all" in arrays and np.size(arrays["change_l1_all"]):
+            size = (float(np.mean(arrays["change_l1_all"])), float(np.mean(arrays["change_l1_changed"])))
+        marker = mark_changes(ax, arrays.get("change_steps", ()), size)
         if marker is not None:
             lines.append(marker)
     return lines

@@ -229,7 +229,15 @@ def world_figure(
                 edgecolor="#555555",
                 label=f"penalty ({penalty:g} on arrival)".replace("-", "\u2212"),
             ),  # a true minus sign
-            Line2D([], [], linestyle="none", marker="o", markersize=6.5, color=_RED_DOT, label="cells that change"),
+            Line2D(
+                [],
+                [],
+                linestyle="none",
+                marker="o",
+                markersize=6.5,
+                color=_RED_DOT,
+                label="cells that change (assumed: the paper's red dots are lost)",
+            ),
             Line2D(
                 [],
                 [],

@@ -43,6 +43,11 @@ def _cells(cells: tuple[int, ...] | None, layout: GridLayout | None) -> tuple[in
     return tuple(layout.red)
 
 
+def _check_frame(frame: str) -> None:
+    if frame not in ("absolute", "relative"):
+        raise ValueError(f"`frame` must be 'absolute' or 'relative'; got {frame!r}")
+
+
 def _swap_states(P: np.ndarray, s1: int, s2: int, layout: GridLayout | None, frame: str) -> None:
     if frame == "absolute":
         P[[s1, s2]] = P[[s2, s1]]
@@ -77,8 +82,10 @@ class SingleChange:
     distributions are permuted by a random derangement (every action takes another
     action's distribution; Lopes12 / its replication).  ``mode="swap-states"``: the
     red cells' distributions are permuted among the cells by a random derangement of
-    the cells, in the frame of relative moves (a literal reading of "swapping the
-    transition distributions associated to the gray states").
+    the cells (the paper's "swapping the transition distributions associated to the
+    gray states"): whole (``frame="absolute"``, default: each ``P[s, a, :]`` moves
+    unchanged to another cell), or in the frame of relative moves (``frame="relative"``:
+    the probability of each move travels, so transitions stay local).
     """
 
     step: int
@@ -86,7 +93,7 @@ class SingleChange:
     the experiment config holds it)."""
     mode: Literal["derange-actions", "swap-states"] = "derange-actions"
     cells: tuple[int, ...] | None = None
-    frame: Literal["relative", "absolute"] = "relative"
+    frame: Literal["absolute", "relative"] = "absolute"
     name: str = "single-change"
 
     def __post_init__(self) -> None:
@@ -94,6 +101,7 @@ class SingleChange:
             raise ValueError(f"`step` must be a positive integer; got {self.step}")
         if self.mode not in ("derange-actions", "swap-states"):
             raise ValueError(f"`mode` must be 'derange-actions' or 'swap-states'; got {self.mode!r}")
+        _check_frame(self.frame)
 
     def change_steps(self, n_steps: int) -> list[int]:
         return [self.step] if self.step < n_steps else []
@@ -118,18 +126,20 @@ class SingleChange:
 
 @dataclass(frozen=True)
 class PeriodicChange:
-    """A change every `period` steps (setting iii: 200): the distributions of two
-    uniformly chosen distinct red cells are swapped (frame of relative moves by default)."""
+    """A change every `period` steps (setting iii: 200): the transition distributions of two
+    uniformly chosen distinct red cells are swapped, whole (``frame="absolute"``, default) or in
+    the frame of relative moves (``frame="relative"``)."""
 
     period: int
     """Steps between two swaps (the experiment's `period`: no default here, the experiment config holds it)."""
     cells: tuple[int, ...] | None = None
-    frame: Literal["relative", "absolute"] = "relative"
+    frame: Literal["absolute", "relative"] = "absolute"
     name: str = "periodic-change"
 
     def __post_init__(self) -> None:
         if self.period < 1:
             raise ValueError(f"`period` must be a positive integer; got {self.period}")
+        _check_frame(self.frame)
 
     def change_steps(self, n_steps: int) -> list[int]:
         return list(range(self.period, n_steps, self.period))
