@@ -90,3 +90,12 @@ def test_the_first_screen_names_the_commands_and_the_verdicts():
 
 def test_the_machine_of_the_timings_is_named():
     assert "Intel(R) Xeon(R) Processor" in README and "Debian GNU/Linux 12" in README and "Python 3.11.7" in README
+
+
+def test_the_report_quotes_the_same_verdict_tables():
+    """paper/reproduction.md quotes the README's generated verdict tables, row for row."""
+    from bbn.report.readme import verdict_table
+
+    report = (REPO / "paper" / "reproduction.md").read_text()
+    assert verdict_table(REPO / "data") in report, "paste `python -m bbn.report.readme` into paper/reproduction.md"
+    assert report.startswith("# [~Re] ")  # the status in the title: some claims hold, some do not

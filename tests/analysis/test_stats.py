@@ -284,3 +284,48 @@ def test_permutation_test_gives_scipys_numbers():
         )
         assert ours == (float(res.statistic), float(min(res.pvalue, 1.0)))
         assert g1.random() == g2.random()  # the bootstrap that follows draws the same numbers
+
+
+# --- paired tests, binomial intervals, random effects, Kaplan-Meier -------------------------------
+def test_paired_tests_see_what_the_unpaired_ones_miss():
+    rng = np.random.default_rng(7)
+    base = rng.normal(0, 5, 20)  # a large shared component, as in runs paired by their draws
+    a, b = base + 0.5, base + rng.normal(0, 0.2, 20)
+    d, p = stats.paired_permutation_test(a, b, 2000, 0)
+    _, p_unpaired = stats.permutation_test_mean_diff(a, b, 2000, 0)
+    assert d == pytest.approx(np.mean(a - b)) and p < 0.01 < p_unpaired
+    lo, hi = stats.paired_bootstrap_ci(a, b, n_resamples=2000)
+    assert lo < d < hi and lo > 0
+    x = np.arange(20.0)
+    assert stats.paired_bootstrap_ci(x, x + 1.0) == (-1.0, -1.0)  # constant differences: no interval to draw
+    with pytest.raises(ValueError, match="paired"):
+        stats.paired_permutation_test(a, b[:5])
+
+
+def test_clopper_pearson_by_the_beta_quantiles():
+    lo, hi = stats.clopper_pearson(6, 10)
+    assert (round(lo, 3), round(hi, 3)) == (0.262, 0.878)
+    assert stats.clopper_pearson(0, 10)[0] == 0.0 and stats.clopper_pearson(10, 10)[1] == 1.0
+    with pytest.raises(ValueError, match="`k`"):
+        stats.clopper_pearson(11, 10)
+
+
+def test_random_effects_pools_and_widens_with_heterogeneity():
+    d = np.array([1.0, 1.2, 0.8, 1.1])
+    same = stats.random_effects(d, np.full(4, 0.5))
+    assert same["tau2"] == 0.0 and same["mu"] == pytest.approx(d.mean())
+    spread = stats.random_effects(np.array([0.0, 2.0, -1.0, 3.0]), np.full(4, 0.1))
+    assert spread["tau2"] > 1.0 and spread["ci_high"] - spread["ci_low"] > 2.0 and spread["p"] > 0.05
+    exact = stats.random_effects(np.zeros(3), np.zeros(3))  # no sampling error at all
+    assert (exact["mu"], exact["p"]) == (0.0, 1.0)
+    with pytest.raises(ValueError, match="`d`"):
+        stats.random_effects(np.array([1.0]), np.array([0.1]))
+
+
+def test_kaplan_meier_by_hand():
+    from bbn.analysis.curves import kaplan_meier
+
+    t, s = kaplan_meier(np.array([0, 2, 2, 5, 7]), np.array([True, True, False, True, False]))
+    # at 0: 1 of 5 recovers; at 2: 1 of 4 at risk (the other leaves censored); at 5: 1 of 2
+    np.testing.assert_allclose(s, [0.8, 0.6, 0.3])
+    assert list(t) == [0, 2, 5]

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any, Sequence
 
+from ..agents import convention_overrides
 from ..engine.config import EXPERIMENTS, ExperimentConfig
 from ..world.gridworld import MOVES, intended_cell
 
@@ -84,10 +85,15 @@ class Alternative:
 
     @property
     def agents_changed(self) -> tuple[str, ...] | None:
-        """Agents whose numbers change (None: every agent, i.e. the world or the schedule changes)."""
-        if self.config:
+        """Agents whose numbers change (None: every agent, i.e. the world or the schedule changes).  A
+        convention profile changes only the agents it sets a field of."""
+        fields_ = dict(self.config)
+        if set(fields_) - {"conventions"}:
             return None
-        return tuple(dict.fromkeys(a for a, _, _ in self.overrides))
+        profile = tuple(
+            a for a in AGENTS if "conventions" in fields_ and convention_overrides(fields_["conventions"], a)
+        )
+        return tuple(dict.fromkeys((*profile, *(a for a, _, _ in self.overrides))))
 
 
 #: Re23's ten worlds with the -1 penalty (repository-relative; see data/external/re23/README.md).

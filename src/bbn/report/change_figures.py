@@ -36,7 +36,7 @@ def recovery_figure(
     if threshold is not None:
         panels.append((f"to the common level {threshold:.3f}", float(threshold)))
     with style():
-        fig = Figure(figsize=(4.1 * len(panels), 3.5), layout="constrained")
+        fig = Figure(figsize=(4.1 * len(panels), 3.8), layout="constrained")
         axes = np.atleast_1d(fig.subplots(1, len(panels), sharey=True))
         for ax, (label, theta) in zip(axes, panels):
             for agent in agents:
@@ -53,7 +53,8 @@ def recovery_figure(
             ax.set_xlabel(f"steps after the change (horizon {res.horizon})")
             ax.set_ylim(-0.02, 1.02)
         axes[0].set_ylabel("share of runs not yet recovered")
-        axes[-1].legend(loc="upper right", fontsize=7)
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=8)
         if title:
             fig.suptitle(title, x=0.01, ha="left", fontsize=10)
     return fig

@@ -103,13 +103,16 @@ _L1 = Rule(
     "L1 distance between counts / visits and the true probabilities, which are drawn with "
     "log and exp (bit-identical with the same C library)",
 )
+_CHANGE = Rule(
+    TOLERANT, "L1 distance between the true transition probabilities before and after a change (drawn with log and exp)"
+)
 _INTERNAL = Rule(TOLERANT, "internal reward: entropies, logarithms and zeta (transcendental functions)")
 _SOLVE = Rule(TOLERANT, "V*(s0) - V^pi(s0) from linear solves (LAPACK and BLAS kernels chosen by CPU)")
 _TIMING = Rule(REPORTED, "a wall time: depends on the machine and its load")
 _STATISTIC = Rule(
     TOLERANT,
-    "a difference of per-run means or a Holm-adjusted permutation p-value of the stability study "
-    "(of rewards, exact, and of L1 errors, within tolerance)",
+    "a difference of per-run means, its standard error, interval, margin or Holm-adjusted p-value of the "
+    "stability study (of rewards, exact, and of L1 errors, within tolerance)",
 )
 _DECIDED = Rule(EXACT, "what the stability study decided: the parts' names, studies, indices and verdicts")
 _SCALING = Rule(
@@ -133,11 +136,12 @@ RULES: tuple[tuple[str, tuple[str, ...], Rule], ...] = (
     ("*.world.npz", ("*",), _WORLD),
     ("stability/worlds/drawn/*.npz", ("P",), _WORLD_P),
     ("stability/worlds/drawn/*.npz", ("*",), _WORLD),
-    ("stability/verdicts.npz", ("diff", "p_holm"), _STATISTIC),
+    ("stability/verdicts.npz", ("diff", "se", "ci_low", "ci_high", "p_holm", "margin"), _STATISTIC),
     ("stability/verdicts.npz", ("*",), _DECIDED),
     ("*", ("reward_ext", "cum_reward_*", "metric__cum_reward_*", "metric__reward_after_change"), _REWARD),
-    ("*", ("metric__recovery_time",), _COUNT),
-    ("*", ("transition_error_l1", "l1_*", "metric__l1_*"), _L1),
+    ("*", ("metric__recovery_time", "metric__recovery_time_common"), _COUNT),
+    ("*", ("transition_error_l1", "l1_*", "metric__l1_*", "rule__recovery_threshold"), _L1),
+    ("*", ("change_l1_all", "change_l1_changed"), _CHANGE),
     ("*", ("reward_int",), _INTERNAL),
     ("*", ("policy_value_error", "policy_value_error_*"), _SOLVE),
     ("*", ("agents", "runs", "eval_steps", "change_steps", "param_names", "values_*"), _DESIGN),

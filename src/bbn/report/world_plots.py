@@ -236,7 +236,7 @@ def world_figure(
                 marker="o",
                 markersize=6.5,
                 color=_RED_DOT,
-                label="cells that change (assumed: the paper's red dots are lost)",
+                label="cells that change (assumed: lost red dots)",
             ),
             Line2D(
                 [],
@@ -261,7 +261,7 @@ def world_figure(
                     label="optimal action: stay",
                 )
             )
-        fig.legend(handles=handles, loc="outside lower center", ncols=3, handlelength=1.6, columnspacing=1.2)
+        fig.legend(handles=handles, loc="outside lower center", ncols=2, handlelength=1.6, columnspacing=1.2)
         if title:
             fig.suptitle(wrap_text(title, fig.get_figwidth()), x=0.01, ha="left", fontsize=10.5)
     return fig
